@@ -1,0 +1,520 @@
+"""Turn a skinned glTF 2.0 file into one character: skeleton, skinned mesh and clips.
+
+Vertex order is fixed: mesh nodes of the scene by increasing node index, then their
+primitives in order, then each primitive's vertices in order. Nothing is welded or
+reordered, so per-vertex data can be compared with any other tool. Skinned meshes keep
+their skins' joints and inverse bind matrices; meshes that are not skinned (rigid parts
+under joints, static props) are bound with weight 1 to their own node.
+"""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..runtime.clips import INTERPOLATIONS, Channel, Clip
+from ..runtime.rig import Rig
+from ..runtime.skeleton import Pose, Skeleton
+from ..runtime.skinning import SkinnedMesh
+from .gltf_document import Document, GltfError
+
+TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
+MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
+PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+
+
+@dataclass
+class MeshPart:
+    """One primitive of one mesh node, and where it lies in the character's arrays."""
+
+    node: int
+    mesh: int
+    primitive: int
+    name: str
+    first_vertex: int
+    vertex_count: int
+    first_triangle: int
+    triangle_count: int
+    material: int
+    skinned: bool
+
+
+@dataclass
+class Character:
+    """An imported character: ``rig`` (skeleton + skinned mesh), ``clips`` and the
+    per-vertex extras a renderer needs (``texcoords`` or None, ``material_index``)."""
+
+    source: Path
+    rig: Rig
+    clips: list
+    parts: list
+    materials: list
+    texcoords: np.ndarray
+    material_index: np.ndarray
+    warnings: list = field(default_factory=list)
+
+    @property
+    def skeleton(self):
+        return self.rig.skeleton
+
+    @property
+    def mesh(self):
+        return self.rig.mesh
+
+    def clip(self, name):
+        """The clip called ``name``; the error lists the clips there are."""
+        for clip in self.clips:
+            if clip.name == name:
+                return clip
+        known = ", ".join(c.name for c in self.clips) or "none"
+        raise GltfError(self.source, "animations", f"no clip named {name!r} (clips: {known})")
+
+    def joint_count(self):
+        return len(self.skeleton.joints)
+
+    def summary(self):
+        """What is in the file, as the ``inspect`` command reports it."""
+        return {
+            "file": str(self.source),
+            "vertices": self.mesh.vertex_count,
+            "triangles": len(self.mesh.triangles),
+            "joints": self.joint_count(),
+            "nodes": self.skeleton.node_count,
+            "root_joint": self.skeleton.names[self.skeleton.root_joint],
+            "meshes": [
+                {"node": p.node, "mesh": p.mesh, "primitive": p.primitive, "name": p.name,
+                 "vertices": p.vertex_count, "triangles": p.triangle_count, "skinned": p.skinned}
+                for p in self.parts
+            ],
+            "influences": int(self.mesh.joints.shape[1]),
+            "clips": [{"name": c.name, "duration": round(c.duration, 6)} for c in self.clips],
+            "warnings": list(self.warnings),
+        }
+
+
+def load_character(file):
+    """Read a ``.glb`` or ``.gltf`` file as one character (raises :class:`GltfError`)."""
+    doc = Document.load(file)
+    warnings = []
+    skeleton = _read_skeleton(doc, warnings)
+    geometry = _Geometry(doc, skeleton, warnings)
+    for node_id in sorted(int(n) for n in skeleton.node_ids):
+        geometry.add_node(node_id)
+    mesh, parts, texcoords, material_index = geometry.build()
+    skeleton.joints = np.array(sorted(geometry.joints), dtype=np.int64)
+    clips = _read_clips(doc, skeleton, warnings)
+    materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
+    return Character(Path(file), Rig(skeleton, mesh), clips, parts, materials,
+                     texcoords, material_index, warnings)
+
+
+# -- the node hierarchy -----------------------------------------------------------------
+
+
+def _read_skeleton(doc, warnings):
+    """Every node of the default scene, ordered by depth, then node index."""
+    nodes = doc.list("nodes")
+    parent_of = {}
+    for i, node in enumerate(nodes):
+        node = doc.item("nodes", i, f"nodes[{i}]")
+        for c, child in enumerate(doc.list("children", node, f"nodes[{i}]")):
+            path = f"nodes[{i}].children[{c}]"
+            doc.item("nodes", child, path)
+            if child in parent_of or child == i:
+                raise doc.error(path, f"node {child} has more than one parent")
+            parent_of[child] = i
+    roots = _scene_roots(doc, parent_of)
+    order, depth, frontier = [], {}, sorted(roots)
+    level = 0
+    while frontier:
+        for n in frontier:
+            if n in depth:
+                raise doc.error(f"nodes[{n}]", "the node hierarchy has a cycle")
+            depth[n] = level
+        order.extend(frontier)
+        frontier = sorted(c for n in frontier for c in nodes[n].get("children", []))
+        level += 1
+    position = {n: k for k, n in enumerate(order)}
+    parents = [position[parent_of[n]] if n in parent_of else -1 for n in order]
+    trs = [_local_trs(doc, n, warnings) for n in order]
+    rest = Pose(*(np.array([t[k] for t in trs], dtype=np.float64).reshape(len(order), -1)
+                  for k in range(3)))
+    names = [nodes[n].get("name") or f"node_{n}" for n in order]
+    return Skeleton(names, parents, rest, np.zeros(0, np.int64), np.array(order, dtype=np.int64))
+
+
+def _scene_roots(doc, parent_of):
+    scenes = doc.list("scenes")
+    if not scenes:
+        return [i for i in range(len(doc.list("nodes"))) if i not in parent_of]
+    index = doc.json.get("scene", 0)
+    scene = doc.item("scenes", index, "scene")
+    roots = []
+    for k, n in enumerate(doc.list("nodes", scene, f"scenes[{index}]")):
+        path = f"scenes[{index}].nodes[{k}]"
+        doc.item("nodes", n, path)
+        if n in parent_of:
+            raise doc.error(path, f"node {n} is a child of node {parent_of[n]}, not a scene root")
+        roots.append(n)
+    return roots
+
+
+def _local_trs(doc, index, warnings):
+    node, path = doc.json["nodes"][index], f"nodes[{index}]"
+    if "matrix" in node:
+        m = doc.numbers(node, "matrix", path, 16, np.eye(4).ravel()).reshape(4, 4).T
+        return _decompose(m, path, warnings)
+    t = doc.numbers(node, "translation", path, 3, [0, 0, 0])
+    r = doc.numbers(node, "rotation", path, 4, [0, 0, 0, 1])
+    s = doc.numbers(node, "scale", path, 3, [1, 1, 1])
+    norm = np.linalg.norm(r)
+    if norm == 0:
+        raise doc.error(f"{path}.rotation", "is a zero quaternion")
+    return t, r / norm, s
+
+
+def _decompose(m, path, warnings):
+    """TRS of a node matrix (glTF requires matrices to be decomposable)."""
+    a = m[:3, :3]
+    scale = np.linalg.norm(a, axis=0)
+    if np.linalg.det(a) < 0:
+        scale[0] = -scale[0]
+    safe = np.where(scale == 0, 1.0, scale)
+    rotation = Rotation.from_matrix(a / safe)
+    rebuilt = rotation.as_matrix() * scale
+    if np.abs(rebuilt - a).max() > 1e-4 * max(1.0, np.abs(a).max()):
+        warnings.append(f"{path}.matrix has shear; posed as its closest TRS")
+    return m[:3, 3].copy(), rotation.as_quat(), scale
+
+
+# -- geometry ---------------------------------------------------------------------------
+
+
+class _Geometry:
+    """Collects the primitives of every mesh node into one vertex list and one palette."""
+
+    def __init__(self, doc, skeleton, warnings):
+        self.doc, self.warnings = doc, warnings
+        self.position = {int(n): k for k, n in enumerate(skeleton.node_ids)}
+        self.palette = {}  # (skeleton node, inverse bind bytes) -> palette index
+        self.inverse_binds = []
+        self.joints = set()
+        self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
+                                        "triangles", "texcoords", "material")}
+        self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
+
+    def palette_entry(self, node, inverse_bind):
+        key = (node, inverse_bind.tobytes())
+        if key not in self.palette:
+            self.palette[key] = len(self.inverse_binds)
+            self.inverse_binds.append(inverse_bind)
+        return self.palette[key]
+
+    def add_node(self, node_id):
+        doc, node = self.doc, self.doc.json["nodes"][node_id]
+        if "mesh" not in node:
+            return
+        npath = f"nodes[{node_id}]"
+        mesh = doc.item("meshes", node["mesh"], f"{npath}.mesh")
+        skin = self._skin(node["skin"], f"{npath}.skin") if "skin" in node else None
+        weights = node.get("weights", mesh.get("weights"))
+        mpath = f"meshes[{node['mesh']}]"
+        for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
+            self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
+                                mesh.get("name") or node.get("name") or f"mesh_{node['mesh']}",
+                                skin, weights)
+
+    def _skin(self, index, path):
+        doc = self.doc
+        skin = doc.item("skins", index, path)
+        spath = f"skins[{index}]"
+        joints = doc.list("joints", skin, spath)
+        if not joints:
+            raise doc.error(f"{spath}.joints", "is empty")
+        palette_nodes = []
+        for k, joint in enumerate(joints):
+            doc.item("nodes", joint, f"{spath}.joints[{k}]")
+            if joint not in self.position:
+                raise doc.error(f"{spath}.joints[{k}]", f"node {joint} is not in the scene")
+            palette_nodes.append(self.position[joint])
+        self.joints.update(palette_nodes)
+        if "inverseBindMatrices" in skin:
+            ipath = f"{spath}.inverseBindMatrices"
+            dtype, kind, count = doc.accessor_info(skin["inverseBindMatrices"], ipath)
+            if kind != "MAT4" or dtype != np.float32 or count < len(joints):
+                raise doc.error(ipath, f"must be {len(joints)} float MAT4, got {count} {kind} {dtype}")
+            inverse_binds = doc.accessor(skin["inverseBindMatrices"], ipath).astype(np.float64)
+        else:
+            inverse_binds = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
+        return palette_nodes, inverse_binds
+
+    def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, morph_weights):
+        doc = self.doc
+        if not isinstance(primitive, dict):
+            raise doc.error(path, "must be an object")
+        mode = primitive.get("mode", TRIANGLES)
+        if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
+            self.warnings.append(f"{path}: mode {MODE_NAMES.get(mode, mode)} skipped (not triangles)")
+            return
+        attributes = primitive.get("attributes")
+        if not isinstance(attributes, dict) or "POSITION" not in attributes:
+            raise doc.error(f"{path}.attributes.POSITION", "is required")
+        apath = f"{path}.attributes"
+        positions = self._attribute(attributes, "POSITION", apath, None, ("VEC3",)).astype(np.float64)
+        count = len(positions)
+        normals = None
+        if "NORMAL" in attributes:
+            normals = self._attribute(attributes, "NORMAL", apath, count, ("VEC3",)).astype(np.float64)
+        triangles = self._triangles(primitive, path, mode, count)
+        positions, normals = self._morph(primitive, path, morph_weights, positions, normals)
+        if normals is None:
+            normals = vertex_normals(positions, triangles)
+        normals = _unit(normals)
+        skinned = skin is not None and "JOINTS_0" in attributes
+        if skin is not None and not skinned:
+            self.warnings.append(f"{path}: skinned node without JOINTS_0; moved rigidly with its node")
+        if skinned:
+            joints, weights = self._influences(attributes, apath, count, skin)
+        else:
+            joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4)))
+            weights = np.ones((count, 1))
+        texcoords = None
+        if "TEXCOORD_0" in attributes:
+            texcoords = self._attribute(attributes, "TEXCOORD_0", apath, count, ("VEC2",))
+            self.has_texcoords = True
+        material = primitive.get("material", -1)
+        if material != -1:
+            doc.item("materials", material, f"{path}.material")
+        self._append(positions, normals, joints, weights, triangles, texcoords, material)
+        self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
+                                   self.triangle_count, len(triangles), material, skinned))
+        self.vertex_count += count
+        self.triangle_count += len(triangles)
+
+    def _attribute(self, attributes, key, path, count, kinds):
+        apath = f"{path}.{key}"
+        _, kind, n = self.doc.accessor_info(attributes[key], apath)
+        if kind not in kinds:
+            raise self.doc.error(apath, f"must be {' or '.join(kinds)}, got {kind}")
+        if count is not None and n != count:
+            raise self.doc.error(apath, f"has {n} elements but POSITION has {count}")
+        return self.doc.accessor(attributes[key], apath)
+
+    def _triangles(self, primitive, path, mode, count):
+        if "indices" in primitive:
+            ipath = f"{path}.indices"
+            dtype, kind, _ = self.doc.accessor_info(primitive["indices"], ipath)
+            if kind != "SCALAR" or dtype not in (np.uint8, np.uint16, np.uint32):
+                raise self.doc.error(ipath, f"must be unsigned integer SCALAR, got {kind} {dtype}")
+            indices = self.doc.accessor(primitive["indices"], ipath).ravel().astype(np.int64)
+            if len(indices) and indices.max() >= count:
+                raise self.doc.error(ipath, f"index {indices.max()} is out of range for {count} vertices")
+        else:
+            indices = np.arange(count, dtype=np.int64)
+        return _assemble(indices, mode)
+
+    def _morph(self, primitive, path, weights, positions, normals):
+        targets = self.doc.list("targets", primitive, path)
+        if not targets or weights is None or not np.any(weights):
+            return positions, normals
+        for t, target in enumerate(targets[:len(weights)]):
+            tpath = f"{path}.targets[{t}]"
+            if weights[t] == 0 or not isinstance(target, dict):
+                continue
+            if "POSITION" in target:
+                positions = positions + weights[t] * self._attribute(target, "POSITION", tpath, len(positions), ("VEC3",))
+            if "NORMAL" in target and normals is not None:
+                normals = normals + weights[t] * self._attribute(target, "NORMAL", tpath, len(positions), ("VEC3",))
+        return positions, normals
+
+    def _influences(self, attributes, path, count, skin):
+        palette_nodes, inverse_binds = skin
+        joint_sets, weight_sets, n = [], [], 0
+        while f"JOINTS_{n}" in attributes:
+            if f"WEIGHTS_{n}" not in attributes:
+                raise self.doc.error(f"{path}.WEIGHTS_{n}", f"is required with JOINTS_{n}")
+            joints = self._attribute(attributes, f"JOINTS_{n}", path, count, ("VEC4",)).astype(np.int64)
+            if joints.max() >= len(palette_nodes):
+                raise self.doc.error(f"{path}.JOINTS_{n}",
+                                     f"joint {joints.max()} is out of range for a skin of {len(palette_nodes)}")
+            weights = self._attribute(attributes, f"WEIGHTS_{n}", path, count, ("VEC4",))
+            joint_sets.append(joints)
+            weight_sets.append(np.asarray(weights, dtype=np.float64))
+            n += 1
+        joints, weights = np.hstack(joint_sets), np.hstack(weight_sets)
+        if np.any(weights < 0):
+            raise self.doc.error(f"{path}.WEIGHTS_0", "holds negative weights")
+        weights = np.where(weights > 0, weights, 0.0)
+        total = weights.sum(axis=1)
+        unweighted = total == 0
+        if unweighted.any():
+            self.warnings.append(f"{path}: {int(unweighted.sum())} vertices have no weight; "
+                                 "bound to their first joint")
+            weights[unweighted, 0], total[unweighted] = 1.0, 1.0
+        weights /= total[:, None]
+        lookup = np.array([self.palette_entry(palette_nodes[j], inverse_binds[j])
+                           for j in range(len(palette_nodes))])
+        return lookup[joints], weights
+
+    def _append(self, positions, normals, joints, weights, triangles, texcoords, material):
+        c = self.columns
+        c["positions"].append(positions)
+        c["normals"].append(normals)
+        c["joints"].append(joints)
+        c["weights"].append(weights)
+        c["triangles"].append(triangles + self.vertex_count)
+        c["texcoords"].append(texcoords)
+        c["material"].append(np.full(len(positions), material, dtype=np.int16))
+
+    def build(self):
+        c = self.columns
+        if not c["positions"]:
+            raise self.doc.error("meshes", "the scene has no triangle meshes")
+        width = max(j.shape[1] for j in c["joints"])
+        joints = np.vstack([_pad(j, width) for j in c["joints"]])
+        weights = np.vstack([_pad(w, width) for w in c["weights"]])
+        mesh = SkinnedMesh(
+            positions=np.vstack(c["positions"]), normals=np.vstack(c["normals"]),
+            triangles=np.vstack(c["triangles"]), joints=joints, weights=weights,
+            palette_nodes=np.array([node for node, _ in self.palette], dtype=np.int64),
+            inverse_binds=np.array(self.inverse_binds),
+        )
+        texcoords = None
+        if self.has_texcoords:
+            texcoords = np.vstack([np.zeros((len(p), 2)) if t is None else t
+                                   for p, t in zip(c["positions"], c["texcoords"])]).astype(np.float32)
+        return mesh, self.parts, texcoords, np.concatenate(c["material"])
+
+
+def _pad(a, width):
+    return np.pad(a, ((0, 0), (0, width - a.shape[1])))
+
+
+def _assemble(indices, mode):
+    """Triangles ``(F, 3)`` of an index list by the glTF topology rules."""
+    if mode == TRIANGLES:
+        return indices[: len(indices) // 3 * 3].reshape(-1, 3)
+    p = np.arange(max(len(indices) - 2, 0))
+    if mode == TRIANGLE_STRIP:
+        return np.stack([indices[p], indices[p + 1 + p % 2], indices[p + 2 - p % 2]], axis=1)
+    return np.stack([indices[p + 1], indices[p + 2], np.full_like(p, indices[0])], axis=1)
+
+
+def vertex_normals(positions, triangles):
+    """Area-weighted vertex normals; for an unindexed mesh these are its flat normals,
+    which is what the glTF spec asks of a missing NORMAL."""
+    a, b, c = (positions[triangles[:, k]] for k in range(3))
+    face = np.cross(b - a, c - a)
+    normals = np.zeros_like(positions)
+    for k in range(3):
+        np.add.at(normals, triangles[:, k], face)
+    return normals
+
+
+def _unit(v):
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    return np.where(norm > 0, v / np.where(norm > 0, norm, 1.0), np.array([0.0, 1.0, 0.0]))
+
+
+# -- animation ----------------------------------------------------------------------
+
+
+def _read_clips(doc, skeleton, warnings):
+    position = {int(n): k for k, n in enumerate(skeleton.node_ids)}
+    clips, names = [], set()
+    for a, animation in enumerate(doc.list("animations")):
+        path = f"animations[{a}]"
+        animation = doc.item("animations", a, path)
+        name = animation.get("name") or f"animation_{a}"
+        if name in names:
+            warnings.append(f"{path}: duplicate clip name {name!r}; renamed {name}_{a}")
+            name = f"{name}_{a}"
+        names.add(name)
+        channels, morphed = [], []
+        for c, channel in enumerate(doc.list("channels", animation, path)):
+            read = _read_channel(doc, animation, channel, f"{path}.channels[{c}]", position, warnings)
+            if isinstance(read, Channel):
+                channels.append(read)
+            elif read is not None:
+                morphed.append(read)
+        if morphed:
+            warnings.append(f"clip {name!r}: animated morph weights of nodes "
+                            f"{', '.join(map(str, sorted(set(morphed))))} are ignored")
+        clips.append(Clip(name, channels, skeleton.rest))
+    return clips
+
+
+def _read_channel(doc, animation, channel, path, position, warnings):
+    """A :class:`Channel`, the node index of an animated morph weight, or None."""
+    target = channel.get("target") if isinstance(channel, dict) else None
+    if not isinstance(target, dict):
+        raise doc.error(f"{path}.target", "is required")
+    kind = target.get("path")
+    if "node" not in target:
+        return None  # targets defined by an extension
+    node = target["node"]
+    doc.item("nodes", node, f"{path}.target.node")
+    if kind == "weights":
+        return node
+    if kind not in PATH_WIDTH:
+        raise doc.error(f"{path}.target.path", f"unknown path {kind!r}")
+    if node not in position:
+        warnings.append(f"{path}: targets node {node}, which is not in the scene; ignored")
+        return None
+    samplers = doc.list("samplers", animation, path.rsplit(".", 1)[0])
+    s = channel.get("sampler")
+    if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < len(samplers):
+        raise doc.error(f"{path}.sampler", f"{s!r} is not a valid sampler index")
+    spath = f"{path.rsplit('.', 1)[0]}.samplers[{s}]"
+    sampler = samplers[s]
+    interpolation = sampler.get("interpolation", "LINEAR")
+    if interpolation not in INTERPOLATIONS:
+        raise doc.error(f"{spath}.interpolation", f"unknown interpolation {interpolation!r}")
+    times = _sampler_input(doc, sampler, spath)
+    width = PATH_WIDTH[kind]
+    keys = 3 if interpolation == "CUBICSPLINE" else 1
+    opath = f"{spath}.output"
+    if "output" not in sampler:
+        raise doc.error(opath, "is required")
+    _, out_kind, out_count = doc.accessor_info(sampler["output"], opath)
+    if out_kind != ("VEC4" if width == 4 else "VEC3") or out_count != keys * len(times):
+        raise doc.error(opath, f"must hold {keys * len(times)} {('VEC4' if width == 4 else 'VEC3')} "
+                               f"for {len(times)} keys, got {out_count} {out_kind}")
+    values = doc.accessor(sampler["output"], opath).astype(np.float64).reshape(len(times), keys, width)
+    if kind == "rotation":
+        norms = np.linalg.norm(values[:, keys // 2], axis=1)
+        if np.any(norms == 0):
+            raise doc.error(opath, "holds a zero quaternion")
+        values[:, keys // 2] /= norms[:, None]
+    middle = values[:, keys // 2]
+    cubic = interpolation == "CUBICSPLINE"
+    return Channel(position[node], kind, INTERPOLATIONS[interpolation], times, middle,
+                   values[:, 0] if cubic else None, values[:, 2] if cubic else None)
+
+
+def _sampler_input(doc, sampler, path):
+    ipath = f"{path}.input"
+    if "input" not in sampler:
+        raise doc.error(ipath, "is required")
+    dtype, kind, _ = doc.accessor_info(sampler["input"], ipath)
+    if kind != "SCALAR" or dtype != np.float32:
+        raise doc.error(ipath, f"must be float SCALAR, got {kind} {dtype}")
+    times = doc.accessor(sampler["input"], ipath).ravel().astype(np.float64)
+    if np.any(np.diff(times) < 0):
+        raise doc.error(ipath, "key times must increase")
+    if times[0] < 0:
+        raise doc.error(ipath, "key times must not be negative")
+    return times
+
+
+def _material(doc, index):
+    material = doc.item("materials", index, f"materials[{index}]")
+    pbr = material.get("pbrMetallicRoughness", {})
+    texture = pbr.get("baseColorTexture", {}) if isinstance(pbr, dict) else {}
+    return {
+        "name": material.get("name") or f"material_{index}",
+        "base_color_factor": doc.numbers(pbr if isinstance(pbr, dict) else {}, "baseColorFactor",
+                                         f"materials[{index}].pbrMetallicRoughness", 4, [1, 1, 1, 1]),
+        "base_color_texture": texture.get("index") if isinstance(texture, dict) else None,
+    }

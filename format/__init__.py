@@ -1,0 +1,1 @@
+"""The .prt asset: schema, versions, writing, reading and validation (numpy only)."""

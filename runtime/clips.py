@@ -1,0 +1,133 @@
+"""Animation clips sampled by the glTF 2.0 rules, vectorized over channels.
+
+All channels of one target path (translation, rotation, scale) live in flat key arrays,
+so one ``searchsorted`` finds the key interval of every channel at once: each channel's
+times are shifted into a range of their own, which keeps the concatenation sorted.
+Interpolation is STEP, LINEAR (rotations by slerp) or CUBICSPLINE (Hermite, tangents
+scaled by the key interval, rotations renormalized). Time is clamped to each channel's
+keys, so a clip holds its first and last values outside its keys.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .transforms import quat_normalize, quat_slerp
+
+STEP, LINEAR, CUBICSPLINE = 0, 1, 2
+INTERPOLATIONS = {"STEP": STEP, "LINEAR": LINEAR, "CUBICSPLINE": CUBICSPLINE}
+PATHS = ("translation", "rotation", "scale")
+
+
+@dataclass
+class Channel:
+    """One animated property of one node, as read from a file.
+
+    ``values`` is ``(K, D)``; for CUBICSPLINE ``in_tangents`` and ``out_tangents`` are
+    ``(K, D)`` too, otherwise None.
+    """
+
+    node: int
+    path: str
+    interpolation: int
+    times: np.ndarray
+    values: np.ndarray
+    in_tangents: np.ndarray = None
+    out_tangents: np.ndarray = None
+
+
+class ChannelGroup:
+    """The channels of one path of one clip, packed into flat arrays."""
+
+    def __init__(self, path, channels):
+        self.path = path
+        self.nodes = np.array([c.node for c in channels], dtype=np.int64)
+        self.interpolation = np.array([c.interpolation for c in channels], dtype=np.int64)
+        counts = np.array([len(c.times) for c in channels], dtype=np.int64)
+        self.first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.last = self.first + counts - 1
+        self.times = np.concatenate([c.times for c in channels]).astype(np.float64)
+        self.values = np.concatenate([c.values for c in channels]).astype(np.float64)
+        zeros = [np.zeros_like(c.values) for c in channels]
+        self.in_tangents = np.concatenate(
+            [z if c.in_tangents is None else c.in_tangents for c, z in zip(channels, zeros)]
+        ).astype(np.float64)
+        self.out_tangents = np.concatenate(
+            [z if c.out_tangents is None else c.out_tangents for c, z in zip(channels, zeros)]
+        ).astype(np.float64)
+        self.start_time = self.times[self.first]
+        self.end_time = self.times[self.last]
+        span = float(self.times.max() - self.times.min()) + 1.0
+        self.shift = np.arange(len(channels), dtype=np.float64) * span
+        self.shifted_times = self.times + np.repeat(self.shift, counts)
+        self.is_step = self.interpolation == STEP
+        self.is_cubic = self.interpolation == CUBICSPLINE
+        self.any_cubic = bool(self.is_cubic.any())
+
+    def sample(self, t):
+        """Values ``(C, D)`` of every channel at time ``t``."""
+        local_t = np.clip(t, self.start_time, self.end_time)
+        k0 = np.searchsorted(self.shifted_times, local_t + self.shift, side="right") - 1
+        k0 = np.clip(k0, self.first, np.maximum(self.last - 1, self.first))
+        k1 = np.minimum(k0 + 1, self.last)
+        t0, t1 = self.times[k0], self.times[k1]
+        dt = t1 - t0
+        alpha = np.divide(local_t - t0, dt, out=np.zeros_like(dt), where=dt > 0)
+        alpha[self.is_step] = np.floor(alpha[self.is_step])
+        v0, v1 = self.values[k0], self.values[k1]
+        if self.path == "rotation":
+            result = quat_slerp(v0, v1, alpha)
+        else:
+            result = v0 + (v1 - v0) * alpha[:, None]
+        if self.any_cubic:
+            cubic = self.is_cubic
+            result[cubic] = _hermite(
+                v0[cubic], self.out_tangents[k0[cubic]] * dt[cubic, None],
+                v1[cubic], self.in_tangents[k1[cubic]] * dt[cubic, None],
+                alpha[cubic],
+            )
+            if self.path == "rotation":
+                result[cubic] = quat_normalize(result[cubic])
+        return result
+
+
+def _hermite(p0, m0, p1, m1, s):
+    s = s[:, None]
+    s2, s3 = s * s, s * s * s
+    return (
+        (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0
+        + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1
+    )
+
+
+class Clip:
+    """A named animation over a skeleton: ``sample(t, out=pose)``.
+
+    Nodes no channel targets keep their rest transform, so a clip can be sampled into
+    any pose buffer, whatever was there before.
+    """
+
+    def __init__(self, name, channels, rest):
+        self.name = name
+        self.rest = rest
+        self.groups = []
+        for path in PATHS:
+            chosen = [c for c in channels if c.path == path]
+            if chosen:
+                self.groups.append(ChannelGroup(path, chosen))
+        self.duration = max((float(g.end_time.max()) for g in self.groups), default=0.0)
+
+    @property
+    def animated_nodes(self):
+        return np.unique(np.concatenate([g.nodes for g in self.groups] or [np.zeros(0, int)]))
+
+    def sample(self, t, out=None):
+        """The pose at time ``t`` seconds (clamped to the clip)."""
+        out = self.rest.copy() if out is None else out
+        out.assign(self.rest)
+        for group in self.groups:
+            getattr(out, group.path)[group.nodes] = group.sample(float(t))
+        return out
+
+    def __repr__(self):
+        return f"Clip({self.name!r}, duration={self.duration:.3f}s)"

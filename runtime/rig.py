@@ -1,0 +1,45 @@
+"""A skeleton and the mesh it moves, with the buffers to pose it frame after frame."""
+
+import numpy as np
+
+from .skinning import SkinningWork
+
+
+class Rig:
+    """Poses a :class:`SkinnedMesh` with a :class:`Skeleton`.
+
+    Holds its own scratch, so one rig serves one thread; :meth:`clone` shares the
+    immutable data and gives fresh scratch for another.
+    """
+
+    def __init__(self, skeleton, mesh):
+        self.skeleton = skeleton
+        self.mesh = mesh
+        n, p = skeleton.node_count, mesh.palette_size
+        self._local = np.empty((n, 4, 4))
+        self._global = np.empty((n, 4, 4))
+        self._palette = np.empty((p, 4, 4))
+        self._work = SkinningWork(mesh)
+
+    def clone(self):
+        return Rig(self.skeleton, self.mesh)
+
+    def empty_vertices(self):
+        """A ``(V, 3)`` float32 buffer for :meth:`pose`'s outputs."""
+        return np.empty((self.mesh.vertex_count, 3), dtype=np.float32)
+
+    def global_matrices(self, pose):
+        """Scene-space node matrices of a pose (the rig's buffer: copy to keep)."""
+        return self.skeleton.global_matrices(pose, out=self._global, scratch=self._local)
+
+    def pose(self, pose, out_positions=None, out_normals=None):
+        """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose."""
+        out_positions = self.empty_vertices() if out_positions is None else out_positions
+        out_normals = self.empty_vertices() if out_normals is None else out_normals
+        globals_ = self.global_matrices(pose)
+        palette = self.mesh.palette_matrices(globals_, out=self._palette)
+        return self.mesh.skin(palette, out_positions, out_normals, self._work)
+
+    def character_frame(self, pose, out=None):
+        """The character frame (character → scene, 4×4) of a pose."""
+        return self.skeleton.character_frame(self.global_matrices(pose), out=out)

@@ -1,0 +1,99 @@
+"""The node hierarchy of a character and the poses that drive it.
+
+A skeleton holds every node of the scene that can move a vertex (joints, their
+non-joint ancestors such as an armature with a scale, and the nodes of rigid meshes),
+in parent-before-child order. A pose is the local translation, rotation and scale of
+each of those nodes; local-to-global runs one batched matrix product per depth level,
+never a Python loop per node.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .transforms import rigid_part, trs_to_matrix
+
+
+@dataclass
+class Pose:
+    """Local TRS of every skeleton node: ``translation (N, 3)``, ``rotation (N, 4)``
+    (x, y, z, w), ``scale (N, 3)``, float64."""
+
+    translation: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+
+    def copy(self):
+        return Pose(self.translation.copy(), self.rotation.copy(), self.scale.copy())
+
+    def assign(self, other):
+        """Overwrite this pose with ``other`` without allocating."""
+        self.translation[...] = other.translation
+        self.rotation[...] = other.rotation
+        self.scale[...] = other.scale
+
+
+@dataclass
+class Skeleton:
+    """Nodes in parent-before-child order.
+
+    ``parents[i] < i`` or ``-1`` for a scene root; ``joints`` are the indices of the
+    nodes used by a skin; ``node_ids`` the nodes' indices in the source file.
+    """
+
+    names: list
+    parents: np.ndarray
+    rest: Pose
+    joints: np.ndarray
+    node_ids: np.ndarray
+    levels: list = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self.parents = np.asarray(self.parents, dtype=np.int64)
+        self.joints = np.asarray(self.joints, dtype=np.int64)
+        if np.any(self.parents >= np.arange(len(self.parents))):
+            raise ValueError("skeleton nodes must come after their parents")
+        depth = np.zeros(len(self.parents), dtype=np.int64)
+        for i, parent in enumerate(self.parents):
+            depth[i] = 0 if parent < 0 else depth[parent] + 1
+        self.depth = depth
+        self.levels = [np.flatnonzero(depth == d) for d in range(1, depth.max(initial=0) + 1)]
+        self._roots = np.flatnonzero(depth == 0)
+
+    @property
+    def node_count(self):
+        return len(self.parents)
+
+    @property
+    def root_joint(self):
+        """The skin joint nearest the scene root, ties to the lowest source node index
+        (the first scene root for a model without skins)."""
+        if len(self.joints) == 0:
+            return 0
+        order = np.lexsort((self.node_ids[self.joints], self.depth[self.joints]))
+        return int(self.joints[order[0]])
+
+    def rest_pose(self):
+        return self.rest.copy()
+
+    def local_matrices(self, pose, out=None):
+        """Local 4×4 matrices ``(N, 4, 4)`` of a pose."""
+        return trs_to_matrix(pose.translation, pose.rotation, pose.scale, out=out)
+
+    def global_matrices(self, pose, out=None, scratch=None):
+        """Global (scene-space) 4×4 matrices ``(N, 4, 4)`` of a pose.
+
+        ``scratch`` is an ``(N, 4, 4)`` buffer for the local matrices; with ``out`` and
+        ``scratch`` given nothing the size of the skeleton is allocated.
+        """
+        local = self.local_matrices(pose, out=scratch)
+        out = np.empty_like(local) if out is None else out
+        out[self._roots] = local[self._roots]
+        for level in self.levels:
+            out[level] = np.matmul(out[self.parents[level]], local[level])
+        return out
+
+    def character_frame(self, global_matrices, out=None):
+        """The character frame of a posed skeleton: the root joint's global rotation and
+        translation, scale removed, as a 4×4 matrix (character → scene)."""
+        return rigid_part(global_matrices[self.root_joint], out=out)

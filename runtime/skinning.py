@@ -1,0 +1,150 @@
+"""Linear blend skinning by the glTF 2.0 rules.
+
+Joint matrix = global transform of the joint × its inverse bind matrix; the skinned
+mesh node's own transform is ignored. Rigid meshes are skinned too: each is bound with
+weight 1 to a palette entry of its own node and an identity inverse bind, so every
+vertex of a character goes through the same code.
+
+The per-vertex work is structure-of-arrays float32: the blended 3×4 matrices are twelve
+rows of length V, built by one gather per influence, and positions and normals (by the
+cofactor matrix, the inverse transpose up to a positive factor, renormalized) are a few
+row-wise multiply-adds. Scratch lives in a :class:`SkinningWork` the caller keeps.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class SkinnedMesh:
+    """Bind-space geometry and its binding to the skeleton.
+
+    ``positions``/``normals`` ``(V, 3)`` float32 in bind space; ``joints`` ``(V, K)``
+    palette indices and ``weights`` ``(V, K)`` float32 summing to 1; the palette is
+    ``palette_nodes (P,)`` skeleton indices with ``inverse_binds (P, 4, 4)``;
+    ``triangles (F, 3)`` int32 vertex indices.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    triangles: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    palette_nodes: np.ndarray
+    inverse_binds: np.ndarray
+
+    def __post_init__(self):
+        self.positions = np.ascontiguousarray(self.positions, dtype=np.float32)
+        self.normals = np.ascontiguousarray(self.normals, dtype=np.float32)
+        self.triangles = np.ascontiguousarray(self.triangles, dtype=np.int32)
+        self.joints = np.ascontiguousarray(self.joints, dtype=np.int32)
+        self.weights = np.ascontiguousarray(self.weights, dtype=np.float32)
+        self.palette_nodes = np.ascontiguousarray(self.palette_nodes, dtype=np.int64)
+        self.inverse_binds = np.ascontiguousarray(self.inverse_binds, dtype=np.float64)
+        # Structure-of-arrays copies for the per-frame loop.
+        self._positions_soa = np.ascontiguousarray(self.positions.T)
+        self._normals_soa = np.ascontiguousarray(self.normals.T)
+        self._joints_soa = np.ascontiguousarray(self.joints.T)
+        self._weights_soa = np.ascontiguousarray(self.weights.T)
+
+    @property
+    def vertex_count(self):
+        return len(self.positions)
+
+    @property
+    def palette_size(self):
+        return len(self.palette_nodes)
+
+    def palette_matrices(self, global_matrices, out=None):
+        """Joint matrices ``(P, 4, 4)`` float64: global transform × inverse bind."""
+        return np.matmul(global_matrices[self.palette_nodes], self.inverse_binds, out=out)
+
+    def skin(self, palette, out_positions, out_normals, work=None):
+        """Write skinned positions and unit normals ``(V, 3)`` for joint matrices
+        ``palette (P, 4, 4)``; ``work`` is a :class:`SkinningWork` reused across frames."""
+        work = SkinningWork(self) if work is None else work
+        rows = work.palette_rows
+        rows[...] = palette[:, :3, :].reshape(-1, 12).T
+        blend, gather = work.blend, work.gather
+        for k in range(self._joints_soa.shape[0]):
+            target = blend if k == 0 else gather
+            np.take(rows, self._joints_soa[k], axis=1, out=target)
+            target *= self._weights_soa[k]
+            if k:
+                blend += gather
+        _affine_rows(blend, self._positions_soa, out_positions, work.row)
+        _cofactor_normals(blend, self._normals_soa, out_normals, work)
+        return out_positions, out_normals
+
+
+class SkinningWork:
+    """Scratch buffers for :meth:`SkinnedMesh.skin`, sized for one mesh."""
+
+    def __init__(self, mesh):
+        v = mesh.vertex_count
+        self.palette_rows = np.empty((12, mesh.palette_size), dtype=np.float32)
+        self.blend = np.empty((12, v), dtype=np.float32)
+        self.gather = np.empty((12, v), dtype=np.float32)
+        self.row = np.empty(v, dtype=np.float32)
+        self.cofactor = np.empty((3, v), dtype=np.float32)
+        self.normal = np.empty((3, v), dtype=np.float32)
+        self.det = np.empty(v, dtype=np.float32)
+        self.norm = np.empty(v, dtype=np.float32)
+
+
+def _affine_rows(m, p, out, tmp):
+    """out[:, r] = m[4r:4r+3] · p + m[4r+3], for r = 0, 1, 2 (all rows of length V)."""
+    for r in range(3):
+        acc = out[:, r]
+        np.multiply(m[4 * r], p[0], out=tmp)
+        tmp += m[4 * r + 3]
+        for c in (1, 2):
+            acc[...] = m[4 * r + c]
+            acc *= p[c]
+            tmp += acc
+        acc[...] = tmp
+
+
+def _cross_rows(a, b, out, tmp):
+    """Row-wise cross product of two 3-row vectors stored as ``(3, V)``."""
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.multiply(a[j], b[k], out=out[i])
+        np.multiply(a[k], b[j], out=tmp)
+        out[i] -= tmp
+
+
+def _cofactor_normals(m, n, out, work):
+    """Normals by the cofactor of the blended 3×3 block, renormalized.
+
+    For columns c0, c1, c2 the cofactor matrix has columns c1×c2, c2×c0, c0×c1; it is
+    det · inverse-transpose, so the sign of the determinant is restored when dividing.
+    """
+    columns = [m[c::4] for c in range(3)]  # rows c, c+4, c+8: column c of every 3×3
+    acc, cof, tmp, det = work.normal, work.cofactor, work.row, work.det
+    for c in range(3):
+        _cross_rows(columns[(c + 1) % 3], columns[(c + 2) % 3], cof, tmp)
+        if c == 0:
+            _dot_rows(cof, columns[0], det, tmp)
+        for i in range(3):
+            if c == 0:
+                np.multiply(cof[i], n[c], out=acc[i])
+            else:
+                np.multiply(cof[i], n[c], out=tmp)
+                acc[i] += tmp
+    norm = work.norm
+    _dot_rows(acc, acc, norm, tmp)
+    np.sqrt(norm, out=norm)
+    np.copysign(norm, det, out=norm)
+    norm[norm == 0] = 1.0
+    for i in range(3):
+        np.divide(acc[i], norm, out=out[:, i])
+
+
+def _dot_rows(a, b, out, tmp):
+    """Row-wise dot product of two ``(3, V)`` vectors into ``out (V,)``."""
+    np.multiply(a[0], b[0], out=out)
+    for i in (1, 2):
+        np.multiply(a[i], b[i], out=tmp)
+        out += tmp

@@ -1,0 +1,1 @@
+"""The procedural sample character and (later) the sample glTF playback."""
