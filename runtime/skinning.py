@@ -5,10 +5,14 @@ mesh node's own transform is ignored. Rigid meshes are skinned too: each is boun
 weight 1 to a palette entry of its own node and an identity inverse bind, so every
 vertex of a character goes through the same code.
 
-The per-vertex work is structure-of-arrays float32: the blended 3×4 matrices are twelve
-rows of length V, built by one gather per influence, and positions and normals (by the
-cofactor matrix, the inverse transpose up to a positive factor, renormalized) are a few
-row-wise multiply-adds. Scratch lives in a :class:`SkinningWork` the caller keeps.
+The per-vertex work is structure-of-arrays float32 over an internal vertex order sorted
+by each vertex's heaviest joint. The blended 3×4 matrices (twelve rows of length V) are
+then one broadcast fill per palette entry plus a sparse gather for the vertices that
+have more than one influence; a per-vertex gather of every influence, the obvious way,
+costs about four times as much. Positions and normals (by the cofactor matrix, the
+inverse transpose up to a positive factor, renormalized) are row-wise multiply-adds,
+and one gather per output column restores the character's vertex order. Scratch
+lives in a :class:`SkinningWork` the caller keeps.
 """
 
 from dataclasses import dataclass
@@ -42,11 +46,7 @@ class SkinnedMesh:
         self.weights = np.ascontiguousarray(self.weights, dtype=np.float32)
         self.palette_nodes = np.ascontiguousarray(self.palette_nodes, dtype=np.int64)
         self.inverse_binds = np.ascontiguousarray(self.inverse_binds, dtype=np.float64)
-        # Structure-of-arrays copies for the per-frame loop.
-        self._positions_soa = np.ascontiguousarray(self.positions.T)
-        self._normals_soa = np.ascontiguousarray(self.normals.T)
-        self._joints_soa = np.ascontiguousarray(self.joints.T)
-        self._weights_soa = np.ascontiguousarray(self.weights.T)
+        self._plan = _SkinningPlan(self.positions, self.normals, self.joints, self.weights)
 
     @property
     def vertex_count(self):
@@ -63,19 +63,48 @@ class SkinnedMesh:
     def skin(self, palette, out_positions, out_normals, work=None):
         """Write skinned positions and unit normals ``(V, 3)`` for joint matrices
         ``palette (P, 4, 4)``; ``work`` is a :class:`SkinningWork` reused across frames."""
+        plan = self._plan
         work = SkinningWork(self) if work is None else work
-        rows = work.palette_rows
+        rows, blend = work.palette_rows, work.blend
         rows[...] = palette[:, :3, :].reshape(-1, 12).T
-        blend, gather = work.blend, work.gather
-        for k in range(self._joints_soa.shape[0]):
-            target = blend if k == 0 else gather
-            np.take(rows, self._joints_soa[k], axis=1, out=target)
-            target *= self._weights_soa[k]
-            if k:
-                blend += gather
-        _affine_rows(blend, self._positions_soa, out_positions, work.row)
-        _cofactor_normals(blend, self._normals_soa, out_normals, work)
+        for joint, start, end in plan.segments:
+            blend[:, start:end] = rows[:, joint, None]
+        if plan.first_weights is not None:
+            blend *= plan.first_weights
+        for vertices, joints, weights in plan.extra:
+            blend[:, vertices] += rows[:, joints] * weights
+        _affine_rows(blend, plan.positions, work.result, work.row)
+        _unsort_rows(work.result, plan.unsort, out_positions)
+        _cofactor_normals(blend, plan.normals, work.result, work)
+        _unsort_rows(work.result, plan.unsort, out_normals)
         return out_positions, out_normals
+
+
+class _SkinningPlan:
+    """The mesh's vertices in heaviest-joint order, as structure-of-arrays.
+
+    ``segments`` are (joint, start, end) runs of vertices whose heaviest influence is
+    that joint; ``extra`` lists, per further influence, the vertices that have one.
+    """
+
+    def __init__(self, positions, normals, joints, weights):
+        by_weight = np.argsort(-weights, axis=1, kind="stable")
+        joints = np.take_along_axis(joints, by_weight, axis=1)
+        weights = np.take_along_axis(weights, by_weight, axis=1)
+        order = np.argsort(joints[:, 0], kind="stable")
+        joints, weights = joints[order], weights[order]
+        self.unsort = np.argsort(order).astype(np.intp)
+        self.positions = np.ascontiguousarray(positions[order].T)
+        self.normals = np.ascontiguousarray(normals[order].T)
+        first, starts = np.unique(joints[:, 0], return_index=True)
+        ends = np.append(starts[1:], len(joints))
+        self.segments = [(int(j), int(s), int(e)) for j, s, e in zip(first, starts, ends)]
+        self.first_weights = None if np.all(weights[:, 0] == 1) else weights[:, 0].copy()
+        self.extra = []
+        for k in range(1, joints.shape[1]):
+            vertices = np.flatnonzero(weights[:, k] > 0)
+            if len(vertices):
+                self.extra.append((vertices, joints[vertices, k].copy(), weights[vertices, k].copy()))
 
 
 class SkinningWork:
@@ -85,25 +114,27 @@ class SkinningWork:
         v = mesh.vertex_count
         self.palette_rows = np.empty((12, mesh.palette_size), dtype=np.float32)
         self.blend = np.empty((12, v), dtype=np.float32)
-        self.gather = np.empty((12, v), dtype=np.float32)
-        self.row = np.empty(v, dtype=np.float32)
+        self.result = np.empty((3, v), dtype=np.float32)
         self.cofactor = np.empty((3, v), dtype=np.float32)
-        self.normal = np.empty((3, v), dtype=np.float32)
+        self.row = np.empty(v, dtype=np.float32)
         self.det = np.empty(v, dtype=np.float32)
         self.norm = np.empty(v, dtype=np.float32)
 
 
 def _affine_rows(m, p, out, tmp):
-    """out[:, r] = m[4r:4r+3] · p + m[4r+3], for r = 0, 1, 2 (all rows of length V)."""
+    """out[r] = m[4r:4r+3] · p + m[4r+3], for r = 0, 1, 2 (all rows of length V)."""
     for r in range(3):
-        acc = out[:, r]
-        np.multiply(m[4 * r], p[0], out=tmp)
-        tmp += m[4 * r + 3]
+        np.multiply(m[4 * r], p[0], out=out[r])
+        out[r] += m[4 * r + 3]
         for c in (1, 2):
-            acc[...] = m[4 * r + c]
-            acc *= p[c]
-            tmp += acc
-        acc[...] = tmp
+            np.multiply(m[4 * r + c], p[c], out=tmp)
+            out[r] += tmp
+
+
+def _unsort_rows(rows, unsort, out):
+    """out[:, r] = rows[r] in the character's vertex order."""
+    for r in range(3):
+        np.take(rows[r], unsort, out=out[:, r])
 
 
 def _cross_rows(a, b, out, tmp):
@@ -122,7 +153,7 @@ def _cofactor_normals(m, n, out, work):
     det · inverse-transpose, so the sign of the determinant is restored when dividing.
     """
     columns = [m[c::4] for c in range(3)]  # rows c, c+4, c+8: column c of every 3×3
-    acc, cof, tmp, det = work.normal, work.cofactor, work.row, work.det
+    acc, cof, tmp, det = out, work.cofactor, work.row, work.det  # acc: the normals, in place
     for c in range(3):
         _cross_rows(columns[(c + 1) % 3], columns[(c + 2) % 3], cof, tmp)
         if c == 0:
@@ -139,7 +170,7 @@ def _cofactor_normals(m, n, out, work):
     np.copysign(norm, det, out=norm)
     norm[norm == 0] = 1.0
     for i in range(3):
-        np.divide(acc[i], norm, out=out[:, i])
+        np.divide(acc[i], norm, out=out[i])
 
 
 def _dot_rows(a, b, out, tmp):

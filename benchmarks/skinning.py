@@ -1,0 +1,90 @@
+"""Median time to sample a pose and skin a character, per frame, on one core.
+
+    python benchmarks/skinning.py [--frames 500] [FILE.glb ...]
+
+Defaults to the sample character and, when ``../shared/assets`` is there, BrainStem.
+Prints one JSON object per character and writes them to benchmarks/results/skinning.json.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core, as the target says
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from artprt.exporter import load_character  # noqa: E402
+from artprt.samples.sample_character import SAMPLE_PATH  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared" / "assets"
+
+
+def measure(path, frames, warmup=50):
+    character = load_character(path)
+    clip = max(character.clips, key=lambda c: c.duration)
+    rig, pose = character.rig, character.skeleton.rest_pose()
+    positions, normals = rig.empty_vertices(), rig.empty_vertices()
+    times = np.linspace(0.0, clip.duration, warmup + frames)
+    sample_s, total_s = [], []
+    for k, t in enumerate(times):
+        start = time.perf_counter()
+        clip.sample(t, out=pose)
+        sampled = time.perf_counter()
+        rig.pose(pose, positions, normals)
+        end = time.perf_counter()
+        if k >= warmup:
+            sample_s.append(sampled - start)
+            total_s.append(end - start)
+    return {
+        "name": "skinning",
+        "character": Path(path).name,
+        "vertices": character.mesh.vertex_count,
+        "influences": int(character.mesh.joints.shape[1]),
+        "clip": clip.name,
+        "frames": frames,
+        "median_ms": 1e3 * float(np.median(total_s)),
+        "p99_ms": 1e3 * float(np.percentile(total_s, 99)),
+        "median_sample_ms": 1e3 * float(np.median(sample_s)),
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="*", type=Path)
+    parser.add_argument("--frames", type=int, default=500)
+    args = parser.parse_args()
+    files = args.files or [SAMPLE_PATH] + ([SHARED / "BrainStem.glb"] if SHARED.is_dir() else [])
+    context = {
+        "command": " ".join([Path(sys.executable).name] + sys.argv),
+        "commit": _commit(),
+        "machine": f"{platform.machine()} {platform.processor() or platform.platform()}, "
+                   f"{os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}",
+    }
+    results = []
+    for path in files:
+        result = {**measure(path, args.frames), **context}
+        print(json.dumps(result))
+        results.append(result)
+    out = ROOT / "benchmarks" / "results" / "skinning.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+
+
+def _commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+"""The runtime's quaternion math against scipy.spatial.transform."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation, Slerp
+
+from artprt.runtime.transforms import quat_slerp, quat_to_matrix, rigid_part, trs_to_matrix
+
+quaternions = arrays(np.float64, (4,), elements=st.floats(-1, 1)).filter(lambda q: np.linalg.norm(q) > 0.1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(quaternions, quaternions, st.floats(0, 1))
+def test_slerp_matches_scipy(a, b, alpha):
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    ours = quat_slerp(a[None], b[None], np.array([alpha]))[0]
+    theirs = Slerp([0, 1], Rotation.from_quat([a, b]))([alpha])
+    assert np.allclose(Rotation.from_quat(ours).as_matrix(), theirs.as_matrix(), atol=1e-6)
+    assert np.isclose(np.linalg.norm(ours), 1.0)
+
+
+def test_quat_to_matrix_matches_scipy_in_batch():
+    rotations = Rotation.random(500, random_state=1)
+    assert np.allclose(quat_to_matrix(rotations.as_quat()), rotations.as_matrix(), atol=1e-12)
+
+
+def test_trs_is_translate_rotate_scale():
+    r = Rotation.from_euler("xyz", [10, 20, 30], degrees=True)
+    m = trs_to_matrix(np.array([1.0, 2, 3]), r.as_quat(), np.array([2.0, 3, 4]))
+    point = np.array([0.5, -1.0, 2.0])
+    assert np.allclose(m[:3, :3] @ point + m[:3, 3], r.apply(point * [2, 3, 4]) + [1, 2, 3])
+
+
+def test_rigid_part_removes_scale_and_keeps_translation():
+    r = Rotation.from_euler("y", 40, degrees=True).as_matrix()
+    m = np.eye(4)
+    m[:3, :3] = r @ np.diag([0.01, 0.02, 0.03])
+    m[:3, 3] = (4, 5, 6)
+    frame = rigid_part(m)
+    assert np.allclose(frame[:3, :3], r)
+    assert np.allclose(frame[:3, 3], (4, 5, 6))
