@@ -258,7 +258,7 @@ class Document:
         index_type = self._component_type(indices_obj, ipath)
         if index_type not in (np.uint8, np.uint16, np.uint32):
             raise self.error(_join(ipath, "componentType"), "must be an unsigned integer type")
-        indices = self._packed(indices_obj, ipath, index_type, (), count)
+        indices = self._packed(indices_obj, ipath, index_type, (1,), count)[:, 0]
         if np.any(indices >= len(data)):
             raise self.error(ipath, f"index {int(indices.max())} is out of range for {len(data)} elements")
         if np.any(np.diff(indices.astype(np.int64)) <= 0):
