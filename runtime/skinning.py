@@ -66,16 +66,23 @@ class SkinnedMesh:
         plan = self._plan
         work = SkinningWork(self) if work is None else work
         rows, blend = work.palette_rows, work.blend
-        rows[...] = palette[:, :3, :].reshape(-1, 12).T
+        rows[:12] = palette[:, :3, :].reshape(-1, 12).T
+        _cofactor_rows(rows[:12], rows[12:])
         for joint, start, end in plan.segments:
             blend[:, start:end] = rows[:, joint, None]
         if plan.first_weights is not None:
-            blend *= plan.first_weights
+            blend[:12] *= plan.first_weights
         for vertices, joints, weights in plan.extra:
-            blend[:, vertices] += rows[:, joints] * weights
+            blend[:12, vertices] += rows[:12, joints] * weights
+        if plan.blended is not None:
+            # Vertices with several influences need the cofactor of their own blend.
+            blended = blend[:12, plan.blended]
+            cofactor = np.empty((9, len(plan.blended)), dtype=np.float32)
+            _cofactor_rows(blended, cofactor)
+            blend[12:, plan.blended] = cofactor
         _affine_rows(blend, plan.positions, work.result, work.row)
         _unsort_rows(work.result, plan.unsort, out_positions)
-        _cofactor_normals(blend, plan.normals, work.result, work)
+        _transform_normals(blend[12:], plan.normals, work.result, work)
         _unsort_rows(work.result, plan.unsort, out_normals)
         return out_positions, out_normals
 
@@ -101,10 +108,13 @@ class _SkinningPlan:
         self.segments = [(int(j), int(s), int(e)) for j, s, e in zip(first, starts, ends)]
         self.first_weights = None if np.all(weights[:, 0] == 1) else weights[:, 0].copy()
         self.extra = []
+        self.blended = None
         for k in range(1, joints.shape[1]):
             vertices = np.flatnonzero(weights[:, k] > 0)
             if len(vertices):
                 self.extra.append((vertices, joints[vertices, k].copy(), weights[vertices, k].copy()))
+        if self.extra:  # influences are sorted by weight: a second one means a blend
+            self.blended = self.extra[0][0]
 
 
 class SkinningWork:
@@ -112,12 +122,11 @@ class SkinningWork:
 
     def __init__(self, mesh):
         v = mesh.vertex_count
-        self.palette_rows = np.empty((12, mesh.palette_size), dtype=np.float32)
-        self.blend = np.empty((12, v), dtype=np.float32)
+        # Rows 0-11: the 3×4 joint matrix; rows 12-20: its sign-corrected cofactor.
+        self.palette_rows = np.empty((21, mesh.palette_size), dtype=np.float32)
+        self.blend = np.empty((21, v), dtype=np.float32)
         self.result = np.empty((3, v), dtype=np.float32)
-        self.cofactor = np.empty((3, v), dtype=np.float32)
         self.row = np.empty(v, dtype=np.float32)
-        self.det = np.empty(v, dtype=np.float32)
         self.norm = np.empty(v, dtype=np.float32)
 
 
@@ -137,45 +146,35 @@ def _unsort_rows(rows, unsort, out):
         np.take(rows[r], unsort, out=out[:, r])
 
 
-def _cross_rows(a, b, out, tmp):
-    """Row-wise cross product of two 3-row vectors stored as ``(3, V)``."""
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        np.multiply(a[j], b[k], out=out[i])
-        np.multiply(a[k], b[j], out=tmp)
-        out[i] -= tmp
+def _cofactor_rows(m, out):
+    """Cofactor matrices of the 3×3 blocks of 3×4 matrices stored as 12 rows, signed by
+    the determinant: rows 3c..3c+2 of ``out`` are column c of det · inverse-transpose
+    made positive, i.e. a matrix that maps normals the right way round.
 
-
-def _cofactor_normals(m, n, out, work):
-    """Normals by the cofactor of the blended 3×3 block, renormalized.
-
-    For columns c0, c1, c2 the cofactor matrix has columns c1×c2, c2×c0, c0×c1; it is
-    det · inverse-transpose, so the sign of the determinant is restored when dividing.
+    For columns c0, c1, c2 the cofactor matrix has columns c1×c2, c2×c0, c0×c1.
     """
-    columns = [m[c::4] for c in range(3)]  # rows c, c+4, c+8: column c of every 3×3
-    acc, cof, tmp, det = out, work.cofactor, work.row, work.det  # acc: the normals, in place
+    columns = [m[c::4][:3] for c in range(3)]  # rows c, c+4, c+8: column c
     for c in range(3):
-        _cross_rows(columns[(c + 1) % 3], columns[(c + 2) % 3], cof, tmp)
-        if c == 0:
-            _dot_rows(cof, columns[0], det, tmp)
+        a, b = columns[(c + 1) % 3], columns[(c + 2) % 3]
         for i in range(3):
-            if c == 0:
-                np.multiply(cof[i], n[c], out=acc[i])
-            else:
-                np.multiply(cof[i], n[c], out=tmp)
-                acc[i] += tmp
-    norm = work.norm
-    _dot_rows(acc, acc, norm, tmp)
-    np.sqrt(norm, out=norm)
-    np.copysign(norm, det, out=norm)
-    norm[norm == 0] = 1.0
+            j, k = (i + 1) % 3, (i + 2) % 3
+            out[3 * c + i] = a[j] * b[k] - a[k] * b[j]
+    det = columns[0][0] * out[0] + columns[0][1] * out[1] + columns[0][2] * out[2]
+    out *= np.where(det < 0, -1.0, 1.0).astype(out.dtype)
+
+
+def _transform_normals(cofactor, n, out, work):
+    """out = normalize(C · n) for per-vertex cofactor rows ``C (9, V)``."""
+    tmp, norm = work.row, work.norm
     for i in range(3):
-        np.divide(acc[i], norm, out=out[i])
-
-
-def _dot_rows(a, b, out, tmp):
-    """Row-wise dot product of two ``(3, V)`` vectors into ``out (V,)``."""
-    np.multiply(a[0], b[0], out=out)
+        np.multiply(cofactor[i], n[0], out=out[i])
+        for c in (1, 2):
+            np.multiply(cofactor[3 * c + i], n[c], out=tmp)
+            out[i] += tmp
+    np.multiply(out[0], out[0], out=norm)
     for i in (1, 2):
-        np.multiply(a[i], b[i], out=tmp)
-        out += tmp
+        np.multiply(out[i], out[i], out=tmp)
+        norm += tmp
+    np.sqrt(norm, out=norm)
+    norm[norm == 0] = 1.0
+    out /= norm
