@@ -104,3 +104,20 @@ def test_skinning_writes_into_caller_buffers(tmp_path, clip_time):
     assert got[0] is positions and got[1] is normals
     fresh, _ = c.rig.clone().pose(c.clip("bend").sample(clip_time))
     assert np.array_equal(positions, fresh)
+
+
+def test_blended_normals_are_the_inverse_transpose_of_the_blended_matrix():
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    c = load_character(SAMPLE_PATH)
+    pose = c.clip("crouch").sample(1.0)
+    pose.scale[c.skeleton.root_joint] = (1.3, 0.7, 1.0)  # non-uniform, so rotation alone is wrong
+    positions, normals = c.rig.pose(pose)
+    palette = c.mesh.palette_matrices(c.rig.global_matrices(pose))
+    blended = np.einsum("vk,vkij->vij", c.mesh.weights, palette[c.mesh.joints])
+    expected_positions = np.einsum("vij,vj->vi", blended[:, :3, :3], c.mesh.positions) + blended[:, :3, 3]
+    expected = np.einsum("vji,vj->vi", np.linalg.inv(blended[:, :3, :3]), c.mesh.normals)
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    assert (np.count_nonzero(c.mesh.weights, axis=1) > 1).sum() > 500
+    assert np.allclose(positions, expected_positions, atol=1e-5)
+    assert np.allclose(normals, expected, atol=1e-4)
