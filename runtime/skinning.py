@@ -6,13 +6,13 @@ weight 1 to a palette entry of its own node and an identity inverse bind, so eve
 vertex of a character goes through the same code.
 
 The per-vertex work is structure-of-arrays float32 over an internal vertex order sorted
-by each vertex's heaviest joint. The blended 3×4 matrices (twelve rows of length V) are
-then one broadcast fill per palette entry plus a sparse gather for the vertices that
-have more than one influence; a per-vertex gather of every influence, the obvious way,
-costs about four times as much. Positions and normals (by the cofactor matrix, the
-inverse transpose up to a positive factor, renormalized) are row-wise multiply-adds,
-and one gather per output column restores the character's vertex order. Scratch
-lives in a :class:`SkinningWork` the caller keeps.
+by each vertex's heaviest joint. The blended 3×4 matrices (twelve rows of length V) and
+their cofactors (nine more rows: det · inverse transpose, sign-corrected, for normals)
+are one broadcast fill per palette entry; only vertices with more than one influence
+add a sparse gather and their own cofactor. A per-vertex gather of every influence, the
+obvious way, costs about four times as much. Positions and normals are then row-wise
+multiply-adds, and one gather per output column restores the character's vertex order.
+Scratch lives in a :class:`SkinningWork` the caller keeps.
 """
 
 from dataclasses import dataclass
