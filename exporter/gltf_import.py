@@ -218,8 +218,9 @@ class _Geometry:
         npath = f"nodes[{node_id}]"
         mesh = doc.item("meshes", node["mesh"], f"{npath}.mesh")
         skin = self._skin(node["skin"], f"{npath}.skin") if "skin" in node else None
-        weights = node.get("weights", mesh.get("weights"))
         mpath = f"meshes[{node['mesh']}]"
+        weights = _morph_weights(doc, node.get("weights"), f"{npath}.weights",
+                                 mesh.get("weights"), f"{mpath}.weights")
         for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
             self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
                                 mesh.get("name") or node.get("name") or f"mesh_{node['mesh']}",
@@ -387,6 +388,17 @@ class _Geometry:
         return mesh, self.parts, texcoords, np.concatenate(c["material"])
 
 
+def _morph_weights(doc, node_weights, node_path, mesh_weights, mesh_path):
+    """The default morph weights: the node's, else the mesh's, else none."""
+    weights, path = (node_weights, node_path) if node_weights is not None else (mesh_weights, mesh_path)
+    if weights is None:
+        return None
+    if not isinstance(weights, list) or not all(
+            isinstance(w, (int, float)) and not isinstance(w, bool) for w in weights):
+        raise doc.error(path, "must be an array of numbers")
+    return np.array(weights, dtype=np.float64)
+
+
 def _pad(a, width):
     return np.pad(a, ((0, 0), (0, width - a.shape[1])))
 
@@ -468,6 +480,8 @@ def _read_channel(doc, animation, channel, path, position, warnings):
         raise doc.error(f"{path}.sampler", f"{s!r} is not a valid sampler index")
     spath = f"{path.rsplit('.', 1)[0]}.samplers[{s}]"
     sampler = samplers[s]
+    if not isinstance(sampler, dict):
+        raise doc.error(spath, "must be an object")
     interpolation = sampler.get("interpolation", "LINEAR")
     if interpolation not in INTERPOLATIONS:
         raise doc.error(f"{spath}.interpolation", f"unknown interpolation {interpolation!r}")

@@ -182,3 +182,14 @@ def test_default_morph_weights_are_applied(tmp_path):
     b.gltf.meshes[0].weights = [0.2]
     c = load_character(write(tmp_path, b))
     assert np.allclose(c.mesh.positions, TWO_BONE_POSITIONS + 0.1)
+
+
+def test_malformed_sampler_and_morph_weights_are_named(tmp_path):
+    b = two_bone_rig()
+    b.gltf.meshes[0].weights = ["heavy"]
+    with pytest.raises(GltfError, match=r"meshes\[0\]\.weights: must be an array of numbers"):
+        load_character(write(tmp_path, b))
+    b = two_bone_rig()
+    b.gltf.animations[0].samplers[0].interpolation = "WOBBLY"
+    with pytest.raises(GltfError, match=r"animations\[0\]\.samplers\[0\]\.interpolation: unknown"):
+        load_character(write(tmp_path, b))
