@@ -117,10 +117,6 @@ class Clip:
                 self.groups.append(ChannelGroup(path, chosen))
         self.duration = max((float(g.end_time.max()) for g in self.groups), default=0.0)
 
-    @property
-    def animated_nodes(self):
-        return np.unique(np.concatenate([g.nodes for g in self.groups] or [np.zeros(0, int)]))
-
     def sample(self, t, out=None):
         """The pose at time ``t`` seconds (clamped to the clip)."""
         out = self.rest.copy() if out is None else out

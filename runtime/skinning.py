@@ -76,10 +76,9 @@ class SkinnedMesh:
             blend[:12, vertices] += rows[:12, joints] * weights
         if plan.blended is not None:
             # Vertices with several influences need the cofactor of their own blend.
-            blended = blend[:12, plan.blended]
-            cofactor = np.empty((9, len(plan.blended)), dtype=np.float32)
-            _cofactor_rows(blended, cofactor)
-            blend[12:, plan.blended] = cofactor
+            np.take(blend[:12], plan.blended, axis=1, out=work.blended)
+            _cofactor_rows(work.blended, work.blended_cofactor)
+            blend[12:, plan.blended] = work.blended_cofactor
         _affine_rows(blend, plan.positions, work.result, work.row)
         _unsort_rows(work.result, plan.unsort, out_positions)
         _transform_normals(blend[12:], plan.normals, work.result, work)
@@ -128,6 +127,9 @@ class SkinningWork:
         self.result = np.empty((3, v), dtype=np.float32)
         self.row = np.empty(v, dtype=np.float32)
         self.norm = np.empty(v, dtype=np.float32)
+        blended = 0 if mesh._plan.blended is None else len(mesh._plan.blended)
+        self.blended = np.empty((12, blended), dtype=np.float32)
+        self.blended_cofactor = np.empty((9, blended), dtype=np.float32)
 
 
 def _affine_rows(m, p, out, tmp):

@@ -63,11 +63,12 @@ def test_rigid_mesh_under_a_joint_follows_it(tmp_path):
 
 def test_several_skins_share_joints_in_one_character(tmp_path):
     b = two_bone_rig(times=(0, 1), angles_deg=(0, 90))
-    # A second skin over the same joints, with the bind pose moved up by 1: its mesh,
-    # given at y - 1, must end up where the first skin's mesh is.
-    ibm = np.array([np.eye(4), np.linalg.inv(np.array(
-        [[1, 0, 0, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]], float))], dtype=np.float32)
-    ibm = ibm @ np.array([[1, 0, 0, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float32)
+    # A second skin over the same joints whose mesh is given 1 lower: its inverse binds
+    # are the first skin's times a lift by 1, so both meshes must pose to the same place.
+    lift = np.eye(4)
+    lift[1, 3] = 1.0
+    first_ibm = np.array([np.eye(4), np.linalg.inv(lift)])
+    ibm = (first_ibm @ lift).astype(np.float32)
     skin = b.add("skins", pygltflib.Skin(joints=[0, 1], inverseBindMatrices=b.accessor(ibm)))
     first = b.gltf.meshes[0].primitives[0]
     moved = b.accessor(TWO_BONE_POSITIONS - np.float32([0, 1, 0]))
