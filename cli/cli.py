@@ -6,6 +6,7 @@ code 2; no traceback reaches the user.
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -57,7 +58,30 @@ def _parser():
     sample = commands.add_parser("sample", help="write the procedural sample character")
     sample.add_argument("-o", "--output", type=Path, required=True, help="OUT.glb")
     sample.set_defaults(run=run_sample)
+
+    bake = commands.add_parser("bake", help="bake SH transfer of training frames with Embree")
+    bake.add_argument("file", type=Path, help="a .glb or .gltf file")
+    _add_frame_options(bake)
+    bake.add_argument("--order", type=int, default=4, help="SH order n, n² coefficients (default 4)")
+    bake.add_argument("--rays", type=int, default=256, help="rays per vertex (default 256)")
+    bake.add_argument("--seed", type=int, default=0, help="direction-set seed (default 0)")
+    bake.add_argument("--directions", choices=["shared", "rotated"], default="shared",
+                      help="one direction set in every tangent frame, or each turned at random")
+    bake.add_argument("--jobs", type=int, default=os.cpu_count(), help="local threads (default: all cores)")
+    bake.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
+    bake.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
+    bake.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    bake.add_argument("-o", "--output", type=Path, required=True, help="OUT.npz")
+    bake.set_defaults(run=run_bake)
     return parser
+
+
+def _add_frame_options(command):
+    command.add_argument("--clips", help="comma-separated NAME, NAME@START:END (seconds) or "
+                                         "NAME@START%%:END%% (default: every clip)")
+    command.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    command.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
+    command.add_argument("--max-frames", type=int, help="keep at most N frames, evenly spread")
 
 
 def run_inspect(args):
@@ -101,3 +125,67 @@ def run_sample(args):
 
     write_sample_character(args.output)
     print(f"wrote {args.output}")
+
+
+def run_bake(args):
+    from .exporter import load_character
+    from .exporter.bake import BakeSettings, bake
+    from .exporter.bake_cache import BakeCache, default_cache_folder
+
+    if args.output.suffix.lower() != ".npz":
+        raise UsageError(f"{args.output}: the bake is written as .npz")
+    try:
+        settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed,
+                                directions=args.directions)
+        if args.jobs < 1:
+            raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    character = load_character(args.file)
+    frames = _frames(args, character)
+    cache = None if args.no_cache else BakeCache(args.cache or default_cache_folder())
+    with _executor(args.scheduler) as executor:
+        result = bake(character, frames, settings, jobs=args.jobs, executor=executor, cache=cache)
+    result.save(args.output)
+    print(f"baked {len(frames)} frames ({result.cached_frames} from the cache) of "
+          f"{character.mesh.vertex_count} vertices at {settings.rays} rays in {result.seconds:.1f} s, "
+          f"{result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
+
+
+def _frames(args, character):
+    from .exporter.frames import parse_clip_list, select_frames
+
+    try:
+        spans = parse_clip_list(args.clips) if args.clips is not None else None
+        frames = select_frames(character, spans, args.fps, args.stride, args.max_frames)
+    except ValueError as exc:
+        if type(exc) is not ValueError:  # the importer's own errors name the file already
+            raise
+        raise UsageError(f"--clips/--fps: {exc}") from None
+    if not frames:
+        raise UsageError(f"{args.file}: the clips chosen give no frames")
+    return frames
+
+
+class _executor:
+    """The executor of a dask.distributed client at ``address``, or None (local threads)."""
+
+    def __init__(self, address):
+        self.address, self.client = address, None
+
+    def __enter__(self):
+        if self.address is None:
+            return None
+        try:
+            from distributed import Client
+        except ImportError:
+            raise UsageError("--scheduler needs dask.distributed: pip install 'artprt[cluster]'") from None
+        try:
+            self.client = Client(self.address, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise UsageError(f"--scheduler {self.address}: cannot connect ({exc})") from None
+        return self.client.get_executor()
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()

@@ -1,0 +1,330 @@
+"""Baking: per-vertex SH-projected, cosine-weighted visibility, traced with Embree.
+
+T_i,k = ∫ V_i(ω) max(0, n_i·ω) Y_k(ω) dω is estimated with N cosine-distributed rays
+about the vertex normal: T_i,k ≈ π/N Σ_j V_i(ω_j) Y_k(ω_j). The N directions are one
+low-discrepancy set in each vertex's tangent frame, so the projection is one matrix
+product in that frame (visibility × the set's SH) followed by one SH rotation per
+vertex into the character frame.
+
+Rays start at the vertex moved along its normal by ``offset`` × the posed bounding-box
+diagonal (1e-4 by default), far enough to clear the vertex's own triangles in float32
+and too little to skip a real occluder. A convex mesh is therefore fully open.
+"""
+
+import io
+import time
+from collections import OrderedDict
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from math import pi, sqrt
+
+import numpy as np
+from embreex import rtcore_scene
+from threadpoolctl import threadpool_limits
+from embreex.mesh_construction import TriangleMesh
+from tqdm import tqdm
+
+from ..runtime.sh import check_order, rotate_sh, sh_basis
+from .bake_cache import frame_key, settings_digest
+from .mesh_files import write_atomic
+
+DIRECTION_SCHEMES = ("shared", "rotated")
+CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
+_NOT_OCCLUDED = -1  # embreex's OCCLUDED answer for a ray that reaches the environment
+_GOLDEN = (sqrt(5.0) - 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class BakeSettings:
+    """What a baked frame depends on besides the posed mesh (all of it is in the cache key).
+
+    ``directions``: ``"shared"`` uses one direction set in every vertex's tangent frame
+    (built from the normal alone); ``"rotated"`` also turns each vertex's set about its
+    normal by a random angle drawn per vertex and per frame.
+    """
+
+    order: int = 4
+    rays: int = 256
+    seed: int = 0
+    directions: str = "shared"
+    offset: float = 1e-4
+
+    def __post_init__(self):
+        check_order(self.order)
+        if not isinstance(self.rays, int) or self.rays < 1:
+            raise ValueError(f"rays must be a positive integer, got {self.rays!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if self.directions not in DIRECTION_SCHEMES:
+            raise ValueError(f"directions must be one of {', '.join(DIRECTION_SCHEMES)}, "
+                             f"got {self.directions!r}")
+        if not 0.0 <= self.offset < 0.01:
+            raise ValueError(f"offset must be in [0, 0.01) of the diagonal, got {self.offset!r}")
+
+    @property
+    def coefficients(self):
+        return self.order * self.order
+
+    def as_dict(self):
+        return asdict(self)
+
+
+def hemisphere_directions(count, seed):
+    """``count`` cosine-distributed unit directions about +z, deterministic for ``seed``.
+
+    A Fibonacci (rank-1) lattice in the unit square, shifted toroidally by the seed,
+    mapped to the disk and lifted to the hemisphere (Malley): low discrepancy for any
+    count, density cos θ / π.
+    """
+    shift = np.random.default_rng(seed).random(2)
+    k = np.arange(count)
+    u = ((k + 0.5) / count + shift[0]) % 1.0
+    v = (k * _GOLDEN + shift[1]) % 1.0
+    r, phi = np.sqrt(u), 2.0 * pi * v
+    return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - u)], axis=-1)
+
+
+def tangent_frames(normals, azimuths=None):
+    """Orthonormal frames ``(V, 3, 3)`` with columns tangent, bitangent, normal.
+
+    The tangent is a continuous function of the normal (Duff et al. 2017), turned about
+    the normal by ``azimuths`` (radians) when given.
+    """
+    x, y, z = (normals[:, i] for i in range(3))
+    sign = np.where(z >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    tangent = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=-1)
+    bitangent = np.stack([b, sign + y * y * a, -y], axis=-1)
+    if azimuths is not None:
+        c, s = np.cos(azimuths)[:, None], np.sin(azimuths)[:, None]
+        tangent, bitangent = c * tangent + s * bitangent, c * bitangent - s * tangent
+    return np.stack([tangent, bitangent, normals], axis=-1)
+
+
+def _unit_normals(normals):
+    n = np.asarray(normals, dtype=np.float64)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    out = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    out[length[:, 0] == 0] = (0.0, 0.0, 1.0)  # a degenerate vertex still gets a frame
+    return out
+
+
+class FrameTracer:
+    """One posed frame in an Embree scene, traced in chunks of vertices.
+
+    Chunks are fixed by the vertex count and the ray count alone, and any number of
+    threads may trace them at once: the result never depends on how they are scheduled.
+    """
+
+    def __init__(self, positions, normals, triangles, settings, frame_seed=0):
+        self.settings = settings
+        positions = np.ascontiguousarray(positions, dtype=np.float32)
+        normals = _unit_normals(normals)
+        count = len(positions)
+        self.scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(self.scene, positions, np.ascontiguousarray(triangles, dtype=np.int32))
+        diagonal = float(np.linalg.norm(positions.max(0) - positions.min(0))) if count else 0.0
+        self.origins = (positions + settings.offset * diagonal * normals).astype(np.float32)
+        azimuths = None
+        if settings.directions == "rotated":
+            azimuths = np.random.default_rng([settings.seed, frame_seed]).uniform(0, 2 * pi, count)
+        self.frames = tangent_frames(normals, azimuths)
+        self.local = hemisphere_directions(settings.rays, settings.seed).astype(np.float32)
+        self.local_sh = (sh_basis(self.local.astype(np.float64), settings.order)
+                         * (pi / settings.rays)).astype(np.float32)
+        step = max(1, CHUNK_RAYS // settings.rays)
+        self.chunks = [(lo, min(lo + step, count)) for lo in range(0, count, step)]
+        if count:  # build the BVH now, before threads share the scene
+            self.scene.run(self.origins[:1], self.origins[:1] * 0 + 1, query="OCCLUDED")
+
+    @property
+    def vertex_count(self):
+        return len(self.origins)
+
+    def rays(self, chunk):
+        """Origins and directions ``(rays × vertices, 3)`` float32 of a chunk, ray-major."""
+        lo, hi = chunk
+        frames = self.frames[lo:hi].astype(np.float32)
+        basis = frames.transpose(2, 0, 1).reshape(3, -1)  # [c, v·3 + r] = frames[v, r, c]
+        directions = (self.local @ basis).reshape(-1, 3)
+        origins = np.broadcast_to(self.origins[lo:hi], (self.settings.rays, hi - lo, 3))
+        return np.ascontiguousarray(origins).reshape(-1, 3), directions
+
+    def project(self, chunk, occlusion):
+        """Transfer ``(vertices, n²)`` float32 of a chunk from embreex's OCCLUDED answers."""
+        lo, hi = chunk
+        visible = (occlusion.reshape(self.settings.rays, hi - lo) == _NOT_OCCLUDED)
+        local = visible.astype(np.float32).T @ self.local_sh
+        return rotate_sh(local.astype(np.float64), self.frames[lo:hi],
+                         self.settings.order).astype(np.float32)
+
+    def trace(self, chunk):
+        origins, directions = self.rays(chunk)
+        return self.project(chunk, self.scene.run(origins, directions, query="OCCLUDED"))
+
+
+def trace_frame(positions, normals, triangles, settings, frame_seed=0, pool=None):
+    """Transfer ``(V, n²)`` float32 of one posed frame; chunks run on ``pool`` if given.
+
+    A plain function of its arguments, so an executor on another machine can run it.
+    """
+    tracer = FrameTracer(positions, normals, triangles, settings, frame_seed)
+    parts = list((pool.map if pool else map)(tracer.trace, tracer.chunks))
+    if not parts:
+        return np.zeros((0, settings.coefficients), dtype=np.float32)
+    return np.concatenate(parts)
+
+
+def _frame_seed(key):
+    return int(key[:16], 16)
+
+
+@dataclass
+class BakeResult:
+    """Transfer of every frame (frames × vertices × n², float32, character frame)."""
+
+    transfer: np.ndarray
+    times: np.ndarray
+    clips: list
+    settings: BakeSettings
+    rays_traced: int = 0
+    seconds: float = 0.0
+    cached_frames: int = 0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def rays_per_second(self):
+        return self.rays_traced / self.seconds if self.seconds > 0 else 0.0
+
+    def save(self, path):
+        """Write the ``.npz`` (arrays only, loadable without pickle), atomically."""
+        buffer = io.BytesIO()
+        np.savez(buffer, transfer=self.transfer, times=self.times, clips=np.array(self.clips, dtype=str),
+                 rays_traced=np.int64(self.rays_traced), seconds=np.float64(self.seconds),
+                 cached_frames=np.int64(self.cached_frames), order=np.int64(self.settings.order),
+                 rays=np.int64(self.settings.rays), seed=np.int64(self.settings.seed),
+                 directions=np.array(self.settings.directions), offset=np.float64(self.settings.offset))
+        write_atomic(path, buffer.getvalue())
+
+
+def posed_frames(character, frames):
+    """Skinned positions and normals ``(V, 3)`` float32 of each frame, in its character frame."""
+    rig, pose = character.rig.clone(), character.skeleton.rest_pose()
+    clips = {clip.name: clip for clip in character.clips}
+    for frame in frames:
+        clips[frame.clip].sample(frame.time, out=pose)
+        positions, normals = rig.pose(pose)
+        to_scene = rig.character_frame(pose)
+        rotation, origin = to_scene[:3, :3], to_scene[:3, 3]
+        yield ((positions - origin) @ rotation).astype(np.float32), (normals @ rotation).astype(np.float32)
+
+
+def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True):
+    """Bake ``frames`` of ``character``, reusing and filling ``cache`` (a BakeCache).
+
+    Local threads (``jobs``) trace the chunks of a few frames at a time; an ``executor``
+    (a ``concurrent.futures.Executor``, a Dask client's included) bakes whole frames
+    instead. Both give the same bytes. Interrupting keeps every frame already stored.
+    """
+    start = time.perf_counter()
+    triangles = np.ascontiguousarray(character.mesh.triangles, dtype=np.int32)
+    vertex_count, count = character.mesh.vertex_count, settings.coefficients
+    digest = settings_digest(settings, triangles)
+    transfer = np.empty((len(frames), vertex_count, count), dtype=np.float32)
+    result = BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings)
+    runner = (_ExecutorFrames(executor, triangles, settings) if executor is not None
+              else _ThreadedFrames(jobs, triangles, settings))
+    bar = tqdm(total=len(frames), unit="frame", desc="bake", disable=not progress)
+
+    def finish(index, key, frame_transfer):
+        transfer[index] = frame_transfer
+        if cache is not None:
+            cache.store(key, frame_transfer)
+        result.rays_traced += vertex_count * settings.rays
+        bar.set_postfix_str(f"{result.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
+        bar.update()
+
+    # the projections are small BLAS products: BLAS threads would only fight the tracers
+    with threadpool_limits(limits=1, user_api="blas"):
+        try:
+            for index, (positions, normals) in enumerate(posed_frames(character, frames)):
+                key = frame_key(digest, positions, normals)
+                stored = cache.load(key, (vertex_count, count)) if cache is not None else None
+                if stored is not None:
+                    transfer[index] = stored
+                    result.cached_frames += 1
+                    bar.update()
+                    continue
+                while runner.full():
+                    finish(*runner.next_done())
+                runner.submit(index, key, positions, normals)
+            while runner.pending():
+                finish(*runner.next_done())
+        finally:
+            runner.close()
+            bar.close()
+    result.seconds = time.perf_counter() - start
+    return result
+
+
+class _ThreadedFrames:
+    """Chunks of frames on a local thread pool, a frame or two ahead so that no thread
+    waits at a frame boundary; frames finish in the order they were submitted."""
+
+    def __init__(self, jobs, triangles, settings):
+        if jobs < 1:
+            raise ValueError(f"jobs must be at least 1, got {jobs!r}")
+        self.pool = ThreadPoolExecutor(jobs, thread_name_prefix="artprt-bake")
+        self.triangles, self.settings = triangles, settings
+        self.window = jobs + 1
+        self.frames = OrderedDict()
+
+    def full(self):
+        return len(self.frames) >= self.window
+
+    def pending(self):
+        return bool(self.frames)
+
+    def submit(self, index, key, positions, normals):
+        tracer = FrameTracer(positions, normals, self.triangles, self.settings, _frame_seed(key))
+        self.frames[index] = key, [self.pool.submit(tracer.trace, c) for c in tracer.chunks]
+
+    def next_done(self):
+        index, (key, futures) = self.frames.popitem(last=False)
+        parts = [f.result() for f in futures]
+        empty = np.zeros((0, self.settings.coefficients), dtype=np.float32)
+        return index, key, np.concatenate(parts) if parts else empty
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _ExecutorFrames:
+    """Whole frames on any executor, a bounded number in flight."""
+
+    def __init__(self, executor, triangles, settings, window=16):
+        self.executor, self.triangles, self.settings = executor, triangles, settings
+        self.window = window
+        self.futures = {}
+
+    def full(self):
+        return len(self.futures) >= self.window
+
+    def pending(self):
+        return bool(self.futures)
+
+    def submit(self, index, key, positions, normals):
+        future = self.executor.submit(trace_frame, positions, normals, self.triangles,
+                                      self.settings, _frame_seed(key))
+        self.futures[future] = index, key
+
+    def next_done(self):
+        done, _ = wait(self.futures, return_when=FIRST_COMPLETED)
+        future = min(done, key=lambda f: self.futures[f][0])
+        index, key = self.futures.pop(future)
+        return index, key, future.result()
+
+    def close(self):
+        for future in self.futures:
+            future.cancel()

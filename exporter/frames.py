@@ -1,0 +1,117 @@
+"""Which frames of which clips a command works on.
+
+A clip is named as ``NAME`` (the whole clip), ``NAME@START:END`` (seconds) or
+``NAME@START%:END%`` (percent of the clip); a list is comma-separated. A clip of
+duration d is sampled at t = k / fps for k = 0 … ⌊fps·d⌋ and a span keeps the frames
+with START ≤ t < END, where an END at the clip's end keeps t = d (EVALUATION.md).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class ClipSpan:
+    """A clip name and an optional time span, as the user wrote it."""
+
+    name: str
+    start: float = 0.0
+    end: float = None  # None: the clip's end
+    percent: bool = False
+
+    def __str__(self):
+        if self.start == 0.0 and self.end is None:
+            return self.name
+        unit = "%" if self.percent else ""
+        end = "" if self.end is None else f"{self.end:g}{unit}"
+        return f"{self.name}@{self.start:g}{unit}:{end}"
+
+    def bounds(self, duration):
+        """(start, end) in seconds for a clip of ``duration`` seconds."""
+        scale = duration / 100.0 if self.percent else 1.0
+        end = duration if self.end is None else self.end * scale
+        return self.start * scale, end
+
+    def times(self, duration, fps):
+        """The sample times of the span, in seconds."""
+        last = math.floor(fps * duration + _TOLERANCE)
+        times = np.arange(last + 1) / fps
+        start, end = self.bounds(duration)
+        eps = _TOLERANCE * max(1.0, duration)
+        keep = times >= start - eps
+        keep &= (times < end - eps) | (end >= duration - eps)
+        return times[keep]
+
+
+def parse_clip_span(text):
+    """``NAME``, ``NAME@START:END`` or ``NAME@START%:END%`` as a :class:`ClipSpan`."""
+    name, at, span = text.strip().rpartition("@")
+    if not at:
+        return ClipSpan(text.strip())
+    start_text, colon, end_text = span.partition(":")
+    if not name or not colon:
+        raise ValueError(f"clip {text!r}: write NAME, NAME@START:END or NAME@START%:END%")
+    percent = {s.strip().endswith("%") for s in (start_text, end_text) if s.strip()}
+    if len(percent) > 1:
+        raise ValueError(f"clip {text!r}: START and END must both be seconds or both percent")
+    percent = percent == {True}
+    start = _number(start_text, text, 0.0)
+    end = _number(end_text, text, None)
+    if start < 0 or (end is not None and end <= start) or (percent and (end or 0) > 100):
+        raise ValueError(f"clip {text!r}: the span must have 0 <= START < END"
+                         + (" <= 100%" if percent else ""))
+    return ClipSpan(name, start, end, percent)
+
+
+def _number(text, whole, default):
+    text = text.strip().rstrip("%").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"clip {whole!r}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"clip {whole!r}: {text!r} is not a finite number")
+    return value
+
+
+def parse_clip_list(text):
+    """A comma-separated list of clip spans."""
+    spans = [parse_clip_span(part) for part in text.split(",") if part.strip()]
+    if not spans:
+        raise ValueError("no clips given")
+    return spans
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One sampled pose: the clip (by name) and the time in seconds."""
+
+    clip: str
+    time: float
+
+
+def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
+    """The frames of ``spans`` (all clips when None) at ``fps``, in order.
+
+    ``stride`` keeps every stride-th frame; ``max_frames`` then keeps that many, evenly
+    spread over the list. An unknown clip raises the importer's error, which lists the
+    clips there are.
+    """
+    if not fps > 0 or stride < 1 or (max_frames is not None and max_frames < 1):
+        raise ValueError("fps must be positive, stride and max frames at least 1")
+    spans = [ClipSpan(c.name) for c in character.clips] if spans is None else spans
+    frames = []
+    for span in spans:
+        clip = character.clip(span.name)
+        frames += [Frame(clip.name, float(t)) for t in span.times(clip.duration, fps)]
+    frames = frames[::stride]
+    if max_frames is not None and len(frames) > max_frames:
+        keep = np.unique(np.round(np.linspace(0, len(frames) - 1, max_frames)).astype(int))
+        frames = [frames[i] for i in keep]
+    return frames

@@ -1,0 +1,151 @@
+"""Real spherical harmonics in the project's convention, and their rotation.
+
+Real, orthonormal, no Condon–Shortley phase (the three.js / Unity convention), index
+k = l² + l + m; order n means bands l = 0 … n − 1 and n² coefficients. The formulas are
+applied to the raw x, y, z of a direction (so Y₁,₋₁ ∝ y, Y₁,₀ ∝ z, Y₁,₁ ∝ x).
+"""
+
+from functools import lru_cache
+from math import factorial, pi, sqrt
+
+import numpy as np
+
+MAX_ORDER = 8
+
+
+def coefficient_count(order):
+    return order * order
+
+
+def check_order(order):
+    """``order`` as an int in 1 … MAX_ORDER, or a ValueError that says so."""
+    if int(order) != order or not 1 <= order <= MAX_ORDER:
+        raise ValueError(f"SH order must be an integer from 1 to {MAX_ORDER}, got {order!r}")
+    return int(order)
+
+
+def band_slices(order):
+    """The slice of each band's coefficients: ``[slice(l², (l+1)²) for l < order]``."""
+    return [slice(l * l, (l + 1) * (l + 1)) for l in range(order)]
+
+
+@lru_cache(maxsize=None)
+def _normalization(order):
+    """K_l^m·(√2 for m ≠ 0) for every (l, m ≥ 0) below ``order``."""
+    k = {}
+    for l in range(order):
+        for m in range(l + 1):
+            norm = sqrt((2 * l + 1) / (4 * pi) * factorial(l - m) / factorial(l + m))
+            k[l, m] = norm * (sqrt(2.0) if m else 1.0)
+    return k
+
+
+def sh_basis(directions, order, out=None):
+    """Y_k of unit ``directions`` ``(..., 3)``, as ``(..., order²)``.
+
+    Uses the associated-Legendre recurrence in z with sinᵐθ folded into
+    Re/Im (x + iy)ᵐ, so every term is a polynomial in x, y, z: no trigonometry, no
+    square roots per direction.
+    """
+    order = check_order(order)
+    d = np.asarray(directions)
+    rows = _basis_rows(d.reshape(-1, 3), order)
+    out = np.empty(d.shape[:-1] + (order * order,), dtype=rows.dtype) if out is None else out
+    out.reshape(-1, order * order)[...] = rows.T
+    return out
+
+
+def _basis_rows(directions, order):
+    """Y_k of ``(M, 3)`` directions as ``(order², M)``: one contiguous row per k."""
+    dtype = directions.dtype if directions.dtype in (np.float32, np.float64) else np.float64
+    x, y, z = directions.T.astype(dtype)
+    rows = np.empty((order * order, len(x)), dtype=dtype)
+    norm = _normalization(order)
+    cos_m, sin_m = np.ones_like(x), np.zeros_like(x)  # Re, Im (x + iy)^m
+    diagonal = 1.0  # Q_m^m(z) = (2m − 1)!!, a constant
+    for m in range(order):
+        if m:
+            cos_m, sin_m = x * cos_m - y * sin_m, x * sin_m + y * cos_m
+            diagonal *= 2 * m - 1
+        q_prev, q = None, np.full_like(x, diagonal)
+        for l in range(m, order):
+            if l == m + 1:
+                q_prev, q = q, (2 * m + 1) * z * q
+            elif l > m + 1:
+                q_prev, q = q, ((2 * l - 1) * z * q - (l + m - 1) * q_prev) / (l - m)
+            if m == 0:
+                np.multiply(q, norm[l, 0], out=rows[l * l + l])
+            else:
+                np.multiply(q, norm[l, m], out=rows[l * l + l + m])
+                np.multiply(rows[l * l + l + m], sin_m, out=rows[l * l + l - m])
+                rows[l * l + l + m] *= cos_m
+    return rows
+
+
+def clamped_cosine_bands(order):
+    """A_l with ∫ max(0, n·ω) Y_lm(ω) dω = A_l Y_lm(n): π, 2π/3, π/4, 0, −π/24, …"""
+    bands = np.zeros(check_order(order))
+    bands[0] = pi
+    if order > 1:
+        bands[1] = 2 * pi / 3
+    for l in range(2, order, 2):
+        bands[l] = (2 * pi * (-1) ** (l // 2 - 1) / ((l + 2) * (l - 1))
+                    * factorial(l) / (2 ** l * factorial(l // 2) ** 2))
+    return bands
+
+
+def clamped_cosine(normals, order):
+    """The unshadowed transfer of unit ``normals`` ``(..., 3)``: A_l Y_lm(n)."""
+    y = sh_basis(normals, order)
+    y *= np.repeat(clamped_cosine_bands(order), 2 * np.arange(order) + 1).astype(y.dtype)
+    return y
+
+
+@lru_cache(maxsize=None)
+def _rotation_probe(order):
+    """Fixed probe directions and, per band, the pseudo-inverse of their SH.
+
+    A rotated band-l function is again a band-l function, so the rotation matrix of a
+    band is fixed exactly by its values at 2l + 1 or more generic directions; order²
+    Fibonacci-sphere directions keep every band well conditioned (condition ≤ 3.5).
+    """
+    count = order * order
+    k = np.arange(count) + 0.5
+    z = 1 - 2 * k / count
+    phi = k * pi * (3 - sqrt(5))
+    r = np.sqrt(1 - z * z)
+    probe = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+    y = sh_basis(probe, order)
+    inverses = [np.linalg.pinv(y[:, band]) for band in band_slices(order)]
+    return probe, inverses
+
+
+def rotate_sh(coefficients, rotations, order):
+    """Coefficients of f(Rᵀω) from those of f(ω): the function turned by R.
+
+    ``coefficients`` ``(V, order²)``; ``rotations`` one ``(3, 3)`` for all rows or
+    ``(V, 3, 3)``, one per row. For a transfer vector baked in a local frame F
+    (world = F·local) ``rotate_sh(t, F)`` gives it in the world. Each band's matrix is
+    fixed by where R takes the probe directions: order² SH evaluations per rotation.
+    """
+    order = check_order(order)
+    probe, inverses = _rotation_probe(order)
+    c, r = np.asarray(coefficients), np.asarray(rotations)
+    dtype = np.result_type(c.dtype, r.dtype, np.float32)
+    single = r.ndim == 2
+    turned = _basis_rows((probe.astype(dtype) @ np.swapaxes(r, -1, -2)).reshape(-1, 3), order)
+    turned = turned.reshape(order * order, -1, len(probe))  # [k, rotation, probe]
+    out = np.empty(c.shape, dtype=dtype)
+    for band, inverse in zip(band_slices(order), inverses):
+        weights = c[:, band] @ inverse.astype(dtype)  # (V, probes)
+        if single:
+            out[:, band] = weights @ turned[band, 0].T
+        else:
+            out[:, band] = np.einsum("vp,kvp->vk", weights, turned[band])
+    return out
+
+
+def sh_rotation(rotation, order):
+    """The ``(order², order²)`` block-diagonal matrix D with D·c = ``rotate_sh(c, R)``."""
+    identity = np.eye(check_order(order) ** 2)
+    return rotate_sh(identity, np.asarray(rotation, dtype=np.float64), order).T
