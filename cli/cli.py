@@ -181,6 +181,7 @@ class _executor:
         except ImportError:
             raise UsageError("--scheduler needs dask.distributed: pip install 'artprt[cluster]'") from None
         try:
+            _probe(self.address)
             self.client = Client(self.address, timeout="20s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise UsageError(f"--scheduler {self.address}: cannot connect ({exc})") from None
@@ -189,3 +190,16 @@ class _executor:
     def __exit__(self, *exc):
         if self.client is not None:
             self.client.close()
+
+
+def _probe(address):
+    """Fail in a moment, not after dask's retries, when nothing listens at a TCP address."""
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except ValueError:
+        return  # not host:port (a scheme dask resolves itself)
+    socket.create_connection((host, port), timeout=5).close()

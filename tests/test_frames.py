@@ -1,0 +1,73 @@
+"""Clip spans and the frames they give (EVALUATION.md's sampling)."""
+
+import numpy as np
+import pytest
+
+from artprt.exporter import GltfError, load_character
+from artprt.exporter.frames import ClipSpan, parse_clip_list, parse_clip_span, select_frames
+from artprt.samples.sample_character import SAMPLE_PATH
+from conftest import shared_asset
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return load_character(SAMPLE_PATH)
+
+
+def times(character, text, **options):
+    return np.array([f.time for f in select_frames(character, parse_clip_list(text), **options)])
+
+
+def test_a_whole_clip_is_sampled_at_k_over_fps_with_both_ends(sample):
+    np.testing.assert_allclose(times(sample, "wave"), np.arange(61) / 30)  # 2 s clip
+    np.testing.assert_allclose(times(sample, "wave", fps=10), np.arange(21) / 10)
+
+
+def test_percent_spans_split_a_clip_without_gap_or_overlap(sample):
+    train, held_out = times(sample, "wave@0%:60%"), times(sample, "wave@60%:100%")
+    assert train.max() < 1.2 <= held_out.min()
+    np.testing.assert_allclose(np.concatenate([train, held_out]), times(sample, "wave"))
+    assert held_out[-1] == 2.0  # END = 100 % keeps t = d
+
+
+def test_second_spans_keep_start_up_to_before_end(sample):
+    np.testing.assert_allclose(times(sample, "wave@0.5:1.0"), np.arange(15, 30) / 30)
+    np.testing.assert_allclose(times(sample, "wave@1.5:"), np.arange(45, 61) / 30)
+    frames = select_frames(sample, parse_clip_list("walk, wave@0:0.1"))
+    assert [f.clip for f in frames] == ["walk"] * 31 + ["wave"] * 3
+
+
+def test_stride_and_cap(sample):
+    np.testing.assert_allclose(times(sample, "wave", stride=10), np.arange(0, 61, 10) / 30)
+    capped = times(sample, "wave", max_frames=5)
+    np.testing.assert_allclose(capped, [0, 0.5, 1.0, 1.5, 2.0])
+    assert len(select_frames(sample, None)) == 31 + 61 + 61  # every clip by default
+
+
+@pytest.mark.parametrize("text, message", [
+    ("wave@1", "NAME@START:END"), ("@0:1", "NAME@START:END"), ("wave@1%:2", "both be seconds or both percent"),
+    ("wave@2:1", "START < END"), ("wave@0%:150%", "100%"), ("wave@a:1", "'a' is not a number"),
+    ("wave@0:inf", "finite"), (" , ", "no clips"),
+])
+def test_bad_spans_say_what_is_wrong(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_clip_list(text)
+
+
+def test_unknown_clip_lists_the_clips(sample):
+    with pytest.raises(GltfError, match="clips: walk, wave, crouch"):
+        select_frames(sample, [ClipSpan("run")])
+
+
+def test_spans_print_as_written():
+    for text in ("wave", "wave@0.5:1", "animation_0@60%:100%", "a@b@1:"):
+        assert str(parse_clip_span(text)) == text
+
+
+def test_brainstem_standard_split():
+    character = load_character(shared_asset("BrainStem.glb"))
+    train = select_frames(character, parse_clip_list("animation_0@0%:60%"))
+    held_out = select_frames(character, parse_clip_list("animation_0@60%:100%"))
+    duration = character.clip("animation_0").duration
+    assert len(train) + len(held_out) == int(np.floor(30 * duration)) + 1
+    assert max(f.time for f in train) < 0.6 * duration <= min(f.time for f in held_out)
