@@ -3,31 +3,15 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from scipy.special import sph_harm_y
 
 from artprt.runtime.sh import (MAX_ORDER, check_order, clamped_cosine, clamped_cosine_bands,
                                rotate_sh, sh_basis, sh_rotation)
+from sh_reference import scipy_real_sh
 
 
 def unit_vectors(count, seed=0):
     d = np.random.default_rng(seed).normal(size=(count, 3))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
-def scipy_real_sh(directions, order):
-    """Real SH without the Condon–Shortley phase, from scipy's complex SH (which has it)."""
-    x, y, z = directions.T
-    theta, phi = np.arccos(np.clip(z, -1, 1)), np.arctan2(y, x)
-    out = np.empty((len(directions), order * order))
-    for l in range(order):
-        for m in range(-l, l + 1):
-            c = sph_harm_y(l, abs(m), theta, phi)
-            if m == 0:
-                value = c.real
-            else:
-                value = np.sqrt(2) * (-1) ** m * (c.real if m > 0 else c.imag)
-            out[:, l * l + l + m] = value
-    return out
 
 
 def sphere_quadrature(degree):
