@@ -1,12 +1,12 @@
 """Write a posed mesh as PLY, OBJ or GLB, atomically, keeping the vertex order."""
 
 import io
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from ..format.atomic import write_atomic
 
 FORMATS = (".ply", ".obj", ".glb")
 
@@ -33,28 +33,3 @@ def _obj_bytes(positions, normals, triangles):
     faces = np.repeat(np.asarray(triangles, dtype=np.int64) + 1, 2, axis=1)
     np.savetxt(out, faces, fmt="f %d//%d %d//%d %d//%d")
     return out.getvalue().encode()
-
-
-def write_atomic(path, data):
-    """Write bytes to a temporary file beside ``path``, flush, then rename over it, so
-    a crash never leaves a half-written file where a good one was."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.chmod(tmp, _new_file_mode())
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
-def _new_file_mode():
-    """The mode an ordinary new file gets (mkstemp makes its files private)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask

@@ -16,7 +16,7 @@ import pygltflib
 from scipy.spatial.transform import Rotation
 
 from ..exporter.gltf_import import vertex_normals
-from ..exporter.mesh_files import write_atomic
+from ..format.atomic import write_atomic
 from .gltf_builder import GltfBuilder
 
 SAMPLE_PATH = Path(__file__).with_name("sample_character.glb")
