@@ -12,6 +12,8 @@ from pathlib import Path
 from . import __version__
 
 BAD_INPUT = 2
+INVALID = 1
+GLTF_SUFFIXES = (".glb", ".gltf")
 
 
 class UsageError(Exception):
@@ -25,10 +27,11 @@ def main(argv=None):
         parser.print_help()
         return BAD_INPUT
     from .exporter import GltfError
+    from .format import FormatError
 
     try:
         return args.run(args) or 0
-    except (UsageError, GltfError, OSError) as exc:
+    except (UsageError, GltfError, FormatError, OSError) as exc:
         print(f"artprt: error: {exc}", file=sys.stderr)
         return BAD_INPUT
     except KeyboardInterrupt:
@@ -42,10 +45,14 @@ def _parser():
     parser.add_argument("--version", action="version", version=f"artprt {__version__}")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND")
 
-    inspect = commands.add_parser("inspect", help="what is in a glTF character")
-    inspect.add_argument("file", type=Path, help="a .glb or .gltf file")
+    inspect = commands.add_parser("inspect", help="what is in a glTF character or a .prt asset")
+    inspect.add_argument("file", type=Path, help="a .glb, .gltf or .prt file")
     inspect.add_argument("--json", action="store_true", help="print JSON instead of text")
     inspect.set_defaults(run=run_inspect)
+
+    validate = commands.add_parser("validate", help="check a .prt asset completely (exit 1 if invalid)")
+    validate.add_argument("file", type=Path, help="a .prt file")
+    validate.set_defaults(run=run_validate)
 
     pose = commands.add_parser("pose", help="write the skinned mesh of a clip at a time")
     pose.add_argument("file", type=Path, help="a .glb or .gltf file")
@@ -61,6 +68,8 @@ def _parser():
 
 
 def run_inspect(args):
+    if is_prt(args.file):
+        return inspect_prt(args.file, args.json)
     from .exporter import load_character
 
     summary = load_character(args.file).summary()
@@ -101,3 +110,51 @@ def run_sample(args):
 
     write_sample_character(args.output)
     print(f"wrote {args.output}")
+
+
+def is_prt(path):
+    """A .prt by suffix, or any non-glTF file that starts like a safetensors container."""
+    suffix = path.suffix.lower()
+    if suffix == ".prt":
+        return True
+    if suffix in GLTF_SUFFIXES:
+        return False
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(9)[8:] == b"{"
+    except OSError:
+        return False
+
+
+def inspect_prt(path, as_json):
+    from .format import read_asset
+    from .format.inspect import asset_summary
+
+    summary = asset_summary(read_asset(path))
+    if as_json:
+        print(json.dumps(summary, indent=2))
+        return
+    print(f"{summary['file']}: artprt asset, schema version {summary['schema_version']}, "
+          f"{summary['bytes']} bytes (header {summary['header_bytes']})")
+    print("  bytes by group: " + ", ".join(f"{g} {b}" for g, b in summary["groups"].items() if b))
+    print(f"  {len(summary['tensors'])} tensors:")
+    for t in summary["tensors"]:
+        note = "" if t["known"] else "  (unknown, ignored)"
+        print(f"    {t['name']:<40} {t['dtype']:<4} {str(t['shape']):<18} {t['bytes']:>10}{note}")
+    print("  metadata:")
+    for key, value in summary["metadata"].items():
+        if key not in ("errors", "skeleton"):
+            print(f"    {key}: {json.dumps(value)[:160]}")
+    errors = summary["metadata"].get("errors")
+    print(f"  error summary: {json.dumps(errors) if errors else 'none recorded'}")
+
+
+def run_validate(args):
+    from .format import validate_asset
+
+    problems = validate_asset(args.file)
+    for problem in problems:
+        print(problem)
+    if problems:
+        return INVALID
+    print(f"{args.file}: ok")

@@ -105,8 +105,8 @@ def asset_bytes(tensors, doc):
     """The file's bytes, checksum included (see FORMAT.md: the SHA-256 of the whole
     file with the 64 checksum digits set to ``0``)."""
     data = encode(tensors, {DOCUMENT_KEY: dumps(doc), CHECKSUM_KEY: PLACEHOLDER})
-    key = f'"{CHECKSUM_KEY}":"{PLACEHOLDER}"'.encode()
-    at = data.index(key) + len(key) - 64
+    key = f'"{CHECKSUM_KEY}":"'.encode()
+    at = data.index(key + PLACEHOLDER.encode()) + len(key)
     digest = hashlib.sha256(data).hexdigest().encode()
     return data[:at] + digest + data[at + 64:]
 

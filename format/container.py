@@ -9,6 +9,7 @@ nothing else: no allocation beyond the header, no read past the end, nothing eva
 """
 
 import json
+import math
 import mmap
 import os
 from dataclasses import dataclass
@@ -151,11 +152,15 @@ def _spec(name, entry, data_length, file):
     if not (isinstance(shape, list) and len(shape) <= MAX_DIMS and all(_natural(d, MAX_DIM) for d in shape)):
         raise FormatError(file, name, f"shape must be a list of at most {MAX_DIMS} non-negative integers below 2**53")
     offsets = entry["data_offsets"]
-    if not (isinstance(offsets, list) and len(offsets) == 2 and all(_natural(o, data_length) for o in offsets)):
-        raise FormatError(file, name, f"data_offsets must be two integers within the {data_length}-byte "
-                                      "data section (truncated?)")
+    if not (isinstance(offsets, list) and len(offsets) == 2 and all(_natural(o, 2**64) for o in offsets)):
+        raise FormatError(file, name, "data_offsets must be two non-negative integers")
     begin, end = offsets
-    expected = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    if begin > end:
+        raise FormatError(file, name, f"data_offsets [{begin}, {end}] end before they begin")
+    if end > data_length:
+        raise FormatError(file, name, f"data_offsets [{begin}, {end}] run past the end of the "
+                                      f"{data_length}-byte data section: truncated")
+    expected = math.prod(shape) * dtype.itemsize
     if end - begin != expected:
         raise FormatError(file, name, f"data_offsets [{begin}, {end}] hold {end - begin} bytes, but "
                                       f"{entry['dtype']} {shape} needs {expected}")

@@ -9,6 +9,7 @@ one clip and path.
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -69,6 +70,7 @@ FIELDS = [
     Field("clips/{clip}/{path}/out_tangents", ("F32",), ("S", "D"), False, "CUBICSPLINE out-tangents"),
 ]
 BY_NAME = {f.name: f for f in FIELDS}
+RANK = {f.name: i for i, f in enumerate(FIELDS)}
 IDENTITY = {"model/pose_basis": ("A", "F"), "model/vertex_basis": ("K", "V")}
 
 
@@ -78,6 +80,7 @@ def group_of(name):
     return head if head in GROUPS and "/" in name else "other"
 
 
+@lru_cache(maxsize=4096)
 def match(name):
     """``(field, scope)`` of a tensor name, or None for a name the schema does not know;
     the scope of a clip tensor is its ``clips/<i>/<path>`` prefix, else ``""``."""
@@ -93,7 +96,7 @@ def match(name):
 
 def clip_scopes(names):
     """The ``clips/<i>/<path>`` prefixes present, in clip then path order."""
-    scopes = {match(n)[1] for n in names if match(n) and match(n)[1]}
+    scopes = {found[1] for found in map(match, names) if found and found[1]}
     return sorted(scopes, key=lambda s: (int(s.split("/")[1]), s))
 
 
@@ -148,7 +151,7 @@ def check_tensors(tensors, sh_order=None):
             continue
         field, scope = found
         a = tensors[name]
-        dtype = DTYPE_NAMES.get(a.dtype, str(a.dtype))
+        dtype = DTYPE_NAMES.get(a.dtype) or str(a.dtype)
         if dtype not in field.dtypes:
             yield name, f"dtype {dtype} is not allowed (use {' or '.join(field.dtypes)})"
             continue
@@ -165,7 +168,7 @@ def check_tensors(tensors, sh_order=None):
 
 def _table_order(name):
     found = match(name)
-    return (FIELDS.index(found[0]), found[1]) if found else (len(FIELDS), name)
+    return (RANK[found[0].name], found[1]) if found else (len(FIELDS), name)
 
 
 def _missing(names):
@@ -197,7 +200,7 @@ def _companions(name, a, tensors):
             yield name + suffix, f"is required because {name} is int8"
         elif companion.dtype != np.float32 or companion.shape != a.shape[-1:]:
             yield name + suffix, (f"must be F32 of shape {list(a.shape[-1:])}, got "
-                                  f"{DTYPE_NAMES.get(companion.dtype, companion.dtype)} {list(companion.shape)}")
+                                  f"{DTYPE_NAMES.get(companion.dtype) or companion.dtype} {list(companion.shape)}")
 
 
 # -- data scans -------------------------------------------------------------------------
