@@ -1,0 +1,95 @@
+"""Real characters through the exporter-side builder: every field back as imported, and
+clips a runtime can play without the glTF."""
+
+import numpy as np
+import pytest
+from conftest import shared_asset
+from prt_assets import model_arrays
+
+from artprt.exporter import load_character
+from artprt.exporter.asset_content import character_metadata, write_character_asset
+from artprt.format import read_asset, validate_asset
+from artprt.runtime import Channel, Clip, Pose
+from artprt.runtime.clips import PATHS
+from artprt.samples.sample_character import SAMPLE_PATH
+
+ROBOT = {"F": 126, "A": 15, "K": 500, "order": 4}  # the paper's (15, 500) reduction
+
+
+def clips_from_asset(asset):
+    """Rebuild runtime clips from the tensors alone, as a runtime would."""
+    rest = Pose(*(asset[f"skeleton/rest_{k}"].astype(np.float64) for k in ("translation", "rotation", "scale")))
+    clips = []
+    for index, entry in enumerate(asset.metadata["animation"]):
+        channels = []
+        for path in PATHS:
+            prefix = f"clips/{index}/{path}"
+            if f"{prefix}/nodes" not in asset:
+                continue
+            offsets = asset[f"{prefix}/key_offsets"]
+            for c, node in enumerate(asset[f"{prefix}/nodes"]):
+                keys = slice(int(offsets[c]), int(offsets[c + 1]))
+                cubic = asset[f"{prefix}/interpolation"][c] == 2
+                tangents = [asset[f"{prefix}/{side}"][keys] if cubic else None
+                            for side in ("in_tangents", "out_tangents")]
+                channels.append(Channel(int(node), path, int(asset[f"{prefix}/interpolation"][c]),
+                                        asset[f"{prefix}/times"][keys], asset[f"{prefix}/values"][keys], *tangents))
+        clips.append(Clip(entry["name"], channels, rest))
+    return clips
+
+
+def assert_character_round_trips(character, asset):
+    mesh, skeleton = character.mesh, character.skeleton
+    np.testing.assert_array_equal(asset["mesh/positions"], mesh.positions)
+    np.testing.assert_array_equal(asset["mesh/normals"], mesh.normals)
+    np.testing.assert_array_equal(asset["mesh/triangles"], mesh.triangles)
+    np.testing.assert_array_equal(asset["skin/joints"], mesh.joints)
+    weights = asset["skin/weights"].astype(np.float64) / 65535
+    assert np.abs(weights - mesh.weights).max() < 1 / 65535
+    assert np.all(asset["skin/weights"].sum(axis=1, dtype=np.int64) == 65535)
+    np.testing.assert_array_equal(asset["skin/palette_nodes"], mesh.palette_nodes)
+    np.testing.assert_allclose(asset["skin/inverse_binds"], mesh.inverse_binds, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(asset["skeleton/parents"], skeleton.parents)
+    np.testing.assert_array_equal(asset["skeleton/joints"], skeleton.joints)
+    np.testing.assert_array_equal(asset["skeleton/node_ids"], skeleton.node_ids)
+    np.testing.assert_allclose(asset["skeleton/rest_rotation"], skeleton.rest.rotation, atol=1e-7)
+    assert asset.metadata["skeleton"]["names"] == list(skeleton.names)
+    assert asset.metadata["character_frame"]["root_node"] == skeleton.root_joint
+    if character.texcoords is not None:
+        np.testing.assert_array_equal(asset["mesh/texcoords"], character.texcoords)
+    np.testing.assert_array_equal(asset["mesh/material_index"], character.material_index)
+    for original, rebuilt in zip(character.clips, clips_from_asset(asset), strict=True):
+        assert rebuilt.name == original.name and rebuilt.duration == pytest.approx(original.duration)
+        for t in np.linspace(0, original.duration, 7):
+            a, b = original.sample(t), rebuilt.sample(t)
+            np.testing.assert_allclose(b.translation, a.translation, atol=1e-5)
+            np.testing.assert_allclose(np.abs(np.sum(b.rotation * a.rotation, axis=1)), 1, atol=1e-5)
+
+
+def test_the_sample_character_round_trips(tmp_path):
+    character = load_character(SAMPLE_PATH)
+    path = tmp_path / "sample.prt"
+    write_character_asset(character, path)
+    asset = read_asset(path)
+    assert_character_round_trips(character, asset)
+    assert asset.metadata["source"]["file"] == "sample_character.glb"
+    assert validate_asset(path) == []
+
+
+def test_robot_expressive_with_a_realistic_model(tmp_path):
+    character = load_character(shared_asset("RobotExpressive.glb"))
+    v = character.mesh.vertex_count
+    c = ROBOT["order"] ** 2
+    model = model_arrays(np.random.default_rng(4), v, ROBOT["F"], ROBOT["A"], ROBOT["K"], c,
+                         {"model/vertex_basis": "I8", "model/coefficients": "F16"})
+    path = tmp_path / "robot.prt"
+    doc = character_metadata(character, ROBOT["order"])
+    write_character_asset(character, path, model, {"sh": doc["sh"],
+                                                   "pose_features": {"kind": "placeholder", "count": ROBOT["F"]}})
+    asset = read_asset(path)
+    assert v == 7214
+    assert_character_round_trips(character, asset)
+    assert asset["model/vertex_basis"].shape == (v, ROBOT["K"])
+    assert asset["model/coefficients"].shape == (ROBOT["K"], c, ROBOT["A"] + 1)
+    assert asset.group_bytes()["model"] < path.stat().st_size < 5 * 2**20
+    assert validate_asset(path) == []
