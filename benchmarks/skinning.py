@@ -65,8 +65,7 @@ def main():
     context = {
         "command": " ".join([Path(sys.executable).name] + sys.argv),
         "commit": _commit(),
-        "machine": f"{platform.machine()} {platform.processor() or platform.platform()}, "
-                   f"{os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}",
+        "machine": _machine(),
     }
     results = []
     for path in files:
@@ -76,6 +75,11 @@ def main():
     out = ROOT / "benchmarks" / "results" / "skinning.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(results, indent=2) + "\n")
+
+
+def _machine():
+    return (f"{platform.machine()} {platform.processor() or platform.platform()}, "
+            f"{os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}")
 
 
 def _commit():
