@@ -4,8 +4,8 @@
 
 Each case corrupts a good file (the tiny all-fields asset of the tests, or the sample
 character with a placeholder model) by one class of mutation, then reads and validates
-it: anything but a load or a FormatError is a failure, as is a case slower than a
-second. Prints one JSON object (cases by class and outcome, failures) and writes it to
+it: any exception but FormatError is a failure, as is a changed file that validate
+passes, or a case slower than a second. Prints one JSON object (cases by class and outcome, failures) and writes it to
 benchmarks/results/format_fuzz.json.
 """
 
@@ -85,6 +85,9 @@ def run(cases, seed, folder):
             outcome = "failure"
             failures.append({"case": case, "class": kind, "base": base,
                              "error": traceback.format_exc().splitlines()[-1]})
+        if outcome == "clean" and data != files[base]:
+            outcome = "failure"
+            failures.append({"case": case, "class": kind, "base": base, "error": "corruption passed validate"})
         if time.perf_counter() - start > SLOW_S:
             outcome = "failure"
             failures.append({"case": case, "class": kind, "base": base, "error": "slower than 1 s"})

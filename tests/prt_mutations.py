@@ -58,7 +58,8 @@ def splice(data, at, chunk):
 
 
 def probe(path, data):
-    """Write ``data`` to ``path``, read and validate it; ``"loaded"`` or ``"refused"``.
+    """Write ``data`` to ``path``, validate and read it: ``"refused"`` (the reader raised
+    FormatError), ``"flagged"`` (it loaded, validate listed problems) or ``"clean"``.
     Any exception other than :class:`FormatError` propagates: that is a failure."""
     path.write_bytes(data)
     problems = validate_asset(path)
@@ -66,5 +67,6 @@ def probe(path, data):
     try:
         read_asset(path)
     except FormatError:
+        assert problems, "read refused a file validate passed"
         return "refused"
-    return "loaded"
+    return "flagged" if problems else "clean"

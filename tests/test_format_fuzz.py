@@ -26,18 +26,20 @@ def target(tmp_path_factory):
 
 
 def survives(target, data):
-    """Probe one case under tracemalloc: only FormatError, bounded allocation."""
+    """Probe one case under tracemalloc: only FormatError, bounded allocation, and any
+    change to the bytes caught by validate (the checksum covers the whole file)."""
     tracemalloc.start()
     try:
-        probe(target, data)
+        outcome = probe(target, data)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     assert peak < 64 * len(data) + SLACK, f"peak {peak} bytes for a {len(data)}-byte file"
+    assert outcome != "clean" or data == BASE, "a corrupted file passed validate"
 
 
 def test_the_base_file_loads(target):
-    assert probe(target, BASE) == "loaded"
+    assert probe(target, BASE) == "clean"
 
 
 @FUZZ
