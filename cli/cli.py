@@ -152,6 +152,8 @@ def inspect_prt(path, as_json):
 def run_validate(args):
     from .format import validate_asset
 
+    if args.file.suffix.lower() in GLTF_SUFFIXES:
+        raise UsageError(f"{args.file}: validate checks .prt assets; glTF files are checked by inspect")
     problems = validate_asset(args.file)
     for problem in problems:
         print(problem)

@@ -57,9 +57,6 @@ class Asset:
             totals[group_of(name)] += a.nbytes
         return totals
 
-    def clip_count(self):
-        return len(self.metadata.get("animation", []))
-
 
 def read_asset(path):
     """Load a .prt file memory-mapped; raises :class:`FormatError` naming the first
