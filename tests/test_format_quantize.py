@@ -43,7 +43,8 @@ def test_int8_error_is_at_most_half_a_step(values):
     q, scale, offset = to_int8(values)
     decoded = decode(q, scale, offset).astype(np.float64)
     error = np.abs(decoded - values)
-    bound = scale.astype(np.float64) / 2 * (1 + 1e-6) + 2**-23 * np.abs(values).max(axis=0)
+    rounding = 2**-23 * np.abs(values).max(axis=0) + 2 * 2.0**-149  # float32 decode, subnormals too
+    bound = scale.astype(np.float64) / 2 * (1 + 1e-6) + rounding
     assert np.all(error <= bound)
     assert q.dtype == np.int8 and q.min() >= -127 and scale.shape == offset.shape == (values.shape[1],)
 
