@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from ..runtime.sh import check_order, rotate_sh, sh_basis
 from .bake_cache import frame_key, settings_digest
-from .mesh_files import write_atomic
+from ..format.atomic import write_atomic
 
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size

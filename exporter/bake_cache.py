@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mesh_files import write_atomic
+from ..format.atomic import write_atomic
 
 BAKER_VERSION = 1
 
