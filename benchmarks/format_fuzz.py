@@ -21,9 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skinning import _commit, _machine  # noqa: E402  (benchmarks/ is on sys.path)
+from common import ROOT, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from prt_assets import model_arrays, tiny_metadata, tiny_tensors  # noqa: E402
@@ -105,11 +104,9 @@ def main():
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else None) as folder:
         result = {"name": "format_fuzz", **run(args.cases, args.seed, folder)}
-    result.update(seconds=round(time.perf_counter() - start, 1),
-                  command=" ".join([Path(sys.executable).name] + sys.argv), commit=_commit(), machine=_machine())
+    result.update(seconds=round(time.perf_counter() - start, 1), **context())
     print(json.dumps(result))
-    out = ROOT / "benchmarks" / "results" / "format_fuzz.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_results("format_fuzz", result)
     return 1 if result["failures"] else 0
 
 

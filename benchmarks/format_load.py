@@ -18,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from skinning import SHARED, _commit, _machine  # noqa: E402  (benchmarks/ is on sys.path)
+from common import ROOT, SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
 
-ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from prt_assets import model_arrays  # noqa: E402
@@ -73,10 +72,9 @@ def main():
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         result = measure(args.file, args.loads, folder)
-    result.update(command=" ".join([Path(sys.executable).name] + sys.argv), commit=_commit(), machine=_machine())
+    result.update(context())
     print(json.dumps(result))
-    out = ROOT / "benchmarks" / "results" / "format_load.json"
-    out.write_text(json.dumps(result, indent=2) + "\n")
+    write_results("format_load", result)
 
 
 if __name__ == "__main__":

@@ -9,9 +9,6 @@ Prints one JSON object per character and writes them to benchmarks/results/skinn
 import argparse
 import json
 import os
-import platform
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,11 +17,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
+
 from artprt.exporter import load_character  # noqa: E402
 from artprt.samples.sample_character import SAMPLE_PATH  # noqa: E402
-
-ROOT = Path(__file__).resolve().parent.parent
-SHARED = ROOT.parent / "shared" / "assets"
 
 
 def measure(path, frames, warmup=50):
@@ -62,32 +58,13 @@ def main():
     parser.add_argument("--frames", type=int, default=500)
     args = parser.parse_args()
     files = args.files or [SAMPLE_PATH] + ([SHARED / "BrainStem.glb"] if SHARED.is_dir() else [])
-    context = {
-        "command": " ".join([Path(sys.executable).name] + sys.argv),
-        "commit": _commit(),
-        "machine": _machine(),
-    }
+    run = context()
     results = []
     for path in files:
-        result = {**measure(path, args.frames), **context}
+        result = {**measure(path, args.frames), **run}
         print(json.dumps(result))
         results.append(result)
-    out = ROOT / "benchmarks" / "results" / "skinning.json"
-    out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(results, indent=2) + "\n")
-
-
-def _machine():
-    return (f"{platform.machine()} {platform.processor() or platform.platform()}, "
-            f"{os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}")
-
-
-def _commit():
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    write_results("skinning", results)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,9 @@ def main(argv=None):
 
     try:
         return args.run(args) or 0
+    except BrokenPipeError:  # the reader went away (``| head``): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except (UsageError, GltfError, FormatError, OSError) as exc:
         print(f"artprt: error: {exc}", file=sys.stderr)
         return BAD_INPUT
