@@ -190,7 +190,7 @@ class BakeResult:
     settings: BakeSettings
     rays_traced: int = 0
     seconds: float = 0.0
-    cached_frames: int = 0
+    cached_frames: int = 0  # frames not traced: from the cache, or a pose seen earlier
     extra: dict = field(default_factory=dict)
 
     @property
@@ -229,9 +229,10 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
     """
     start = time.perf_counter()
     triangles = np.ascontiguousarray(character.mesh.triangles, dtype=np.int32)
-    vertex_count, count = character.mesh.vertex_count, settings.coefficients
+    vertex_count = character.mesh.vertex_count
+    shape = (vertex_count, settings.coefficients)
     digest = settings_digest(settings, triangles)
-    transfer = np.empty((len(frames), vertex_count, count), dtype=np.float32)
+    transfer = np.empty((len(frames),) + shape, dtype=np.float32)
     result = BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings)
     runner = (_ExecutorFrames(executor, triangles, settings) if executor is not None
               else _ThreadedFrames(jobs, triangles, settings))
@@ -248,22 +249,29 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
     # the projections are small BLAS products: BLAS threads would only fight the tracers
     with threadpool_limits(limits=1, user_api="blas"):
         try:
+            first_of, repeats = {}, []  # a pose that comes back (a looped clip) is traced once
             for index, (positions, normals) in enumerate(posed_frames(character, frames)):
                 key = frame_key(digest, positions, normals)
-                stored = cache.load(key, (vertex_count, count)) if cache is not None else None
-                if stored is not None:
-                    transfer[index] = stored
-                    result.cached_frames += 1
-                    bar.update()
+                stored = cache.load(key, shape) if cache is not None and key not in first_of else None
+                if key in first_of:
+                    repeats.append((index, first_of[key]))
+                elif stored is not None:
+                    first_of[key], transfer[index] = index, stored
+                else:
+                    first_of[key] = index
+                    while runner.full():
+                        finish(*runner.next_done())
+                    runner.submit(index, key, positions, normals)
                     continue
-                while runner.full():
-                    finish(*runner.next_done())
-                runner.submit(index, key, positions, normals)
+                result.cached_frames += 1
+                bar.update()
             while runner.pending():
                 finish(*runner.next_done())
         finally:
             runner.close()
             bar.close()
+    for index, first in repeats:
+        transfer[index] = transfer[first]
     result.seconds = time.perf_counter() - start
     return result
 

@@ -8,7 +8,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, hemisphere_directions,
                                   tangent_frames, trace_frame)
 from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.frames import ClipSpan, select_frames
+from artprt.exporter.frames import ClipSpan, Frame, select_frames
 from artprt.runtime.sh import clamped_cosine, sh_basis
 from artprt.samples.sample_character import SAMPLE_PATH
 
@@ -250,3 +250,11 @@ def test_saved_bake_has_the_documented_arrays(sample, tmp_path):
         assert list(saved["clips"]) == ["wave", "wave"]
         assert int(saved["rays_traced"]) == 2 * sample.mesh.vertex_count * 16
         assert float(saved["seconds"]) > 0 and int(saved["order"]) == 3
+
+
+def test_a_pose_that_comes_back_is_traced_once(sample):
+    loop = [Frame("wave", 0.0), Frame("wave", 1.0), Frame("wave", 2.0)]  # wave ends where it starts
+    result = bake(sample, loop, BakeSettings(rays=16), progress=False)
+    assert result.cached_frames == 1 and result.rays_traced == 2 * sample.mesh.vertex_count * 16
+    assert result.transfer[2].tobytes() == result.transfer[0].tobytes()
+    assert result.transfer[1].tobytes() != result.transfer[0].tobytes()
