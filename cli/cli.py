@@ -75,8 +75,9 @@ def _parser():
     bake.add_argument("--order", type=int, default=4, help="SH order n, n² coefficients (default 4)")
     bake.add_argument("--rays", type=int, default=256, help="rays per vertex (default 256)")
     bake.add_argument("--seed", type=int, default=0, help="direction-set seed (default 0)")
-    bake.add_argument("--directions", choices=["shared", "rotated"], default="shared",
-                      help="one direction set in every tangent frame, or each turned at random")
+    bake.add_argument("--directions", choices=["rotated", "shared"], default="rotated",
+                      help="turn each vertex's direction set at random per frame (default), "
+                           "or one set in every tangent frame")
     bake.add_argument("--jobs", type=int, default=os.cpu_count(), help="local threads (default: all cores)")
     bake.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
     bake.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")

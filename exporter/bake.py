@@ -40,13 +40,16 @@ class BakeSettings:
 
     ``directions``: ``"shared"`` uses one direction set in every vertex's tangent frame
     (built from the normal alone); ``"rotated"`` also turns each vertex's set about its
-    normal by a random angle drawn per vertex and per frame.
+    normal by a random angle drawn per vertex and per frame. Both have the same error on
+    one frame; the rotated set's noise is independent from frame to frame, so it
+    averages out over frames (E of a 4-frame mean 0.0095 against 0.013 at 256 rays,
+    ``benchmarks/bake.py``): the default.
     """
 
     order: int = 4
     rays: int = 256
     seed: int = 0
-    directions: str = "shared"
+    directions: str = "rotated"
     offset: float = 1e-4
 
     def __post_init__(self):
