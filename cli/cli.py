@@ -78,10 +78,11 @@ def _parser():
     bake.add_argument("--directions", choices=["rotated", "shared"], default="rotated",
                       help="turn each vertex's direction set at random per frame (default), "
                            "or one set in every tangent frame")
-    bake.add_argument("--jobs", type=int, default=os.cpu_count(), help="local threads (default: all cores)")
+    bake.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
     bake.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
-    bake.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
-    bake.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    caching = bake.add_mutually_exclusive_group()
+    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
+    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     bake.add_argument("-o", "--output", type=Path, required=True, help="OUT.npz")
     bake.set_defaults(run=run_bake)
     return parser
@@ -145,39 +146,62 @@ def run_bake(args):
     from .exporter.bake import BakeSettings, bake
     from .exporter.bake_cache import BakeCache, default_cache_folder
 
-    if args.output.suffix.lower() != ".npz":
-        raise UsageError(f"{args.output}: the bake is written as .npz")
+    _check_output(args.output, ".npz")
+    if args.scheduler and args.jobs is not None:
+        raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
     try:
         settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed,
                                 directions=args.directions)
-        if args.jobs < 1:
-            raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"--{exc}") from None
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     character = load_character(args.file)
     frames = _frames(args, character)
-    cache = None if args.no_cache else BakeCache(args.cache or default_cache_folder())
+    cache = None if args.no_cache else _cache(args.cache or default_cache_folder(), BakeCache)
     with _executor(args.scheduler) as executor:
-        result = bake(character, frames, settings, jobs=args.jobs, executor=executor, cache=cache)
+        result = bake(character, frames, settings, jobs=args.jobs or _cores(), executor=executor, cache=cache)
     result.save(args.output)
-    print(f"baked {len(frames)} frames ({result.cached_frames} from the cache) of "
-          f"{character.mesh.vertex_count} vertices at {settings.rays} rays in {result.seconds:.1f} s, "
-          f"{result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
+    print(f"baked {len(frames)} frames of {character.mesh.vertex_count} vertices at {settings.rays} rays "
+          f"({result.cached_frames} from the cache, {result.repeated_frames} repeated poses) in "
+          f"{result.seconds:.1f} s, {result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
+
+
+def _check_output(path, suffix):
+    """Refuse an output path that could not be written, before any work is done."""
+    if path.suffix.lower() != suffix:
+        raise UsageError(f"{path}: the output is written as {suffix}")
+    if path.is_dir():
+        raise UsageError(f"{path}: is a folder; give a file name ending in {suffix}")
+
+
+def _cache(folder, make):
+    try:
+        return make(folder)
+    except OSError as exc:
+        raise UsageError(f"--cache {folder}: cannot use it as a cache folder ({exc.strerror or exc})") from None
+
+
+def _cores():
+    """The cores this process may run on (its affinity, not the machine's count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
 
 
 def _frames(args, character):
-    from .exporter.frames import parse_clip_list, select_frames
+    from .exporter.frames import SpanError, check_frame_options, parse_clip_list, select_frames
 
     try:
+        check_frame_options(args.fps, args.stride, args.max_frames)
+    except SpanError as exc:
+        raise UsageError(f"--{exc}") from None
+    try:
         spans = parse_clip_list(args.clips) if args.clips is not None else None
-        frames = select_frames(character, spans, args.fps, args.stride, args.max_frames)
-    except ValueError as exc:
-        if type(exc) is not ValueError:  # the importer's own errors name the file already
-            raise
-        raise UsageError(f"--clips/--fps: {exc}") from None
-    if not frames:
-        raise UsageError(f"{args.file}: the clips chosen give no frames")
-    return frames
+        return select_frames(character, spans, args.fps, args.stride, args.max_frames)
+    except SpanError as exc:
+        raise UsageError(str(exc)) from None
 
 
 class _executor:

@@ -11,25 +11,26 @@ diagonal (1e-4 by default), far enough to clear the vertex's own triangles in fl
 and too little to skip a real occluder. A convex mesh is therefore fully open.
 """
 
-import io
+import numbers
 import time
 from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from math import pi, sqrt
 
 import numpy as np
 from embreex import rtcore_scene
-from threadpoolctl import threadpool_limits
 from embreex.mesh_construction import TriangleMesh
+from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from ..runtime.sh import check_order, rotate_sh, sh_basis
+from ..format.atomic import atomic_file
+from ..runtime.sh import MAX_ORDER, rotate_sh, sh_basis
 from .bake_cache import frame_key, settings_digest
-from ..format.atomic import write_atomic
 
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
+MAX_RAYS = 1 << 16  # so that a chunk always holds whole vertices
 _NOT_OCCLUDED = -1  # embreex's OCCLUDED answer for a ray that reaches the environment
 _GOLDEN = (sqrt(5.0) - 1.0) / 2.0
 
@@ -53,16 +54,19 @@ class BakeSettings:
     offset: float = 1e-4
 
     def __post_init__(self):
-        check_order(self.order)
-        if not isinstance(self.rays, int) or self.rays < 1:
-            raise ValueError(f"rays must be a positive integer, got {self.rays!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
+        if not _is_int(self.order) or not 1 <= self.order <= MAX_ORDER:
+            raise ValueError(f"order must be an integer from 1 to {MAX_ORDER}, got {self.order!r}")
+        if not _is_int(self.rays) or not 1 <= self.rays <= MAX_RAYS:
+            raise ValueError(f"rays must be an integer from 1 to {MAX_RAYS}, got {self.rays!r}")
+        if not _is_int(self.seed) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
         if self.directions not in DIRECTION_SCHEMES:
             raise ValueError(f"directions must be one of {', '.join(DIRECTION_SCHEMES)}, "
                              f"got {self.directions!r}")
         if not 0.0 <= self.offset < 0.01:
             raise ValueError(f"offset must be in [0, 0.01) of the diagonal, got {self.offset!r}")
+        for name in ("order", "rays", "seed"):  # plain ints, so the cache key is too
+            object.__setattr__(self, name, int(getattr(self, name)))
 
     @property
     def coefficients(self):
@@ -70,6 +74,10 @@ class BakeSettings:
 
     def as_dict(self):
         return asdict(self)
+
+
+def _is_int(value):
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def hemisphere_directions(count, seed):
@@ -90,8 +98,9 @@ def hemisphere_directions(count, seed):
 def tangent_frames(normals, azimuths=None):
     """Orthonormal frames ``(V, 3, 3)`` with columns tangent, bitangent, normal.
 
-    The tangent is a continuous function of the normal (Duff et al. 2017), turned about
-    the normal by ``azimuths`` (radians) when given.
+    The tangent is a branch-free function of the normal (Duff et al. 2017), smooth
+    except where the normal crosses z = 0, turned about the normal by ``azimuths``
+    (radians) when given.
     """
     x, y, z = (normals[:, i] for i in range(3))
     sign = np.where(z >= 0.0, 1.0, -1.0)
@@ -108,8 +117,9 @@ def tangent_frames(normals, azimuths=None):
 def _unit_normals(normals):
     n = np.asarray(normals, dtype=np.float64)
     length = np.linalg.norm(n, axis=1, keepdims=True)
-    out = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    out[length[:, 0] == 0] = (0.0, 0.0, 1.0)  # a degenerate vertex still gets a frame
+    usable = length[:, 0] > 0  # False for zero and NaN lengths alike
+    out = np.divide(n, length, out=np.zeros_like(n), where=usable[:, None])
+    out[~usable] = (0.0, 0.0, 1.0)  # a degenerate vertex still gets a frame
     return out
 
 
@@ -193,8 +203,8 @@ class BakeResult:
     settings: BakeSettings
     rays_traced: int = 0
     seconds: float = 0.0
-    cached_frames: int = 0  # frames not traced: from the cache, or a pose seen earlier
-    extra: dict = field(default_factory=dict)
+    cached_frames: int = 0  # frames read from the cache
+    repeated_frames: int = 0  # frames whose pose came earlier in the same bake
 
     @property
     def rays_per_second(self):
@@ -202,13 +212,14 @@ class BakeResult:
 
     def save(self, path):
         """Write the ``.npz`` (arrays only, loadable without pickle), atomically."""
-        buffer = io.BytesIO()
-        np.savez(buffer, transfer=self.transfer, times=self.times, clips=np.array(self.clips, dtype=str),
-                 rays_traced=np.int64(self.rays_traced), seconds=np.float64(self.seconds),
-                 cached_frames=np.int64(self.cached_frames), order=np.int64(self.settings.order),
-                 rays=np.int64(self.settings.rays), seed=np.int64(self.settings.seed),
-                 directions=np.array(self.settings.directions), offset=np.float64(self.settings.offset))
-        write_atomic(path, buffer.getvalue())
+        with atomic_file(path) as handle:
+            np.savez(handle, transfer=self.transfer, times=self.times, clips=np.array(self.clips, dtype=str),
+                     rays_traced=np.int64(self.rays_traced), seconds=np.float64(self.seconds),
+                     cached_frames=np.int64(self.cached_frames),
+                     repeated_frames=np.int64(self.repeated_frames), order=np.int64(self.settings.order),
+                     rays=np.int64(self.settings.rays), seed=np.int64(self.settings.seed),
+                     directions=np.array(self.settings.directions),
+                     offset=np.float64(self.settings.offset))
 
 
 def posed_frames(character, frames):
@@ -246,8 +257,8 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
         if cache is not None:
             cache.store(key, frame_transfer)
         result.rays_traced += vertex_count * settings.rays
-        bar.set_postfix_str(f"{result.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
         bar.update()
+        bar.set_postfix_str(f"{result.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
 
     # the projections are small BLAS products: BLAS threads would only fight the tracers
     with threadpool_limits(limits=1, user_api="blas"):
@@ -255,18 +266,19 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
             first_of, repeats = {}, []  # a pose that comes back (a looped clip) is traced once
             for index, (positions, normals) in enumerate(posed_frames(character, frames)):
                 key = frame_key(digest, positions, normals)
-                stored = cache.load(key, shape) if cache is not None and key not in first_of else None
                 if key in first_of:
                     repeats.append((index, first_of[key]))
-                elif stored is not None:
-                    first_of[key], transfer[index] = index, stored
+                    result.repeated_frames += 1
                 else:
                     first_of[key] = index
-                    while runner.full():
-                        finish(*runner.next_done())
-                    runner.submit(index, key, positions, normals)
-                    continue
-                result.cached_frames += 1
+                    stored = cache.load(key, shape) if cache is not None else None
+                    if stored is None:
+                        while runner.full():
+                            finish(*runner.next_done())
+                        runner.submit(index, key, positions, normals)
+                        continue
+                    transfer[index] = stored
+                    result.cached_frames += 1
                 bar.update()
             while runner.pending():
                 finish(*runner.next_done())

@@ -7,14 +7,13 @@ either complete or absent, whatever stops the bake.
 """
 
 import hashlib
-import io
 import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from ..format.atomic import write_atomic
+from ..format.atomic import atomic_file
 
 BAKER_VERSION = 1
 
@@ -64,6 +63,5 @@ class BakeCache:
         return transfer
 
     def store(self, key, transfer):
-        buffer = io.BytesIO()
-        np.save(buffer, np.ascontiguousarray(transfer, dtype=np.float32), allow_pickle=False)
-        write_atomic(self._path(key), buffer.getvalue())
+        with atomic_file(self._path(key)) as handle:
+            np.save(handle, np.ascontiguousarray(transfer, dtype=np.float32), allow_pickle=False)

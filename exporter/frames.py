@@ -4,6 +4,8 @@ A clip is named as ``NAME`` (the whole clip), ``NAME@START:END`` (seconds) or
 ``NAME@START%:END%`` (percent of the clip); a list is comma-separated. A clip of
 duration d is sampled at t = k / fps for k = 0 … ⌊fps·d⌋ and a span keeps the frames
 with START ≤ t < END, where an END at the clip's end keeps t = d (EVALUATION.md).
+Comparisons allow a relative 10⁻⁶, because glTF stores times as float32: a 100-frame
+clip lasts 3.33333325 s, and its frame 100 must still count.
 """
 
 import math
@@ -11,7 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_TOLERANCE = 1e-9
+_TOLERANCE = 1e-6
+MAX_FPS = 1000.0
+
+
+class SpanError(ValueError):
+    """A clip span or frame option that cannot be what the user meant."""
 
 
 @dataclass(frozen=True)
@@ -37,13 +44,19 @@ class ClipSpan:
         return self.start * scale, end
 
     def times(self, duration, fps):
-        """The sample times of the span, in seconds."""
-        last = math.floor(fps * duration + _TOLERANCE)
+        """The sample times of the span, in seconds; an error if it holds no frame."""
+        eps = _TOLERANCE * max(1.0, duration)
+        last = math.floor(fps * (duration + eps))
         times = np.arange(last + 1) / fps
         start, end = self.bounds(duration)
-        eps = _TOLERANCE * max(1.0, duration)
+        if end > duration + eps:
+            raise SpanError(f"clip {str(self)!r}: END {end:g} s is past the clip's end "
+                            f"({duration:g} s); leave END out to mean the end")
         keep = times >= start - eps
         keep &= (times < end - eps) | (end >= duration - eps)
+        if not keep.any():
+            raise SpanError(f"clip {str(self)!r} holds no frame at {fps:g} fps "
+                            f"(the clip is {duration:g} s long)")
         return times[keep]
 
 
@@ -54,16 +67,17 @@ def parse_clip_span(text):
         return ClipSpan(text.strip())
     start_text, colon, end_text = span.partition(":")
     if not name or not colon:
-        raise ValueError(f"clip {text!r}: write NAME, NAME@START:END or NAME@START%:END%")
+        raise SpanError(f"clip {text!r}: write NAME, NAME@START:END or NAME@START%:END%")
     percent = {s.strip().endswith("%") for s in (start_text, end_text) if s.strip()}
     if len(percent) > 1:
-        raise ValueError(f"clip {text!r}: START and END must both be seconds or both percent")
+        raise SpanError(f"clip {text!r}: START and END must both be seconds or both percent")
     percent = percent == {True}
     start = _number(start_text, text, 0.0)
     end = _number(end_text, text, None)
-    if start < 0 or (end is not None and end <= start) or (percent and (end or 0) > 100):
-        raise ValueError(f"clip {text!r}: the span must have 0 <= START < END"
-                         + (" <= 100%" if percent else ""))
+    if start < 0 or (end is not None and end <= start):
+        raise SpanError(f"clip {text!r}: the span must have 0 <= START < END")
+    if percent and (start >= 100 or (end or 0) > 100):
+        raise SpanError(f"clip {text!r}: percentages must have START < 100% and END <= 100%")
     return ClipSpan(name, start, end, percent)
 
 
@@ -74,9 +88,9 @@ def _number(text, whole, default):
     try:
         value = float(text)
     except ValueError:
-        raise ValueError(f"clip {whole!r}: {text!r} is not a number") from None
+        raise SpanError(f"clip {whole!r}: {text!r} is not a number") from None
     if not math.isfinite(value):
-        raise ValueError(f"clip {whole!r}: {text!r} is not a finite number")
+        raise SpanError(f"clip {whole!r}: {text!r} is not a finite number")
     return value
 
 
@@ -84,7 +98,7 @@ def parse_clip_list(text):
     """A comma-separated list of clip spans."""
     spans = [parse_clip_span(part) for part in text.split(",") if part.strip()]
     if not spans:
-        raise ValueError("no clips given")
+        raise SpanError("no clips given")
     return spans
 
 
@@ -99,19 +113,28 @@ class Frame:
 def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
     """The frames of ``spans`` (all clips when None) at ``fps``, in order.
 
-    ``stride`` keeps every stride-th frame; ``max_frames`` then keeps that many, evenly
-    spread over the list. An unknown clip raises the importer's error, which lists the
-    clips there are.
+    ``stride`` keeps every stride-th frame of each span, counted from its first, so a
+    clip's frames do not depend on the clips before it; ``max_frames`` then keeps that
+    many, evenly spread over the list. An unknown clip raises the importer's error,
+    which lists the clips there are.
     """
-    if not fps > 0 or stride < 1 or (max_frames is not None and max_frames < 1):
-        raise ValueError("fps must be positive, stride and max frames at least 1")
+    check_frame_options(fps, stride, max_frames)
     spans = [ClipSpan(c.name) for c in character.clips] if spans is None else spans
     frames = []
     for span in spans:
         clip = character.clip(span.name)
-        frames += [Frame(clip.name, float(t)) for t in span.times(clip.duration, fps)]
-    frames = frames[::stride]
+        frames += [Frame(clip.name, float(t)) for t in span.times(clip.duration, fps)[::stride]]
     if max_frames is not None and len(frames) > max_frames:
         keep = np.unique(np.round(np.linspace(0, len(frames) - 1, max_frames)).astype(int))
         frames = [frames[i] for i in keep]
     return frames
+
+
+def check_frame_options(fps, stride, max_frames):
+    """Raise :class:`SpanError` naming the option that is out of range."""
+    if not (isinstance(fps, (int, float)) and 0 < fps <= MAX_FPS):
+        raise SpanError(f"fps must be a number above 0 and at most {MAX_FPS:g}, got {fps!r}")
+    if not (isinstance(stride, int) and stride >= 1):
+        raise SpanError(f"stride must be a whole number of frames, at least 1, got {stride!r}")
+    if max_frames is not None and not (isinstance(max_frames, int) and max_frames >= 1):
+        raise SpanError(f"max-frames must be at least 1, got {max_frames!r}")

@@ -2,11 +2,14 @@
 
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 
-def write_atomic(path, data):
-    """Write bytes to a temporary file beside ``path``, flush and fsync, then rename
+@contextmanager
+def atomic_file(path):
+    """A binary handle that becomes ``path`` only when the block ends without error:
+    the bytes go to a temporary file beside it, are flushed and fsynced, then renamed
     over it, so a crash or an error never leaves a half-written file where a good one
     was, nor a temporary file behind."""
     path = Path(path)
@@ -15,13 +18,19 @@ def write_atomic(path, data):
     try:
         os.chmod(tmp, _new_file_mode())
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            yield handle
             handle.flush()
             os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def write_atomic(path, data):
+    """Write bytes to ``path`` atomically (see :func:`atomic_file`)."""
+    with atomic_file(path) as handle:
+        handle.write(data)
 
 
 def _new_file_mode():

@@ -2,14 +2,15 @@
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 from scipy.special import eval_legendre
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, hemisphere_directions,
                                   tangent_frames, trace_frame)
-from artprt.exporter.bake_cache import BakeCache
+from artprt.exporter.bake_cache import BakeCache, frame_key, settings_digest
 from artprt.exporter.frames import ClipSpan, Frame, select_frames
-from artprt.runtime.sh import clamped_cosine, sh_basis
+from artprt.runtime.sh import clamped_cosine, sh_basis, sh_rotation
 from artprt.samples.sample_character import SAMPLE_PATH
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -105,18 +106,22 @@ def test_bottom_of_a_deep_cylinder_sees_the_analytic_cone():
     np.testing.assert_allclose(transfer, expected, atol=2e-3)
 
 
-def test_vertex_under_a_half_space_occluder_matches_the_analytic_value():
+@pytest.mark.parametrize("directions", ["shared", "rotated"])
+@pytest.mark.parametrize("turn", [np.eye(3), Rotation.from_rotvec([0.4, -1.1, 2.0]).as_matrix()])
+def test_vertex_under_a_half_space_occluder_matches_the_analytic_value(directions, turn):
     h, far = 1.0, 2000.0
     ground = quad([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], UP)
     roof = quad([[0, -far, h], [far, -far, h], [far, far, h], [0, far, h]], -UP)
     centre = (np.zeros((1, 3)), UP[None], np.zeros((0, 3), int))
     positions, normals, triangles = merge(centre, ground, roof)
-    transfer = trace_frame(positions, normals, triangles, BakeSettings(order=5, rays=1024))[0]
+    settings = BakeSettings(order=5, rays=1024, directions=directions)
+    # the whole scene turned by R: the transfer is the upright one turned by R
+    transfer = trace_frame(positions @ turn.T, normals @ turn.T, triangles, settings)[0]
     # the roof hides every upward direction with x > 0: the rest is the half-lobe x < 0
     d, w = hemisphere_quadrature(phi_range=(np.pi / 2, 3 * np.pi / 2))
-    expected = (w * d[:, 2]) @ sh_basis(d, 5)
+    expected = sh_rotation(turn, 5) @ ((w * d[:, 2]) @ sh_basis(d, 5))
     np.testing.assert_allclose(transfer, expected, atol=5e-3)
-    assert np.abs(transfer - clamped_cosine(UP, 5)).max() > 0.5  # the roof does occlude
+    assert transfer[0] < 0.6 * clamped_cosine(turn[:, 2], 5)[0]  # the roof does hide half the sky
 
 
 def test_direction_sets_are_cosine_distributed_and_frames_orthonormal():
@@ -234,7 +239,8 @@ def test_a_damaged_cache_entry_is_baked_again(sample, tmp_path):
 
 
 def test_settings_are_checked():
-    for bad in ({"rays": 0}, {"order": 9}, {"directions": "random"}, {"seed": -1}, {"offset": 0.5}):
+    for bad in ({"rays": 0}, {"rays": 70000}, {"rays": True}, {"order": 9}, {"order": 2.5},
+                {"directions": "random"}, {"seed": -1}, {"offset": 0.5}):
         with pytest.raises(ValueError):
             BakeSettings(**bad)
 
@@ -255,6 +261,45 @@ def test_saved_bake_has_the_documented_arrays(sample, tmp_path):
 def test_a_pose_that_comes_back_is_traced_once(sample):
     loop = [Frame("wave", 0.0), Frame("wave", 1.0), Frame("wave", 2.0)]  # wave ends where it starts
     result = bake(sample, loop, BakeSettings(rays=16), progress=False)
-    assert result.cached_frames == 1 and result.rays_traced == 2 * sample.mesh.vertex_count * 16
+    assert result.repeated_frames == 1 and result.cached_frames == 0
+    assert result.rays_traced == 2 * sample.mesh.vertex_count * 16
     assert result.transfer[2].tobytes() == result.transfer[0].tobytes()
     assert result.transfer[1].tobytes() != result.transfer[0].tobytes()
+
+
+def test_turning_and_moving_the_whole_character_leaves_its_transfer(sample):
+    frames = [Frame("walk", 0.4)]
+    settings = BakeSettings(rays=64, directions="shared")
+    upright = bake(sample, frames, settings, progress=False).transfer
+    turned = load_character(SAMPLE_PATH)
+    hips = turned.skeleton.root_joint
+    assert hips not in turned.clip("walk").groups[1].nodes  # the clip does not set its rotation
+    turned.skeleton.rest.rotation[hips] = Rotation.from_rotvec([0.3, 0.9, -0.4]).as_quat()
+    moved = bake(turned, frames, settings, progress=False).transfer
+    assert weighted_error(moved, upright, 4) < 1e-3  # only rays grazing an edge may flip
+
+
+def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
+    positions, normals = _posed(sample, Frame("walk", 0.2))
+    triangles = sample.mesh.triangles
+    base = BakeSettings()
+    key = frame_key(settings_digest(base, triangles), positions, normals)
+    changed = [BakeSettings(order=3), BakeSettings(rays=255), BakeSettings(seed=1),
+               BakeSettings(directions="shared"), BakeSettings(offset=2e-4)]
+    keys = {frame_key(settings_digest(s, triangles), positions, normals) for s in changed}
+    moved, turned = positions.copy(), normals.copy()
+    moved[1234, 1] += 1e-6
+    turned[4321] = turned[4321, ::-1]
+    keys |= {frame_key(settings_digest(base, triangles), moved, normals),
+             frame_key(settings_digest(base, triangles), positions, turned),
+             frame_key(settings_digest(base, triangles[::-1]), positions, normals)}
+    assert key not in keys and len(keys) == len(changed) + 3
+
+
+def test_rotated_sets_turn_with_each_frame_and_shared_sets_do_not(sample):
+    positions, normals = _posed(sample, Frame("walk", 0.2))
+    for directions, differs in (("rotated", True), ("shared", False)):
+        settings = BakeSettings(rays=8, directions=directions)
+        a, b, again = (FrameTracer(positions, normals, sample.mesh.triangles, settings, seed).frames
+                       for seed in (1, 2, 1))
+        assert np.array_equal(a, again) and (not np.allclose(a, b)) == differs

@@ -13,7 +13,7 @@ def test_bake_writes_the_npz_and_a_rerun_comes_from_the_cache(tmp_path):
             "--jobs", "2", "--cache", cache, "-o", out)
     first = artprt(*args)
     assert first.returncode == 0, first.stderr
-    assert "baked 7 frames (0 from the cache)" in first.stdout
+    assert "baked 7 frames of 5520 vertices at 16 rays (0 from the cache, 0 repeated poses)" in first.stdout
     assert "frame" in first.stderr  # the progress bar
     with np.load(out) as bake:
         assert bake["transfer"].shape == (7, 5520, 9)
@@ -21,7 +21,7 @@ def test_bake_writes_the_npz_and_a_rerun_comes_from_the_cache(tmp_path):
         np.testing.assert_allclose(bake["times"][3:], [0.9, 28 / 30, 29 / 30, 1.0])
         transfer = bake["transfer"].copy()
     second = artprt(*args)
-    assert "baked 7 frames (7 from the cache)" in second.stdout
+    assert "(7 from the cache, 0 repeated poses)" in second.stdout
     with np.load(out) as bake:
         assert bake["transfer"].tobytes() == transfer.tobytes()
 
@@ -30,8 +30,10 @@ def test_bake_errors_are_one_line(tmp_path):
     cases = [
         (("--clips", "dance"), "no clip named 'dance'"),
         (("--clips", "wave@3:1"), "START < END"),
-        (("--order", "9"), "SH order must be an integer from 1 to 8"),
-        (("--rays", "0"), "rays must be a positive integer"),
+        (("--order", "9"), "--order must be an integer from 1 to 8"),
+        (("--rays", "0"), "--rays must be an integer from 1 to 65536"),
+        (("--fps", "inf"), "--fps must be a number above 0"),
+        (("--jobs", "2", "--scheduler", "tcp://127.0.0.1:9"), "with --scheduler the cluster's workers bake"),
         (("--scheduler", "tcp://127.0.0.1:9"), "cannot connect"),
     ]
     for extra, message in cases:
@@ -40,6 +42,13 @@ def test_bake_errors_are_one_line(tmp_path):
         assert message in result.stderr and "Traceback" not in result.stderr
         assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert not (tmp_path / "b.npz").exists()
+    folder = tmp_path / "out.npz"
+    folder.mkdir()
+    result = artprt("bake", SAMPLE_PATH, "--no-cache", "-o", folder)
+    assert result.returncode == 2 and "is a folder" in result.stderr
+    (tmp_path / "afile").write_text("")
+    result = artprt("bake", SAMPLE_PATH, "--cache", tmp_path / "afile", "-o", tmp_path / "b.npz")
+    assert result.returncode == 2 and "--cache" in result.stderr and "Traceback" not in result.stderr
 
 
 def test_bake_on_a_cluster_scheduler_gives_the_local_bytes(tmp_path):
