@@ -25,6 +25,7 @@ from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is
 from artprt.exporter import load_character
 from artprt.exporter.bake import DIRECTION_SCHEMES, BakeSettings, FrameTracer, bake, posed_frames
 from artprt.exporter.frames import Frame
+from artprt.exporter.metrics import transfer_error
 
 TABLE_RAYS = (64, 128, 256, 512)
 
@@ -56,11 +57,6 @@ def speed(character, frame, rays, threads, repeat):
     }
 
 
-def weighted_error(estimate, truth, order=4):
-    w = np.repeat(1.0 / (np.arange(order) + 1) ** 2, 2 * np.arange(order) + 1)
-    return float(np.sqrt(np.sum(w * (estimate - truth) ** 2) / np.sum(w * truth**2)))
-
-
 def noise_table(character, frames, threads, reference_rays):
     """E of each scheme and ray count against a reference of another seed and scheme mix."""
     def transfer(rays, directions, seed):
@@ -74,8 +70,8 @@ def noise_table(character, frames, threads, reference_rays):
         for rays in TABLE_RAYS:
             baked = transfer(rays, directions, 0)
             rows.append({"directions": directions, "rays": rays,
-                         "E_one_frame": weighted_error(baked[0], reference[0]),
-                         "E_mean_of_frames": weighted_error(baked.mean(0), reference.mean(0))})
+                         "E_one_frame": transfer_error(baked[0], reference[0]),
+                         "E_mean_of_frames": transfer_error(baked.mean(0), reference.mean(0))})
     return {"name": "bake_noise", "character": character.source.name, "frames": len(frames),
             "reference_rays": f"{reference_rays} per scheme, both schemes averaged", "table": rows}
 

@@ -4,7 +4,7 @@ T_i,k = ∫ V_i(ω) max(0, n_i·ω) Y_k(ω) dω is estimated with N cosine-distr
 about the vertex normal: T_i,k ≈ π/N Σ_j V_i(ω_j) Y_k(ω_j). The N directions are one
 low-discrepancy set in each vertex's tangent frame, so the projection is one matrix
 product in that frame (visibility × the set's SH) followed by one SH rotation per
-vertex into the character frame.
+vertex into the character frame, done from the frame's Euler angles.
 
 Rays start at the vertex moved along its normal by ``offset`` × the posed bounding-box
 diagonal (1e-4 by default), far enough to clear the vertex's own triangles in float32
@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from ..format.atomic import atomic_file
-from ..runtime.sh import MAX_ORDER, rotate_sh, sh_basis
+from ..runtime.sh import MAX_ORDER, rotate_sh_euler, sh_basis
 from .bake_cache import frame_key, settings_digest
 
 DIRECTION_SCHEMES = ("shared", "rotated")
@@ -95,23 +95,28 @@ def hemisphere_directions(count, seed):
     return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(1.0 - u)], axis=-1)
 
 
-def tangent_frames(normals, azimuths=None):
-    """Orthonormal frames ``(V, 3, 3)`` with columns tangent, bitangent, normal.
+def frame_angles(normals, azimuths=None):
+    """ZYZ Euler angles (α, β, γ) of each vertex's tangent frame Rz(α)·Ry(β)·Rz(γ).
 
-    The tangent is a branch-free function of the normal (Duff et al. 2017), smooth
-    except where the normal crosses z = 0, turned about the normal by ``azimuths``
-    (radians) when given.
+    α and β put the frame's z axis on the normal (spherical coordinates: the tangent
+    follows ∂/∂θ, smooth away from the poles); γ = ``azimuths`` turns the set about the
+    normal. Baking in Euler angles lets the SH rotation skip any decomposition.
     """
-    x, y, z = (normals[:, i] for i in range(3))
-    sign = np.where(z >= 0.0, 1.0, -1.0)
-    a = -1.0 / (sign + z)
-    b = x * y * a
-    tangent = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=-1)
-    bitangent = np.stack([b, sign + y * y * a, -y], axis=-1)
-    if azimuths is not None:
-        c, s = np.cos(azimuths)[:, None], np.sin(azimuths)[:, None]
-        tangent, bitangent = c * tangent + s * bitangent, c * bitangent - s * tangent
-    return np.stack([tangent, bitangent, normals], axis=-1)
+    alpha = np.arctan2(normals[:, 1], normals[:, 0])
+    beta = np.arccos(np.clip(normals[:, 2], -1.0, 1.0))
+    gamma = np.zeros_like(alpha) if azimuths is None else np.asarray(azimuths, dtype=np.float64)
+    return alpha, beta, gamma
+
+
+def tangent_frames(alpha, beta, gamma):
+    """The frames Rz(α)·Ry(β)·Rz(γ) ``(V, 3, 3)``: columns tangent, bitangent, normal."""
+    ca, sa, cb, sb, cg, sg = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
+    first = np.stack([ca * cb, sa * cb, -sb], axis=-1)  # Rz(α)·Ry(β) x̂
+    second = np.stack([-sa, ca, np.zeros_like(sa)], axis=-1)  # Rz(α)·Ry(β) ŷ
+    normal = np.stack([ca * sb, sa * sb, cb], axis=-1)
+    tangent = cg[:, None] * first + sg[:, None] * second
+    bitangent = cg[:, None] * second - sg[:, None] * first
+    return np.stack([tangent, bitangent, normal], axis=-1)
 
 
 def _unit_normals(normals):
@@ -142,7 +147,8 @@ class FrameTracer:
         azimuths = None
         if settings.directions == "rotated":
             azimuths = np.random.default_rng([settings.seed, frame_seed]).uniform(0, 2 * pi, count)
-        self.frames = tangent_frames(normals, azimuths)
+        self.angles = frame_angles(normals, azimuths)
+        self.frames = tangent_frames(*self.angles)
         self.local = hemisphere_directions(settings.rays, settings.seed).astype(np.float32)
         self.local_sh = (sh_basis(self.local.astype(np.float64), settings.order)
                          * (pi / settings.rays)).astype(np.float32)
@@ -169,8 +175,9 @@ class FrameTracer:
         lo, hi = chunk
         visible = (occlusion.reshape(self.settings.rays, hi - lo) == _NOT_OCCLUDED)
         local = visible.astype(np.float32).T @ self.local_sh
-        return rotate_sh(local.astype(np.float64), self.frames[lo:hi],
-                         self.settings.order).astype(np.float32)
+        alpha, beta, gamma = (a[lo:hi] for a in self.angles)
+        return rotate_sh_euler(local.astype(np.float64), alpha, beta, gamma,
+                               self.settings.order).astype(np.float32)
 
     def trace(self, chunk):
         origins, directions = self.rays(chunk)

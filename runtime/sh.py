@@ -13,10 +13,6 @@ import numpy as np
 MAX_ORDER = 8
 
 
-def coefficient_count(order):
-    return order * order
-
-
 def check_order(order):
     """``order`` as an int in 1 … MAX_ORDER, or a ValueError that says so."""
     if int(order) != order or not 1 <= order <= MAX_ORDER:
@@ -101,13 +97,75 @@ def clamped_cosine(normals, order):
     return y
 
 
-@lru_cache(maxsize=None)
-def _rotation_probe(order):
-    """Fixed probe directions and, per band, the pseudo-inverse of their SH.
+def rotate_sh(coefficients, rotations, order):
+    """Coefficients of f(Rᵀω) from those of f(ω): the function turned by R.
 
-    A rotated band-l function is again a band-l function, so the rotation matrix of a
-    band is fixed exactly by its values at 2l + 1 or more generic directions; order²
-    Fibonacci-sphere directions keep every band well conditioned (condition ≤ 3.5).
+    ``coefficients`` ``(V, order²)``; ``rotations`` one proper rotation ``(3, 3)`` for
+    all rows or ``(V, 3, 3)``, one per row. For a transfer vector baked in a local frame
+    F (world = F·local) ``rotate_sh(t, F)`` gives it in the world.
+    """
+    r = np.asarray(rotations, dtype=np.float64)
+    return rotate_sh_euler(coefficients, *zyz_angles(r), order)
+
+
+def zyz_angles(rotations):
+    """(α, β, γ) with R = Rz(α)·Ry(β)·Rz(γ), for ``(..., 3, 3)`` proper rotations."""
+    r = np.asarray(rotations, dtype=np.float64)
+    beta = np.arccos(np.clip(r[..., 2, 2], -1.0, 1.0))
+    alpha = np.arctan2(r[..., 1, 2], r[..., 0, 2])
+    gamma = np.arctan2(r[..., 2, 1], -r[..., 2, 0])
+    # on the z axis only α + γ is defined: put it all in α
+    pole = np.hypot(r[..., 0, 2], r[..., 1, 2]) < 1e-9
+    flip = np.where(r[..., 2, 2] > 0, 1.0, -1.0)
+    alpha = np.where(pole, np.arctan2(flip * r[..., 1, 0], flip * r[..., 0, 0]), alpha)
+    gamma = np.where(pole, 0.0, gamma)
+    return alpha, beta, gamma
+
+
+def rotate_sh_euler(coefficients, alpha, beta, gamma, order):
+    """``rotate_sh`` for R = Rz(α)·Ry(β)·Rz(γ), angles one per row or one for all.
+
+    Ry(β) = Rx(−90°)·Rz(β)·Rx(90°), so the work is three turns about z, which only mix
+    each (m, −m) pair, and two products with one fixed matrix per band: O(l²) per band
+    and row, with no SH evaluated.
+    """
+    order = check_order(order)
+    c = np.array(coefficients, dtype=np.result_type(coefficients, np.float32), copy=True)
+    c2 = c.reshape(-1, order * order)
+    quarter = _quarter_turns(order)
+    _turn_about_z(c2, gamma, order)
+    _apply_per_band(c2, quarter, order)
+    _turn_about_z(c2, beta, order)
+    _apply_per_band(c2, [q.T for q in quarter], order)
+    _turn_about_z(c2, alpha, order)
+    return c
+
+
+def _turn_about_z(c, angle, order):
+    """In place: f(ω) → f(Rz(θ)ᵀω). A cos mφ + b sin mφ becomes
+    (a cos mθ − b sin mθ) cos mφ + (a sin mθ + b cos mθ) sin mφ."""
+    angle = np.asarray(angle, dtype=c.dtype).reshape(-1, 1)
+    for m in range(1, order):
+        plus = [l * l + l + m for l in range(m, order)]
+        minus = [l * l + l - m for l in range(m, order)]
+        cos, sin = np.cos(m * angle), np.sin(m * angle)
+        a, b = c[:, plus], c[:, minus]
+        c[:, plus] = a * cos - b * sin
+        c[:, minus] = a * sin + b * cos
+
+
+def _apply_per_band(c, matrices, order):
+    for band, matrix in zip(band_slices(order), matrices):
+        c[:, band] = c[:, band] @ matrix.T.astype(c.dtype)
+
+
+@lru_cache(maxsize=None)
+def _quarter_turns(order):
+    """The band matrices of Rx(90°), fixed once by least squares on probe directions.
+
+    A turned band-l function is again a band-l function, so its matrix is fixed exactly
+    by its values at 2l + 1 or more generic directions: order² Fibonacci-sphere
+    directions keep every band well conditioned (condition ≤ 3.5).
     """
     count = order * order
     k = np.arange(count) + 0.5
@@ -115,34 +173,10 @@ def _rotation_probe(order):
     phi = k * pi * (3 - sqrt(5))
     r = np.sqrt(1 - z * z)
     probe = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
-    y = sh_basis(probe, order)
-    inverses = [np.linalg.pinv(y[:, band]) for band in band_slices(order)]
-    return probe, inverses
-
-
-def rotate_sh(coefficients, rotations, order):
-    """Coefficients of f(Rᵀω) from those of f(ω): the function turned by R.
-
-    ``coefficients`` ``(V, order²)``; ``rotations`` one ``(3, 3)`` for all rows or
-    ``(V, 3, 3)``, one per row. For a transfer vector baked in a local frame F
-    (world = F·local) ``rotate_sh(t, F)`` gives it in the world. Each band's matrix is
-    fixed by where R takes the probe directions: order² SH evaluations per rotation.
-    """
-    order = check_order(order)
-    probe, inverses = _rotation_probe(order)
-    c, r = np.asarray(coefficients), np.asarray(rotations)
-    dtype = np.result_type(c.dtype, r.dtype, np.float32)
-    single = r.ndim == 2
-    turned = _basis_rows((probe.astype(dtype) @ np.swapaxes(r, -1, -2)).reshape(-1, 3), order)
-    turned = turned.reshape(order * order, -1, len(probe))  # [k, rotation, probe]
-    out = np.empty(c.shape, dtype=dtype)
-    for band, inverse in zip(band_slices(order), inverses):
-        weights = c[:, band] @ inverse.astype(dtype)  # (V, probes)
-        if single:
-            out[:, band] = weights @ turned[band, 0].T
-        else:
-            out[:, band] = np.einsum("vp,kvp->vk", weights, turned[band])
-    return out
+    quarter = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    before, after = sh_basis(probe, order), sh_basis(probe @ quarter, order)  # Y(ω), Y(Rᵀω)
+    # f(Rᵀω) = Σ c_k Y_k(Rᵀω) = Σ (D c)_k Y_k(ω): D solves before·D = after, band by band
+    return [np.linalg.lstsq(before[:, b], after[:, b], rcond=None)[0] for b in band_slices(order)]
 
 
 def sh_rotation(rotation, order):

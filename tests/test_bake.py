@@ -6,10 +6,11 @@ from scipy.spatial.transform import Rotation
 from scipy.special import eval_legendre
 
 from artprt.exporter import load_character
-from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, hemisphere_directions,
+from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, frame_angles, hemisphere_directions,
                                   tangent_frames, trace_frame)
 from artprt.exporter.bake_cache import BakeCache, frame_key, settings_digest
 from artprt.exporter.frames import ClipSpan, Frame, select_frames
+from artprt.exporter.metrics import transfer_error
 from artprt.runtime.sh import clamped_cosine, sh_basis, sh_rotation
 from artprt.samples.sample_character import SAMPLE_PATH
 
@@ -133,22 +134,17 @@ def test_direction_sets_are_cosine_distributed_and_frames_orthonormal():
     assert not np.array_equal(d, hemisphere_directions(4096, seed=4))
     n = np.random.default_rng(0).normal(size=(100, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    n[0], n[1] = (0, 0, -1), (0, 0, 1)
+    n[0], n[1], n[2] = (0, 0, -1), (0, 0, 1), (0.6, 0.8, 0)
     for azimuths in (None, np.linspace(0, 6, 100)):
-        f = tangent_frames(n, azimuths)
+        f = tangent_frames(*frame_angles(n, azimuths))
         np.testing.assert_allclose(f.transpose(0, 2, 1) @ f, np.broadcast_to(np.eye(3), f.shape), atol=1e-12)
-        np.testing.assert_allclose(f[:, :, 2], n)
+        np.testing.assert_allclose(f[:, :, 2], n, atol=1e-12)
         np.testing.assert_allclose(np.linalg.det(f), 1, atol=1e-12)
 
 
 def energies(transfer, order):
-    """Rotation-invariant energy per band, and the weighted error of EVALUATION.md."""
+    """Rotation-invariant energy per band."""
     return np.stack([np.sum(transfer[..., l * l:(l + 1) ** 2] ** 2, -1) for l in range(order)], -1)
-
-
-def weighted_error(estimate, truth, order):
-    w = np.repeat(1.0 / (np.arange(order) + 1) ** 2, 2 * np.arange(order) + 1)
-    return np.sqrt(np.sum(w * (estimate - truth) ** 2) / np.sum(w * truth**2))
 
 
 @pytest.fixture(scope="module")
@@ -163,8 +159,8 @@ def sample_frames(sample, count=2):
 def test_error_falls_with_rays(sample):
     frames = sample_frames(sample, 1)
     truth = bake(sample, frames, BakeSettings(rays=4096, seed=1), jobs=2, progress=False).transfer
-    errors = [weighted_error(bake(sample, frames, BakeSettings(rays=r), jobs=2, progress=False).transfer,
-                             truth, 4) for r in (32, 128, 512)]
+    errors = [transfer_error(bake(sample, frames, BakeSettings(rays=r), jobs=2, progress=False).transfer,
+                             truth) for r in (32, 128, 512)]
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < errors[0] / 4  # at least the 1/√N of plain Monte Carlo over 16× the rays
 
@@ -276,7 +272,7 @@ def test_turning_and_moving_the_whole_character_leaves_its_transfer(sample):
     assert hips not in turned.clip("walk").groups[1].nodes  # the clip does not set its rotation
     turned.skeleton.rest.rotation[hips] = Rotation.from_rotvec([0.3, 0.9, -0.4]).as_quat()
     moved = bake(turned, frames, settings, progress=False).transfer
-    assert weighted_error(moved, upright, 4) < 1e-3  # only rays grazing an edge may flip
+    assert transfer_error(moved, upright) < 1e-3  # only rays grazing an edge may flip
 
 
 def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
@@ -303,3 +299,14 @@ def test_rotated_sets_turn_with_each_frame_and_shared_sets_do_not(sample):
         a, b, again = (FrameTracer(positions, normals, sample.mesh.triangles, settings, seed).frames
                        for seed in (1, 2, 1))
         assert np.array_equal(a, again) and (not np.allclose(a, b)) == differs
+
+
+def test_transfer_error_is_the_band_weighted_relative_rms():
+    truth = np.zeros((2, 3, 4))
+    truth[..., 0], truth[..., 1] = 2.0, 1.0  # energy 4 + 1/4 per vertex and frame
+    estimate = truth.copy()
+    estimate[..., 2] += 1.0  # band 1: weight 1/4
+    assert transfer_error(estimate, truth) == pytest.approx(np.sqrt(0.25 / 4.25))
+    assert transfer_error(truth, truth) == 0.0
+    with pytest.raises(ValueError, match="differ in shape"):
+        transfer_error(truth[0], truth)

@@ -6,9 +6,10 @@ import pytest
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake, posed_frames
 from artprt.exporter.frames import Frame
+from artprt.exporter.metrics import transfer_error
 from conftest import shared_asset
 from sh_reference import monte_carlo_transfer
-from test_bake import energies, weighted_error
+from test_bake import energies
 
 
 @pytest.mark.parametrize("name, clip, time", [
@@ -22,7 +23,7 @@ def test_transfer_agrees_with_an_independent_baker(name, clip, time):
     references = [monte_carlo_transfer(positions, normals, character.mesh.triangles, vertices, 4, 2048, seed=s)
                   for s in (1, 2)]
     reference = (references[0] + references[1]) / 2  # 4096 rays in all
-    assert weighted_error(ours[vertices], reference, 4) <= 0.04
+    assert transfer_error(ours[vertices], reference) <= 0.04
     # rotation-invariant band energies, with the reference's own noise energy taken out
     noise = energies(references[0] - references[1], 4).sum(0) / 4
     expected = energies(reference, 4).sum(0) - noise

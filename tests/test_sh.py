@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artprt.runtime.sh import (MAX_ORDER, check_order, clamped_cosine, clamped_cosine_bands,
-                               rotate_sh, sh_basis, sh_rotation)
+                               rotate_sh, sh_basis, sh_rotation, zyz_angles)
 from sh_reference import scipy_real_sh
 
 
@@ -102,3 +102,17 @@ def test_batched_rotation_equals_one_at_a_time():
     for i in range(6):
         np.testing.assert_allclose(batched[i], sh_rotation(turns[i], 4) @ c[i], atol=1e-12)
     np.testing.assert_allclose(rotate_sh(c, turns[0], 4), c @ sh_rotation(turns[0], 4).T, atol=1e-12)
+
+
+@pytest.mark.parametrize("turn", [Rotation.from_euler("z", 0.7), Rotation.from_euler("zyz", [0.3, np.pi, 0.2]),
+                                  Rotation.from_euler("zyz", [0.3, 1e-12, 0.2]), Rotation.identity()])
+def test_rotation_on_the_poles_of_the_euler_angles(turn):
+    """β = 0 or π, where only α ± γ is defined, still gives the exact rotation."""
+    r = turn.as_matrix()
+    alpha, beta, gamma = zyz_angles(r)
+    rebuilt = Rotation.from_euler("ZYZ", [alpha, beta, gamma]).as_matrix()
+    np.testing.assert_allclose(rebuilt, r, atol=1e-9)
+    c = np.random.default_rng(7).normal(size=36)
+    points, weights = sphere_quadrature(12)
+    reprojected = (weights * (sh_basis(points @ r, 6) @ c)) @ sh_basis(points, 6)
+    np.testing.assert_allclose(sh_rotation(r, 6) @ c, reprojected, atol=1e-9)
