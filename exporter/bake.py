@@ -43,7 +43,7 @@ class BakeSettings:
     (built from the normal alone); ``"rotated"`` also turns each vertex's set about its
     normal by a random angle drawn per vertex and per frame. Both have the same error on
     one frame; the rotated set's noise is independent from frame to frame, so it
-    averages out over frames (E of a 4-frame mean 0.0095 against 0.013 at 256 rays,
+    averages out over frames (E of a 4-frame mean 0.0094 against 0.015 at 256 rays,
     ``benchmarks/bake.py``): the default.
     """
 
