@@ -1,0 +1,139 @@
+"""glTF → .prt: bake the training frames, fit, reduce, measure, write the asset."""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..runtime.features import PoseFeatures
+from .asset_content import character_metadata, character_tensors, mesh_tensors, skeleton_tensors, skin_tensors
+from .bake import BakeSettings, bake
+from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
+from .frames import select_frames
+from .gltf_import import load_character
+from .metrics import band_weights
+
+DEFAULT_BUDGET_MB = 1.0
+
+
+@dataclass
+class ExportOptions:
+    """What ``artprt export`` takes. ``pca``: None (search within the budget or the
+    target error), ``"none"`` (the full linear model) or ``(a′, v′)``."""
+
+    train: list = None  # clip spans; None: every clip
+    validate: list = None
+    order: int = 4
+    rays: int = 256
+    validate_rays: int = 1024
+    fps: float = 30.0
+    pca: object = None
+    budget_mb: float = None
+    target_error: float = None
+    ridge: object = "auto"
+    features: str = "matrix"
+    folds: str = "blocks"
+    store_clips: bool = True
+
+
+def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
+    """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
+    start = time.perf_counter()
+    character = load_character(source)
+    settings = BakeSettings(order=options.order, rays=options.rays)
+    frames = select_frames(character, options.train, options.fps)
+    features = PoseFeatures(character.skeleton, options.features)
+    train_features = frame_features(character, features, frames)
+    baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
+    bake_seconds = time.perf_counter() - start
+    fit_start = time.perf_counter()
+    sums = FitSums(train_features.mean(axis=0), character.mesh.vertex_count, options.order)
+    for f, transfer, frame in zip(train_features, baked.transfer, frames):
+        sums.add(f, transfer, frame.clip)
+    model = choose_model(sums, options)
+    fit = model.fit
+    fit_seconds = time.perf_counter() - fit_start
+    runtime_model = model.runtime_model()
+    report = {
+        "source": str(source), "output": str(output),
+        "training_frames": len(frames), "bake_seconds": round(bake_seconds, 2),
+        "fit_seconds": round(fit_seconds, 2), "rays_per_second": baked.rays_per_second,
+        "ridge": fit.ridge_, "pose_components": model.pose_components,
+        "vertex_components": model.vertex_components, "encodings": dict(model.encodings),
+        "model_bytes": model.bytes, "cross_validation_error": fit.cv_error_,
+        "mean_transfer_cv_error": fit.cv_["mean_transfer_error"],
+        "estimated_error": model.estimated_error,
+        "training_error": predicted_error(runtime_model, train_features, baked.transfer),
+    }
+    if options.validate:
+        held = select_frames(character, options.validate, options.fps)
+        truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
+                     jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
+        report["validation_frames"] = len(held)
+        report["validation_rays"] = options.validate_rays
+        report["validation_error"] = predicted_error(runtime_model, frame_features(character, features, held), truth)
+    tensors = asset_tensors(character, options.store_clips)
+    tensors.update(model.stored())
+    metadata = character_metadata(character, sh_order=options.order)
+    metadata.update({
+        "pose_features": {"kind": features.kind, "count": features.count},
+        "fit": {"ridge": fit.ridge_, "pose_components": model.pose_components,
+                "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
+        "bake": settings.as_dict(),
+        "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
+        "validation_clips": [str(s) for s in options.validate or []],
+        "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
+                                          "validation_error") if k in report},
+    })
+    if not options.store_clips:
+        metadata.pop("animation", None)
+    from ..format import write_asset
+
+    write_asset(output, tensors, metadata)
+    report["total_bytes"] = output.stat().st_size if hasattr(output, "stat") else None
+    report["seconds"] = round(time.perf_counter() - start, 2)
+    return report
+
+
+def frame_features(character, features, frames):
+    """Pose features ``(N, F)`` of each frame."""
+    pose = character.skeleton.rest_pose()
+    out = np.empty((len(frames), features.count))
+    for row, frame in enumerate(frames):
+        character.clip(frame.clip).sample(frame.time, out=pose)
+        features.compute(pose, out=out[row])
+    return out
+
+
+def choose_model(sums, options):
+    """The stored model (with the fit it came from), as the options ask."""
+    if options.pca == "none":
+        return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums))
+    if options.pca is not None:
+        a, v = options.pca
+        fit = LinearTransferFit(ridge=options.ridge, pose_components=a, folds=options.folds).fit(sums)
+        return reduce_vertices(fit, v)
+    budget = options.budget_mb
+    if budget is None and options.target_error is None:
+        budget = DEFAULT_BUDGET_MB
+    return search_reduction(sums, budget_bytes=None if budget is None else budget * 1e6,
+                            target_error=options.target_error, ridge=options.ridge, folds=options.folds)
+
+
+def predicted_error(model, features, truth, batch=32):
+    """E of ``model`` on frames with these features against their baked transfer."""
+    squared = energy = 0.0
+    weights = band_weights(model.sh_count and int(round(np.sqrt(model.sh_count))))
+    for lo in range(0, len(features), batch):
+        estimate = model.evaluate_batch(features[lo:lo + batch]).astype(np.float64)
+        t = truth[lo:lo + batch].astype(np.float64)
+        squared += float(np.sum(weights * (estimate - t) ** 2))
+        energy += float(np.sum(weights * t**2))
+    return float(np.sqrt(squared / energy))
+
+
+def asset_tensors(character, store_clips):
+    if store_clips:
+        return character_tensors(character)
+    return {**mesh_tensors(character), **skin_tensors(character.mesh, character.skeleton.node_count),
+            **skeleton_tensors(character.skeleton)}

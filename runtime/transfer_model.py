@@ -1,0 +1,69 @@
+"""The transfer model of an asset: every vertex's SH transfer as a linear function of
+the pose features (FORMAT.md §3.4), evaluated exactly as the exporter fitted it."""
+
+import numpy as np
+
+
+class TransferModel:
+    """T(f) = vertex_basis · (coefficients · [1, pose_basisᵀ (f − feature_mean)]).
+
+    ``coefficients`` ``(K, C, A+1)``; ``feature_mean`` ``(F,)`` (None: zeros);
+    ``pose_basis`` ``(F, A)`` (None: identity, A = F); ``vertex_basis`` ``(V, K)``
+    (None: identity, K = V). All float32 once decoded.
+    """
+
+    def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None):
+        self.coefficients = np.asarray(coefficients, dtype=np.float32)
+        components = self.coefficients.shape[2] - 1
+        self.pose_basis = None if pose_basis is None else np.asarray(pose_basis, dtype=np.float32)
+        features = components if self.pose_basis is None else self.pose_basis.shape[0]
+        self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
+                             else np.asarray(feature_mean, dtype=np.float32))
+        self.vertex_basis = None if vertex_basis is None else np.asarray(vertex_basis, dtype=np.float32)
+        self.feature_count = features
+        self.vertex_count = len(self.coefficients) if self.vertex_basis is None else len(self.vertex_basis)
+        self.sh_count = self.coefficients.shape[1]
+        self._pose = np.empty(components + 1, dtype=np.float32)
+        self._pose[0] = 1.0
+
+    @classmethod
+    def from_asset(cls, asset):
+        """The model of a loaded asset (``format.Asset``), quantized tensors decoded."""
+        def tensor(name):
+            return asset.float32(name) if name in asset else None
+
+        return cls(asset.float32("model/coefficients"), tensor("model/feature_mean"),
+                   tensor("model/pose_basis"), tensor("model/vertex_basis"))
+
+    def pose_coordinates(self, features):
+        """[1, a] with a = pose_basisᵀ (f − feature_mean): what the coefficients multiply."""
+        features = np.asarray(features, dtype=np.float32)
+        if features.shape != (self.feature_count,):
+            raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
+        centred = features - self.feature_mean
+        self._pose[1:] = centred if self.pose_basis is None else centred @ self.pose_basis
+        return self._pose
+
+    def evaluate(self, features, out=None):
+        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``."""
+        pose = self.pose_coordinates(features)
+        reduced = self.coefficients @ pose  # (K, C)
+        if self.vertex_basis is None:
+            if out is None:
+                return reduced
+            out[...] = reduced
+            return out
+        return np.matmul(self.vertex_basis, reduced, out=out)
+
+    def evaluate_batch(self, features):
+        """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, as matrix products
+        (for tools that evaluate many poses; a frame uses :meth:`evaluate`)."""
+        features = np.atleast_2d(np.asarray(features, dtype=np.float32))
+        centred = features - self.feature_mean
+        coords = centred if self.pose_basis is None else centred @ self.pose_basis
+        pose = np.concatenate([np.ones((len(coords), 1), np.float32), coords], axis=1)  # (N, A+1)
+        k, c, _ = self.coefficients.shape
+        reduced = (self.coefficients.reshape(k * c, -1) @ pose.T).reshape(k, c, -1)
+        if self.vertex_basis is not None:
+            reduced = (self.vertex_basis @ reduced.reshape(k, -1)).reshape(-1, c, len(pose))
+        return np.ascontiguousarray(reduced.transpose(2, 0, 1))
