@@ -85,6 +85,35 @@ def _parser():
     caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     bake.add_argument("-o", "--output", type=Path, required=True, help="OUT.npz")
     bake.set_defaults(run=run_bake)
+
+    export = commands.add_parser("export", help="bake, fit and compress a character into a .prt asset")
+    export.add_argument("file", type=Path, help="a .glb or .gltf file")
+    export.add_argument("-o", "--output", type=Path, required=True, help="OUT.prt")
+    export.add_argument("--train", help="training clips, as --clips of bake (default: every clip)")
+    export.add_argument("--validate", help="held-out clips: only reported, never used to choose")
+    export.add_argument("--order", type=int, default=4, help="SH order n (default 4)")
+    export.add_argument("--rays", type=int, default=256, help="training rays per vertex (default 256)")
+    export.add_argument("--validate-rays", type=int, default=1024,
+                        help="rays of the held-out ground truth (default 1024)")
+    export.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    size = export.add_mutually_exclusive_group()
+    size.add_argument("--budget-mb", type=float, help="smallest error within this many model MB (default 1)")
+    size.add_argument("--target-error", type=float, help="smallest model within this estimated E")
+    size.add_argument("--pca", help="A,V pose and vertex components by hand, or 'none' for the full linear model")
+    export.add_argument("--lambda", dest="ridge", default="auto",
+                        help="ridge λ in units of the mean feature variance, or auto (default)")
+    export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",
+                        help="pose features (default matrix: measured best)")
+    export.add_argument("--folds", choices=["blocks", "clips"], default="blocks",
+                        help="cross-validation holds out time blocks of every clip (default) or whole clips")
+    export.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
+    export.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
+    caching = export.add_mutually_exclusive_group()
+    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
+    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    export.add_argument("--no-clips", action="store_true", help="leave the animation clips out of the asset")
+    export.add_argument("--report", type=Path, help="also write the report as JSON here")
+    export.set_defaults(run=run_export)
     return parser
 
 
@@ -290,3 +319,93 @@ def run_validate(args):
     if problems:
         return INVALID
     print(f"{args.file}: ok")
+
+
+def run_export(args):
+    from .exporter import GltfError
+    from .exporter.bake import BakeSettings
+    from .exporter.bake_cache import BakeCache, default_cache_folder
+    from .exporter.export import ExportOptions, export
+    from .exporter.frames import SpanError, check_frame_options, parse_clip_list
+    from .format import FormatError
+    from .format.atomic import write_atomic
+
+    _check_output(args.output, ".prt")
+    if args.scheduler and args.jobs is not None:
+        raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
+    try:
+        BakeSettings(order=args.order, rays=args.rays)
+        BakeSettings(order=args.order, rays=args.validate_rays)
+        check_frame_options(args.fps, 1, None)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}".replace("--rays", "--rays/--validate-rays")) from None
+    try:
+        options = ExportOptions(
+            train=parse_clip_list(args.train) if args.train else None,
+            validate=parse_clip_list(args.validate) if args.validate else None,
+            order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
+            pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
+            target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
+            features=args.features, folds=args.folds, store_clips=not args.no_clips)
+    except SpanError as exc:
+        raise UsageError(str(exc)) from None
+    cache = None if args.no_cache else _cache(args.cache or default_cache_folder(), BakeCache)
+    try:
+        with _executor(args.scheduler) as executor:
+            report = export(args.file, args.output, options, jobs=args.jobs or _cores(), executor=executor,
+                            cache=cache)
+    except (GltfError, FormatError):
+        raise
+    except ValueError as exc:  # no model meets the budget, and the like
+        raise UsageError(f"{args.file}: {exc}") from None
+    if args.report:
+        write_atomic(args.report, (json.dumps(report, indent=2) + "\n").encode())
+    _print_export(report)
+
+
+def _pca(text):
+    if text is None or text.strip().lower() == "none":
+        return None if text is None else "none"
+    try:
+        a, v = (int(part) for part in text.split(","))
+    except ValueError:
+        raise UsageError(f"--pca {text}: write A,V (two whole numbers) or none") from None
+    if a < 1 or v < 1:
+        raise UsageError(f"--pca {text}: A and V must be at least 1")
+    return a, v
+
+
+def _positive(option, value):
+    if value is not None and not value > 0:
+        raise UsageError(f"{option} must be positive, got {value}")
+    return value
+
+
+def _ridge(text):
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise UsageError(f"--lambda {text}: give auto or a number") from None
+    if not value >= 0 or value == float("inf"):
+        raise UsageError(f"--lambda {text}: must be a finite number, at least 0")
+    return value
+
+
+def _print_export(report):
+    rows = [("training frames", report["training_frames"]), ("λ (ridge)", f"{report['ridge']:.3g}"),
+            ("a′ pose components", report["pose_components"]), ("v′ vertex components", report["vertex_components"]),
+            ("quantization", ", ".join(f"{k.split('/')[1]} {v}" for k, v in report["encodings"].items()) or "float32"),
+            ("E training", f"{report['training_error']:.4f}"),
+            ("E cross-validated", f"{report['cross_validation_error']:.4f}")]
+    if "validation_error" in report:
+        rows.append((f"E held-out ({report['validation_frames']} frames, {report['validation_rays']} rays)",
+                     f"{report['validation_error']:.4f}  (mean transfer: "
+                     f"{report['mean_transfer_validation_error']:.4f})"))
+    rows += [("model bytes", f"{report['model_bytes']:,}"), ("total bytes", f"{report['total_bytes']:,}"),
+             ("bake / fit seconds", f"{report['bake_seconds']:.1f} / {report['fit_seconds']:.1f}")]
+    width = max(len(name) for name, _ in rows)
+    print(f"wrote {report['output']}")
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}")

@@ -11,7 +11,7 @@ from .bake import BakeSettings, bake
 from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import select_frames
 from .gltf_import import load_character
-from .metrics import band_weights
+from .metrics import band_weights, transfer_error
 
 DEFAULT_BUDGET_MB = 1.0
 
@@ -72,6 +72,8 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         report["validation_frames"] = len(held)
         report["validation_rays"] = options.validate_rays
         report["validation_error"] = predicted_error(runtime_model, frame_features(character, features, held), truth)
+        mean = (sums.sum_y / sums.count).reshape(1, *truth.shape[1:])
+        report["mean_transfer_validation_error"] = transfer_error(np.broadcast_to(mean, truth.shape), truth)
     tensors = asset_tensors(character, options.store_clips)
     tensors.update(model.stored())
     metadata = character_metadata(character, sh_order=options.order)

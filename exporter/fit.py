@@ -137,13 +137,11 @@ class LinearTransferFit:
         keep = len(variances) if self.pose_components is None else min(self.pose_components, len(variances))
         self.pose_variances_ = variances[:keep]
         self.pose_basis_ = None if self.pose_components is None else basis[:, :keep]
-        self.cv_ = cross_validate(x, sums.sketch_matrix, held_out_sets(sums.groups, self.folds), keep,
-                                  self.ridge_grid)
-        if self.ridge == "auto":
-            self.ridge_ = float(self.ridge_grid[np.argmin(self.cv_["errors"])])
-        else:
-            self.ridge_ = float(self.ridge)
-        self.cv_error_ = float(np.sqrt(np.interp(np.log(self.ridge_), np.log(self.ridge_grid), self.cv_["errors"])))
+        grid = self.ridge_grid if self.ridge == "auto" else np.array([float(self.ridge)])
+        self.cv_ = cross_validate(x, sums.sketch_matrix, held_out_sets(sums.groups, self.folds), keep, grid)
+        best = int(np.argmin(self.cv_["errors"]))
+        self.ridge_ = float(grid[best])
+        self.cv_error_ = float(np.sqrt(self.cv_["errors"][best]))
         axes = basis[:, :keep]
         inverse = 1.0 / (self.pose_variances_ + self.ridge_ * self.scale_)
         shrink = inverse[:, None] * axes.T  # (A, F): principal coordinates from centred features
@@ -379,7 +377,7 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     else:
         ranked = sorted((cand for cand in candidates if cand[0] <= target_error), key=lambda x: (x[1], x[0]))
     if not ranked:
-        raise ValueError(f"no reduction fits {budget_bytes} bytes" if budget_bytes is not None
+        raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
     best, fits = None, {}
     for _, _, a, k, choice in ranked[:8]:  # measure the quantization of the best few

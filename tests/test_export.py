@@ -1,0 +1,93 @@
+"""``artprt export`` end to end: the asset validates, and the runtime reproduces the fit."""
+
+import json
+
+import numpy as np
+import pytest
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.bake_cache import BakeCache
+from artprt.exporter.export import ExportOptions, export
+from artprt.exporter.frames import parse_clip_list, select_frames
+from artprt.exporter.metrics import transfer_error
+from artprt.format import validate_asset
+from artprt.runtime.character import Character
+from artprt.samples.sample_character import SAMPLE_PATH
+from conftest import shared_asset
+from test_cli import artprt
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("export")
+    options = ExportOptions(train=parse_clip_list("walk,crouch@0%:50%"), rays=32, pca=(6, 24))
+    report = export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"),
+                    progress=False)
+    return folder, options, report
+
+
+def test_the_asset_validates_and_records_what_was_chosen(exported):
+    folder, _, report = exported
+    assert validate_asset(folder / "sample.prt") == []
+    character = Character.load(folder / "sample.prt")
+    fit = character.metadata["fit"]
+    assert (fit["pose_components"], fit["vertex_components"]) == (6, 24) == (
+        report["pose_components"], report["vertex_components"])
+    assert character.metadata["pose_features"]["kind"] == "matrix"
+    assert character.metadata["training_clips"] == ["walk", "crouch@0%:50%"]
+    assert set(character.clips) == {"walk", "wave", "crouch"}  # every clip, trained on or not
+    assert report["model_bytes"] < report["total_bytes"]
+
+
+def test_the_runtime_reproduces_the_fit_on_training_poses(exported):
+    folder, options, report = exported
+    character = Character.load(folder / "sample.prt")
+    source = load_character(SAMPLE_PATH)
+    frames = select_frames(source, options.train)
+    baked = bake(source, frames, BakeSettings(order=4, rays=32), cache=BakeCache(folder / "cache"),
+                 progress=False).transfer
+    transfer = np.array([character.transfer(character.clips[f.clip].sample(f.time)) for f in frames])
+    assert transfer.shape == baked.shape and transfer.dtype == np.float32
+    assert transfer_error(transfer, baked) == pytest.approx(report["training_error"], rel=1e-4)
+    out = np.empty_like(transfer[0])
+    assert character.transfer(character.rest_pose(), out=out) is out
+
+
+def test_the_cli_exports_the_full_model_without_clips_and_writes_the_report(tmp_path):
+    out, report = tmp_path / "full.prt", tmp_path / "report.json"
+    result = artprt("export", SAMPLE_PATH, "-o", out, "--train", "walk", "--validate", "wave@0:0.3",
+                    "--rays", "16", "--validate-rays", "32", "--pca", "none", "--lambda", "0.1", "--no-clips",
+                    "--cache", tmp_path / "cache", "--report", report)
+    assert result.returncode == 0, result.stderr
+    assert "E held-out (9 frames, 32 rays)" in result.stdout and "λ (ridge)" in result.stdout
+    written = json.loads(report.read_text())
+    assert written["ridge"] == 0.1 and written["vertex_components"] == 5520
+    assert artprt("validate", out).returncode == 0
+    character = Character.load(out)
+    assert character.clips == {} and character.model.vertex_basis is None
+
+
+def test_export_errors_are_one_line(tmp_path):
+    cases = [(("--pca", "8"), "write A,V"), (("--lambda", "much"), "give auto or a number"),
+             (("--budget-mb", "0.0001"), "no reduction fits"), (("--train", "run"), "no clip named 'run'"),
+             (("--rays", "0"), "--rays/--validate-rays must be"), (("--budget-mb", "-1"), "must be positive")]
+    for extra, message in cases:
+        result = artprt("export", SAMPLE_PATH, "-o", tmp_path / "x.prt", "--rays", "8", "--train", "walk@0:0.2",
+                        *extra, "--cache", tmp_path / "cache")
+        assert result.returncode == 2, (extra, result.stderr)
+        errors = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith("bake:")]
+        assert len(errors) == 1 and message in errors[0] and "Traceback" not in result.stderr, result.stderr
+    assert not (tmp_path / "x.prt").exists()
+
+
+def test_fox_exports_within_the_budget(tmp_path):
+    options = ExportOptions(train=parse_clip_list("Survey,Walk"), validate=parse_clip_list("Run"), rays=64,
+                            validate_rays=256, budget_mb=1.0)
+    report = export(shared_asset("Fox.glb"), tmp_path / "fox.prt", options, jobs=2,
+                    cache=BakeCache(tmp_path / "cache"), progress=False)
+    assert validate_asset(tmp_path / "fox.prt") == []
+    assert report["model_bytes"] <= 1e6
+    assert report["cross_validation_error"] < report["mean_transfer_cv_error"] / 1.5
+    # Run is an extrapolation from Survey and Walk: the model is about as good as the mean there
+    assert report["validation_error"] < 1.1 * report["mean_transfer_validation_error"]
