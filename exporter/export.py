@@ -8,7 +8,7 @@ import numpy as np
 from ..runtime.features import PoseFeatures
 from .asset_content import character_metadata, character_tensors, mesh_tensors, skeleton_tensors, skin_tensors
 from .bake import BakeSettings, bake
-from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
+from .fit import POSE_GRID, FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import select_frames
 from .gltf_import import load_character
 from .metrics import band_weights, transfer_error
@@ -47,9 +47,10 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
     bake_seconds = time.perf_counter() - start
     fit_start = time.perf_counter()
-    sums = FitSums(train_features.mean(axis=0), character.mesh.vertex_count, options.order)
-    for f, transfer, frame in zip(train_features, baked.transfer, frames):
-        sums.add(f, transfer, frame.clip)
+    sums = FitSums(train_features, [f.clip for f in frames], character.mesh.vertex_count, options.order,
+                   components=components_needed(options))
+    for index, transfer in enumerate(baked.transfer):
+        sums.add(index, transfer)
     model = choose_model(sums, options)
     fit = model.fit
     fit_seconds = time.perf_counter() - fit_start
@@ -105,6 +106,13 @@ def frame_features(character, features, frames):
         character.clip(frame.clip).sample(frame.time, out=pose)
         features.compute(pose, out=out[row])
     return out
+
+
+def components_needed(options):
+    """How many principal feature axes the sums must keep for the model asked for."""
+    if options.pca == "none":
+        return None
+    return options.pca[0] if options.pca is not None else max(POSE_GRID)
 
 
 def choose_model(sums, options):

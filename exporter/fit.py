@@ -33,83 +33,90 @@ _BATCH = 32
 class FitSums:
     """Sufficient statistics of the training frames for the fit and its cross-validation.
 
-    ``add(features, transfer, group)`` takes one frame; ``merge`` adds another
-    machine's sums. The pose features of every frame are known before any baking (they
-    come from the clips), so their mean is given up front and Σ (f − μ) yᵀ is summed
-    directly, in float32: features × vertices × n² numbers, plus a few thousand per frame.
+    The pose features of every training frame are known before anything is baked (they
+    come from the clips), so their mean and principal axes are fixed up front and each
+    frame's transfer adds into Σ a yᵀ, a = axesᵀ (f − μ), keeping only the ``components``
+    leading axes that any later fit may use (all of them for the full linear model):
+    components × vertices × n² float32, plus a CountSketch of 2048 numbers per frame
+    for cross-validation. Frames may come in any order; ``merge`` adds the sums of other
+    frames made elsewhere from the same features.
     """
 
-    def __init__(self, feature_mean, vertex_count, order, sketch_size=SKETCH_SIZE, seed=0):
-        self.feature_mean = np.asarray(feature_mean, dtype=np.float64)
-        self.feature_count, self.vertex_count, self.order = len(self.feature_mean), vertex_count, order
+    def __init__(self, features, groups, vertex_count, order, components=None, sketch_size=SKETCH_SIZE, seed=0):
+        self.features = np.asarray(features, dtype=np.float64)
+        self.groups = list(groups)
+        if len(self.groups) != len(self.features) or len(self.features) < 2:
+            raise ValueError("the fit needs at least two training frames, each with a group")
+        self.feature_count, self.vertex_count, self.order = self.features.shape[1], vertex_count, order
+        self.feature_mean = self.features.mean(axis=0)
+        variances, axes = _principal_axes(self.features - self.feature_mean)
+        kept = len(variances) if components is None else min(components, len(variances))
+        self.variances, self.axes = variances, axes[:, :kept]
+        self.scale = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
         size = vertex_count * order * order
-        self.count = 0
         self.sum_y = np.zeros(size)
-        self.sum_fy = np.zeros((self.feature_count, size), dtype=np.float32)  # Σ (f − μ) yᵀ
+        self.sum_ay = np.zeros((kept, size), dtype=np.float32)
         self.sum_yy = 0.0  # Σ w y²
-        self.features, self.groups, self.sketches = [], [], []
+        self.sketches = np.zeros((len(self.features), sketch_size))
+        self.added = np.zeros(len(self.features), dtype=bool)
         rng = np.random.default_rng(seed)
         self._weights = np.tile(band_weights(order), vertex_count)
         self._bucket = rng.integers(0, sketch_size, size)
         self._sign = rng.choice([-1.0, 1.0], size) * np.sqrt(self._weights)
-        self._sketch_size = sketch_size
-        self._pending_f, self._pending_y = [], []
+        self._batch = np.empty((_BATCH, size), dtype=np.float32)  # frames waiting for one product
+        self._pending = []
 
-    def add(self, features, transfer, group):
+    @property
+    def components(self):
+        return self.axes.shape[1]
+
+    @property
+    def count(self):
+        return int(self.added.sum())
+
+    def add(self, index, transfer):
+        """Frame ``index`` (a row of the features) has this transfer ``(V, n²)``."""
         y = np.asarray(transfer, dtype=np.float32).reshape(-1)
-        if y.shape != self.sum_y.shape or np.shape(features) != (self.feature_count,):
-            raise ValueError(f"a frame must have {self.feature_count} features and "
-                             f"{self.vertex_count} × {self.order ** 2} transfer values")
-        self.count += 1
+        if y.shape != self.sum_y.shape:
+            raise ValueError(f"a frame's transfer must be {self.vertex_count} × {self.order ** 2} values")
+        if self.added[index]:
+            raise ValueError(f"frame {index} was added already")
+        self.added[index] = True
         self.sum_y += y
         self.sum_yy += float(np.dot(self._weights, y.astype(np.float64) ** 2))
-        self.features.append(np.asarray(features, dtype=np.float64))
-        self.groups.append(group)
-        self.sketches.append(np.bincount(self._bucket, weights=self._sign * y, minlength=self._sketch_size))
-        self._pending_f.append(self.features[-1] - self.feature_mean)
-        self._pending_y.append(y)
-        if len(self._pending_f) == _BATCH:
+        self.sketches[index] = np.bincount(self._bucket, weights=self._sign * y, minlength=self.sketches.shape[1])
+        self._batch[len(self._pending)] = y
+        self._pending.append(index)
+        if len(self._pending) == _BATCH:
             self._flush()
 
     def _flush(self):
-        if self._pending_f:
-            self.sum_fy += np.array(self._pending_f, dtype=np.float32).T @ np.array(self._pending_y)
-            self._pending_f, self._pending_y = [], []
+        if self._pending:
+            coords = ((self.features[self._pending] - self.feature_mean) @ self.axes).astype(np.float32)
+            self.sum_ay += coords.T @ self._batch[:len(self._pending)]
+            self._pending = []
 
     def merge(self, other):
-        """Add ``other``'s frames (same sizes, feature mean and seed) to these sums."""
-        if not np.array_equal(other.feature_mean, self.feature_mean):
-            raise ValueError("sums to merge must share their feature mean")
+        """Add ``other``'s frames (other rows of the same features) to these sums."""
+        if not np.array_equal(other.features, self.features) or other.components != self.components:
+            raise ValueError("sums to merge must come from the same features and components")
+        if np.any(self.added & other.added):
+            raise ValueError("sums to merge must hold different frames")
         self._flush()
         other._flush()
-        self.count += other.count
         self.sum_y += other.sum_y
-        self.sum_fy += other.sum_fy
+        self.sum_ay += other.sum_ay
         self.sum_yy += other.sum_yy
-        self.features += other.features
-        self.groups += other.groups
-        self.sketches += other.sketches
+        self.sketches[other.added] = other.sketches[other.added]
+        self.added |= other.added
         return self
 
     def finished(self):
+        """The sums, once every frame is in."""
         self._flush()
+        if not self.added.all():
+            raise ValueError(f"{int((~self.added).sum())} training frames were never added")
         return self
-
-    @property
-    def feature_matrix(self):
-        return np.array(self.features).reshape(-1, self.feature_count)
-
-    @property
-    def sketch_matrix(self):
-        return np.array(self.sketches).reshape(-1, self._sketch_size)
-
-    def project(self, matrix, mean):
-        """``matrix`` · Σ (f − mean)(y − ȳ)ᵀ for the data's own feature ``mean``, without
-        copying the sums: Σ (f − mean) yᵀ = Σ (f − μ) yᵀ − (mean − μ) Σ yᵀ."""
-        shift = matrix @ (mean - self.feature_mean)
-        out = matrix.astype(np.float32) @ self.sum_fy
-        out -= np.outer(shift, self.sum_y).astype(np.float32)
-        return out
 
 
 @dataclass
@@ -128,27 +135,21 @@ class LinearTransferFit:
 
     def fit(self, sums):
         sums = sums.finished()
-        if sums.count < 2:
-            raise ValueError("the fit needs at least two training frames")
-        x = sums.feature_matrix
-        self.feature_mean_ = x.mean(axis=0)
-        variances, basis = _principal_axes(x - self.feature_mean_)
-        self.scale_ = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
-        keep = len(variances) if self.pose_components is None else min(self.pose_components, len(variances))
-        self.pose_variances_ = variances[:keep]
-        self.pose_basis_ = None if self.pose_components is None else basis[:, :keep]
+        keep = sums.components if self.pose_components is None else min(self.pose_components, sums.components)
+        if self.pose_components is None and sums.components < sums.feature_count:
+            raise ValueError("the full linear model needs sums over every feature axis (components=None)")
+        self.feature_mean_ = sums.feature_mean
+        self.scale_ = sums.scale
+        self.pose_variances_ = sums.variances[:keep]
+        axes = sums.axes[:, :keep]
+        self.pose_basis_ = None if self.pose_components is None else axes
         grid = self.ridge_grid if self.ridge == "auto" else np.array([float(self.ridge)])
-        self.cv_ = cross_validate(x, sums.sketch_matrix, held_out_sets(sums.groups, self.folds), keep, grid)
+        self.cv_ = cross_validate(sums.features, sums.sketches, held_out_sets(sums.groups, self.folds), keep, grid)
         best = int(np.argmin(self.cv_["errors"]))
         self.ridge_ = float(grid[best])
         self.cv_error_ = float(np.sqrt(self.cv_["errors"][best]))
-        axes = basis[:, :keep]
-        inverse = 1.0 / (self.pose_variances_ + self.ridge_ * self.scale_)
-        shrink = inverse[:, None] * axes.T  # (A, F): principal coordinates from centred features
-        if self.pose_basis_ is None:
-            shrink = axes @ shrink  # (F, F): slopes on the features themselves
-        self.weights_ = sums.project(shrink, self.feature_mean_)  # (A, D)
-        self.intercept_ = sums.sum_y / sums.count
+        inverse = (1.0 / (self.pose_variances_ + self.ridge_ * self.scale_)).astype(np.float32)
+        self.coefficients_ = _coefficients(sums, inverse, None if self.pose_basis_ is not None else axes)
         self.shape_ = (sums.vertex_count, sums.order ** 2)
         self.training_energy_ = sums.sum_yy
         self.frames_ = sums.count
@@ -156,22 +157,46 @@ class LinearTransferFit:
 
     @property
     def components_(self):
-        return self.weights_.shape[0]
+        return self.coefficients_.shape[2] - 1
+
+    @property
+    def intercept_(self):
+        return self.coefficients_[:, :, 0].reshape(-1)
+
+    @property
+    def weights_(self):
+        """Slopes ``(A, D)``: on the principal coordinates, or on the features themselves."""
+        return self.coefficients_[:, :, 1:].reshape(-1, self.components_).T
 
     def coefficients(self):
-        """``(V, C, A+1)`` float64: [intercept, one slope per pose coordinate]."""
-        v, c = self.shape_
-        return np.concatenate([self.intercept_.reshape(v, c, 1),
-                               self.weights_.T.reshape(v, c, self.components_)], axis=2)
+        """``(V, C, A+1)`` float32: [intercept, one slope per pose coordinate]."""
+        return self.coefficients_
 
     def model(self):
         """The full fitted model, as the runtime evaluates it."""
-        return TransferModel(self.coefficients(), self.feature_mean_, self.pose_basis_)
+        return TransferModel(self.coefficients_, self.feature_mean_, self.pose_basis_)
 
     def predict(self, features):
         """Transfer ``(N, V, C)`` of pose features ``(N, F)``."""
         model = self.model()
         return np.array([model.evaluate(f) for f in np.atleast_2d(features)])
+
+
+def _coefficients(sums, inverse, axes, chunk=4096):
+    """[ȳ, slopes] per vertex ``(V, C, A+1)`` float32, built a block of vertices at a
+    time so the only large array is the result. ``axes`` (F, A) turns slopes on the
+    principal coordinates into slopes on the features (the full model)."""
+    v, c, a = sums.vertex_count, sums.order ** 2, len(inverse)
+    width = a if axes is None else axes.shape[0]
+    out = np.empty((v, c, width + 1), dtype=np.float32)
+    out[:, :, 0] = (sums.sum_y / sums.count).reshape(v, c)
+    for lo in range(0, v, chunk):
+        hi = min(lo + chunk, v)
+        slopes = inverse[:, None] * sums.sum_ay[:a, lo * c:hi * c]
+        if axes is not None:
+            slopes = axes.astype(np.float32) @ slopes
+        out[lo:hi, :, 1:] = slopes.T.reshape(hi - lo, c, width)
+    return out
 
 
 def _principal_axes(centred):
@@ -258,7 +283,9 @@ class ReducedModel:
 
     @property
     def bytes(self):
-        return sum(a.nbytes for a in self.stored().values())
+        encodings = self.encodings
+        return sum(a.size * _ITEM_BYTES[encodings.get(n, "F32")] + (8 * a.shape[-1] if encodings.get(n) == "I8" else 0)
+                   for n, a in self.arrays.items())
 
     def describe(self):
         """What was chosen, as the export reports it."""
@@ -299,8 +326,8 @@ def vertex_spectrum(fit):
     v, c = fit.shape_
     spread = np.sqrt(np.concatenate([[fit.frames_], fit.pose_variances_]))
     column = np.sqrt(band_weights(int(round(np.sqrt(c)))))[:, None] * spread[None, :]
-    matrix = (fit.coefficients() * column).reshape(v, -1)
-    gram = matrix.T @ matrix
+    matrix = (fit.coefficients() * column.astype(np.float32)).reshape(v, -1)
+    gram = (matrix.T @ matrix).astype(np.float64)
     values, vectors = np.linalg.eigh(gram)
     order = np.argsort(values)[::-1]
     sigma = np.sqrt(np.clip(values[order], 0.0, None))
@@ -363,7 +390,7 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
         raise ValueError("give exactly one of budget_bytes and target_error")
     c = sums.order ** 2
     candidates = []
-    for a in (a for a in pose_grid if a <= sums.feature_count):
+    for a in (a for a in pose_grid if a <= sums.components):
         fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
         sigma = vertex_spectrum(fit)[1]
         tails = np.concatenate([np.cumsum((sigma**2)[::-1])[::-1], [0.0]])
@@ -379,31 +406,38 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     if not ranked:
         raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
-    best, fits = None, {}
-    for _, _, a, k, choice in ranked[:8]:  # measure the quantization of the best few
-        if a not in fits:
-            fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
-            fits[a] = fit, vertex_spectrum(fit)
-        fit, spectrum = fits[a]
-        model = reduce_vertices(fit, k, choice, spectrum)
-        model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
-        if target_error is not None and model.estimated_error > target_error:
-            continue
-        key = (model.estimated_error, model.bytes) if budget_bytes is not None else (model.bytes, model.estimated_error)
-        if best is None or key < best[0]:
-            best = key, model
+    shortlist, best = ranked[:8], None  # measure the quantization of the best few, one a′ at a time
+    for a in sorted({cand[2] for cand in shortlist}):
+        fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
+        spectrum = vertex_spectrum(fit)
+        for _, _, _, k, choice in (cand for cand in shortlist if cand[2] == a):
+            model = reduce_vertices(fit, k, choice, spectrum)
+            model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
+            if target_error is not None and model.estimated_error > target_error:
+                continue
+            key = ((model.estimated_error, model.bytes) if budget_bytes is not None
+                   else (model.bytes, model.estimated_error))
+            if best is None or key < best[0]:
+                best = key, model
     if best is None:
         raise ValueError(f"no reduction reaches E = {target_error} once quantized")
     return best[1]
 
 
-def quantization_error(model, fit, spectrum):
-    """Relative training error that storing ``model`` under its encodings adds."""
+def quantization_error(model, fit, spectrum, chunk=1024):
+    """Relative training error that storing ``model`` under its encodings adds,
+    summed a block of vertices at a time."""
     if all(e == "F32" for e in model.encodings.values()):
         return 0.0
     k = model.vertex_components
-    exact = model.arrays["model/vertex_basis"] @ model.arrays["model/coefficients"].reshape(k, -1)
     decoded = model.runtime_model()
-    stored = decoded.vertex_basis.astype(np.float64) @ decoded.coefficients.astype(np.float64).reshape(k, -1)
-    column = spectrum[3].reshape(-1)
-    return float(np.sqrt(np.sum(((stored - exact) * column) ** 2) / fit.training_energy_))
+    exact_basis = model.arrays["model/vertex_basis"]
+    exact = model.arrays["model/coefficients"].reshape(k, -1)
+    stored = decoded.coefficients.reshape(k, -1)
+    column = spectrum[3].reshape(-1).astype(np.float32)
+    squared = 0.0
+    for lo in range(0, len(exact_basis), chunk):
+        rows = slice(lo, lo + chunk)
+        difference = decoded.vertex_basis[rows] @ stored - exact_basis[rows] @ exact
+        squared += float(np.sum((difference * column) ** 2, dtype=np.float64))
+    return float(np.sqrt(squared / fit.training_energy_))

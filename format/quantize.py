@@ -24,7 +24,7 @@ def encode(name, values, encoding):
     if not np.all(np.isfinite(values)):
         raise ValueError(f"{name}: holds NaN or infinite values")
     if encoding == "F32":
-        return {name: values.astype(np.float32)}
+        return {name: values.astype(np.float32, copy=False)}
     if encoding == "F16":
         return {name: to_float16(name, values)}
     if encoding == "I8":

@@ -23,10 +23,10 @@ def linear_data(frames=240, features=8, noise=0.01, seed=0, rank=None, clips=6):
     return x, y.reshape(frames, V, C), groups, (w, b)
 
 
-def sums_of(x, y, groups, order=None):
-    sums = FitSums(x.mean(axis=0), V, ORDER)
+def sums_of(x, y, groups, order=None, components=None):
+    sums = FitSums(x, groups, V, ORDER, components=components)
     for i in (range(len(x)) if order is None else order):
-        sums.add(x[i], y[i], groups[i])
+        sums.add(i, y[i])
     return sums
 
 
@@ -52,10 +52,9 @@ def test_cross_validation_regularizes_more_when_the_data_say_less():
 def test_streaming_in_any_order_and_merging_equal_the_batch_solution():
     x, y, groups, _ = linear_data(frames=100)
     shuffled = sums_of(x, y, groups, order=np.random.default_rng(1).permutation(100))
-    first = FitSums(x.mean(axis=0), V, ORDER)
-    second = FitSums(x.mean(axis=0), V, ORDER)
+    first, second = FitSums(x, groups, V, ORDER), FitSums(x, groups, V, ORDER)
     for i in range(100):
-        (first if i < 37 else second).add(x[i], y[i], groups[i])
+        (first if i % 3 else second).add(i, y[i])  # two machines, each with some frames
     merged = first.merge(second)
     ridge = 0.05
     fits = [LinearTransferFit(ridge=ridge).fit(s) for s in (shuffled, merged)]
@@ -66,8 +65,13 @@ def test_streaming_in_any_order_and_merging_equal_the_batch_solution():
     batch = np.linalg.solve(xc.T @ xc + ridge * scale * np.eye(x.shape[1]), xc.T @ yc)
     for fit in fits:
         np.testing.assert_allclose(fit.weights_, batch, atol=2e-4)
-    with pytest.raises(ValueError, match="feature mean"):
-        FitSums(np.zeros(8), V, ORDER).merge(FitSums(np.ones(8), V, ORDER))
+    np.testing.assert_allclose(fits[0].cv_["errors"], fits[1].cv_["errors"], rtol=1e-9)
+    with pytest.raises(ValueError, match="different frames"):
+        sums_of(x, y, groups).merge(sums_of(x, y, groups))
+    with pytest.raises(ValueError, match="never added"):
+        LinearTransferFit().fit(FitSums(x, groups, V, ORDER))
+    with pytest.raises(ValueError, match="every feature axis"):
+        LinearTransferFit().fit(sums_of(x, y, groups, components=4))
 
 
 def test_pca_at_the_data_rank_is_exact():
@@ -114,6 +118,7 @@ def test_the_search_keeps_to_the_budget_or_the_target():
     budget = full.bytes // 3
     chosen = search_reduction(sums, budget_bytes=budget, pose_grid=(2, 4, 8), vertex_grid=(4, 8, 16, 32))
     assert chosen.bytes <= budget and chosen.estimated_error < 0.5
+    assert chosen.bytes == sum(a.nbytes for a in chosen.stored().values())
     target = search_reduction(sums, target_error=0.05, pose_grid=(2, 4, 10), vertex_grid=(8, 16, 32, 44))
     assert target.estimated_error <= 0.05 and target.pose_components == 10
     with pytest.raises(ValueError, match="no reduction fits"):

@@ -1,0 +1,74 @@
+"""Fit time against bake time for the same frames, and the fit's peak memory against
+one float32 copy of the training transfer.
+
+    python benchmarks/fit.py [--file RobotExpressive.glb] [--train CLIPS] [--rays 256]
+
+Bakes the training clips (no cache, so the bake time is real), then fits each model
+the export offers: the default (best E within 1 MB), the paper's PCA (8, 22) and the
+full linear model. Memory is the tracemalloc peak of the fit alone (numpy reports its
+buffers to tracemalloc). Prints one JSON object per model and writes them to
+benchmarks/results/fit.json.
+"""
+
+import argparse
+import json
+import time
+import tracemalloc
+from pathlib import Path
+
+from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.export import ExportOptions, choose_model, components_needed, frame_features
+from artprt.exporter.fit import FitSums
+from artprt.exporter.frames import parse_clip_list, select_frames
+from artprt.runtime.features import PoseFeatures
+
+ROBOT_TRAIN = "Dance,Death,Idle,Jump,Punch,Running,ThumbsUp,Walking,Wave"
+MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
+
+
+def measure(character, frames, features, baked, bake_seconds, name, pca):
+    options = ExportOptions(pca=pca)
+    tracemalloc.start()
+    start = time.perf_counter()
+    sums = FitSums(features, [f.clip for f in frames], character.mesh.vertex_count, 4,
+                   components=components_needed(options))
+    for index, transfer in enumerate(baked.transfer):
+        sums.add(index, transfer)
+    model = choose_model(sums, options)
+    seconds = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return {
+        "name": "fit", "model": name, "character": character.source.name, "frames": len(frames),
+        "vertices": character.mesh.vertex_count, "features": features.shape[1],
+        "pose_components": model.pose_components, "vertex_components": model.vertex_components,
+        "model_bytes": model.bytes, "fit_seconds": seconds, "bake_seconds": bake_seconds,
+        "fit_over_bake": seconds / bake_seconds, "fit_peak_bytes": peak,
+        "training_transfer_bytes": baked.transfer.nbytes, "peak_over_training_copy": peak / baked.transfer.nbytes,
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--file", type=Path, default=SHARED / "RobotExpressive.glb")
+    parser.add_argument("--train", default=ROBOT_TRAIN)
+    parser.add_argument("--rays", type=int, default=256)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    character = load_character(args.file)
+    frames = select_frames(character, parse_clip_list(args.train))
+    features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
+    baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
+    run, results = context(), []
+    for name, pca in MODELS.items():
+        result = {**measure(character, frames, features, baked, baked.seconds, name, pca), **run}
+        print(json.dumps(result))
+        results.append(result)
+    write_results("fit", results)
+
+
+if __name__ == "__main__":
+    main()
