@@ -25,6 +25,8 @@ class TransferModel:
         self.sh_count = self.coefficients.shape[1]
         self._pose = np.empty(components + 1, dtype=np.float32)
         self._pose[0] = 1.0
+        self._centred = np.empty(features, dtype=np.float32)
+        self._reduced = np.empty(self.coefficients.shape[:2], dtype=np.float32)
 
     @classmethod
     def from_asset(cls, asset):
@@ -36,24 +38,26 @@ class TransferModel:
                    tensor("model/pose_basis"), tensor("model/vertex_basis"))
 
     def pose_coordinates(self, features):
-        """[1, a] with a = pose_basisᵀ (f − feature_mean): what the coefficients multiply."""
-        features = np.asarray(features, dtype=np.float32)
+        """[1, a] with a = pose_basisᵀ (f − feature_mean): what the coefficients multiply
+        (the model's own buffer)."""
+        features = np.asarray(features)
         if features.shape != (self.feature_count,):
             raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
-        centred = features - self.feature_mean
-        self._pose[1:] = centred if self.pose_basis is None else centred @ self.pose_basis
+        np.subtract(features, self.feature_mean, out=self._centred)
+        if self.pose_basis is None:
+            self._pose[1:] = self._centred
+        else:
+            np.matmul(self._centred, self.pose_basis, out=self._pose[1:])
         return self._pose
 
     def evaluate(self, features, out=None):
-        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``."""
+        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``; with
+        ``out`` nothing the size of the mesh is allocated."""
         pose = self.pose_coordinates(features)
-        reduced = self.coefficients @ pose  # (K, C)
         if self.vertex_basis is None:
-            if out is None:
-                return reduced
-            out[...] = reduced
-            return out
-        return np.matmul(self.vertex_basis, reduced, out=out)
+            return np.matmul(self.coefficients, pose, out=out)
+        np.matmul(self.coefficients, pose, out=self._reduced)
+        return np.matmul(self.vertex_basis, self._reduced, out=out)
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, as matrix products
