@@ -37,7 +37,8 @@ def measure(glb, loads, folder):
     model = model_arrays(np.random.default_rng(0), v, SIZES["F"], SIZES["A"], SIZES["K"], c,
                          {"model/vertex_basis": "I8", "model/coefficients": "F16"})
     path = Path(folder) / "robot.prt"
-    write_character_asset(character, path, model, {"sh": character_metadata(character, SIZES["order"])["sh"]})
+    write_character_asset(character, path, model, {"sh": character_metadata(character, SIZES["order"])["sh"],
+                                                   "pose_features": {"kind": "matrix", "count": SIZES["F"]}})
     for _ in range(20):
         read_asset(path)
     times = []

@@ -12,6 +12,7 @@ MAJOR = 1
 DOCUMENT_KEY = "artprt"
 CHECKSUM_KEY = "artprt_sha256"
 SH_CONVENTION = "real orthonormal, no Condon-Shortley phase, k = l*l + l + m"
+POSE_FEATURE_KINDS = ("matrix", "quaternion", "euler")  # FORMAT.md §3.4
 VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.(0|[1-9][0-9]{0,5})")
 HEX64 = re.compile(r"[0-9a-f]{64}")
 
@@ -74,7 +75,7 @@ KEYS = {
     "character_frame.definition": (False, _is_str, "a string"),
     "character_frame.root_node": (False, _is_count, "a node index"),
     "pose_features": (False, _is_object, "an object"),
-    "pose_features.kind": (True, _is_str, "a string"),
+    "pose_features.kind": (True, lambda v: v in POSE_FEATURE_KINDS, f"one of {', '.join(POSE_FEATURE_KINDS)}"),
     "pose_features.count": (False, _is_count, "a non-negative integer"),
     "fit": (False, _is_object, "an object"),
     "bake": (False, _is_object, "an object"),
@@ -122,6 +123,8 @@ def check_counts(doc, dims, clip_indices, has_model):
         yield "metadata.materials", f"has {len(materials)} materials, mesh/base_color_factor has {m}"
     if has_model and not isinstance(doc.get("sh"), dict):
         yield "metadata.sh", "is required with a model"
+    if has_model and not isinstance(doc.get("pose_features"), dict):
+        yield "metadata.pose_features", "is required with a model"
     features = doc.get("pose_features")
     f = dims.get("F")
     if isinstance(features, dict) and _is_count(features.get("count")) and f is not None and features["count"] != f:

@@ -4,7 +4,7 @@ with no glTF in sight."""
 import numpy as np
 
 from ..format import read_asset
-from .clips import PATHS, Channel, Clip
+from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
 from .rig import Rig
 from .skeleton import Pose, Skeleton
@@ -26,8 +26,7 @@ class Character:
         doc = asset.metadata
         skeleton = _skeleton(asset, doc["skeleton"]["names"])
         rig = Rig(skeleton, _mesh(asset))
-        clips = {c["name"]: _clip(asset, i, c["name"], skeleton.rest) for i, c in enumerate(doc.get("animation", []))
-                 if any(name.startswith(f"clips/{i}/") for name in asset.tensors)}
+        clips = {clip.name: clip for clip in clips_from_asset(asset, skeleton.rest)}
         model = features = None
         if "model/coefficients" in asset:
             model = TransferModel.from_asset(asset)
@@ -75,6 +74,12 @@ def _mesh(asset):
                        asset["skin/joints"], weights, asset["skin/palette_nodes"], asset["skin/inverse_binds"])
 
 
+def clips_from_asset(asset, rest):
+    """The runtime clips of an asset's ``clips/`` tensors (those it stores)."""
+    return [_clip(asset, i, entry["name"], rest) for i, entry in enumerate(asset.metadata.get("animation", []))
+            if any(name.startswith(f"clips/{i}/") for name in asset.tensors)]
+
+
 def _clip(asset, index, name, rest):
     channels = []
     for path in PATHS:
@@ -85,7 +90,7 @@ def _clip(asset, index, name, rest):
         tangents = f"{prefix}/in_tangents" in asset
         for c, (node, kind) in enumerate(zip(asset[f"{prefix}/nodes"], asset[f"{prefix}/interpolation"])):
             keys = slice(int(offsets[c]), int(offsets[c + 1]))
-            cubic = tangents and kind == 2
+            cubic = tangents and kind == CUBICSPLINE
             channels.append(Channel(int(node), path, int(kind), asset[f"{prefix}/times"][keys],
                                     asset[f"{prefix}/values"][keys],
                                     asset[f"{prefix}/in_tangents"][keys] if cubic else None,

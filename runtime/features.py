@@ -13,9 +13,9 @@ Root translation and rotation are not features: transfer lives in the character 
 
 import numpy as np
 
+from ..format.metadata import POSE_FEATURE_KINDS as FEATURE_KINDS
 from .transforms import quat_to_matrix
 
-FEATURE_KINDS = ("quaternion", "matrix", "euler")
 _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
 
 

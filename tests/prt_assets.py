@@ -65,7 +65,7 @@ def tiny_metadata():
         "source": {"file": "tiny.glb", "sha256": "ab" * 32},
         "sh": {"order": 2, "convention": SH_CONVENTION},
         "character_frame": {"definition": "root joint", "root_node": 1},
-        "pose_features": {"kind": "joint_rotation_log", "count": 6},
+        "pose_features": {"kind": "matrix", "count": 6},
         "fit": {"ridge": 0.001}, "bake": {"rays": 256},
         "training_clips": ["walk@0%:60%"], "validation_clips": ["walk@60%:100%"],
         "errors": {"train": 0.05, "held_out": 0.07},

@@ -206,7 +206,7 @@ def test_absent_pieces_of_the_model_mean_identity(tmp_path):
     ("sh", {"order": 3, "convention": "x"}, "metadata.sh.convention: must be"),
     ("generator", 5, "metadata.generator: must be a string"),
     ("animation", [], "metadata.animation: names 0 clips, but there are tensors of clip 0"),
-    ("pose_features", {"kind": "joint_rotation_log", "count": 5}, "metadata.pose_features.count: is 5"),
+    ("pose_features", {"kind": "matrix", "count": 5}, "metadata.pose_features.count: is 5"),
 ])
 def test_wrong_metadata_is_refused_by_key(tmp_path, key, value, message):
     with pytest.raises(FormatError, match=message.replace(".", r"\.")):

@@ -9,33 +9,10 @@ from prt_assets import model_arrays
 from artprt.exporter import load_character
 from artprt.exporter.asset_content import character_metadata, write_character_asset
 from artprt.format import read_asset, validate_asset
-from artprt.runtime import Channel, Clip, Pose
-from artprt.runtime.clips import PATHS
+from artprt.runtime.character import clips_from_asset
 from artprt.samples.sample_character import SAMPLE_PATH
 
 ROBOT = {"F": 126, "A": 15, "K": 500, "order": 4}  # the paper's (15, 500) reduction
-
-
-def clips_from_asset(asset):
-    """Rebuild runtime clips from the tensors alone, as a runtime would."""
-    rest = Pose(*(asset[f"skeleton/rest_{k}"].astype(np.float64) for k in ("translation", "rotation", "scale")))
-    clips = []
-    for index, entry in enumerate(asset.metadata["animation"]):
-        channels = []
-        for path in PATHS:
-            prefix = f"clips/{index}/{path}"
-            if f"{prefix}/nodes" not in asset:
-                continue
-            offsets = asset[f"{prefix}/key_offsets"]
-            for c, node in enumerate(asset[f"{prefix}/nodes"]):
-                keys = slice(int(offsets[c]), int(offsets[c + 1]))
-                cubic = asset[f"{prefix}/interpolation"][c] == 2
-                tangents = [asset[f"{prefix}/{side}"][keys] if cubic else None
-                            for side in ("in_tangents", "out_tangents")]
-                channels.append(Channel(int(node), path, int(asset[f"{prefix}/interpolation"][c]),
-                                        asset[f"{prefix}/times"][keys], asset[f"{prefix}/values"][keys], *tangents))
-        clips.append(Clip(entry["name"], channels, rest))
-    return clips
 
 
 def assert_character_round_trips(character, asset):
@@ -58,7 +35,7 @@ def assert_character_round_trips(character, asset):
     if character.texcoords is not None:
         np.testing.assert_array_equal(asset["mesh/texcoords"], character.texcoords)
     np.testing.assert_array_equal(asset["mesh/material_index"], character.material_index)
-    for original, rebuilt in zip(character.clips, clips_from_asset(asset), strict=True):
+    for original, rebuilt in zip(character.clips, clips_from_asset(asset, character.skeleton.rest), strict=True):
         assert rebuilt.name == original.name and rebuilt.duration == pytest.approx(original.duration)
         for t in np.linspace(0, original.duration, 7):
             a, b = original.sample(t), rebuilt.sample(t)
@@ -85,7 +62,7 @@ def test_robot_expressive_with_a_realistic_model(tmp_path):
     path = tmp_path / "robot.prt"
     doc = character_metadata(character, ROBOT["order"])
     write_character_asset(character, path, model, {"sh": doc["sh"],
-                                                   "pose_features": {"kind": "placeholder", "count": ROBOT["F"]}})
+                                                   "pose_features": {"kind": "matrix", "count": ROBOT["F"]}})
     asset = read_asset(path)
     assert v == 7214
     assert_character_round_trips(character, asset)
@@ -93,3 +70,15 @@ def test_robot_expressive_with_a_realistic_model(tmp_path):
     assert asset["model/coefficients"].shape == (ROBOT["K"], c, ROBOT["A"] + 1)
     assert asset.group_bytes()["model"] < path.stat().st_size < 5 * 2**20
     assert validate_asset(path) == []
+
+
+def test_a_cubic_clip_plays_the_same_from_the_asset(tmp_path):
+    from rigs import two_bone_rig, write
+
+    rig = two_bone_rig(times=(0.0, 0.5, 1.0), angles_deg=(0.0, 60.0, 90.0), interpolation="CUBICSPLINE",
+                       tangents=(np.full((3, 4), 0.2), np.full((3, 4), -0.3)))
+    character = load_character(write(tmp_path, rig))
+    write_character_asset(character, tmp_path / "rig.prt")
+    (rebuilt,) = clips_from_asset(read_asset(tmp_path / "rig.prt"), character.skeleton.rest)
+    for t in np.linspace(0, 1, 9):
+        np.testing.assert_allclose(rebuilt.sample(t).rotation, character.clip("bend").sample(t).rotation, atol=1e-6)
