@@ -196,12 +196,15 @@ def run_bake(args):
           f"{result.seconds:.1f} s, {result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
 
 
-def _check_output(path, suffix):
+def _check_output(path, suffix, option="-o"):
     """Refuse an output path that could not be written, before any work is done."""
     if path.suffix.lower() != suffix:
-        raise UsageError(f"{path}: the output is written as {suffix}")
+        raise UsageError(f"{option} {path}: the output is written as {suffix}")
     if path.is_dir():
-        raise UsageError(f"{path}: is a folder; give a file name ending in {suffix}")
+        raise UsageError(f"{option} {path}: is a folder; give a file name ending in {suffix}")
+    blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise UsageError(f"{option} {path}: {blocking} is a file, not a folder")
 
 
 def _cache(folder, make):
@@ -331,8 +334,12 @@ def run_export(args):
     from .format.atomic import write_atomic
 
     _check_output(args.output, ".prt")
+    if args.report:
+        _check_output(args.report, ".json", "--report")
     if args.scheduler and args.jobs is not None:
         raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     try:
         BakeSettings(order=args.order, rays=args.rays)
         BakeSettings(order=args.order, rays=args.validate_rays)
@@ -355,7 +362,7 @@ def run_export(args):
             report = export(args.file, args.output, options, jobs=args.jobs or _cores(), executor=executor,
                             cache=cache)
     except (GltfError, FormatError):
-        raise
+        raise  # they name their file and field already; main reports them
     except ValueError as exc:  # no model meets the budget, and the like
         raise UsageError(f"{args.file}: {exc}") from None
     if args.report:

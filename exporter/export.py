@@ -2,9 +2,11 @@
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..format import write_asset
 from ..runtime.features import PoseFeatures
 from .asset_content import character_metadata, character_tensors, mesh_tensors, skeleton_tensors, skin_tensors
 from .bake import BakeSettings, bake
@@ -42,6 +44,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     character = load_character(source)
     settings = BakeSettings(order=options.order, rays=options.rays)
     frames = select_frames(character, options.train, options.fps)
+    held = select_frames(character, options.validate, options.fps) if options.validate else None  # fail early
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
@@ -66,8 +69,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         "estimated_error": model.estimated_error,
         "training_error": predicted_error(runtime_model, train_features, baked.transfer),
     }
-    if options.validate:
-        held = select_frames(character, options.validate, options.fps)
+    if held is not None:
         truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
                      jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
         report["validation_frames"] = len(held)
@@ -90,10 +92,8 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     })
     if not options.store_clips:
         metadata.pop("animation", None)
-    from ..format import write_asset
-
     write_asset(output, tensors, metadata)
-    report["total_bytes"] = output.stat().st_size if hasattr(output, "stat") else None
+    report["total_bytes"] = Path(output).stat().st_size
     report["seconds"] = round(time.perf_counter() - start, 2)
     return report
 
@@ -133,7 +133,7 @@ def choose_model(sums, options):
 def predicted_error(model, features, truth, batch=32):
     """E of ``model`` on frames with these features against their baked transfer."""
     squared = energy = 0.0
-    weights = band_weights(model.sh_count and int(round(np.sqrt(model.sh_count))))
+    weights = band_weights(int(round(np.sqrt(model.sh_count))))
     for lo in range(0, len(features), batch):
         estimate = model.evaluate_batch(features[lo:lo + batch]).astype(np.float64)
         t = truth[lo:lo + batch].astype(np.float64)

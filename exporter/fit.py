@@ -24,6 +24,7 @@ from ..runtime.transfer_model import TransferModel
 from .metrics import band_weights
 
 SKETCH_SIZE = 2048
+RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
 RIDGE_GRID = np.logspace(-6, 1, 29)  # λ in units of the mean pose-feature variance
 MIN_FOLDS = 3
 BLOCK_FOLDS = 4
@@ -36,7 +37,8 @@ class FitSums:
     The pose features of every training frame are known before anything is baked (they
     come from the clips), so their mean and principal axes are fixed up front and each
     frame's transfer adds into Σ a yᵀ, a = axesᵀ (f − μ), keeping only the ``components``
-    leading axes that any later fit may use (all of them for the full linear model):
+    leading axes that any later fit may use (every axis along which the features vary,
+    for the full linear model):
     components × vertices × n² float32, plus a CountSketch of 2048 numbers per frame
     for cross-validation. Frames may come in any order; ``merge`` adds the sums of other
     frames made elsewhere from the same features.
@@ -50,8 +52,10 @@ class FitSums:
         self.feature_count, self.vertex_count, self.order = self.features.shape[1], vertex_count, order
         self.feature_mean = self.features.mean(axis=0)
         variances, axes = _principal_axes(self.features - self.feature_mean)
-        kept = len(variances) if components is None else min(components, len(variances))
-        self.variances, self.axes = variances, axes[:, :kept]
+        rank = int(np.sum(variances > RANK_TOLERANCE * max(float(variances[0]), 1e-300)))
+        self.complete = components is None or components >= rank  # every varying axis kept
+        kept = rank if components is None else min(components, rank)
+        self.variances, self.axes = variances[:kept], axes[:, :kept]
         self.scale = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
         size = vertex_count * order * order
         self.sum_y = np.zeros(size)
@@ -136,7 +140,7 @@ class LinearTransferFit:
     def fit(self, sums):
         sums = sums.finished()
         keep = sums.components if self.pose_components is None else min(self.pose_components, sums.components)
-        if self.pose_components is None and sums.components < sums.feature_count:
+        if self.pose_components is None and not sums.complete:
             raise ValueError("the full linear model needs sums over every feature axis (components=None)")
         self.feature_mean_ = sums.feature_mean
         self.scale_ = sums.scale
@@ -148,7 +152,7 @@ class LinearTransferFit:
         best = int(np.argmin(self.cv_["errors"]))
         self.ridge_ = float(grid[best])
         self.cv_error_ = float(np.sqrt(self.cv_["errors"][best]))
-        inverse = (1.0 / (self.pose_variances_ + self.ridge_ * self.scale_)).astype(np.float32)
+        inverse = (1.0 / np.maximum(self.pose_variances_ + self.ridge_ * self.scale_, 1e-300)).astype(np.float32)
         self.coefficients_ = _coefficients(sums, inverse, None if self.pose_basis_ is not None else axes)
         self.shape_ = (sums.vertex_count, sums.order ** 2)
         self.training_energy_ = sums.sum_yy
@@ -254,7 +258,7 @@ def cross_validate(features, sketches, held_out, components, grid):
         zz = z @ z.T
         base = float(np.sum(residual**2))
         for i, ridge in enumerate(grid):
-            d = 1.0 / (variances + ridge * scale)
+            d = 1.0 / np.maximum(variances + ridge * scale, 1e-300)
             errors[i] += base - 2.0 * d @ u + d @ (gram * zz) @ d
         mean_only += base
         total += float(np.sum(sketches[held] ** 2))
@@ -318,8 +322,10 @@ def vertex_spectrum(fit):
     """Weighted SVD of the fitted model over vertices: (U, σ, Vᵀ, column weights).
 
     Columns are weighted by √w_l and by the spread of each pose coordinate over the
-    training frames (√N for the constant, √variance for a component), so dropping a
-    singular value σ costs σ² of training error: the cut is optimal for E.
+    training frames (√N for the constant, √(sum of squares) for a principal coordinate;
+    they are centred and uncorrelated there), so dropping a singular value σ changes
+    the model's own predictions on the training frames by σ² of weighted squared error:
+    the cut is optimal for E against the full fit's predictions.
     """
     if fit.pose_basis_ is None:
         raise ValueError("a vertex basis needs a pose basis (pose_components)")
@@ -346,7 +352,7 @@ def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None):
     norms = np.linalg.norm(basis, axis=0)
     norms[norms == 0] = 1.0
     basis /= norms
-    coefficients = (directions * norms[:, None]).reshape(k, c, -1) / column[None]
+    coefficients = (directions * norms[:, None]).reshape(k, c, -1) / np.where(column > 0, column, 1.0)[None]
     tail = float(np.sum(sigma[k:] ** 2))
     truncation = np.sqrt(tail / fit.training_energy_)
     arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
@@ -364,6 +370,7 @@ ENCODING_CHOICES = (
     {"model/vertex_basis": "I8", "model/coefficients": "I8"},
 )
 _ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
+SHORTLIST = 8  # candidates whose quantization is measured once one meets the ask
 
 
 def reduced_bytes(features, pose, vertices, vertex_components, coefficients, encodings):
@@ -406,22 +413,36 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     if not ranked:
         raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
-    shortlist, best = ranked[:8], None  # measure the quantization of the best few, one a′ at a time
-    for a in sorted({cand[2] for cand in shortlist}):
-        fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
-        spectrum = vertex_spectrum(fit)
-        for _, _, _, k, choice in (cand for cand in shortlist if cand[2] == a):
-            model = reduce_vertices(fit, k, choice, spectrum)
-            model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
-            if target_error is not None and model.estimated_error > target_error:
-                continue
-            key = ((model.estimated_error, model.bytes) if budget_bytes is not None
-                   else (model.bytes, model.estimated_error))
-            if best is None or key < best[0]:
-                best = key, model
+    fits, best = {}, None  # measure quantization down the ranked list, a fit per a′ kept
+    for evaluated, (_, _, a, k, choice) in enumerate(ranked):
+        if best is not None and evaluated >= SHORTLIST:
+            break
+        if a not in fits:
+            fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
+            fits = {a: (fit, vertex_spectrum(fit))}  # one a′ at a time: memory stays small
+        fit, spectrum = fits[a]
+        model = reduce_vertices(fit, k, choice, spectrum)
+        model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
+        if target_error is not None and model.estimated_error > target_error:
+            continue
+        best = _better(best, model, budget_bytes is not None)
     if best is None:
         raise ValueError(f"no reduction reaches E = {target_error} once quantized")
-    return best[1]
+    return best
+
+
+def _better(best, model, by_error, tolerance=0.005):
+    """Within a budget: the lower error, the smaller model when errors are within 0.5 %;
+    for a target: the smaller model."""
+    if best is None:
+        return model
+    if not by_error:
+        return model if (model.bytes, model.estimated_error) < (best.bytes, best.estimated_error) else best
+    if model.estimated_error < best.estimated_error * (1 - tolerance):
+        return model
+    if model.estimated_error <= best.estimated_error * (1 + tolerance) and model.bytes < best.bytes:
+        return model
+    return best
 
 
 def quantization_error(model, fit, spectrum, chunk=1024):

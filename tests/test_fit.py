@@ -134,3 +134,47 @@ def test_held_out_sets_are_time_blocks_of_every_clip_or_whole_clips():
     clips = held_out_sets(groups, "clips")
     assert [int(c.sum()) for c in clips] == [8, 4, 12]
     assert len(held_out_sets(["a"] * 10, "clips")) == 4  # one clip: contiguous blocks
+
+
+def test_rank_deficient_features_are_clamped_not_divided_by_zero():
+    x, y, groups, _ = linear_data(frames=80, features=6)
+    x = np.concatenate([x, np.zeros((80, 5)), x[:, :2]], axis=1)  # idle and repeated features
+    sums = sums_of(x, y, groups)
+    assert sums.components == 6 and sums.complete
+    for fit in (LinearTransferFit(ridge=0.0).fit(sums), LinearTransferFit(pose_components=50).fit(sums)):
+        assert np.all(np.isfinite(fit.coefficients())) and fit.components_ in (13, 6)
+    reduced = reduce_vertices(LinearTransferFit(pose_components=50).fit(sums), 10_000)
+    assert reduced.pose_components == 6 and np.all(np.isfinite(reduced.arrays["model/coefficients"]))
+
+
+def test_a_target_is_met_even_when_the_smallest_candidates_lose_it_to_quantization():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(120, 10))
+    slopes = rng.normal(size=(10, 2)) @ rng.normal(size=(2, V * C))  # a model of low vertex rank
+    y = (x @ slopes + 1.0).reshape(120, V, C)
+    sums = sums_of(x, y, [f"clip{i // 20}" for i in range(120)])
+    exact = reduce_vertices(LinearTransferFit(pose_components=10).fit(sums), C * 11).estimated_error
+    target = exact * (1 + 1e-6)  # only float32 storage keeps it
+    grid = (12, 16, 20, 24, 28, 32, 36, 40, 44)
+    chosen = search_reduction(sums, target_error=target, pose_grid=(10,), vertex_grid=grid)
+    assert chosen.estimated_error <= target
+
+
+def test_sketched_cross_validation_matches_brute_force_held_out_fits():
+    x, y, groups, _ = linear_data(frames=160, features=8, noise=0.5)
+    y[..., 1:] += 3.0 * np.random.default_rng(9).normal(size=y[..., 1:].shape)  # band 1 noisier: weights matter
+    ridge = 0.1
+    fit = LinearTransferFit(ridge=ridge).fit(sums_of(x, y, groups))
+    w = np.tile(smaller_weights(), V)
+    flat = y.reshape(len(y), -1)
+    squared = energy = 0.0
+    for held in held_out_sets(groups):
+        train = ~held
+        mu, mean = x[train].mean(axis=0), flat[train].mean(axis=0)
+        xc = x[train] - mu
+        scale = np.trace(xc.T @ xc) / x.shape[1]
+        slopes = np.linalg.solve(xc.T @ xc + ridge * scale * np.eye(x.shape[1]), xc.T @ (flat[train] - mean))
+        residual = flat[held] - mean - (x[held] - mu) @ slopes
+        squared += np.sum(w * residual**2)
+        energy += np.sum(w * flat[held] ** 2)
+    assert fit.cv_error_ == pytest.approx(np.sqrt(squared / energy), rel=0.03)
