@@ -182,8 +182,7 @@ class LinearTransferFit:
 
     def predict(self, features):
         """Transfer ``(N, V, C)`` of pose features ``(N, F)``."""
-        model = self.model()
-        return np.array([model.evaluate(f) for f in np.atleast_2d(features)])
+        return self.model().evaluate_batch(features)
 
 
 def _coefficients(sums, inverse, axes, chunk=4096):
@@ -204,7 +203,8 @@ def _coefficients(sums, inverse, axes, chunk=4096):
 
 
 def _principal_axes(centred):
-    """Variances (descending) and axes (columns) of centred rows."""
+    """Sums of squares along the principal axes (descending: the eigenvalues of XᵀX,
+    called variances here) and the axes (columns), of centred rows."""
     variances, axes = np.linalg.eigh(centred.T @ centred)
     order = np.argsort(variances)[::-1]
     return np.clip(variances[order], 0.0, None), axes[:, order]
@@ -233,7 +233,8 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
 
 
 def cross_validate(features, sketches, held_out, components, grid):
-    """Held-out squared error, relative, for every λ of ``grid`` at once.
+    """Held-out relative squared error (E²) for every λ of ``grid`` at once, and the
+    mean transfer's E.
 
     Per fold the features' principal axes make the ridge diagonal, so the residual
     ‖E₀ − L D Z‖² = ‖E₀‖² − 2 dᵀu + dᵀ(G ∘ ZZᵀ)d is O(A²) per λ after one set of products.
