@@ -320,7 +320,8 @@ def full_model(fit, encoding="F32"):
 
 
 def vertex_spectrum(fit):
-    """Weighted SVD of the fitted model over vertices: (U, σ, Vᵀ, column weights).
+    """Weighted SVD of the fitted model over vertices: (weighted model matrix, σ, right
+    singular vectors as rows, column weights).
 
     Columns are weighted by √w_l and by the spread of each pose coordinate over the
     training frames (√N for the constant, √(sum of squares) for a principal coordinate;
