@@ -117,8 +117,8 @@ def components_needed(options):
 
 def choose_model(sums, options):
     """The stored model (with the fit it came from), as the options ask."""
-    if options.pca == "none":
-        return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums))
+    if options.pca == "none":  # the sums are not needed again: the model takes their memory
+        return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums, consume=True))
     if options.pca is not None:
         a, v = options.pca
         fit = LinearTransferFit(ridge=options.ridge, pose_components=a, folds=options.folds).fit(sums)

@@ -36,12 +36,13 @@ class FitSums:
 
     The pose features of every training frame are known before anything is baked (they
     come from the clips), so their mean and principal axes are fixed up front and each
-    frame's transfer adds into Σ a yᵀ, a = axesᵀ (f − μ), keeping only the ``components``
+    frame's transfer adds into Σ y aᵀ, a = axesᵀ (f − μ), keeping only the ``components``
     leading axes that any later fit may use (every axis along which the features vary,
-    for the full linear model):
-    components × vertices × n² float32, plus a CountSketch of 2048 numbers per frame
-    for cross-validation. Frames may come in any order; ``merge`` adds the sums of other
-    frames made elsewhere from the same features.
+    for the full linear model). ``moments`` ``(V, n², 1 + components)`` float32 has the
+    layout of the model's coefficients, column 0 free for the intercept, so the full
+    model can be made in place (``LinearTransferFit.fit(sums, consume=True)``); besides
+    it, a CountSketch of 2048 numbers per frame serves cross-validation. Frames may come
+    in any order; ``merge`` adds the sums of other frames made elsewhere.
     """
 
     def __init__(self, features, groups, vertex_count, order, components=None, sketch_size=SKETCH_SIZE, seed=0):
@@ -59,7 +60,8 @@ class FitSums:
         self.scale = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
         size = vertex_count * order * order
         self.sum_y = np.zeros(size)
-        self.sum_ay = np.zeros((kept, size), dtype=np.float32)
+        self.moments = np.zeros((vertex_count, order * order, kept + 1), dtype=np.float32)
+        self.consumed = False
         self.sum_yy = 0.0  # Σ w y²
         self.sketches = np.zeros((len(self.features), sketch_size))
         self.added = np.zeros(len(self.features), dtype=bool)
@@ -94,10 +96,14 @@ class FitSums:
         if len(self._pending) == _BATCH:
             self._flush()
 
-    def _flush(self):
+    def _flush(self, block=2048):
         if self._pending:
             coords = ((self.features[self._pending] - self.feature_mean) @ self.axes).astype(np.float32)
-            self.sum_ay += coords.T @ self._batch[:len(self._pending)]
+            frames = self._batch[:len(self._pending)]
+            c = self.order * self.order
+            for lo in range(0, self.vertex_count, block):  # vertex blocks: no full-size temporary
+                hi = min(lo + block, self.vertex_count)
+                self.moments[lo:hi, :, 1:] += (frames[:, lo * c:hi * c].T @ coords).reshape(hi - lo, c, -1)
             self._pending = []
 
     def merge(self, other):
@@ -109,7 +115,7 @@ class FitSums:
         self._flush()
         other._flush()
         self.sum_y += other.sum_y
-        self.sum_ay += other.sum_ay
+        self.moments += other.moments
         self.sum_yy += other.sum_yy
         self.sketches[other.added] = other.sketches[other.added]
         self.added |= other.added
@@ -117,6 +123,8 @@ class FitSums:
 
     def finished(self):
         """The sums, once every frame is in."""
+        if self.consumed:
+            raise ValueError("these sums were consumed by a full-model fit")
         self._flush()
         if not self.added.all():
             raise ValueError(f"{int((~self.added).sum())} training frames were never added")
@@ -129,7 +137,8 @@ class LinearTransferFit:
 
     ``ridge``: "auto" (cross-validated) or λ in units of the mean feature variance;
     ``pose_components``: keep this many principal components of the features (None:
-    all, and no pose basis is stored).
+    every one, the seed paper's full linear model). The model's pose coordinates are
+    always the features' principal coordinates, so ``pose_basis_`` holds their axes.
     """
 
     ridge: object = "auto"
@@ -137,7 +146,9 @@ class LinearTransferFit:
     folds: str = "blocks"
     ridge_grid: np.ndarray = field(default_factory=lambda: RIDGE_GRID.copy())
 
-    def fit(self, sums):
+    def fit(self, sums, consume=False):
+        """Fit from ``sums``; ``consume`` lets the full model overwrite the sums' memory
+        instead of taking as much again (the sums are then spent)."""
         sums = sums.finished()
         keep = sums.components if self.pose_components is None else min(self.pose_components, sums.components)
         if self.pose_components is None and not sums.complete:
@@ -145,15 +156,18 @@ class LinearTransferFit:
         self.feature_mean_ = sums.feature_mean
         self.scale_ = sums.scale
         self.pose_variances_ = sums.variances[:keep]
-        axes = sums.axes[:, :keep]
-        self.pose_basis_ = None if self.pose_components is None else axes
+        self.pose_basis_ = sums.axes[:, :keep]
         grid = self.ridge_grid if self.ridge == "auto" else np.array([float(self.ridge)])
         self.cv_ = cross_validate(sums.features, sums.sketches, held_out_sets(sums.groups, self.folds), keep, grid)
         best = int(np.argmin(self.cv_["errors"]))
         self.ridge_ = float(grid[best])
         self.cv_error_ = float(np.sqrt(self.cv_["errors"][best]))
         inverse = (1.0 / np.maximum(self.pose_variances_ + self.ridge_ * self.scale_, 1e-300)).astype(np.float32)
-        self.coefficients_ = _coefficients(sums, inverse, None if self.pose_basis_ is not None else axes)
+        in_place = consume and keep == sums.components
+        self.coefficients_ = sums.moments if in_place else sums.moments[:, :, :keep + 1].copy()
+        self.coefficients_[:, :, 1:] *= inverse  # slopes on the principal coordinates
+        self.coefficients_[:, :, 0] = (sums.sum_y / sums.count).reshape(self.coefficients_.shape[:2])
+        sums.consumed = in_place
         self.shape_ = (sums.vertex_count, sums.order ** 2)
         self.training_energy_ = sums.sum_yy
         self.frames_ = sums.count
@@ -169,8 +183,12 @@ class LinearTransferFit:
 
     @property
     def weights_(self):
-        """Slopes ``(A, D)``: on the principal coordinates, or on the features themselves."""
+        """Slopes ``(A, D)`` on the principal coordinates."""
         return self.coefficients_[:, :, 1:].reshape(-1, self.components_).T
+
+    def feature_slopes(self):
+        """Slopes ``(F, D)`` on the features themselves."""
+        return self.pose_basis_ @ self.weights_
 
     def coefficients(self):
         """``(V, C, A+1)`` float32: [intercept, one slope per pose coordinate]."""
@@ -183,23 +201,6 @@ class LinearTransferFit:
     def predict(self, features):
         """Transfer ``(N, V, C)`` of pose features ``(N, F)``."""
         return self.model().evaluate_batch(features)
-
-
-def _coefficients(sums, inverse, axes, chunk=4096):
-    """[ȳ, slopes] per vertex ``(V, C, A+1)`` float32, built a block of vertices at a
-    time so the only large array is the result. ``axes`` (F, A) turns slopes on the
-    principal coordinates into slopes on the features (the full model)."""
-    v, c, a = sums.vertex_count, sums.order ** 2, len(inverse)
-    width = a if axes is None else axes.shape[0]
-    out = np.empty((v, c, width + 1), dtype=np.float32)
-    out[:, :, 0] = (sums.sum_y / sums.count).reshape(v, c)
-    for lo in range(0, v, chunk):
-        hi = min(lo + chunk, v)
-        slopes = inverse[:, None] * sums.sum_ay[:a, lo * c:hi * c]
-        if axes is not None:
-            slopes = axes.astype(np.float32) @ slopes
-        out[lo:hi, :, 1:] = slopes.T.reshape(hi - lo, c, width)
-    return out
 
 
 def _principal_axes(centred):
@@ -311,10 +312,10 @@ class ReducedModel:
 
 
 def full_model(fit, encoding="F32"):
-    """The seed paper's full linear model: coefficients (V, C, F+1), no bases."""
-    arrays = {"model/feature_mean": fit.feature_mean_, "model/coefficients": fit.coefficients()}
-    if fit.pose_basis_ is not None:
-        arrays["model/pose_basis"] = fit.pose_basis_
+    """The seed paper's full linear model: coefficients (V, C, F+1) on every principal
+    coordinate of the features, no vertex basis."""
+    arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
+              "model/coefficients": fit.coefficients()}
     return ReducedModel(arrays, {"model/coefficients": encoding}, fit.components_, fit.shape_[0],
                         fit.cv_error_, 0.0, fit)
 
@@ -329,8 +330,6 @@ def vertex_spectrum(fit):
     the model's own predictions on the training frames by σ² of weighted squared error:
     the cut is optimal for E against the full fit's predictions.
     """
-    if fit.pose_basis_ is None:
-        raise ValueError("a vertex basis needs a pose basis (pose_components)")
     v, c = fit.shape_
     spread = np.sqrt(np.concatenate([[fit.frames_], fit.pose_variances_]))
     column = np.sqrt(band_weights(int(round(np.sqrt(c)))))[:, None] * spread[None, :]

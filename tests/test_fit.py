@@ -33,7 +33,7 @@ def sums_of(x, y, groups, order=None, components=None):
 def test_the_fit_recovers_a_known_linear_model():
     x, y, groups, (w, b) = linear_data()
     fit = LinearTransferFit().fit(sums_of(x, y, groups))
-    np.testing.assert_allclose(fit.weights_, w, atol=0.01)
+    np.testing.assert_allclose(fit.feature_slopes(), w, atol=0.01)
     predicted = fit.predict(x[:10])
     np.testing.assert_allclose(predicted, (x[:10] @ w + b).reshape(10, V, C), atol=0.02)
     assert fit.cv_error_ < 0.02 and fit.cv_["mean_transfer_error"] > 0.3
@@ -64,7 +64,12 @@ def test_streaming_in_any_order_and_merging_equal_the_batch_solution():
     yc = y.reshape(100, -1) - y.reshape(100, -1).mean(axis=0)
     batch = np.linalg.solve(xc.T @ xc + ridge * scale * np.eye(x.shape[1]), xc.T @ yc)
     for fit in fits:
-        np.testing.assert_allclose(fit.weights_, batch, atol=2e-4)
+        np.testing.assert_allclose(fit.feature_slopes(), batch, atol=2e-4)
+    in_place = LinearTransferFit(ridge=ridge).fit(shuffled, consume=True)
+    np.testing.assert_allclose(in_place.feature_slopes(), batch, atol=2e-4)
+    assert in_place.coefficients_ is shuffled.moments
+    with pytest.raises(ValueError, match="consumed"):
+        LinearTransferFit(ridge=ridge).fit(shuffled)
     np.testing.assert_allclose(fits[0].cv_["errors"], fits[1].cv_["errors"], rtol=1e-9)
     with pytest.raises(ValueError, match="different frames"):
         sums_of(x, y, groups).merge(sums_of(x, y, groups))
@@ -142,7 +147,7 @@ def test_rank_deficient_features_are_clamped_not_divided_by_zero():
     sums = sums_of(x, y, groups)
     assert sums.components == 6 and sums.complete
     for fit in (LinearTransferFit(ridge=0.0).fit(sums), LinearTransferFit(pose_components=50).fit(sums)):
-        assert np.all(np.isfinite(fit.coefficients())) and fit.components_ in (13, 6)
+        assert np.all(np.isfinite(fit.coefficients())) and fit.components_ == 6
     reduced = reduce_vertices(LinearTransferFit(pose_components=50).fit(sums), 10_000)
     assert reduced.pose_components == 6 and np.all(np.isfinite(reduced.arrays["model/coefficients"]))
 
