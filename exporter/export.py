@@ -48,41 +48,43 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
-    bake_seconds = time.perf_counter() - start
     fit_start = time.perf_counter()
     sums = FitSums(train_features, [f.clip for f in frames], character.mesh.vertex_count, options.order,
                    components=components_needed(options))
     for index, transfer in enumerate(baked.transfer):
         sums.add(index, transfer)
     model = choose_model(sums, options)
-    fit = model.fit
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
     report = {
-        "source": str(source), "output": str(output),
-        "training_frames": len(frames), "bake_seconds": round(bake_seconds, 2),
-        "fit_seconds": round(fit_seconds, 2), "rays_per_second": baked.rays_per_second,
-        "ridge": fit.ridge_, "pose_components": model.pose_components,
-        "vertex_components": model.vertex_components, "encodings": dict(model.encodings),
-        "model_bytes": model.bytes, "cross_validation_error": fit.cv_error_,
-        "mean_transfer_cv_error": fit.cv_["mean_transfer_error"],
-        "estimated_error": model.estimated_error,
+        "source": str(source), "output": str(output), "training_frames": len(frames),
+        "bake_seconds": round(baked.seconds, 2), "fit_seconds": round(fit_seconds, 2),
+        "rays_per_second": baked.rays_per_second, **model.describe(), "ridge": model.fit.ridge_,
+        "cross_validation_error": model.fit.cv_error_, "mean_transfer_cv_error": model.fit.cv_["mean_transfer_error"],
         "training_error": predicted_error(runtime_model, train_features, baked.transfer),
     }
     if held is not None:
         truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
                      jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
-        report["validation_frames"] = len(held)
-        report["validation_rays"] = options.validate_rays
-        report["validation_error"] = predicted_error(runtime_model, frame_features(character, features, held), truth)
         mean = (sums.sum_y / sums.count).reshape(1, *truth.shape[1:])
-        report["mean_transfer_validation_error"] = transfer_error(np.broadcast_to(mean, truth.shape), truth)
+        report.update(validation_frames=len(held), validation_rays=options.validate_rays,
+                      validation_error=predicted_error(runtime_model, frame_features(character, features, held),
+                                                       truth),
+                      mean_transfer_validation_error=transfer_error(np.broadcast_to(mean, truth.shape), truth))
     tensors = asset_tensors(character, options.store_clips)
     tensors.update(model.stored())
+    write_asset(output, tensors, asset_metadata(character, options, features, settings, model, report))
+    report["total_bytes"] = Path(output).stat().st_size
+    report["seconds"] = round(time.perf_counter() - start, 2)
+    return report
+
+
+def asset_metadata(character, options, features, settings, model, report):
+    """The metadata document: the character's, plus how its model was made and measured."""
     metadata = character_metadata(character, sh_order=options.order)
     metadata.update({
         "pose_features": {"kind": features.kind, "count": features.count},
-        "fit": {"ridge": fit.ridge_, "pose_components": model.pose_components,
+        "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
         "bake": settings.as_dict(),
         "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
@@ -92,10 +94,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     })
     if not options.store_clips:
         metadata.pop("animation", None)
-    write_asset(output, tensors, metadata)
-    report["total_bytes"] = Path(output).stat().st_size
-    report["seconds"] = round(time.perf_counter() - start, 2)
-    return report
+    return metadata
 
 
 def frame_features(character, features, frames):
