@@ -20,8 +20,7 @@ from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.export import ExportOptions, choose_model, components_needed, frame_features
-from artprt.exporter.fit import FitSums
+from artprt.exporter.export import ExportOptions, choose_model, frame_features, training_sums
 from artprt.exporter.frames import parse_clip_list, select_frames
 from artprt.runtime.features import PoseFeatures
 
@@ -33,11 +32,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
     tracemalloc.start()
     start = time.perf_counter()
-    sums = FitSums(features, [f.clip for f in frames], character.mesh.vertex_count, 4,
-                   components=components_needed(options))
-    for index, transfer in enumerate(baked.transfer):
-        sums.add(index, transfer)
-    model = choose_model(sums, options)
+    model = choose_model(training_sums(frames, features, baked.transfer, options), options)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()

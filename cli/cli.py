@@ -8,6 +8,7 @@ import argparse
 import json
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__
@@ -72,17 +73,11 @@ def _parser():
     bake = commands.add_parser("bake", help="bake SH transfer of training frames with Embree")
     bake.add_argument("file", type=Path, help="a .glb or .gltf file")
     _add_frame_options(bake)
-    bake.add_argument("--order", type=int, default=4, help="SH order n, n² coefficients (default 4)")
-    bake.add_argument("--rays", type=int, default=256, help="rays per vertex (default 256)")
+    _add_baking_options(bake, "rays per vertex (default 256)")
     bake.add_argument("--seed", type=int, default=0, help="direction-set seed (default 0)")
     bake.add_argument("--directions", choices=["rotated", "shared"], default="rotated",
                       help="turn each vertex's direction set at random per frame (default), "
                            "or one set in every tangent frame")
-    bake.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
-    bake.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
-    caching = bake.add_mutually_exclusive_group()
-    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
-    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     bake.add_argument("-o", "--output", type=Path, required=True, help="OUT.npz")
     bake.set_defaults(run=run_bake)
 
@@ -91,8 +86,7 @@ def _parser():
     export.add_argument("-o", "--output", type=Path, required=True, help="OUT.prt")
     export.add_argument("--train", help="training clips, as --clips of bake (default: every clip)")
     export.add_argument("--validate", help="held-out clips: only reported, never used to choose")
-    export.add_argument("--order", type=int, default=4, help="SH order n (default 4)")
-    export.add_argument("--rays", type=int, default=256, help="training rays per vertex (default 256)")
+    _add_baking_options(export, "training rays per vertex (default 256)")
     export.add_argument("--validate-rays", type=int, default=1024,
                         help="rays of the held-out ground truth (default 1024)")
     export.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
@@ -106,15 +100,21 @@ def _parser():
                         help="pose features (default matrix: measured best)")
     export.add_argument("--folds", choices=["blocks", "clips"], default="blocks",
                         help="cross-validation holds out time blocks of every clip (default) or whole clips")
-    export.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
-    export.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
-    caching = export.add_mutually_exclusive_group()
-    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
-    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     export.add_argument("--no-clips", action="store_true", help="leave the animation clips out of the asset")
     export.add_argument("--report", type=Path, help="also write the report as JSON here")
     export.set_defaults(run=run_export)
     return parser
+
+
+def _add_baking_options(command, rays_help):
+    """Options of every command that bakes: SH order, rays, where to trace, the cache."""
+    command.add_argument("--order", type=int, default=4, help="SH order n, n² coefficients (default 4)")
+    command.add_argument("--rays", type=int, default=256, help=rays_help)
+    command.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
+    command.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
+    caching = command.add_mutually_exclusive_group()
+    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
+    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
 
 
 def _add_frame_options(command):
@@ -173,23 +173,19 @@ def run_sample(args):
 def run_bake(args):
     from .exporter import load_character
     from .exporter.bake import BakeSettings, bake
-    from .exporter.bake_cache import BakeCache, default_cache_folder
 
     _check_output(args.output, ".npz")
-    if args.scheduler and args.jobs is not None:
-        raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
+    jobs = _jobs(args)
     try:
         settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed,
                                 directions=args.directions)
     except ValueError as exc:
         raise UsageError(f"--{exc}") from None
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     character = load_character(args.file)
     frames = _frames(args, character)
-    cache = None if args.no_cache else _cache(args.cache or default_cache_folder(), BakeCache)
+    cache = _cache(args)
     with _executor(args.scheduler) as executor:
-        result = bake(character, frames, settings, jobs=args.jobs or _cores(), executor=executor, cache=cache)
+        result = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache)
     result.save(args.output)
     print(f"baked {len(frames)} frames of {character.mesh.vertex_count} vertices at {settings.rays} rays "
           f"({result.cached_frames} from the cache, {result.repeated_frames} repeated poses) in "
@@ -207,19 +203,32 @@ def _check_output(path, suffix, option="-o"):
         raise UsageError(f"{option} {path}: {blocking} is a file, not a folder")
 
 
-def _cache(folder, make):
-    try:
-        return make(folder)
-    except OSError as exc:
-        raise UsageError(f"--cache {folder}: cannot use it as a cache folder ({exc.strerror or exc})") from None
-
-
-def _cores():
-    """The cores this process may run on (its affinity, not the machine's count)."""
+def _jobs(args):
+    """Local threads for the bake: ``--jobs``, or the cores this process may run on
+    (its affinity, not the machine's count)."""
+    if args.scheduler and args.jobs is not None:
+        raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
+    if args.jobs is not None:
+        if args.jobs < 1:
+            raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+        return args.jobs
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+def _cache(args):
+    """The bake cache of ``--cache`` (default: the user's), or None for ``--no-cache``."""
+    from .exporter.bake_cache import BakeCache, default_cache_folder
+
+    if args.no_cache:
+        return None
+    folder = args.cache or default_cache_folder()
+    try:
+        return BakeCache(folder)
+    except OSError as exc:
+        raise UsageError(f"--cache {folder}: cannot use it as a cache folder ({exc.strerror or exc})") from None
 
 
 def _frames(args, character):
@@ -236,29 +245,23 @@ def _frames(args, character):
         raise UsageError(str(exc)) from None
 
 
-class _executor:
+@contextmanager
+def _executor(address):
     """The executor of a dask.distributed client at ``address``, or None (local threads)."""
-
-    def __init__(self, address):
-        self.address, self.client = address, None
-
-    def __enter__(self):
-        if self.address is None:
-            return None
-        try:
-            from distributed import Client
-        except ImportError:
-            raise UsageError("--scheduler needs dask.distributed: pip install 'artprt[cluster]'") from None
-        try:
-            _probe(self.address)
-            self.client = Client(self.address, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise UsageError(f"--scheduler {self.address}: cannot connect ({exc})") from None
-        return self.client.get_executor()
-
-    def __exit__(self, *exc):
-        if self.client is not None:
-            self.client.close()
+    if address is None:
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask.distributed: pip install 'artprt[cluster]'") from None
+    try:
+        _probe(address)
+        client = Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UsageError(f"--scheduler {address}: cannot connect ({exc})") from None
+    with client:
+        yield client.get_executor()
 
 
 def _probe(address):
@@ -327,7 +330,6 @@ def run_validate(args):
 def run_export(args):
     from .exporter import GltfError
     from .exporter.bake import BakeSettings
-    from .exporter.bake_cache import BakeCache, default_cache_folder
     from .exporter.export import ExportOptions, export
     from .exporter.frames import SpanError, check_frame_options, parse_clip_list
     from .format import FormatError
@@ -336,10 +338,7 @@ def run_export(args):
     _check_output(args.output, ".prt")
     if args.report:
         _check_output(args.report, ".json", "--report")
-    if args.scheduler and args.jobs is not None:
-        raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
-    if args.jobs is not None and args.jobs < 1:
-        raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+    jobs = _jobs(args)
     try:
         BakeSettings(order=args.order, rays=args.rays)
         BakeSettings(order=args.order, rays=args.validate_rays)
@@ -356,11 +355,10 @@ def run_export(args):
             features=args.features, folds=args.folds, store_clips=not args.no_clips)
     except SpanError as exc:
         raise UsageError(str(exc)) from None
-    cache = None if args.no_cache else _cache(args.cache or default_cache_folder(), BakeCache)
+    cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:
-            report = export(args.file, args.output, options, jobs=args.jobs or _cores(), executor=executor,
-                            cache=cache)
+            report = export(args.file, args.output, options, jobs=jobs, executor=executor, cache=cache)
     except (GltfError, FormatError):
         raise  # they name their file and field already; main reports them
     except ValueError as exc:  # no model meets the budget, and the like

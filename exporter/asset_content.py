@@ -11,25 +11,26 @@ from pathlib import Path
 import numpy as np
 
 from ..format import SH_CONVENTION, write_asset
-from ..format.quantize import encode, weights_to_unorm16
+from ..format.quantize import weights_to_unorm16
 
 CHARACTER_FRAME = ("the root joint's global rotation and translation, scale removed; the root is the "
                    "skin joint nearest the scene root, ties to the lowest source node index")
 
 
-def write_character_asset(character, path, model=None, metadata=None):
-    """Write ``character`` (and an optional ``model``, stored tensors from
-    :func:`model_tensors`) as a .prt file; ``metadata`` adds or overrides keys."""
-    tensors = character_tensors(character)
+def write_character_asset(character, path, model=None, metadata=None, clips=True):
+    """Write ``character`` (and an optional ``model``: stored tensors, as
+    ``fit.ReducedModel.stored()`` gives them) as a .prt file; ``metadata`` adds or
+    overrides keys; ``clips=False`` leaves the animation out."""
+    tensors = character_tensors(character, clips)
     tensors.update(model or {})
-    write_asset(path, tensors, {**character_metadata(character), **(metadata or {})})
+    write_asset(path, tensors, {**character_metadata(character, clips=clips), **(metadata or {})})
 
 
-def character_tensors(character):
-    """Mesh, skin, skeleton and clip tensors of a character."""
+def character_tensors(character, clips=True):
+    """Mesh, skin, skeleton and (unless ``clips`` is False) clip tensors of a character."""
     tensors = {**mesh_tensors(character), **skin_tensors(character.mesh, character.skeleton.node_count),
                **skeleton_tensors(character.skeleton)}
-    for index, clip in enumerate(character.clips):
+    for index, clip in enumerate(character.clips if clips else []):
         tensors.update(clip_tensors(index, clip, character.skeleton.node_count))
     return tensors
 
@@ -88,18 +89,9 @@ def clip_tensors(index, clip, node_count):
     return tensors
 
 
-def model_tensors(arrays, encodings=None):
-    """Stored model tensors of float ``arrays`` (``{"model/...": array}``), each under
-    its encoding in ``encodings`` (``F32`` where none is given)."""
-    encodings = encodings or {}
-    stored = {}
-    for name, values in arrays.items():
-        stored.update(encode(name, values, encodings.get(name, "F32")))
-    return stored
-
-
-def character_metadata(character, sh_order=None):
-    """The metadata document of a character (``sh`` only once there is a model)."""
+def character_metadata(character, sh_order=None, clips=True):
+    """The metadata document of a character (``sh`` only once there is a model, the
+    clip list only with the clips)."""
     skeleton = character.skeleton
     doc = {
         "source": {"file": Path(character.source).name, "sha256": file_sha256(character.source)},
@@ -111,6 +103,8 @@ def character_metadata(character, sh_order=None):
     }
     if sh_order:
         doc["sh"] = {"order": sh_order, "convention": SH_CONVENTION}
+    if not clips:
+        del doc["animation"]
     return doc
 
 

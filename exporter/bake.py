@@ -183,17 +183,20 @@ class FrameTracer:
         origins, directions = self.rays(chunk)
         return self.project(chunk, self.scene.run(origins, directions, query="OCCLUDED"))
 
+    def assemble(self, parts):
+        """The frame's transfer ``(V, n²)`` from its chunks' results, in chunk order."""
+        if not parts:
+            return np.zeros((0, self.settings.coefficients), dtype=np.float32)
+        return np.concatenate(parts)
 
-def trace_frame(positions, normals, triangles, settings, frame_seed=0, pool=None):
-    """Transfer ``(V, n²)`` float32 of one posed frame; chunks run on ``pool`` if given.
+
+def trace_frame(positions, normals, triangles, settings, frame_seed=0):
+    """Transfer ``(V, n²)`` float32 of one posed frame, its chunks one after another.
 
     A plain function of its arguments, so an executor on another machine can run it.
     """
     tracer = FrameTracer(positions, normals, triangles, settings, frame_seed)
-    parts = list((pool.map if pool else map)(tracer.trace, tracer.chunks))
-    if not parts:
-        return np.zeros((0, settings.coefficients), dtype=np.float32)
-    return np.concatenate(parts)
+    return tracer.assemble([tracer.trace(chunk) for chunk in tracer.chunks])
 
 
 def _frame_seed(key):
@@ -318,13 +321,11 @@ class _ThreadedFrames:
 
     def submit(self, index, key, positions, normals):
         tracer = FrameTracer(positions, normals, self.triangles, self.settings, _frame_seed(key))
-        self.frames[index] = key, [self.pool.submit(tracer.trace, c) for c in tracer.chunks]
+        self.frames[index] = key, tracer, [self.pool.submit(tracer.trace, c) for c in tracer.chunks]
 
     def next_done(self):
-        index, (key, futures) = self.frames.popitem(last=False)
-        parts = [f.result() for f in futures]
-        empty = np.zeros((0, self.settings.coefficients), dtype=np.float32)
-        return index, key, np.concatenate(parts) if parts else empty
+        index, (key, tracer, futures) = self.frames.popitem(last=False)
+        return index, key, tracer.assemble([f.result() for f in futures])
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)

@@ -6,14 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..format import write_asset
+from ..format import SH_CONVENTION
 from ..runtime.features import PoseFeatures
-from .asset_content import character_metadata, character_tensors, mesh_tensors, skeleton_tensors, skin_tensors
+from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
 from .fit import POSE_GRID, FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import select_frames
 from .gltf_import import load_character
-from .metrics import band_weights, transfer_error
+from .metrics import transfer_error, weighted_squares
 
 DEFAULT_BUDGET_MB = 1.0
 
@@ -49,10 +49,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
     fit_start = time.perf_counter()
-    sums = FitSums(train_features, [f.clip for f in frames], character.mesh.vertex_count, options.order,
-                   components=components_needed(options))
-    for index, transfer in enumerate(baked.transfer):
-        sums.add(index, transfer)
+    sums = training_sums(frames, train_features, baked.transfer, options)
     model = choose_model(sums, options)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
@@ -71,18 +68,17 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
                       validation_error=predicted_error(runtime_model, frame_features(character, features, held),
                                                        truth),
                       mean_transfer_validation_error=transfer_error(np.broadcast_to(mean, truth.shape), truth))
-    tensors = asset_tensors(character, options.store_clips)
-    tensors.update(model.stored())
-    write_asset(output, tensors, asset_metadata(character, options, features, settings, model, report))
+    write_character_asset(character, output, model.stored(), model_metadata(character, options, features, settings, model,
+                                                                          report), clips=options.store_clips)
     report["total_bytes"] = Path(output).stat().st_size
     report["seconds"] = round(time.perf_counter() - start, 2)
     return report
 
 
-def asset_metadata(character, options, features, settings, model, report):
-    """The metadata document: the character's, plus how its model was made and measured."""
-    metadata = character_metadata(character, sh_order=options.order)
-    metadata.update({
+def model_metadata(character, options, features, settings, model, report):
+    """The metadata of the model: how it was made and what it measured."""
+    return {
+        "sh": {"order": options.order, "convention": SH_CONVENTION},
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
@@ -91,10 +87,17 @@ def asset_metadata(character, options, features, settings, model, report):
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
                                           "validation_error") if k in report},
-    })
-    if not options.store_clips:
-        metadata.pop("animation", None)
-    return metadata
+    }
+
+
+def training_sums(frames, features, transfer, options):
+    """The fit's sums over the training frames (``features`` and ``transfer`` row by row),
+    keeping as many feature axes as the model asked for needs."""
+    sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], options.order,
+                   components=components_needed(options))
+    for index, frame_transfer in enumerate(transfer):
+        sums.add(index, frame_transfer)
+    return sums
 
 
 def frame_features(character, features, frames):
@@ -130,19 +133,9 @@ def choose_model(sums, options):
 
 
 def predicted_error(model, features, truth, batch=32):
-    """E of ``model`` on frames with these features against their baked transfer."""
-    squared = energy = 0.0
-    weights = band_weights(int(round(np.sqrt(model.sh_count))))
-    for lo in range(0, len(features), batch):
-        estimate = model.evaluate_batch(features[lo:lo + batch]).astype(np.float64)
-        t = truth[lo:lo + batch].astype(np.float64)
-        squared += float(np.sum(weights * (estimate - t) ** 2))
-        energy += float(np.sum(weights * t**2))
+    """E of ``model`` on frames with these features against their baked transfer,
+    a batch of frames at a time."""
+    sums = [weighted_squares(model.evaluate_batch(features[lo:lo + batch]), truth[lo:lo + batch])
+            for lo in range(0, len(features), batch)]
+    squared, energy = np.sum(sums, axis=0)
     return float(np.sqrt(squared / energy))
-
-
-def asset_tensors(character, store_clips):
-    if store_clips:
-        return character_tensors(character)
-    return {**mesh_tensors(character), **skin_tensors(character.mesh, character.skeleton.node_count),
-            **skeleton_tensors(character.skeleton)}

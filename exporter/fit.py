@@ -6,8 +6,9 @@ PCA (a → a′) and the fitted model by one shared vertex basis (v → v′).
 
 - :class:`FitSums` holds what the fit needs, accumulated frame by frame, so training
   data never has to be in memory at once; sums from several machines add.
-- :class:`LinearTransferFit` is the estimator: centred ridge regression on the (PCA'd)
-  features, λ chosen by cross-validation over whole clips (or contiguous time blocks).
+- :class:`LinearTransferFit` is the estimator: centred ridge regression on the
+  features' principal coordinates, λ chosen by cross-validation that holds out time
+  blocks of every clip (or whole clips).
   Cross-validation runs on a CountSketch of each frame's weighted transfer (2048
   numbers a frame), which keeps every residual norm to a few percent at no memory cost.
 - :func:`reduce_vertices` and :func:`search_reduction` give the stored model.
@@ -21,7 +22,7 @@ import numpy as np
 
 from ..format.quantize import decode, encode
 from ..runtime.transfer_model import TransferModel
-from .metrics import band_weights
+from .metrics import band_weights, coefficient_weights
 
 SKETCH_SIZE = 2048
 RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
@@ -190,10 +191,6 @@ class LinearTransferFit:
         """Slopes ``(F, D)`` on the features themselves."""
         return self.pose_basis_ @ self.weights_
 
-    def coefficients(self):
-        """``(V, C, A+1)`` float32: [intercept, one slope per pose coordinate]."""
-        return self.coefficients_
-
     def model(self):
         """The full fitted model, as the runtime evaluates it."""
         return TransferModel(self.coefficients_, self.feature_mean_, self.pose_basis_)
@@ -220,12 +217,12 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
     are fewer than three clips). On RobotExpressive whole clips are so unlike each other
     that they pick λ ≈ 3 (held-out E 0.129) where time blocks pick λ = 0.1 (E 0.092).
     """
+    if scheme not in ("blocks", "clips"):
+        raise ValueError(f"cross-validation folds must be 'blocks' or 'clips', got {scheme!r}")
     groups = np.asarray(groups)
     names = list(dict.fromkeys(groups.tolist()))
     if scheme == "clips" and len(names) >= MIN_FOLDS:
         return [groups == name for name in names]
-    if scheme not in ("blocks", "clips"):
-        raise ValueError(f"cross-validation folds must be 'blocks' or 'clips', got {scheme!r}")
     block = np.zeros(len(groups), dtype=np.int64)
     for name in names:
         members = np.flatnonzero(groups == name)
@@ -280,18 +277,19 @@ class ReducedModel:
     estimated_error: float
     truncation_error: float
     fit: object = None  # the LinearTransferFit it came from
+    _stored: dict = field(default=None, repr=False, compare=False)
 
     def stored(self):
-        stored = {}
-        for name, values in self.arrays.items():
-            stored.update(encode(name, values, self.encodings.get(name, "F32")))
-        return stored
+        """The tensors as the asset stores them (encoded once)."""
+        if self._stored is None:
+            self._stored = {}
+            for name, values in self.arrays.items():
+                self._stored.update(encode(name, values, self.encodings.get(name, "F32")))
+        return self._stored
 
     @property
     def bytes(self):
-        encodings = self.encodings
-        return sum(a.size * _ITEM_BYTES[encodings.get(n, "F32")] + (8 * a.shape[-1] if encodings.get(n) == "I8" else 0)
-                   for n, a in self.arrays.items())
+        return sum(_tensor_bytes(a.shape, self.encodings.get(name, "F32")) for name, a in self.arrays.items())
 
     def describe(self):
         """What was chosen, as the export reports it."""
@@ -312,10 +310,10 @@ class ReducedModel:
 
 
 def full_model(fit, encoding="F32"):
-    """The seed paper's full linear model: coefficients (V, C, F+1) on every principal
-    coordinate of the features, no vertex basis."""
+    """The seed paper's full linear model: coefficients (V, C, A+1) on every principal
+    coordinate along which the features vary, no vertex basis."""
     arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
-              "model/coefficients": fit.coefficients()}
+              "model/coefficients": fit.coefficients_}
     return ReducedModel(arrays, {"model/coefficients": encoding}, fit.components_, fit.shape_[0],
                         fit.cv_error_, 0.0, fit)
 
@@ -332,8 +330,8 @@ def vertex_spectrum(fit):
     """
     v, c = fit.shape_
     spread = np.sqrt(np.concatenate([[fit.frames_], fit.pose_variances_]))
-    column = np.sqrt(band_weights(int(round(np.sqrt(c)))))[:, None] * spread[None, :]
-    matrix = (fit.coefficients() * column.astype(np.float32)).reshape(v, -1)
+    column = np.sqrt(coefficient_weights(c))[:, None] * spread[None, :]
+    matrix = (fit.coefficients_ * column.astype(np.float32)).reshape(v, -1)
     gram = (matrix.T @ matrix).astype(np.float64)
     values, vectors = np.linalg.eigh(gram)
     order = np.argsort(values)[::-1]
@@ -374,15 +372,17 @@ _ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
 SHORTLIST = 8  # candidates whose quantization is measured once one meets the ask
 
 
-def reduced_bytes(features, pose, vertices, vertex_components, coefficients, encodings):
-    """Model bytes of a reduced model (feature mean and pose basis float32)."""
-    def size(name, shape):
-        encoding = encodings.get(name, "F32")
-        return int(np.prod(shape)) * _ITEM_BYTES[encoding] + (8 * shape[-1] if encoding == "I8" else 0)
+def _tensor_bytes(shape, encoding):
+    """Stored bytes of one tensor: its values, and an int8 tensor's per-column scale and offset."""
+    return int(np.prod(shape)) * _ITEM_BYTES[encoding] + (8 * shape[-1] if encoding == "I8" else 0)
 
-    return (size("model/feature_mean", (features,)) + size("model/pose_basis", (features, pose))
-            + size("model/vertex_basis", (vertices, vertex_components))
-            + size("model/coefficients", (vertex_components, coefficients, pose + 1)))
+
+def reduced_bytes(features, pose, vertices, vertex_components, coefficients, encodings):
+    """Model bytes of a reduced model of these sizes, before building it."""
+    shapes = {"model/feature_mean": (features,), "model/pose_basis": (features, pose),
+              "model/vertex_basis": (vertices, vertex_components),
+              "model/coefficients": (vertex_components, coefficients, pose + 1)}
+    return sum(_tensor_bytes(shape, encodings.get(name, "F32")) for name, shape in shapes.items())
 
 
 def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks",

@@ -74,3 +74,10 @@ def weights_to_unorm16(weights):
     rank = np.argsort(np.argsort(floor - scaled, axis=1, kind="stable"), axis=1, kind="stable")
     floor += rank < deficit[:, None]
     return floor.astype(np.uint16)
+
+
+def skin_weights(stored):
+    """Float32 skin weights from their stored form (uint16 unorm or float32)."""
+    if stored.dtype == np.uint16:
+        return stored.astype(np.float32) / np.float32(65535)
+    return np.asarray(stored, dtype=np.float32)

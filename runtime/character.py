@@ -4,6 +4,7 @@ with no glTF in sight."""
 import numpy as np
 
 from ..format import read_asset
+from ..format.quantize import skin_weights
 from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
 from .rig import Rig
@@ -68,10 +69,9 @@ def _skeleton(asset, names):
 
 
 def _mesh(asset):
-    weights = asset["skin/weights"]
-    weights = weights / np.float32(65535) if weights.dtype == np.uint16 else weights
     return SkinnedMesh(asset["mesh/positions"], asset["mesh/normals"], asset["mesh/triangles"],
-                       asset["skin/joints"], weights, asset["skin/palette_nodes"], asset["skin/inverse_binds"])
+                       asset["skin/joints"], skin_weights(asset["skin/weights"]), asset["skin/palette_nodes"],
+                       asset["skin/inverse_binds"])
 
 
 def clips_from_asset(asset, rest):

@@ -147,7 +147,7 @@ def test_rank_deficient_features_are_clamped_not_divided_by_zero():
     sums = sums_of(x, y, groups)
     assert sums.components == 6 and sums.complete
     for fit in (LinearTransferFit(ridge=0.0).fit(sums), LinearTransferFit(pose_components=50).fit(sums)):
-        assert np.all(np.isfinite(fit.coefficients())) and fit.components_ == 6
+        assert np.all(np.isfinite(fit.coefficients_)) and fit.components_ == 6
     reduced = reduce_vertices(LinearTransferFit(pose_components=50).fit(sums), 10_000)
     assert reduced.pose_components == 6 and np.all(np.isfinite(reduced.arrays["model/coefficients"]))
 
