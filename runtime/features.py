@@ -14,7 +14,7 @@ Root translation and rotation are not features: transfer lives in the character 
 import numpy as np
 
 from ..format.metadata import POSE_FEATURE_KINDS as FEATURE_KINDS
-from .transforms import quat_to_matrix
+from .transforms import quat_multiply, quat_to_matrix
 
 _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
 
@@ -22,7 +22,7 @@ _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
 class PoseFeatures:
     """The feature map of one skeleton: ``compute(pose, out)`` gives ``(count,)`` float64."""
 
-    def __init__(self, skeleton, kind="quaternion"):
+    def __init__(self, skeleton, kind=FEATURE_KINDS[0]):
         if kind not in FEATURE_KINDS:
             raise ValueError(f"pose feature kind must be one of {', '.join(FEATURE_KINDS)}, got {kind!r}")
         self.kind = kind
@@ -33,7 +33,7 @@ class PoseFeatures:
 
     def relative_rotations(self, pose):
         """Quaternions R_rest⁻¹·R ``(J, 4)`` with w ≥ 0."""
-        q = _multiply(self.rest_inverse, pose.rotation[self.joints])
+        q = quat_multiply(self.rest_inverse, pose.rotation[self.joints])
         q *= np.where(q[:, 3:] < 0.0, -1.0, 1.0)
         return q
 
@@ -47,14 +47,6 @@ class PoseFeatures:
         else:
             out[:] = euler_xyz(quat_to_matrix(q)).ravel()
         return out
-
-
-def _multiply(a, b):
-    """Hamilton products a·b of ``(..., 4)`` quaternions (x, y, z, w)."""
-    av, aw, bv, bw = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
-    vector = aw * bv + bw * av + np.cross(av, bv)
-    scalar = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
-    return np.concatenate([vector, scalar], axis=-1)
 
 
 def euler_xyz(matrices):

@@ -21,8 +21,6 @@ class TransferModel:
                              else np.asarray(feature_mean, dtype=np.float32))
         self.vertex_basis = None if vertex_basis is None else np.asarray(vertex_basis, dtype=np.float32)
         self.feature_count = features
-        self.vertex_count = len(self.coefficients) if self.vertex_basis is None else len(self.vertex_basis)
-        self.sh_count = self.coefficients.shape[1]
         self._pose = np.empty(components + 1, dtype=np.float32)
         self._pose[0] = 1.0
         self._centred = np.empty(features, dtype=np.float32)

@@ -42,6 +42,14 @@ def quat_slerp(a, b, alpha, out=None):
     return out
 
 
+def quat_multiply(a, b, out=None):
+    """Hamilton products a·b of ``(..., 4)`` quaternions (x, y, z, w)."""
+    av, aw, bv, bw = a[..., :3], a[..., 3:], b[..., :3], b[..., 3:]
+    vector = aw * bv + bw * av + np.cross(av, bv)
+    scalar = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    return np.concatenate([vector, scalar], axis=-1, out=out)
+
+
 def quat_to_matrix(q, out=None):
     """Rotation matrices ``(..., 3, 3)`` of unit quaternions ``(..., 4)``."""
     out = np.empty(q.shape[:-1] + (3, 3), dtype=q.dtype) if out is None else out
