@@ -7,8 +7,9 @@
 - float32: exact.
 - float16: |x - x'| <= 2**-11 |x| for 2**-14 <= |x| <= 65504, <= 2**-25 below; values
   beyond float16's range are refused rather than turned into infinity.
-- int8: offset = (max + min) / 2 and scale = (max - min) / 254 per column, q in
-  [-127, 127], so |x - x'| <= scale / 2, plus float32 rounding of the decoded value.
+- int8: offset = (max + min) / 2 and scale = (max - min) / 254 per column (a nonzero
+  scale at least float32's smallest normal), q in [-127, 127], so |x - x'| <= scale / 2,
+  plus float32 rounding of the decoded value.
 """
 
 import numpy as np
@@ -49,7 +50,10 @@ def to_int8(values):
     offset = ((hi + lo) / 2).astype(np.float32)
     # A hair wider than (max - min) / 254, so float32 rounding of scale and offset
     # never pushes an extreme past q = +-127.
-    scale = ((hi - lo) / INT8_LEVELS * (1 + 2**-20)).astype(np.float32)
+    # A nonzero scale is kept at least float32's smallest normal number: a subnormal
+    # scale would lose the relative precision the decode relies on.
+    scale = (hi - lo) / INT8_LEVELS * (1 + 2**-20)
+    scale = np.where(scale > 0, np.maximum(scale, np.finfo(np.float32).tiny), 0.0).astype(np.float32)
     step = np.where(scale > 0, scale, 1.0)
     q = np.rint((values - offset.astype(np.float64)) / step)
     return np.clip(q, -127, 127).astype(np.int8), scale, offset
