@@ -1,5 +1,8 @@
 """A character loaded from a .prt asset: skeleton, skinned mesh, clips and transfer model,
-with no glTF in sight."""
+with no glTF in sight; ``evaluate`` turns a pose and a light into a shaded frame."""
+
+from dataclasses import dataclass
+from math import pi
 
 import numpy as np
 
@@ -9,17 +12,52 @@ from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
 from .rig import Rig
 from .skeleton import Pose, Skeleton
+from .sh import ShRotation
 from .skinning import SkinnedMesh
 from .transfer_model import TransferModel
+from .transforms import quat_normalize, quat_slerp
+
+
+@dataclass
+class Frame:
+    """What :meth:`Character.evaluate` fills, owned by the caller and reused every frame.
+
+    ``positions``, ``normals`` ``(V, 3)`` float32, scene space; ``radiance`` ``(V, 3)``
+    float32, outgoing RGB radiance albedo/π · T·L with albedo the material's base colour
+    factor (a renderer multiplies in the base colour texture per pixel), stored
+    channel-planar (``radiance.T`` is contiguous) because that is the fast product;
+    ``character_frame`` ``(4, 4)`` character → scene; ``lighting`` ``(C, 3)`` float32,
+    the light turned into the character frame; ``weights`` ``(K, 3)`` float32, pose and
+    lighting folded per vertex component (what a GPU needs, beside the vertex basis).
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    radiance: np.ndarray
+    character_frame: np.ndarray
+    lighting: np.ndarray
+    weights: np.ndarray = None
 
 
 class Character:
-    """``Character.load(path)``; ``clips[name].sample(t)`` gives a pose and
-    ``transfer(pose)`` its per-vertex SH transfer in the character frame."""
+    """``Character.load(path)``; ``clips[name].sample(t)`` gives a pose, ``evaluate(pose,
+    lighting, out=frame)`` its skinned, shaded :class:`Frame` and ``transfer(pose)`` its
+    per-vertex SH transfer in the character frame. ``texcoords`` ``(V, 2)`` and
+    ``material_index`` ``(V,)`` are there for renderers (None when the asset has none)."""
 
-    def __init__(self, rig, clips, features, model, metadata):
+    def __init__(self, rig, clips, features, model, metadata, albedo=None, texcoords=None, material_index=None):
         self.rig, self.clips, self.features, self.model, self.metadata = rig, clips, features, model, metadata
+        self.texcoords, self.material_index = texcoords, material_index
         self._features = None if features is None else np.empty(features.count)
+        self.albedo = (np.ones((rig.mesh.vertex_count, 3), np.float32) if albedo is None
+                       else np.ascontiguousarray(albedo, dtype=np.float32))
+        self._albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T  # planar, as frames
+        self._rotation = ShRotation(self.sh_order)
+        self._world_lighting = np.zeros((self.sh_order ** 2, 3))
+        self._local_lighting = np.empty((self.sh_order ** 2, 3))
+        v, c = rig.mesh.vertex_count, self.sh_order ** 2
+        self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
+                             "lighting": (c, 3), "weights": None if model is None else (model.vertex_components, 3)}
 
     @classmethod
     def load(cls, path):
@@ -32,7 +70,9 @@ class Character:
         if "model/coefficients" in asset:
             model = TransferModel.from_asset(asset)
             features = PoseFeatures(skeleton, doc["pose_features"]["kind"])
-        return cls(rig, clips, features, model, doc)
+        optional = {name: asset[f"mesh/{name}"] if f"mesh/{name}" in asset else None
+                    for name in ("texcoords", "material_index")}
+        return cls(rig, clips, features, model, doc, vertex_albedo(asset), **optional)
 
     @property
     def skeleton(self):
@@ -46,17 +86,147 @@ class Character:
     def sh_order(self):
         return self.metadata["sh"]["order"]
 
+    @property
+    def name(self):
+        return self.metadata.get("source", {}).get("file", "this asset")
+
     def rest_pose(self):
         return self.skeleton.rest_pose()
+
+    def pose(self, rotations=None, translations=None, scales=None, base=None, out=None):
+        """A pose from joint values coming from anywhere (IK, ragdoll, a blend): ``base``
+        (default the rest pose) with the given entries replaced. Each argument is a dict
+        ``{node name or index: value}`` or a full ``(N, 4)`` / ``(N, 3)`` array;
+        rotations are unit quaternions x, y, z, w (normalized here)."""
+        pose = self.rest_pose() if out is None else out
+        pose.assign(self.rest_pose() if base is None else base)
+        for path, values, width in (("rotation", rotations, 4), ("translation", translations, 3),
+                                    ("scale", scales, 3)):
+            if values is not None:
+                self._set_pose_values(getattr(pose, path), path, values, width)
+        quat_normalize(pose.rotation, out=pose.rotation)
+        self.check_pose(pose)
+        return pose
+
+    def _set_pose_values(self, target, path, values, width):
+        if not isinstance(values, dict):
+            values = np.asarray(values, dtype=np.float64)
+            if values.shape != target.shape:
+                raise ValueError(f"{path}s must have shape {target.shape}, got {values.shape}")
+            target[...] = values
+            return
+        for key, value in values.items():
+            node = self.node_index(key)
+            value = np.asarray(value, dtype=np.float64)
+            if value.shape != (width,):
+                raise ValueError(f"{path} of {key!r} must have {width} numbers, got shape {value.shape}")
+            target[node] = value
+
+    def node_index(self, key):
+        """The skeleton index of a node name or index, or a ValueError naming it."""
+        names = self.skeleton.names
+        if isinstance(key, (int, np.integer)) and 0 <= key < len(names):
+            return int(key)
+        if isinstance(key, str) and key in names:
+            return names.index(key)
+        raise ValueError(f"{self.name}: no skeleton node {key!r} (nodes: {len(names)})")
+
+    def check_pose(self, pose):
+        """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything."""
+        n = self.skeleton.node_count
+        if not isinstance(pose, Pose):
+            raise ValueError(f"pose must be a runtime Pose, got {type(pose).__name__}")
+        for path, width in (("translation", 3), ("rotation", 4), ("scale", 3)):
+            values = getattr(pose, path)
+            if getattr(values, "shape", None) != (n, width):
+                raise ValueError(f"pose.{path} must have shape ({n}, {width}) (one row per skeleton node), "
+                                 f"got {getattr(values, 'shape', type(values).__name__)}")
+            if not np.isfinite(values).all():
+                raise ValueError(f"pose.{path} has a value that is not finite")
+        length = np.einsum("ij,ij->i", pose.rotation, pose.rotation)
+        if np.abs(length - 1.0).max(initial=0.0) > 1e-3:
+            raise ValueError(f"pose.rotation of node {int(np.abs(length - 1.0).argmax())} is not a unit quaternion")
+
+    def new_frame(self):
+        """A :class:`Frame` for :meth:`evaluate` (allocate once, reuse every frame)."""
+        arrays = {name: None if shape is None else np.zeros(shape, np.float32)
+                  for name, shape in self.frame_shapes.items()}
+        arrays["character_frame"] = np.eye(4)
+        arrays["radiance"] = np.zeros(self.frame_shapes["radiance"][::-1], np.float32).T  # channel-planar
+        return Frame(**arrays)
+
+    def evaluate(self, pose, lighting, out=None):
+        """Skin ``pose`` and shade it under world-frame RGB SH ``lighting`` (a Lighting or
+        an ``(n², 3)`` array; other orders are truncated or zero-padded) into ``out``.
+
+        The light is turned into the character frame, then folded with the pose into
+        one RGB weight per vertex component before it is expanded over the vertices.
+        """
+        self._require_model()
+        frame = self.new_frame() if out is None else out
+        self._check_frame(frame)
+        self.check_pose(pose)
+        self._set_world_lighting(lighting)
+        self.rig.pose(pose, frame.positions, frame.normals, out_frame=frame.character_frame)
+        # L_char(ω) = L_world(Rω): the world light turned by Rᵀ
+        self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=self._local_lighting)
+        frame.lighting[...] = self._local_lighting
+        features = self.pose_features(pose)
+        frame.weights[...] = self.model.lighting_weights(features, frame.lighting)
+        self.model.irradiance(features, frame.lighting, out=frame.radiance)
+        np.multiply(frame.radiance, self._albedo_over_pi, out=frame.radiance)
+        return frame
+
+    def _set_world_lighting(self, lighting):
+        coefficients = getattr(lighting, "coefficients", lighting)
+        shape = getattr(coefficients, "shape", None)
+        if shape is None or len(shape) != 2 or shape[1] != 3 or int(np.sqrt(shape[0])) ** 2 != shape[0]:
+            raise ValueError(f"lighting must be a Lighting or RGB SH coefficients of shape (n², 3), got {shape}")
+        count = min(shape[0], len(self._world_lighting))
+        self._world_lighting[:count] = coefficients[:count]
+        self._world_lighting[count:] = 0.0
+        if not np.isfinite(self._world_lighting).all():
+            raise ValueError("lighting has a coefficient that is not finite")
+
+    def _check_frame(self, frame):
+        for name, shape in self.frame_shapes.items():
+            got = getattr(getattr(frame, name, None), "shape", None)
+            if got != shape:
+                raise ValueError(f"frame.{name} must have shape {shape} for {self.name}, got {got} "
+                                 "(make frames with character.new_frame())")
+
+    def _require_model(self):
+        if self.model is None:
+            raise ValueError(f"{self.name} has no transfer model")
 
     def pose_features(self, pose):
         return self.features.compute(pose, out=self._features)
 
     def transfer(self, pose, out=None):
         """Transfer ``(V, n²)`` float32 of ``pose``, in the character frame and vertex order."""
-        if self.model is None:
-            raise ValueError(f"{self.metadata.get('source', {}).get('file', 'this asset')} has no transfer model")
+        self._require_model()
         return self.model.evaluate(self.pose_features(pose), out=out)
+
+
+def blend_poses(a, b, weight, out=None):
+    """The pose ``weight`` of the way from ``a`` to ``b``: rotations slerped, translations
+    and scales interpolated linearly (blending two clips, or a clip into a ragdoll)."""
+    out = a.copy() if out is None else out
+    quat_slerp(a.rotation, b.rotation, np.full(len(a.rotation), float(weight)), out=out.rotation)
+    np.multiply(a.translation, 1.0 - weight, out=out.translation)
+    out.translation += weight * b.translation
+    np.multiply(a.scale, 1.0 - weight, out=out.scale)
+    out.scale += weight * b.scale
+    return out
+
+
+def vertex_albedo(asset):
+    """Linear RGB base colour factor ``(V, 3)`` of each vertex's material (1 where none)."""
+    count = len(asset["mesh/positions"])
+    if "mesh/base_color_factor" not in asset or "mesh/material_index" not in asset:
+        return np.ones((count, 3), np.float32)
+    factors = np.vstack([asset["mesh/base_color_factor"][:, :3], np.ones((1, 3), np.float32)])
+    return factors[asset["mesh/material_index"]]  # index −1 picks the last row: the default white
 
 
 def _skeleton(asset, names):

@@ -32,13 +32,20 @@ class Rig:
         """Scene-space node matrices of a pose (the rig's buffer: copy to keep)."""
         return self.skeleton.global_matrices(pose, out=self._global, scratch=self._local)
 
-    def pose(self, pose, out_positions=None, out_normals=None):
-        """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose."""
+    def pose(self, pose, out_positions=None, out_normals=None, out_frame=None):
+        """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose;
+        ``out_frame`` (4×4), if given, receives the character frame from the same matrices."""
         out_positions = self.empty_vertices() if out_positions is None else out_positions
         out_normals = self.empty_vertices() if out_normals is None else out_normals
         globals_ = self.global_matrices(pose)
+        if out_frame is not None:
+            self.skeleton.character_frame(globals_, out=out_frame)
         palette = self.mesh.palette_matrices(globals_, out=self._palette)
         return self.mesh.skin(palette, out_positions, out_normals, self._work)
+
+    def palette(self, pose):
+        """Joint matrices ``(P, 4, 4)`` of a pose (the rig's buffer), what a GPU skins with."""
+        return self.mesh.palette_matrices(self.global_matrices(pose), out=self._palette)
 
     def character_frame(self, pose, out=None):
         """The character frame (character → scene, 4×4) of a pose."""

@@ -6,7 +6,7 @@ applied to the raw x, y, z of a direction (so Y₁,₋₁ ∝ y, Y₁,₀ ∝ z,
 """
 
 from functools import lru_cache
-from math import factorial, pi, sqrt
+from math import acos, atan2, factorial, hypot, pi, sqrt
 
 import numpy as np
 
@@ -122,6 +122,17 @@ def zyz_angles(rotations):
     return alpha, beta, gamma
 
 
+def zyz_angle_triple(rotation):
+    """:func:`zyz_angles` of one rotation as three floats, in scalar arithmetic (a
+    runtime turns one light per frame; numpy's per-call cost would dominate)."""
+    r = [[float(v) for v in row] for row in rotation]
+    beta = acos(min(1.0, max(-1.0, r[2][2])))
+    if hypot(r[0][2], r[1][2]) < 1e-9:
+        flip = 1.0 if r[2][2] > 0 else -1.0
+        return atan2(flip * r[1][0], flip * r[0][0]), beta, 0.0
+    return atan2(r[1][2], r[0][2]), beta, atan2(r[2][1], -r[2][0])
+
+
 def rotate_sh_euler(coefficients, alpha, beta, gamma, order):
     """``rotate_sh`` for R = Rz(α)·Ry(β)·Rz(γ), angles one per row or one for all.
 
@@ -181,5 +192,52 @@ def _quarter_turns(order):
 
 def sh_rotation(rotation, order):
     """The ``(order², order²)`` block-diagonal matrix D with D·c = ``rotate_sh(c, R)``."""
-    identity = np.eye(check_order(order) ** 2)
-    return rotate_sh(identity, np.asarray(rotation, dtype=np.float64), order).T
+    return ShRotation(order).matrix(np.asarray(rotation, dtype=np.float64)).copy()
+
+
+class ShRotation:
+    """The rotation matrix of one turn at a time, built in its own buffers.
+
+    For a runtime that turns the lighting every frame: D = Z(α)·Qᵀ·Z(β)·Q·Z(γ) with Q
+    the fixed quarter-turn bands and each Z written in place (its entries are
+    cos(mθ − phase)), so a frame costs a few small products and allocates nothing.
+    """
+
+    def __init__(self, order):
+        self.order = check_order(order)
+        count = self.order * self.order
+        self._quarter = np.zeros((count, count))
+        for band, matrix in zip(band_slices(self.order), _quarter_turns(self.order)):
+            self._quarter[band, band] = matrix
+        self._quarter_t = np.ascontiguousarray(self._quarter.T)
+        # Z(θ) (see _turn_about_z): rows plus/minus, a = cos mθ on the diagonal,
+        # −sin mθ = cos(mθ + π/2) at (plus, minus), sin mθ = cos(mθ − π/2) at (minus, plus)
+        pairs = [(l * l + l + m, l * l + l - m, m) for l in range(self.order) for m in range(1, l + 1)]
+        plus, minus, m = (np.array(column, dtype=np.intp) for column in zip(*pairs)) if pairs else ([],) * 3
+        self._rows = np.concatenate([plus, minus, plus, minus]).astype(np.intp)
+        self._cols = np.concatenate([plus, minus, minus, plus]).astype(np.intp)
+        self._m = np.tile(np.asarray(m, dtype=np.float64), 4)
+        self._phase = np.repeat([0.0, 0.0, -pi / 2, pi / 2], len(pairs))
+        self._entries = np.empty(len(self._m))
+        self._turn = np.eye(count)
+        self._left, self._right = np.empty((count, count)), np.empty((count, count))
+        self._matrix = np.empty((count, count))
+
+    def matrix(self, rotation):
+        """D for the proper rotation ``rotation`` (3×3): the buffer, valid until the next call."""
+        alpha, beta, gamma = zyz_angle_triple(rotation)
+        np.matmul(self._z_turn(alpha), self._quarter_t, out=self._left)
+        np.matmul(self._left, self._z_turn(beta), out=self._right)
+        np.matmul(self._right, self._quarter, out=self._left)
+        return np.matmul(self._left, self._z_turn(gamma), out=self._matrix)
+
+    def rotate(self, coefficients, rotation, out):
+        """``out = D·coefficients`` for ``(order², …)`` coefficients (columns, e.g. RGB)."""
+        return np.matmul(self.matrix(rotation), coefficients, out=out)
+
+    def _z_turn(self, angle):
+        np.multiply(self._m, angle, out=self._entries)
+        self._entries -= self._phase
+        np.cos(self._entries, out=self._entries)
+        self._turn[self._rows, self._cols] = self._entries
+        return self._turn

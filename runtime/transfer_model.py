@@ -19,12 +19,25 @@ class TransferModel:
         features = components if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
                              else np.asarray(feature_mean, dtype=np.float32))
-        self.vertex_basis = None if vertex_basis is None else np.asarray(vertex_basis, dtype=np.float32)
+        # kept as (K, V) rows: a frame's radiance is then one (3, K)·(K, V) product
+        self._basis_rows = None if vertex_basis is None else np.ascontiguousarray(
+            np.asarray(vertex_basis, dtype=np.float32).T)
+        self.vertex_basis = None if vertex_basis is None else self._basis_rows.T
         self.feature_count = features
         self._pose = np.empty(components + 1, dtype=np.float32)
         self._pose[0] = 1.0
         self._centred = np.empty(features, dtype=np.float32)
         self._reduced = np.empty(self.coefficients.shape[:2], dtype=np.float32)
+        self._weight_rows = np.empty((3, self.coefficients.shape[0]), dtype=np.float32)  # Wᵀ
+
+    @property
+    def sh_count(self):
+        return self.coefficients.shape[1]
+
+    @property
+    def vertex_components(self):
+        """K: the rows of ``coefficients`` (the vertex count when there is no vertex basis)."""
+        return self.coefficients.shape[0]
 
     @classmethod
     def from_asset(cls, asset):
@@ -56,6 +69,27 @@ class TransferModel:
             return np.matmul(self.coefficients, pose, out=out)
         np.matmul(self.coefficients, pose, out=self._reduced)
         return np.matmul(self.vertex_basis, self._reduced, out=out)
+
+    def lighting_weights(self, features, lighting):
+        """W ``(K, 3)`` = (coefficients · [1, a]) · L for character-frame RGB lighting
+        ``L (C, 3)`` float32: pose and lighting folded into one small vector per vertex
+        component, so a frame's radiance is ``vertex_basis · W`` (the model's buffer)."""
+        pose = self.pose_coordinates(features)
+        np.matmul(self.coefficients, pose, out=self._reduced)
+        np.matmul(lighting.T, self._reduced.T, out=self._weight_rows)
+        return self._weight_rows.T
+
+    def irradiance(self, features, lighting, out):
+        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work, never V × C × A.
+        Fastest when ``out`` is channel-planar (``out.T`` contiguous), as frames are."""
+        weights = self.lighting_weights(features, lighting)
+        if self.vertex_basis is None:
+            out[...] = weights
+        elif out.T.flags.c_contiguous:
+            np.matmul(self._weight_rows, self._basis_rows, out=out.T)
+        else:
+            np.matmul(self.vertex_basis, weights, out=out)
+        return out
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, as matrix products
