@@ -155,6 +155,20 @@ class Document:
         except OSError:
             raise self.error(path, f"cannot read {relative!r} next to the file") from None
 
+    def image_bytes(self, index):
+        """The encoded bytes (PNG, JPEG, …) of ``images[index]``, from its buffer view or URI."""
+        path = f"images[{index}]"
+        image = self.item("images", index, path)
+        if "bufferView" in image:
+            data, _ = self._view(self.integer(image, "bufferView", path), _join(path, "bufferView"))
+            return bytes(data)
+        uri = image.get("uri")
+        if not isinstance(uri, str):
+            raise self.error(path, "needs a bufferView or a uri")
+        if uri.startswith("data:"):
+            return self._decode_data_uri(uri, _join(path, "uri"))
+        return self._read_external(uri, _join(path, "uri"))
+
     # -- accessors --------------------------------------------------------------------
 
     def accessor(self, index, path):

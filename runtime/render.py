@@ -257,3 +257,24 @@ class Renderer:
 
     def release(self):
         self.ctx.release()
+
+
+def look_at(eye, target, up=(0.0, 1.0, 0.0)):
+    """The view matrix (world → camera, camera looking down −z) of a camera at ``eye``."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    forward = target - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = right, true_up, -forward
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view
+
+
+def perspective(fov_y, aspect, near, far):
+    """The OpenGL projection matrix for a vertical field of view ``fov_y`` (radians)."""
+    f = 1.0 / np.tan(fov_y / 2.0)
+    return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
+                     [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)], [0, 0, -1, 0]])
