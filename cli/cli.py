@@ -103,7 +103,40 @@ def _parser():
     export.add_argument("--no-clips", action="store_true", help="leave the animation clips out of the asset")
     export.add_argument("--report", type=Path, help="also write the report as JSON here")
     export.set_defaults(run=run_export)
+
+    play = commands.add_parser("play", help="render a clip of an exported character to a video")
+    play.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from (its textures)")
+    play.add_argument("asset", type=Path, help="the .prt asset")
+    play.add_argument("--clip", required=True, help="clip name")
+    _add_playback_options(play)
+    play.add_argument("--compare", action="store_true",
+                      help="ray-traced ground truth, artprt and unshadowed side by side, error maps below")
+    play.add_argument("--truth-rays", type=int, default=256, help="rays of the ground truth (default 256)")
+    play.add_argument("--max-frames", type=int, help="render at most N frames, evenly spread")
+    play.add_argument("--jobs", type=int, help="ground-truth bake threads (default: the cores)")
+    play.add_argument("--scheduler", help=argparse.SUPPRESS)
+    caching = play.add_mutually_exclusive_group()
+    caching.add_argument("--cache", type=Path, help="bake cache folder for the ground truth (default: the user cache)")
+    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    play.add_argument("-o", "--output", type=Path, required=True, help="OUT.mp4, OUT.gif, OUT.png (a still) or a folder")
+    play.set_defaults(run=run_play)
+
+    demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
+    demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
+    demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
+    demo.add_argument("--scheduler", help=argparse.SUPPRESS)
+    demo.set_defaults(run=run_demo)
     return parser
+
+
+def _add_playback_options(command):
+    command.add_argument("--light", default="sky",
+                         help="preset (sky, studio, overcast), FILE.hdr/.exr, SH.json or a glTF with "
+                              "EXT_lights_image_based (default sky)")
+    command.add_argument("--rotate-light", action="store_true", help="turn the light once about +y over the clip")
+    command.add_argument("--orbit", action="store_true", help="turn the camera once about the character")
+    command.add_argument("--size", default="640x480", help="WxH in pixels, even numbers (default 640x480)")
+    command.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
 
 
 def _add_baking_options(command, rays_help):
@@ -366,6 +399,60 @@ def run_export(args):
     if args.report:
         write_atomic(args.report, (json.dumps(report, indent=2) + "\n").encode())
     _print_export(report)
+
+
+def run_play(args):
+    from .samples.playback import PlaybackError, PlaybackOptions, play
+
+    options = PlaybackOptions(clip=args.clip, light=args.light, rotate_light=args.rotate_light, orbit=args.orbit,
+                              size=_size(args.size), fps=_positive("--fps", args.fps), compare=args.compare,
+                              truth_rays=args.truth_rays, frames=_at_least_one("--max-frames", args.max_frames),
+                              jobs=_jobs(args), cache=_cache(args) if args.compare else None)
+    if args.compare:
+        _check_rays("--truth-rays", args.truth_rays)
+    try:
+        summary = play(args.file, args.asset, args.output, options)
+    except (PlaybackError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
+    print(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
+          f"wrote {args.output}")
+
+
+def run_demo(args):
+    from .samples.demo import demo
+    from .samples.playback import PlaybackError
+
+    try:
+        summary = demo(args.output, jobs=_jobs(args))
+    except (PlaybackError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    print("\n".join(f"{name:>8}: {path}" for name, path in summary["files"].items()))
+
+
+def _size(text):
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size {text}: write WxH, e.g. 640x480") from None
+    if not (16 <= width <= 8192 and 16 <= height <= 8192) or width % 2 or height % 2:
+        raise UsageError(f"--size {text}: width and height must be even numbers from 16 to 8192")
+    return width, height
+
+
+def _at_least_one(option, value):
+    if value is not None and value < 1:
+        raise UsageError(f"{option} must be at least 1, got {value}")
+    return value
+
+
+def _check_rays(option, rays):
+    from .exporter.bake import BakeSettings
+
+    try:
+        BakeSettings(rays=rays)
+    except ValueError as exc:
+        raise UsageError(f"{option}: {exc}") from None
 
 
 def _pca(text):

@@ -227,8 +227,9 @@ class Renderer:
         program["source"] = 0 if self.source == PRT else 1
         program["view_projection"].write(self.view_projection.T.astype(np.float32).tobytes())
 
-    def render(self, view_projection, background=(0.08, 0.08, 0.1)):
-        """The frame as an ``(H, W, 3)`` uint8 sRGB image, first row at the top."""
+    def render(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
+        """The frame as an ``(H, W, 3)`` uint8 sRGB image, first row at the top
+        (``textured=False`` leaves the base colour textures out, as for an error map)."""
         self.view_projection = np.asarray(view_projection, dtype=np.float64)
         self._msaa.use()
         self.ctx.enable(self._moderngl.DEPTH_TEST)
@@ -236,8 +237,8 @@ class Renderer:
         self._bind(self.program)
         self.program["exposure"] = float(self.exposure)
         for first, count, texture in self._draws:
-            self.program["textured"] = texture is not None
-            if texture is not None:
+            self.program["textured"] = textured and texture is not None
+            if textured and texture is not None:
                 texture.use(0)
                 self.program["base_color"] = 0
             self.vao.render(self._moderngl.TRIANGLES, vertices=count, first=first)

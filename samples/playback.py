@@ -1,0 +1,278 @@
+"""The sample glTF playback: a clip of an exported character, shaded by artprt on the
+GPU, written to a video, a GIF or a folder of PNGs.
+
+The asset gives the skeleton, clips and transfer; the source glTF gives the base colour
+textures. ``compare`` adds ray-traced ground truth and unshadowed shading beside
+artprt, with a row of per-vertex error maps under them.
+"""
+
+import os
+from dataclasses import dataclass
+from math import pi
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ..exporter.asset_content import file_sha256
+from ..exporter.light_sources import load_lighting
+from ..exporter.textures import base_color_images
+from ..runtime import Character
+from ..runtime.render import Renderer, look_at, perspective
+from ..runtime.sh import clamped_cosine
+
+VIDEO_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image
+ERROR_RANGE = 0.5  # error maps run from 0 to this |Δ luminance| / mean luminance
+
+
+class PlaybackError(ValueError):
+    """Bad playback input, with a one-line message naming the file or option."""
+
+
+@dataclass
+class PlaybackOptions:
+    clip: str
+    light: str = "sky"
+    rotate_light: bool = False
+    orbit: bool = False
+    size: tuple = (640, 480)
+    fps: float = 30.0
+    compare: bool = False
+    truth_rays: int = 256
+    frames: int = None  # at most this many frames (None: the whole clip)
+    times: tuple = None  # these clip times instead (seconds)
+    jobs: int = 1
+    cache: object = None  # a BakeCache for the ground truth
+    progress: bool = True
+
+
+def play(source, asset, output, options):
+    """Render ``options.clip`` of ``asset`` (exported from the glTF ``source``) to
+    ``output`` (.mp4, .gif or a folder); returns a summary dict."""
+    character, clip = _load(source, asset, options)
+    lighting = load_lighting(options.light, order=character.sh_order)
+    times = (np.asarray(options.times, dtype=np.float64) if options.times is not None
+             else clip_times(clip.duration, options.fps, options.frames))
+    camera = Camera.framing(character, clip, times, options.size)
+    truth = _ground_truth(source, clip.name, times, character, options) if options.compare else None
+    renderer = Renderer(character, options.size, textures=base_color_images(source))
+    shading = Shading(character, renderer)
+    frame, pose = character.new_frame(), character.rest_pose()
+    errors = []
+    with FrameWriter(output, options.fps) as writer:
+        for i, t in enumerate(tqdm(times, unit="frame", desc="play", disable=not options.progress)):
+            clip.sample(t, out=pose)
+            light = lighting.rotated(_turn_about_y(2 * pi * i / len(times))) if options.rotate_light else lighting
+            character.evaluate(pose, light, out=frame)
+            view = camera.view_projection(2 * pi * i / len(times) if options.orbit else 0.0)
+            if truth is None:
+                writer.write(shading.artprt(pose, frame, view))
+            else:
+                panels, error = shading.compare(pose, frame, light, truth[i], view)
+                errors.append(error)
+                writer.write(panels)
+    renderer.release()
+    summary = {"output": str(output), "clip": clip.name, "frames": len(times), "fps": options.fps,
+               "size": list(options.size), "light": options.light}
+    if errors:
+        summary["shaded_error"] = float(np.sqrt(np.mean(np.square(errors))))
+    return summary
+
+
+def clip_times(duration, fps, limit=None):
+    """Frame times over ``[0, duration)`` at ``fps`` (one frame for a still clip)."""
+    times = np.arange(0.0, max(duration, 1e-9), 1.0 / fps)
+    if limit is not None and len(times) > limit:
+        times = times[np.round(np.linspace(0, len(times) - 1, limit)).astype(int)]
+    return times
+
+
+def _load(source, asset, options):
+    try:
+        character = Character.load(asset)
+    except (OSError, ValueError) as exc:
+        raise PlaybackError(f"{asset}: {exc}") from None
+    if character.model is None:
+        raise PlaybackError(f"{asset}: has no transfer model (export it with artprt export)")
+    recorded = character.metadata.get("source", {}).get("sha256")
+    if recorded and recorded != file_sha256(source):
+        raise PlaybackError(f"{source}: is not the file {Path(asset).name} was exported from "
+                            f"({character.metadata['source'].get('file')}, sha256 differs)")
+    if options.clip not in character.clips:
+        raise PlaybackError(f"{asset}: no clip {options.clip!r} (clips: {', '.join(character.clips) or 'none'})")
+    return character, character.clips[options.clip]
+
+
+def _turn_about_y(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _ground_truth(source, clip, times, character, options):
+    """Ray-traced transfer ``(N, V, C)`` of every played frame, through the bake cache."""
+    from ..exporter import load_character
+    from ..exporter.bake import BakeSettings, bake
+    from ..exporter.frames import Frame
+
+    frames = [Frame(clip, float(t)) for t in times]
+    settings = BakeSettings(order=character.sh_order, rays=options.truth_rays)
+    return bake(load_character(source), frames, settings, jobs=options.jobs, cache=options.cache,
+                progress=options.progress).transfer
+
+
+@dataclass
+class Camera:
+    """A perspective camera that keeps the whole clip in view, orbiting about +y."""
+
+    target: np.ndarray
+    distance: float
+    height: float
+    projection: np.ndarray
+
+    @classmethod
+    def framing(cls, character, clip, times, size, fov_y=np.radians(35.0)):
+        pose, points = character.rest_pose(), []
+        for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]:
+            points.append(character.rig.pose(clip.sample(t, out=pose))[0])
+        points = np.vstack(points)
+        low, high = points.min(axis=0), points.max(axis=0)
+        target, radius = (low + high) / 2, max(np.linalg.norm(high - low) / 2, 1e-6)
+        aspect = size[0] / size[1]
+        distance = 1.1 * radius / np.sin(min(fov_y, fov_y * aspect) / 2)
+        return cls(target, distance, 0.15 * radius,
+                   perspective(fov_y, aspect, distance / 100, distance + 4 * radius))
+
+    def view_projection(self, angle):
+        """Looking at the clip from +z (the glTF front) turned by ``angle`` about +y."""
+        eye = self.target + np.array([self.distance * np.sin(angle), self.height, self.distance * np.cos(angle)])
+        return self.projection @ look_at(eye, self.target)
+
+
+class Shading:
+    """The images of one frame: artprt alone, or the comparison grid."""
+
+    def __init__(self, character, renderer):
+        self.character, self.renderer = character, renderer
+        self.albedo_over_pi = character.albedo / pi
+        self.exposure = None
+
+    def artprt(self, pose, frame, view):
+        self.renderer.set_pose(pose)
+        self.renderer.set_weights(frame.weights)
+        self._expose(frame.radiance)
+        return self.renderer.render(view)
+
+    def compare(self, pose, frame, world_light, truth, view):
+        """Top row: ground truth, artprt, unshadowed; bottom row: their error maps.
+        Returns the image and artprt's relative RMS radiance error on this frame."""
+        order = self.character.sh_order
+        coefficients = np.zeros((order * order, 3))
+        count = min(len(coefficients), len(world_light.coefficients))
+        coefficients[:count] = world_light.coefficients[:count]
+        truth_radiance = self.albedo_over_pi * (truth @ frame.lighting)
+        unshadowed = self.albedo_over_pi * (clamped_cosine(frame.normals, order) @ coefficients)
+        self._expose(truth_radiance)
+        self.renderer.set_pose(pose)
+        scale = np.mean(luminance(truth_radiance)) + 1e-12
+        top, bottom = [], []
+        for radiance in (truth_radiance, frame.radiance, unshadowed):
+            self.renderer.exposure = self.exposure
+            self.renderer.set_vertex_radiance(radiance)
+            top.append(self.renderer.render(view))
+            self.renderer.exposure = 1.0
+            relative = np.abs(luminance(radiance) - luminance(truth_radiance)) / scale
+            self.renderer.set_vertex_radiance(error_colours(relative))
+            bottom.append(self.renderer.render(view, textured=False))
+        self.renderer.exposure = self.exposure
+        error = np.sqrt(np.sum((frame.radiance - truth_radiance) ** 2) / np.sum(truth_radiance ** 2))
+        return label_grid([top, bottom], [["ground truth", "artprt", "unshadowed"],
+                                          ["error (0 ... 0.5)", f"artprt error {error:.3f}", "unshadowed error"]]), error
+
+    def _expose(self, radiance):
+        """Fix the exposure on the first frame (bright parts just below white), then hold it."""
+        if self.exposure is None:
+            self.exposure = 0.85 / max(float(np.percentile(luminance(radiance), 99)), 1e-6)
+        self.renderer.exposure = self.exposure
+
+
+def luminance(rgb):
+    return rgb @ np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
+
+
+def error_colours(relative):
+    """Per-vertex linear RGB of a 0 … ERROR_RANGE error on matplotlib's ``inferno``."""
+    from matplotlib import colormaps
+
+    srgb = colormaps["inferno"](np.clip(relative / ERROR_RANGE, 0.0, 1.0))[:, :3]
+    return np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def label_grid(rows, labels):
+    """Panels ``rows[r][c]`` (equal uint8 images) tiled, each with its label at the top left."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    grid = np.vstack([np.hstack(row) for row in rows])
+    image = Image.fromarray(grid)
+    draw = ImageDraw.Draw(image)
+    height, width = rows[0][0].shape[:2]
+    font = ImageFont.load_default(size=max(12, height // 24))
+    for r, row in enumerate(labels):
+        for c, text in enumerate(row):
+            draw.text((c * width + 8, r * height + 6), text, fill=(235, 235, 235), font=font)
+    return np.asarray(image)
+
+
+class FrameWriter:
+    """Writes frames to ``.mp4`` (H.264), ``.gif``, ``.png`` (the first frame, a still)
+    or, for any other path, a folder of ``frame_NNNN.png``. A file is written beside its target and renamed at the end, so
+    an interrupted run leaves the old file as it was."""
+
+    def __init__(self, output, fps):
+        self.output, self.fps = Path(output), fps
+        self.folder = self.output.suffix.lower() not in VIDEO_SUFFIXES
+        self._writer, self._count = None, 0
+        self._temporary = self.output.with_name(f".{self.output.stem}.partial{self.output.suffix}")
+
+    def __enter__(self):
+        if self.folder:
+            self.output.mkdir(parents=True, exist_ok=True)
+        elif not self.output.parent.is_dir():
+            raise PlaybackError(f"{self.output}: folder {self.output.parent} does not exist")
+        return self
+
+    def write(self, image):
+        import imageio.v2 as imageio
+
+        if self.folder:
+            imageio.imwrite(self.output / f"frame_{self._count:04d}.png", image)
+        elif self.output.suffix.lower() == ".png":
+            if self._count == 0:
+                imageio.imwrite(self._temporary, image)
+                self._writer = _Still()
+        else:
+            if self._writer is None:
+                self._writer = self._open(imageio)
+            self._writer.append_data(image)
+        self._count += 1
+
+    def _open(self, imageio):
+        if self.output.suffix.lower() == ".gif":
+            return imageio.get_writer(self._temporary, mode="I", duration=1000.0 / self.fps, loop=0)
+        return imageio.get_writer(self._temporary, fps=self.fps, codec="libx264", quality=8,
+                                  macro_block_size=2, ffmpeg_log_level="error")
+
+    def __exit__(self, kind, value, traceback):
+        if self._writer is not None:
+            self._writer.close()
+            if kind is None and self._count:
+                os.replace(self._temporary, self.output)
+            else:
+                self._temporary.unlink(missing_ok=True)
+        return False
+
+
+class _Still:
+    """The writer of a .png still: the image is on disk already."""
+
+    def close(self):
+        pass
