@@ -27,3 +27,18 @@ def shared_asset(name):
 @pytest.fixture(params=["Fox.glb", "RobotExpressive.glb", "BrainStem.glb"])
 def shared_character_path(request):
     return shared_asset(request.param)
+
+
+@pytest.fixture(scope="session")
+def sample_asset(tmp_path_factory):
+    """The sample character exported quickly (32 rays, PCA (8, 32)) with its bake cache:
+    ``(asset path, cache folder)``."""
+    from artprt.exporter.bake_cache import BakeCache
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.exporter.frames import parse_clip_list
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    folder = tmp_path_factory.mktemp("sample_asset")
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32))
+    export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"), progress=False)
+    return folder / "sample.prt", folder / "cache"

@@ -7,28 +7,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.export import ExportOptions, export
-from artprt.exporter.frames import parse_clip_list
 from artprt.runtime import Character
 from artprt.runtime.character import blend_poses
 from artprt.runtime.lighting import Lighting
 from artprt.runtime.render import Renderer
 from artprt.runtime.sh import ShRotation, rotate_sh
-from artprt.samples.sample_character import SAMPLE_PATH
 
 
 @pytest.fixture(scope="module")
-def asset(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("frame")
-    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32))
-    export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"), progress=False)
-    return folder / "sample.prt"
-
-
-@pytest.fixture(scope="module")
-def character(asset):
-    return Character.load(asset)
+def character(sample_asset):
+    return Character.load(sample_asset[0])
 
 
 def turned_pose(character, turn, t=0.6):

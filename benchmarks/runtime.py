@@ -1,0 +1,122 @@
+"""CPU time of one runtime frame against skinning alone, and GPU frames per second.
+
+    python benchmarks/runtime.py [--frames 500] [ASSET.prt ...] [--cache DIR]
+
+With no assets, exports RobotExpressive and BrainStem from ../shared/assets with the
+default model budget (1 MB) through the bake cache (a quick 64-ray, 10 fps training
+bake: speed depends on the model's sizes, not on its accuracy). For each asset, over the
+frames of its longest clip under the turning ``sky`` preset:
+
+- ``frame``: sample the pose, skin, evaluate transfer and shade (``Character.evaluate``);
+- ``skinning``: sample the pose and skin (what a renderer does without artprt), and
+  ``skin_only`` without the sampling;
+- ``gpu``: sample, evaluate, upload palette and weights, draw 640×480 and read it back.
+
+``ratio`` is frame ÷ skinning (medians). BLAS and numpy use the machine's cores, as an
+engine's frame would. Prints one JSON object per asset and writes
+benchmarks/results/runtime.json.
+"""
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import SHARED, context, write_results  # benchmarks/ is on sys.path
+
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.export import ExportOptions, export
+from artprt.runtime import Character
+from artprt.runtime.lighting import Lighting
+from artprt.runtime.render import Renderer, create_context
+
+SHARED_CHARACTERS = ("RobotExpressive.glb", "BrainStem.glb")
+
+
+def default_assets(folder, cache):
+    """The default-budget assets of the shared characters, exported into ``folder``."""
+    assets = []
+    for name in SHARED_CHARACTERS:
+        output = Path(folder) / (Path(name).stem + ".prt")
+        export(SHARED / name, output, ExportOptions(rays=64, fps=10.0), jobs=2, cache=cache)
+        assets.append(output)
+    return assets
+
+
+def timings(step, count, warmup=50):
+    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``."""
+    seconds = []
+    for k in range(warmup + count):
+        start = time.perf_counter()
+        step(k)
+        seconds.append(time.perf_counter() - start)
+    return np.array(seconds[warmup:])
+
+
+def measure(path, frames, gpu_frames, ctx):
+    character = Character.load(path)
+    clip = max(character.clips.values(), key=lambda c: c.duration)
+    times = np.linspace(0.0, clip.duration, frames + 50)
+    sky = Lighting.preset("sky", order=character.sh_order)
+    lights = [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, 64, endpoint=False)]
+    pose, frame = character.rest_pose(), character.new_frame()
+    positions, normals = character.rig.empty_vertices(), character.rig.empty_vertices()
+
+    def full(k):
+        clip.sample(times[k], out=pose)
+        character.evaluate(pose, lights[k % len(lights)], out=frame)
+
+    def skinning(k):
+        clip.sample(times[k], out=pose)
+        character.rig.pose(pose, positions, normals)
+
+    frame_s, skin_s = timings(full, frames), timings(skinning, frames)
+    skin_only_s = timings(lambda k: character.rig.pose(pose, positions, normals), frames)
+    renderer = Renderer(character, (640, 480), ctx=ctx)
+
+    def gpu(k):
+        full(k)
+        renderer.set_pose(pose)
+        renderer.set_weights(frame.weights)
+        renderer.render(np.eye(4))
+
+    gpu_s = timings(gpu, gpu_frames, warmup=5)
+    model = character.model
+    return {
+        "name": "runtime", "asset": Path(path).name, "vertices": character.mesh.vertex_count,
+        "pose_components": model.coefficients.shape[2] - 1, "vertex_components": model.vertex_components,
+        "clip": clip.name, "frames": frames,
+        "frame_ms_median": 1e3 * float(np.median(frame_s)), "frame_ms_p99": 1e3 * float(np.percentile(frame_s, 99)),
+        "skinning_ms_median": 1e3 * float(np.median(skin_s)),
+        "skinning_ms_p99": 1e3 * float(np.percentile(skin_s, 99)),
+        "skin_only_ms_median": 1e3 * float(np.median(skin_only_s)),
+        "ratio": float(np.median(frame_s) / np.median(skin_s)),
+        "ratio_to_skin_only": float(np.median(frame_s) / np.median(skin_only_s)),
+        "gpu_fps": float(1.0 / np.median(gpu_s)), "gpu_frames": gpu_frames,
+        "gpu_renderer": ctx.info["GL_RENDERER"],
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("assets", nargs="*", type=Path)
+    parser.add_argument("--frames", type=int, default=500)
+    parser.add_argument("--gpu-frames", type=int, default=100)
+    parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
+    args = parser.parse_args()
+    ctx = create_context()
+    with tempfile.TemporaryDirectory() as folder:
+        assets = args.assets or default_assets(folder, BakeCache(args.cache or default_cache_folder()))
+        results = []
+        for path in assets:
+            result = {**measure(path, args.frames, args.gpu_frames, ctx), **context()}
+            print(json.dumps(result), flush=True)
+            results.append(result)
+    write_results("runtime", results)
+
+
+if __name__ == "__main__":
+    main()

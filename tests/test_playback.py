@@ -1,0 +1,127 @@
+"""Playback and the demo: videos, stills and comparisons on disk, shading that matches
+ray-traced truth to the asset's E, and one-line errors."""
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.bake_cache import BakeCache
+from artprt.exporter.frames import Frame
+from artprt.exporter.metrics import transfer_error
+from artprt.runtime import Character
+from artprt.runtime.lighting import PRESETS, Lighting
+from artprt.samples.sample_character import SAMPLE_PATH
+from conftest import shared_asset
+from test_cli import artprt
+
+HELD_OUT = [Frame("crouch", t) for t in (1.1, 1.4, 1.7, 1.95)]
+
+
+@pytest.fixture(scope="module")
+def held_out(sample_asset):
+    """Model and ray-traced irradiance transfer of held-out crouch frames."""
+    asset, cache = sample_asset
+    character = Character.load(asset)
+    truth = bake(load_character(SAMPLE_PATH), HELD_OUT, BakeSettings(order=4, rays=512), jobs=2,
+                 cache=BakeCache(cache), progress=False).transfer
+    poses = [character.clips[f.clip].sample(f.time) for f in HELD_OUT]
+    model = np.array([character.transfer(p) for p in poses])
+    return character, poses, model, truth
+
+
+def shaded_error(character, poses, truth, lights):
+    """Relative RMS error of evaluate's irradiance against truth under ``lights``."""
+    frame, squared, energy = character.new_frame(), 0.0, 0.0
+    for light in lights:
+        for pose, transfer in zip(poses, truth):
+            character.evaluate(pose, light, out=frame)
+            irradiance = frame.radiance / (character.albedo / np.pi)
+            expected = transfer @ frame.lighting
+            squared += np.sum((irradiance - expected) ** 2)
+            energy += np.sum(expected ** 2)
+    return np.sqrt(squared / energy)
+
+
+def test_shaded_radiance_has_the_error_of_the_asset(held_out):
+    """E is the expected relative error under random light with SH amplitude 1/(l+1):
+    shading many such lights through ``evaluate`` must give E back."""
+    character, poses, model, truth = held_out
+    error = transfer_error(model, truth)
+    rng = np.random.default_rng(0)
+    scale = 1.0 / (np.repeat(np.arange(4), 2 * np.arange(4) + 1) + 1.0)
+    lights = [Lighting(rng.normal(size=(16, 3)) * scale[:, None]) for _ in range(200)]
+    assert shaded_error(character, poses, truth, lights) == pytest.approx(error, rel=0.15)
+    for name in PRESETS:  # a hand-picked light: the same size of error
+        assert shaded_error(character, poses, truth, [Lighting.preset(name)]) < 2.0 * error
+
+
+def test_play_writes_a_gif_and_a_folder_of_frames(sample_asset, tmp_path):
+    asset, _ = sample_asset
+    gif = tmp_path / "walk.gif"
+    result = artprt("play", SAMPLE_PATH, asset, "--clip", "walk", "--rotate-light", "--orbit", "--size", "96x64",
+                    "--max-frames", "4", "-o", gif)
+    assert result.returncode == 0, result.stderr
+    frames = iio.imread(gif, index=None)
+    assert frames.shape == (4, 64, 96, 3)
+    assert frames[0].std() > 5  # a character, not an empty frame
+    assert not np.array_equal(frames[0], frames[-1])
+    folder = tmp_path / "frames"
+    assert artprt("play", SAMPLE_PATH, asset, "--clip", "wave", "--size", "64x64", "--max-frames", "2",
+                  "--light", "studio", "-o", folder).returncode == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["frame_0000.png", "frame_0001.png"]
+
+
+def test_play_compare_puts_truth_artprt_and_unshadowed_over_their_error_maps(sample_asset, tmp_path):
+    asset, cache = sample_asset
+    still = tmp_path / "compare.png"
+    result = artprt("play", SAMPLE_PATH, asset, "--clip", "crouch", "--compare", "--max-frames", "1",
+                    "--truth-rays", "64", "--cache", cache, "--size", "80x60", "-o", still)
+    assert result.returncode == 0, result.stderr
+    assert "shaded error" in result.stdout
+    image = iio.imread(still)
+    assert image.shape == (120, 240, 3)
+    truth_map = image[60:, :80].astype(float)
+    unshadowed_map = image[60:, 160:].astype(float)
+    assert unshadowed_map.mean() > truth_map.mean()  # truth has no error; unshadowed does
+
+
+def test_play_writes_an_mp4(sample_asset, tmp_path):
+    asset, _ = sample_asset
+    video = tmp_path / "wave.mp4"
+    assert artprt("play", SAMPLE_PATH, asset, "--clip", "wave", "--size", "64x48", "--max-frames", "3",
+                  "-o", video).returncode == 0
+    assert iio.imread(video, index=None).shape[1:] == (48, 64, 3)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--clip", "jump"], "no clip 'jump' (clips: walk, wave, crouch)"),
+    (["--clip", "walk", "--size", "33x20"], "--size 33x20: width and height must be even"),
+    (["--clip", "walk", "--light", "dusk"], "dusk"),
+    (["--clip", "walk", "--fps", "0"], "--fps must be positive"),
+])
+def test_play_errors_are_one_line(sample_asset, tmp_path, args, message):
+    result = artprt("play", SAMPLE_PATH, sample_asset[0], *args, "-o", tmp_path / "x.gif")
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.gif").exists()
+
+
+def test_play_refuses_a_gltf_the_asset_was_not_exported_from(sample_asset, tmp_path):
+    fox = shared_asset("Fox.glb")
+    result = artprt("play", fox, sample_asset[0], "--clip", "walk", "-o", tmp_path / "x.gif")
+    assert result.returncode == 2
+    assert "is not the file sample.prt was exported from" in result.stderr
+
+
+def test_an_interrupted_video_leaves_the_old_file(sample_asset, tmp_path):
+    from artprt.samples.playback import FrameWriter
+
+    video = tmp_path / "old.gif"
+    video.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt):
+        with FrameWriter(video, 30) as writer:
+            writer.write(np.zeros((16, 16, 3), np.uint8))
+            raise KeyboardInterrupt
+    assert video.read_bytes() == b"old" and list(tmp_path.iterdir()) == [video]
