@@ -1,6 +1,8 @@
 """Playback and the demo: videos, stills and comparisons on disk, shading that matches
 ray-traced truth to the asset's E, and one-line errors."""
 
+import json
+
 import imageio.v3 as iio
 import numpy as np
 import pytest
@@ -125,3 +127,14 @@ def test_an_interrupted_video_leaves_the_old_file(sample_asset, tmp_path):
             writer.write(np.zeros((16, 16, 3), np.uint8))
             raise KeyboardInterrupt
     assert video.read_bytes() == b"old" and list(tmp_path.iterdir()) == [video]
+
+
+def test_the_demo_exports_plays_and_compares_on_its_own(tmp_path):
+    result = artprt("demo", "-o", tmp_path / "demo", "--jobs", "2")
+    assert result.returncode == 0, result.stderr
+    folder = tmp_path / "demo"
+    report = json.loads((folder / "export.json").read_text())
+    assert report["validation_error"] < report["mean_transfer_validation_error"]
+    assert iio.imread(folder / "wave.mp4", index=None).shape == (60, 480, 640, 3)
+    assert iio.imread(folder / "compare.png").shape == (960, 1440, 3)
+    assert Character.load(folder / "sample.prt").model is not None
