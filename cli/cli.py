@@ -121,6 +121,13 @@ def _parser():
     play.add_argument("-o", "--output", type=Path, required=True, help="OUT.mp4, OUT.gif, OUT.png (a still) or a folder")
     play.set_defaults(run=run_play)
 
+    view = commands.add_parser("view", help="an interactive window: a clip, a light you turn, three shadings")
+    view.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from")
+    view.add_argument("asset", type=Path, help="the .prt asset")
+    view.add_argument("--clip", required=True, help="clip name")
+    view.add_argument("--light", default="sky", help="as for play (default sky)")
+    view.set_defaults(run=run_view)
+
     demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
     demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
     demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
@@ -417,6 +424,16 @@ def run_play(args):
     extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
     print(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
           f"wrote {args.output}")
+
+
+def run_view(args):
+    from .samples.playback import PlaybackError
+    from .samples.viewer import view
+
+    try:
+        view(args.file, args.asset, args.clip, args.light)
+    except (PlaybackError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run_demo(args):

@@ -112,6 +112,7 @@ class Renderer:
         import moderngl
 
         self.character, self.size = character, tuple(size)
+        self._own_context = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         mesh, model = character.mesh, character.model
         self.vertex_count, self.influences = mesh.vertex_count, mesh.joints.shape[1]
@@ -188,12 +189,12 @@ class Renderer:
         samples = min(samples, self.ctx.max_samples)
         self._color = self.ctx.texture(self.size, 4)
         self._depth = self.ctx.depth_renderbuffer(self.size)
-        self._resolved = self.ctx.framebuffer([self._color], self._depth)
+        self.framebuffer = self.ctx.framebuffer([self._color], self._depth)
         if samples > 1:
             self._msaa = self.ctx.framebuffer([self.ctx.renderbuffer(self.size, 4, samples=samples)],
                                               self.ctx.depth_renderbuffer(self.size, samples=samples))
         else:
-            self._msaa = self._resolved
+            self._msaa = self.framebuffer
 
     # per frame -------------------------------------------------------------------------
 
@@ -242,22 +243,28 @@ class Renderer:
                 texture.use(0)
                 self.program["base_color"] = 0
             self.vao.render(self._moderngl.TRIANGLES, vertices=count, first=first)
-        if self._msaa is not self._resolved:
-            self.ctx.copy_framebuffer(self._resolved, self._msaa)
-        pixels = np.frombuffer(self._resolved.read(components=3), np.uint8)
+        if self._msaa is not self.framebuffer:
+            self.ctx.copy_framebuffer(self.framebuffer, self._msaa)
+        pixels = np.frombuffer(self.framebuffer.read(components=3), np.uint8)
         return pixels.reshape(self.size[1], self.size[0], 3)[::-1]
 
     def capture(self):
         """Per-vertex ``(positions, normals, radiance)`` ``(V, 3)`` float32 as the vertex
         shader computes them (transform feedback): what tests compare with the CPU."""
-        self._resolved.use()  # a draw needs a complete framebuffer, even with nothing drawn
+        self.framebuffer.use()  # a draw needs a complete framebuffer, even with nothing drawn
         self._bind(self.capture_program)
         self._capture_vao.transform(self._capture, self._moderngl.POINTS, vertices=self.vertex_count)
         data = np.frombuffer(self._capture.read(), np.float32).reshape(self.vertex_count, 3, 3)
         return data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy()
 
     def release(self):
-        self.ctx.release()
+        """Free the GL objects (and the context, when the renderer made it)."""
+        if self._own_context:
+            self.ctx.release()
+            return
+        for resource in (*self._storage.values(), self._vertices, self._indices, self._capture, self.vao,
+                         self._capture_vao, self.program, self.capture_program, self._color, self._depth):
+            resource.release()
 
 
 def look_at(eye, target, up=(0.0, 1.0, 0.0)):

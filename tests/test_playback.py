@@ -2,6 +2,9 @@
 ray-traced truth to the asset's E, and one-line errors."""
 
 import json
+import os
+import subprocess
+import sys
 
 import imageio.v3 as iio
 import numpy as np
@@ -138,3 +141,12 @@ def test_the_demo_exports_plays_and_compares_on_its_own(tmp_path):
     assert iio.imread(folder / "wave.mp4", index=None).shape == (60, 480, 640, 3)
     assert iio.imread(folder / "compare.png").shape == (960, 1440, 3)
     assert Character.load(folder / "sample.prt").model is not None
+
+
+def test_the_viewer_without_a_display_says_so_and_opens_nothing(sample_asset):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-m", "artprt", "view", SAMPLE_PATH, sample_asset[0], "--clip", "walk"],
+                            capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "artprt: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use artprt play to render a video instead"]
