@@ -114,7 +114,7 @@ def _parser():
     play.add_argument("--truth-rays", type=int, default=256, help="rays of the ground truth (default 256)")
     play.add_argument("--max-frames", type=int, help="render at most N frames, evenly spread")
     play.add_argument("--jobs", type=int, help="ground-truth bake threads (default: the cores)")
-    play.add_argument("--scheduler", help=argparse.SUPPRESS)
+    play.set_defaults(scheduler=None)
     caching = play.add_mutually_exclusive_group()
     caching.add_argument("--cache", type=Path, help="bake cache folder for the ground truth (default: the user cache)")
     caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
@@ -131,7 +131,7 @@ def _parser():
     demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
     demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
     demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
-    demo.add_argument("--scheduler", help=argparse.SUPPRESS)
+    demo.set_defaults(scheduler=None)
     demo.set_defaults(run=run_demo)
     return parser
 
@@ -409,17 +409,19 @@ def run_export(args):
 
 
 def run_play(args):
+    from .exporter.light_sources import LightSourceError
+    from .runtime.lighting import LightingError
     from .samples.playback import PlaybackError, PlaybackOptions, play
 
+    if args.compare:
+        _check_rays("--truth-rays", args.truth_rays)
     options = PlaybackOptions(clip=args.clip, light=args.light, rotate_light=args.rotate_light, orbit=args.orbit,
                               size=_size(args.size), fps=_positive("--fps", args.fps), compare=args.compare,
                               truth_rays=args.truth_rays, frames=_at_least_one("--max-frames", args.max_frames),
                               jobs=_jobs(args), cache=_cache(args) if args.compare else None)
-    if args.compare:
-        _check_rays("--truth-rays", args.truth_rays)
     try:
         summary = play(args.file, args.asset, args.output, options)
-    except (PlaybackError, ValueError) as exc:
+    except (PlaybackError, LightingError, LightSourceError) as exc:
         raise UsageError(str(exc)) from None
     extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
     print(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
@@ -427,12 +429,14 @@ def run_play(args):
 
 
 def run_view(args):
+    from .exporter.light_sources import LightSourceError
+    from .runtime.lighting import LightingError
     from .samples.playback import PlaybackError
     from .samples.viewer import view
 
     try:
         view(args.file, args.asset, args.clip, args.light)
-    except (PlaybackError, ValueError) as exc:
+    except (PlaybackError, LightingError, LightSourceError) as exc:
         raise UsageError(str(exc)) from None
 
 
@@ -442,7 +446,7 @@ def run_demo(args):
 
     try:
         summary = demo(args.output, jobs=_jobs(args))
-    except (PlaybackError, ValueError) as exc:
+    except PlaybackError as exc:
         raise UsageError(str(exc)) from None
     print("\n".join(f"{name:>8}: {path}" for name, path in summary["files"].items()))
 
@@ -485,8 +489,8 @@ def _pca(text):
 
 
 def _positive(option, value):
-    if value is not None and not value > 0:
-        raise UsageError(f"{option} must be positive, got {value}")
+    if value is not None and not 0 < value < float("inf"):
+        raise UsageError(f"{option} must be positive and finite, got {value}")
     return value
 
 

@@ -172,15 +172,16 @@ class Character:
         self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=self._local_lighting)
         frame.lighting[...] = self._local_lighting
         features = self.pose_features(pose)
-        frame.weights[...] = self.model.lighting_weights(features, frame.lighting)
         self.model.irradiance(features, frame.lighting, out=frame.radiance)
+        frame.weights[...] = self.model.weights
         np.multiply(frame.radiance, self._albedo_over_pi, out=frame.radiance)
         return frame
 
     def _set_world_lighting(self, lighting):
         coefficients = getattr(lighting, "coefficients", lighting)
         shape = getattr(coefficients, "shape", None)
-        if shape is None or len(shape) != 2 or shape[1] != 3 or int(np.sqrt(shape[0])) ** 2 != shape[0]:
+        if (shape is None or len(shape) != 2 or shape[1] != 3 or shape[0] < 1
+                or int(np.sqrt(shape[0])) ** 2 != shape[0]):
             raise ValueError(f"lighting must be a Lighting or RGB SH coefficients of shape (n², 3), got {shape}")
         count = min(shape[0], len(self._world_lighting))
         self._world_lighting[:count] = coefficients[:count]
@@ -210,7 +211,10 @@ class Character:
 
 def blend_poses(a, b, weight, out=None):
     """The pose ``weight`` of the way from ``a`` to ``b``: rotations slerped, translations
-    and scales interpolated linearly (blending two clips, or a clip into a ragdoll)."""
+    and scales interpolated linearly (blending two clips, or a clip into a ragdoll).
+    ``out`` may be ``a`` but not ``b``."""
+    if out is b:
+        raise ValueError("blend_poses writes out before it has read b: pass out=a or a third pose")
     out = a.copy() if out is None else out
     quat_slerp(a.rotation, b.rotation, np.full(len(a.rotation), float(weight)), out=out.rotation)
     np.multiply(a.translation, 1.0 - weight, out=out.translation)

@@ -1,7 +1,8 @@
 """The GPU path: skinning and PRT shading in a moderngl vertex shader.
 
 Per frame the CPU uploads two small buffers: the joint palette (P mat4) and the folded
-pose-and-lighting weights W (K RGB, see ``TransferModel.lighting_weights``). Each vertex
+pose-and-lighting weights W (K RGB, see ``TransferModel.lighting_weights``), which the
+shader reads as ``light[]`` (``weights[]`` there are the skin weights). Each vertex
 blends its palette matrices, turns its normal by the cofactor, and sums its row of the
 vertex basis against W: radiance = albedo/π · Σ_k B[v, k] W[k], exactly the CPU
 ``Character.evaluate``. The fragment shader multiplies in the base colour texture.

@@ -79,6 +79,11 @@ class TransferModel:
         np.matmul(lighting.T, self._reduced.T, out=self._weight_rows)
         return self._weight_rows.T
 
+    @property
+    def weights(self):
+        """W ``(K, 3)`` of the last :meth:`lighting_weights` or :meth:`irradiance` call."""
+        return self._weight_rows.T
+
     def irradiance(self, features, lighting, out):
         """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work, never V × C × A.
         Fastest when ``out`` is channel-planar (``out.T`` contiguous), as frames are."""

@@ -21,7 +21,8 @@ from ..runtime import Character
 from ..runtime.render import Renderer, look_at, perspective
 from ..runtime.sh import clamped_cosine
 
-VIDEO_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image
+VIDEO_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
+MAX_FPS = 240.0
 ERROR_RANGE = 0.5  # error maps run from 0 to this |Δ luminance| / mean luminance
 
 
@@ -48,17 +49,35 @@ class PlaybackOptions:
 
 def play(source, asset, output, options):
     """Render ``options.clip`` of ``asset`` (exported from the glTF ``source``) to
-    ``output`` (.mp4, .gif or a folder); returns a summary dict."""
+    ``output`` (.mp4, .gif, .png for a still of the first frame, or a folder); returns a
+    summary dict."""
+    check_output(output)
+    if not (0 < options.fps <= MAX_FPS):
+        raise PlaybackError(f"--fps must be in (0, {MAX_FPS:g}], got {options.fps}")
     character, clip = _load(source, asset, options)
     lighting = load_lighting(options.light, order=character.sh_order)
     times = (np.asarray(options.times, dtype=np.float64) if options.times is not None
              else clip_times(clip.duration, options.fps, options.frames))
+    if Path(output).suffix.lower() == ".png":
+        times = times[:1]  # a still: render (and bake) one frame only
     camera = Camera.framing(character, clip, times, options.size)
     truth = _ground_truth(source, clip.name, times, character, options) if options.compare else None
     renderer = Renderer(character, options.size, textures=base_color_images(source))
-    shading = Shading(character, renderer)
+    try:
+        errors = _render(character, clip, lighting, times, camera, truth, renderer, output, options)
+    finally:
+        renderer.release()
+    summary = {"output": str(output), "clip": clip.name, "frames": len(times), "fps": options.fps,
+               "size": list(options.size), "light": options.light}
+    if errors:
+        summary["shaded_error"] = float(np.sqrt(np.mean(np.square(errors))))
+    return summary
+
+
+def _render(character, clip, lighting, times, camera, truth, renderer, output, options):
+    """Write every frame; returns the per-frame shaded errors of a comparison."""
+    shading, errors = Shading(character, renderer), []
     frame, pose = character.new_frame(), character.rest_pose()
-    errors = []
     with FrameWriter(output, options.fps) as writer:
         for i, t in enumerate(tqdm(times, unit="frame", desc="play", disable=not options.progress)):
             clip.sample(t, out=pose)
@@ -71,13 +90,21 @@ def play(source, asset, output, options):
                 panels, error = shading.compare(pose, frame, light, truth[i], view)
                 errors.append(error)
                 writer.write(panels)
-    renderer.release()
-    summary = {"output": str(output), "clip": clip.name, "frames": len(times), "fps": options.fps,
-               "size": list(options.size), "light": options.light}
-    if errors:
-        summary["shaded_error"] = float(np.sqrt(np.mean(np.square(errors))))
-    return summary
+    return errors
 
+
+def check_output(output):
+    """Refuse an output that could not be written, before any work is done."""
+    output = Path(output)
+    suffix = output.suffix.lower()
+    if suffix and suffix not in VIDEO_SUFFIXES:
+        raise PlaybackError(f"-o {output}: write .mp4, .gif, .png (a still) or a folder name without a suffix")
+    if suffix and output.is_dir():
+        raise PlaybackError(f"-o {output}: is a folder; give a file name")
+    if not suffix and output.exists() and not output.is_dir():
+        raise PlaybackError(f"-o {output}: is a file, not a folder")
+    if not output.parent.is_dir():
+        raise PlaybackError(f"-o {output}: folder {output.parent} does not exist")
 
 def clip_times(duration, fps, limit=None):
     """Frame times over ``[0, duration)`` at ``fps`` (one frame for a still clip)."""
@@ -91,11 +118,16 @@ def _load(source, asset, options):
     try:
         character = Character.load(asset)
     except (OSError, ValueError) as exc:
-        raise PlaybackError(f"{asset}: {exc}") from None
+        message = str(exc)
+        raise PlaybackError(message if message.startswith(str(asset)) else f"{asset}: {message}") from None
     if character.model is None:
         raise PlaybackError(f"{asset}: has no transfer model (export it with artprt export)")
+    try:
+        digest = file_sha256(source)
+    except OSError as exc:
+        raise PlaybackError(f"{source}: cannot read file ({exc.strerror or exc})") from None
     recorded = character.metadata.get("source", {}).get("sha256")
-    if recorded and recorded != file_sha256(source):
+    if recorded and recorded != digest:
         raise PlaybackError(f"{source}: is not the file {Path(asset).name} was exported from "
                             f"({character.metadata['source'].get('file')}, sha256 differs)")
     if options.clip not in character.clips:
@@ -166,11 +198,9 @@ class Shading:
         """Top row: ground truth, artprt, unshadowed; bottom row: their error maps.
         Returns the image and artprt's relative RMS radiance error on this frame."""
         order = self.character.sh_order
-        coefficients = np.zeros((order * order, 3))
-        count = min(len(coefficients), len(world_light.coefficients))
-        coefficients[:count] = world_light.coefficients[:count]
         truth_radiance = self.albedo_over_pi * (truth @ frame.lighting)
-        unshadowed = self.albedo_over_pi * (clamped_cosine(frame.normals, order) @ coefficients)
+        unshadowed = self.albedo_over_pi * (clamped_cosine(frame.normals, order)
+                                            @ world_light.with_order(order).coefficients)
         self._expose(truth_radiance)
         self.renderer.set_pose(pose)
         scale = np.mean(luminance(truth_radiance)) + 1e-12
@@ -262,11 +292,13 @@ class FrameWriter:
                                   macro_block_size=2, ffmpeg_log_level="error")
 
     def __exit__(self, kind, value, traceback):
-        if self._writer is not None:
-            self._writer.close()
-            if kind is None and self._count:
-                os.replace(self._temporary, self.output)
-            else:
+        try:
+            if self._writer is not None:
+                self._writer.close()
+                if kind is None and self._count:
+                    os.replace(self._temporary, self.output)
+        finally:
+            if not self.folder:
                 self._temporary.unlink(missing_ok=True)
         return False
 

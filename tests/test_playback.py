@@ -105,12 +105,25 @@ def test_play_writes_an_mp4(sample_asset, tmp_path):
     (["--clip", "walk", "--size", "33x20"], "--size 33x20: width and height must be even"),
     (["--clip", "walk", "--light", "dusk"], "dusk"),
     (["--clip", "walk", "--fps", "0"], "--fps must be positive"),
+    (["--clip", "walk", "--fps", "inf"], "--fps must be positive and finite"),
+    (["--clip", "walk", "--fps", "1000"], "--fps must be in (0, 240]"),
 ])
 def test_play_errors_are_one_line(sample_asset, tmp_path, args, message):
     result = artprt("play", SAMPLE_PATH, sample_asset[0], *args, "-o", tmp_path / "x.gif")
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.gif").exists()
+
+
+@pytest.mark.parametrize("name, message", [("x.avi", "write .mp4, .gif, .png (a still) or a folder"),
+                                           ("folder.png", "is a folder; give a file name"),
+                                           ("missing/x.gif", "does not exist")])
+def test_play_refuses_outputs_it_cannot_write_before_any_work(sample_asset, tmp_path, name, message):
+    (tmp_path / "folder.png").mkdir()
+    result = artprt("play", SAMPLE_PATH, sample_asset[0], "--clip", "walk", "--compare", "-o", tmp_path / name)
+    assert result.returncode == 2 and message in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1  # no bake progress: refused first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.png"]
 
 
 def test_play_refuses_a_gltf_the_asset_was_not_exported_from(sample_asset, tmp_path):
