@@ -209,6 +209,9 @@ class Shading:
             self.renderer.exposure = self.exposure
             self.renderer.set_vertex_radiance(radiance)
             top.append(self.renderer.render(view))
+            if radiance is truth_radiance:
+                bottom.append(colour_bar(top[0].shape))  # truth has no error: the scale goes here
+                continue
             self.renderer.exposure = 1.0
             relative = np.abs(luminance(radiance) - luminance(truth_radiance)) / scale
             self.renderer.set_vertex_radiance(error_colours(relative))
@@ -216,7 +219,7 @@ class Shading:
         self.renderer.exposure = self.exposure
         error = np.sqrt(np.sum((frame.radiance - truth_radiance) ** 2) / np.sum(truth_radiance ** 2))
         return label_grid([top, bottom], [["ground truth", "artprt", "unshadowed"],
-                                          ["error (0 ... 0.5)", f"artprt error {error:.3f}", "unshadowed error"]]), error
+                                          ["|error| / mean: 0 ... 0.5", f"artprt error {error:.3f}", "unshadowed error"]]), error
 
     def _expose(self, radiance):
         """Fix the exposure on the first frame (bright parts just below white), then hold it."""
@@ -235,6 +238,18 @@ def error_colours(relative):
 
     srgb = colormaps["inferno"](np.clip(relative / ERROR_RANGE, 0.0, 1.0))[:, :3]
     return np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def colour_bar(shape):
+    """A panel with the error maps' scale: ``inferno`` from 0 (left) to ERROR_RANGE."""
+    from matplotlib import colormaps
+
+    height, width = shape[:2]
+    panel = np.full(shape, (20, 20, 26), np.uint8)
+    bar = (colormaps["inferno"](np.linspace(0.0, 1.0, width * 3 // 4))[:, :3] * 255).astype(np.uint8)
+    top = height // 2 - height // 16
+    panel[top:top + height // 8, width // 8:width // 8 + len(bar)] = bar
+    return panel
 
 
 def label_grid(rows, labels):

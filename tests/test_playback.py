@@ -87,9 +87,9 @@ def test_play_compare_puts_truth_artprt_and_unshadowed_over_their_error_maps(sam
     assert "shaded error" in result.stdout
     image = iio.imread(still)
     assert image.shape == (120, 240, 3)
-    truth_map = image[60:, :80].astype(float)
-    unshadowed_map = image[60:, 160:].astype(float)
-    assert unshadowed_map.mean() > truth_map.mean()  # truth has no error; unshadowed does
+    scale, artprt_map, unshadowed_map = (image[60:, c:c + 80].astype(float) for c in (0, 80, 160))
+    assert scale[30, 68, 0] > 200 > scale[30, 12, 0]  # the colour bar runs from dark to bright
+    assert unshadowed_map.mean() > artprt_map.mean()  # artprt is closer to truth
 
 
 def test_play_writes_an_mp4(sample_asset, tmp_path):
