@@ -94,7 +94,7 @@ def _read_hdr(path):
 def _read_exr(path):
     import OpenEXR
 
-    _read_bytes(path)  # the same "cannot read file" message as elsewhere
+    _check_readable(path)
     try:
         with OpenEXR.File(str(path)) as exr:
             channels = {name: np.asarray(channel.pixels) for name, channel in exr.channels().items()}
@@ -114,7 +114,21 @@ def _read_bytes(path):
     try:
         return Path(path).read_bytes()
     except OSError as exc:
-        raise LightSourceError(path, "", f"cannot read file: {exc.strerror or exc}") from None
+        raise _unreadable(path, exc) from None
+
+
+def _check_readable(path):
+    """The "cannot read file" error of :func:`_read_bytes`, without reading the file
+    (OpenEXR opens it by name itself)."""
+    try:
+        with open(path, "rb"):
+            pass
+    except OSError as exc:
+        raise _unreadable(path, exc) from None
+
+
+def _unreadable(path, exc):
+    return LightSourceError(path, "", f"cannot read file: {exc.strerror or exc}")
 
 
 # -- JSON -------------------------------------------------------------------------------

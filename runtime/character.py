@@ -51,7 +51,8 @@ class Character:
         self._features = None if features is None else np.empty(features.count)
         self.albedo = (np.ones((rig.mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.ascontiguousarray(albedo, dtype=np.float32))
-        self._albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T  # planar, as frames
+        # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
+        self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
         self._local_lighting = np.empty((self.sh_order ** 2, 3))
@@ -174,7 +175,7 @@ class Character:
         features = self.pose_features(pose)
         self.model.irradiance(features, frame.lighting, out=frame.radiance)
         frame.weights[...] = self.model.weights
-        np.multiply(frame.radiance, self._albedo_over_pi, out=frame.radiance)
+        np.multiply(frame.radiance, self.albedo_over_pi, out=frame.radiance)
         return frame
 
     def _set_world_lighting(self, lighting):

@@ -7,15 +7,13 @@ blends its palette matrices, turns its normal by the cofactor, and sums its row 
 vertex basis against W: radiance = albedo/π · Σ_k B[v, k] W[k], exactly the CPU
 ``Character.evaluate``. The fragment shader multiplies in the base colour texture.
 
-Two other radiance sources share the program, for comparisons: ``"vertex"`` draws an
-uploaded per-vertex radiance (ground truth, unshadowed, an error map) and the full
-model (no vertex basis) uploads its per-vertex radiance the same way.
+The same program also draws an uploaded per-vertex radiance (``"vertex"``): ground
+truth, unshadowed or an error map for comparisons, and the full model's shading, which
+has no vertex basis to sum.
 
 moderngl is imported here only; on a machine without a GPU, Mesa's llvmpipe runs it
 headless through EGL.
 """
-
-from math import pi
 
 import numpy as np
 
@@ -151,7 +149,7 @@ class Renderer:
     def _vertex_buffer(self, character):
         mesh = character.mesh
         texcoords = character.texcoords if character.texcoords is not None else np.zeros((mesh.vertex_count, 2))
-        data = np.hstack([mesh.positions, mesh.normals, texcoords, character.albedo / pi]).astype(np.float32)
+        data = np.hstack([mesh.positions, mesh.normals, texcoords, character.albedo_over_pi]).astype(np.float32)
         return self.ctx.buffer(np.ascontiguousarray(data).tobytes())
 
     def _attributes(self, program):
@@ -208,7 +206,7 @@ class Renderer:
         """PRT shading from the folded weights ``(K, 3)`` of a frame (``frame.weights``);
         the full model's weights are per vertex already."""
         if self.components == 0:
-            weights = np.asarray(weights) * (self.character.albedo / pi)
+            weights = np.asarray(weights) * self.character.albedo_over_pi
             self._upload_light(weights, VERTEX)
         else:
             self._upload_light(weights, PRT)

@@ -31,10 +31,6 @@ class TransferModel:
         self._weight_rows = np.empty((3, self.coefficients.shape[0]), dtype=np.float32)  # Wᵀ
 
     @property
-    def sh_count(self):
-        return self.coefficients.shape[1]
-
-    @property
     def vertex_components(self):
         """K: the rows of ``coefficients`` (the vertex count when there is no vertex basis)."""
         return self.coefficients.shape[0]

@@ -19,7 +19,6 @@ from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime import Character
 from ..runtime.render import Renderer, look_at, perspective
-from ..runtime.sh import clamped_cosine
 
 VIDEO_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
 MAX_FPS = 240.0
@@ -81,7 +80,7 @@ def _render(character, clip, lighting, times, camera, truth, renderer, output, o
     with FrameWriter(output, options.fps) as writer:
         for i, t in enumerate(tqdm(times, unit="frame", desc="play", disable=not options.progress)):
             clip.sample(t, out=pose)
-            light = lighting.rotated(_turn_about_y(2 * pi * i / len(times))) if options.rotate_light else lighting
+            light = lighting.rotated_about_y(2 * pi * i / len(times)) if options.rotate_light else lighting
             character.evaluate(pose, light, out=frame)
             view = camera.view_projection(2 * pi * i / len(times) if options.orbit else 0.0)
             if truth is None:
@@ -135,11 +134,6 @@ def _load(source, asset, options):
     return character, character.clips[options.clip]
 
 
-def _turn_about_y(angle):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
 def _ground_truth(source, clip, times, character, options):
     """Ray-traced transfer ``(N, V, C)`` of every played frame, through the bake cache."""
     from ..exporter import load_character
@@ -185,7 +179,6 @@ class Shading:
 
     def __init__(self, character, renderer):
         self.character, self.renderer = character, renderer
-        self.albedo_over_pi = character.albedo / pi
         self.exposure = None
 
     def artprt(self, pose, frame, view):
@@ -197,10 +190,8 @@ class Shading:
     def compare(self, pose, frame, world_light, truth, view):
         """Top row: ground truth, artprt, unshadowed; bottom row: their error maps.
         Returns the image and artprt's relative RMS radiance error on this frame."""
-        order = self.character.sh_order
-        truth_radiance = self.albedo_over_pi * (truth @ frame.lighting)
-        unshadowed = self.albedo_over_pi * (clamped_cosine(frame.normals, order)
-                                            @ world_light.with_order(order).coefficients)
+        truth_radiance = self.character.albedo_over_pi * (truth @ frame.lighting)
+        unshadowed = unshadowed_radiance(self.character, frame, world_light)
         self._expose(truth_radiance)
         self.renderer.set_pose(pose)
         scale = np.mean(luminance(truth_radiance)) + 1e-12
@@ -226,6 +217,12 @@ class Shading:
         if self.exposure is None:
             self.exposure = 0.85 / max(float(np.percentile(luminance(radiance), 99)), 1e-6)
         self.renderer.exposure = self.exposure
+
+
+def unshadowed_radiance(character, frame, light):
+    """albedo/π · E(n) of the frame's skinned normals: shading with no shadows at all,
+    under the light truncated to the asset's order as artprt sees it."""
+    return character.albedo_over_pi * light.with_order(character.sh_order).irradiance(frame.normals)
 
 
 def luminance(rgb):
@@ -281,8 +278,6 @@ class FrameWriter:
     def __enter__(self):
         if self.folder:
             self.output.mkdir(parents=True, exist_ok=True)
-        elif not self.output.parent.is_dir():
-            raise PlaybackError(f"{self.output}: folder {self.output.parent} does not exist")
         return self
 
     def write(self, image):
@@ -293,7 +288,6 @@ class FrameWriter:
         elif self.output.suffix.lower() == ".png":
             if self._count == 0:
                 imageio.imwrite(self._temporary, image)
-                self._writer = _Still()
         else:
             if self._writer is None:
                 self._writer = self._open(imageio)
@@ -310,16 +304,9 @@ class FrameWriter:
         try:
             if self._writer is not None:
                 self._writer.close()
-                if kind is None and self._count:
-                    os.replace(self._temporary, self.output)
+            if kind is None and self._count and not self.folder:
+                os.replace(self._temporary, self.output)
         finally:
             if not self.folder:
                 self._temporary.unlink(missing_ok=True)
         return False
-
-
-class _Still:
-    """The writer of a .png still: the image is on disk already."""
-
-    def close(self):
-        pass

@@ -8,15 +8,14 @@ without a display it says so and stops before opening anything.
 
 import os
 import time
-from math import pi
+from math import pi, sqrt
 
 import numpy as np
 
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
-from ..runtime.sh import clamped_cosine
-from .playback import Camera, PlaybackError, PlaybackOptions, _load, _turn_about_y, clip_times
+from .playback import Camera, PlaybackError, PlaybackOptions, _load, clip_times, unshadowed_radiance
 
 MODES = ("artprt", "unshadowed", "static AO")
 
@@ -67,14 +66,13 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
             state["time"] = (state["time"] + now - state["last"]) % max(clip.duration, 1e-6)
         state["last"] = now
         clip.sample(state["time"], out=pose)
-        light = lighting.rotated(_turn_about_y(state["light"]))
+        light = lighting.rotated_about_y(state["light"])
         character.evaluate(pose, light, out=frame)
         renderer.set_pose(pose)
         if state["mode"] == 0:
             renderer.set_weights(frame.weights)
         else:
-            unshadowed = character.albedo / pi * (clamped_cosine(frame.normals, character.sh_order)
-                                                 @ light.with_order(character.sh_order).coefficients)
+            unshadowed = unshadowed_radiance(character, frame, light)
             renderer.set_vertex_radiance(unshadowed * (occlusion if state["mode"] == 2 else 1.0))
         if renderer.exposure == 1.0:
             renderer.exposure = 0.85 / max(float(np.percentile(frame.radiance.mean(axis=1), 99)), 1e-6)
@@ -88,6 +86,6 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
 
 def _rest_occlusion(character):
     """Per-vertex ambient occlusion of the rest pose: its transfer's DC term over the
-    unoccluded one (π·Y₀₀), a column ``(V, 1)``."""
+    unoccluded one (A₀·Y₀₀ = π / (2√π)), a column ``(V, 1)``."""
     transfer = character.transfer(character.rest_pose())
-    return np.clip(transfer[:, :1] / (pi * 0.28209479177387814), 0.0, 1.0)
+    return np.clip(transfer[:, :1] / (pi / (2 * sqrt(pi))), 0.0, 1.0)
