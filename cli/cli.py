@@ -115,9 +115,7 @@ def _parser():
     play.add_argument("--max-frames", type=int, help="render at most N frames, evenly spread")
     play.add_argument("--jobs", type=int, help="ground-truth bake threads (default: the cores)")
     play.set_defaults(scheduler=None)
-    caching = play.add_mutually_exclusive_group()
-    caching.add_argument("--cache", type=Path, help="bake cache folder for the ground truth (default: the user cache)")
-    caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    _add_cache_options(play, "bake cache folder for the ground truth")
     play.add_argument("-o", "--output", type=Path, required=True, help="OUT.mp4, OUT.gif, OUT.png (a still) or a folder")
     play.set_defaults(run=run_play)
 
@@ -152,8 +150,12 @@ def _add_baking_options(command, rays_help):
     command.add_argument("--rays", type=int, default=256, help=rays_help)
     command.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
     command.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
+    _add_cache_options(command, "bake cache folder")
+
+
+def _add_cache_options(command, what):
     caching = command.add_mutually_exclusive_group()
-    caching.add_argument("--cache", type=Path, help="bake cache folder (default: the user cache)")
+    caching.add_argument("--cache", type=Path, help=f"{what} (default: the user cache)")
     caching.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
 
 

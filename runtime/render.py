@@ -230,6 +230,12 @@ class Renderer:
     def render(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
         """The frame as an ``(H, W, 3)`` uint8 sRGB image, first row at the top
         (``textured=False`` leaves the base colour textures out, as for an error map)."""
+        self.draw(view_projection, background, textured)
+        pixels = np.frombuffer(self.framebuffer.read(components=3), np.uint8)
+        return pixels.reshape(self.size[1], self.size[0], 3)[::-1]
+
+    def draw(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
+        """Draw the frame into :attr:`framebuffer`, read nothing back (a window blits it)."""
         self.view_projection = np.asarray(view_projection, dtype=np.float64)
         self._msaa.use()
         self.ctx.enable(self._moderngl.DEPTH_TEST)
@@ -244,8 +250,6 @@ class Renderer:
             self.vao.render(self._moderngl.TRIANGLES, vertices=count, first=first)
         if self._msaa is not self.framebuffer:
             self.ctx.copy_framebuffer(self.framebuffer, self._msaa)
-        pixels = np.frombuffer(self.framebuffer.read(components=3), np.uint8)
-        return pixels.reshape(self.size[1], self.size[0], 3)[::-1]
 
     def capture(self):
         """Per-vertex ``(positions, normals, radiance)`` ``(V, 3)`` float32 as the vertex

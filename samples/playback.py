@@ -20,7 +20,7 @@ from ..exporter.textures import base_color_images
 from ..runtime import Character
 from ..runtime.render import Renderer, look_at, perspective
 
-VIDEO_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
+OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
 MAX_FPS = 240.0
 ERROR_RANGE = 0.5  # error maps run from 0 to this |Δ luminance| / mean luminance
 
@@ -53,7 +53,7 @@ def play(source, asset, output, options):
     check_output(output)
     if not (0 < options.fps <= MAX_FPS):
         raise PlaybackError(f"--fps must be in (0, {MAX_FPS:g}], got {options.fps}")
-    character, clip = _load(source, asset, options)
+    character, clip = open_clip(source, asset, options.clip)
     lighting = load_lighting(options.light, order=character.sh_order)
     times = (np.asarray(options.times, dtype=np.float64) if options.times is not None
              else clip_times(clip.duration, options.fps, options.frames))
@@ -96,7 +96,7 @@ def check_output(output):
     """Refuse an output that could not be written, before any work is done."""
     output = Path(output)
     suffix = output.suffix.lower()
-    if suffix and suffix not in VIDEO_SUFFIXES:
+    if suffix and suffix not in OUTPUT_SUFFIXES:
         raise PlaybackError(f"-o {output}: write .mp4, .gif, .png (a still) or a folder name without a suffix")
     if suffix and output.is_dir():
         raise PlaybackError(f"-o {output}: is a folder; give a file name")
@@ -104,6 +104,7 @@ def check_output(output):
         raise PlaybackError(f"-o {output}: is a file, not a folder")
     if not output.parent.is_dir():
         raise PlaybackError(f"-o {output}: folder {output.parent} does not exist")
+
 
 def clip_times(duration, fps, limit=None):
     """Frame times over ``[0, duration)`` at ``fps`` (one frame for a still clip)."""
@@ -113,7 +114,9 @@ def clip_times(duration, fps, limit=None):
     return times
 
 
-def _load(source, asset, options):
+def open_clip(source, asset, clip):
+    """The asset's character and clip ``clip``, checked against the glTF ``source`` it
+    was exported from (whose textures a renderer takes)."""
     try:
         character = Character.load(asset)
     except (OSError, ValueError) as exc:
@@ -129,9 +132,9 @@ def _load(source, asset, options):
     if recorded and recorded != digest:
         raise PlaybackError(f"{source}: is not the file {Path(asset).name} was exported from "
                             f"({character.metadata['source'].get('file')}, sha256 differs)")
-    if options.clip not in character.clips:
-        raise PlaybackError(f"{asset}: no clip {options.clip!r} (clips: {', '.join(character.clips) or 'none'})")
-    return character, character.clips[options.clip]
+    if clip not in character.clips:
+        raise PlaybackError(f"{asset}: no clip {clip!r} (clips: {', '.join(character.clips) or 'none'})")
+    return character, character.clips[clip]
 
 
 def _ground_truth(source, clip, times, character, options):
@@ -215,8 +218,13 @@ class Shading:
     def _expose(self, radiance):
         """Fix the exposure on the first frame (bright parts just below white), then hold it."""
         if self.exposure is None:
-            self.exposure = 0.85 / max(float(np.percentile(luminance(radiance), 99)), 1e-6)
+            self.exposure = exposure_for(radiance)
         self.renderer.exposure = self.exposure
+
+
+def exposure_for(radiance):
+    """The exposure that puts the brightest 1 % of vertices just below white."""
+    return 0.85 / max(float(np.percentile(luminance(radiance), 99)), 1e-6)
 
 
 def unshadowed_radiance(character, frame, light):
@@ -271,7 +279,7 @@ class FrameWriter:
 
     def __init__(self, output, fps):
         self.output, self.fps = Path(output), fps
-        self.folder = self.output.suffix.lower() not in VIDEO_SUFFIXES
+        self.folder = self.output.suffix.lower() not in OUTPUT_SUFFIXES
         self._writer, self._count = None, 0
         self._temporary = self.output.with_name(f".{self.output.stem}.partial{self.output.suffix}")
 

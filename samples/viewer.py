@@ -15,7 +15,7 @@ import numpy as np
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
-from .playback import Camera, PlaybackError, PlaybackOptions, _load, clip_times, unshadowed_radiance
+from .playback import Camera, PlaybackError, clip_times, exposure_for, open_clip, unshadowed_radiance
 
 MODES = ("artprt", "unshadowed", "static AO")
 
@@ -34,7 +34,7 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
         import pyglet
     except ImportError:
         raise PlaybackError("the viewer needs pyglet: pip install 'artprt[viewer]'") from None
-    character, clip = _load(source, asset, PlaybackOptions(clip=clip_name))
+    character, clip = open_clip(source, asset, clip_name)
     lighting = load_lighting(light, order=character.sh_order)
     config = pyglet.gl.Config(major_version=4, minor_version=3, forward_compatible=True, double_buffer=True)
     window = pyglet.window.Window(*size, caption=f"artprt: {character.name} — {clip.name}", config=config)
@@ -74,9 +74,9 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
         else:
             unshadowed = unshadowed_radiance(character, frame, light)
             renderer.set_vertex_radiance(unshadowed * (occlusion if state["mode"] == 2 else 1.0))
-        if renderer.exposure == 1.0:
-            renderer.exposure = 0.85 / max(float(np.percentile(frame.radiance.mean(axis=1), 99)), 1e-6)
-        renderer.render(camera.view_projection(state["orbit"]))
+        if renderer.exposure == 1.0:  # fixed on the first frame, then held
+            renderer.exposure = exposure_for(frame.radiance)
+        renderer.draw(camera.view_projection(state["orbit"]))
         ctx.copy_framebuffer(ctx.screen, renderer.framebuffer)
 
     pyglet.clock.schedule_interval(lambda _dt: None, 1 / 60)
