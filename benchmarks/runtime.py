@@ -20,7 +20,6 @@ benchmarks/results/runtime.json.
 import argparse
 import json
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +28,8 @@ from common import SHARED, context, write_results  # benchmarks/ is on sys.path
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.export import ExportOptions, export
+from artprt.exporter.speed import frame_timings, timings, turning_sky
 from artprt.runtime import Character
-from artprt.runtime.lighting import Lighting
 from artprt.runtime.render import Renderer, create_context
 
 SHARED_CHARACTERS = ("RobotExpressive.glb", "BrainStem.glb")
@@ -46,56 +45,29 @@ def default_assets(folder, cache):
     return assets
 
 
-def timings(step, count, warmup=50):
-    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``."""
-    seconds = []
-    for k in range(warmup + count):
-        start = time.perf_counter()
-        step(k)
-        seconds.append(time.perf_counter() - start)
-    return np.array(seconds[warmup:])
-
-
 def measure(path, frames, gpu_frames, ctx):
     character = Character.load(path)
-    clip = max(character.clips.values(), key=lambda c: c.duration)
-    times = np.linspace(0.0, clip.duration, frames + 50)
-    sky = Lighting.preset("sky", order=character.sh_order)
-    lights = [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, 64, endpoint=False)]
+    result = frame_timings(character, frames)
+    clip = character.clips[result["clip"]]
+    times = np.linspace(0.0, clip.duration, gpu_frames + 5)
+    lights = turning_sky(character.sh_order)
     pose, frame = character.rest_pose(), character.new_frame()
-    positions, normals = character.rig.empty_vertices(), character.rig.empty_vertices()
-
-    def full(k):
-        clip.sample(times[k], out=pose)
-        character.evaluate(pose, lights[k % len(lights)], out=frame)
-
-    def skinning(k):
-        clip.sample(times[k], out=pose)
-        character.rig.pose(pose, positions, normals)
-
-    frame_s, skin_s = timings(full, frames), timings(skinning, frames)
-    skin_only_s = timings(lambda k: character.rig.pose(pose, positions, normals), frames)
     renderer = Renderer(character, (640, 480), ctx=ctx)
 
     def gpu(k):
-        full(k)
+        clip.sample(times[k], out=pose)
+        character.evaluate(pose, lights[k % len(lights)], out=frame)
         renderer.set_pose(pose)
         renderer.set_weights(frame.weights)
         renderer.render(np.eye(4))
 
     gpu_s = timings(gpu, gpu_frames, warmup=5)
+    renderer.release()
     model = character.model
     return {
         "name": "runtime", "asset": Path(path).name, "vertices": character.mesh.vertex_count,
         "pose_components": model.coefficients.shape[2] - 1, "vertex_components": model.vertex_components,
-        "clip": clip.name, "frames": frames,
-        "frame_ms_median": 1e3 * float(np.median(frame_s)), "frame_ms_p99": 1e3 * float(np.percentile(frame_s, 99)),
-        "skinning_ms_median": 1e3 * float(np.median(skin_s)),
-        "skinning_ms_p99": 1e3 * float(np.percentile(skin_s, 99)),
-        "skin_only_ms_median": 1e3 * float(np.median(skin_only_s)),
-        "ratio": float(np.median(frame_s) / np.median(skin_s)),
-        "ratio_to_skin_only": float(np.median(frame_s) / np.median(skin_only_s)),
-        "gpu_fps": float(1.0 / np.median(gpu_s)), "gpu_frames": gpu_frames,
+        **result, "gpu_fps": float(1.0 / np.median(gpu_s)), "gpu_frames": gpu_frames,
         "gpu_renderer": ctx.info["GL_RENDERER"],
     }
 

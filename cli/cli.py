@@ -126,6 +126,30 @@ def _parser():
     view.add_argument("--light", default="sky", help="as for play (default sky)")
     view.set_defaults(run=run_view)
 
+    evaluate = commands.add_parser("evaluate", help="the asset and the baselines against ray-traced truth: "
+                                                    "report.json and report.html")
+    evaluate.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from")
+    evaluate.add_argument("asset", type=Path, help="the .prt asset")
+    evaluate.add_argument("--clips", help="held-out clips, as --clips of bake (default: the asset's validation clips)")
+    evaluate.add_argument("--train", help="training clips (default: those the asset records)")
+    evaluate.add_argument("--dynamic", type=int, default=0,
+                          help="add N seeded poses no clip holds: blends of two clips, joints moved apart")
+    evaluate.add_argument("--gt-rays", type=int, default=1024, help="rays of the ground truth (default 1024)")
+    evaluate.add_argument("--baselines", default="all",
+                          help="all (default), none, or some of unshadowed,static_ao,dynamic_ao,mean,linear,"
+                               "pca_8_22,pca_15_500")
+    evaluate.add_argument("--train-frames", type=int, default=64,
+                          help="training frames scored against ground truth, evenly spread (default 64)")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of the dynamic poses (default 0)")
+    evaluate.add_argument("--speed-frames", type=int, default=300,
+                          help="frames of the runtime timing, 0 for none (default 300)")
+    evaluate.add_argument("--no-images", action="store_true", help="plots only, no rendered frames")
+    evaluate.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
+    evaluate.set_defaults(scheduler=None)
+    _add_cache_options(evaluate, "bake cache folder")
+    evaluate.add_argument("-o", "--output", type=Path, required=True, help="report folder")
+    evaluate.set_defaults(run=run_evaluate)
+
     demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
     demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
     demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
@@ -440,6 +464,49 @@ def run_view(args):
         view(args.file, args.asset, args.clip, args.light)
     except (PlaybackError, LightingError, LightSourceError) as exc:
         raise UsageError(str(exc)) from None
+
+
+def run_evaluate(args):
+    from .exporter.evaluate import EvaluateOptions, EvaluationError, evaluate
+    from .exporter.frames import SpanError, parse_clip_list
+
+    _check_rays("--gt-rays", args.gt_rays)
+    if args.dynamic < 0 or args.speed_frames < 0:
+        raise UsageError("--dynamic and --speed-frames must be at least 0")
+    try:
+        options = EvaluateOptions(
+            held_out=parse_clip_list(args.clips) if args.clips else None,
+            train=parse_clip_list(args.train) if args.train else None, dynamic=args.dynamic,
+            gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
+            train_frames=_at_least_one("--train-frames", args.train_frames), seed=args.seed,
+            speed_frames=args.speed_frames, images=not args.no_images, jobs=_jobs(args), cache=_cache(args))
+        report = evaluate(args.file, args.asset, args.output, options)
+    except (EvaluationError, SpanError) as exc:
+        raise UsageError(str(exc)) from None
+    _print_evaluation(report, args.output)
+
+
+def _baselines(text):
+    from .exporter.baselines import BASELINES
+
+    names = {"all": BASELINES, "none": ()}.get(text.strip().lower())
+    if names is not None:
+        return names
+    names = tuple(name.strip() for name in text.split(",") if name.strip())
+    if not names or any(name not in BASELINES for name in names):
+        raise UsageError(f"--baselines {text}: give all, none or some of {', '.join(BASELINES)}")
+    return names
+
+
+def _print_evaluation(report, folder):
+    sets = [name for name in ("training", "held_out", "dynamic") if report["frames"][name]]
+    print(f"wrote {Path(folder) / 'report.html'} and report.json")
+    print(f"  {'method':<24}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
+    for row in report["methods"].values():
+        size = f"{row['model_bytes']:,}" if "model_bytes" in row else "—"
+        print(f"  {row['label']:<24}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets) + f"{size:>14}")
+    if report["noise"]:
+        print(f"  baker noise at {report['noise']['rays']} rays: E {report['noise']['error']:.4f}")
 
 
 def run_demo(args):

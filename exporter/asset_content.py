@@ -122,3 +122,27 @@ def file_sha256(path):
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def open_exported(source, asset, error=ValueError):
+    """The runtime character of ``asset``, which must hold a model and have been exported
+    from the glTF ``source`` (checked by its SHA-256); ``error`` is raised, with one
+    line naming the file, when it is not."""
+    from ..runtime import Character
+
+    try:
+        character = Character.load(asset)
+    except (OSError, ValueError) as exc:
+        message = str(exc)
+        raise error(message if message.startswith(str(asset)) else f"{asset}: {message}") from None
+    if character.model is None:
+        raise error(f"{asset}: has no transfer model (export it with artprt export)")
+    try:
+        digest = file_sha256(source)
+    except OSError as exc:
+        raise error(f"{source}: cannot read file ({exc.strerror or exc})") from None
+    recorded = character.metadata.get("source", {}).get("sha256")
+    if recorded and recorded != digest:
+        raise error(f"{source}: is not the file {Path(asset).name} was exported from "
+                    f"({character.metadata['source'].get('file')}, sha256 differs)")
+    return character

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from ..format.atomic import atomic_file
 from ..runtime.sh import MAX_ORDER, rotate_sh_euler, sh_basis
 from .bake_cache import frame_key, settings_digest
+from .frames import frame_pose
 
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
@@ -235,9 +236,8 @@ class BakeResult:
 def posed_frames(character, frames):
     """Skinned positions and normals ``(V, 3)`` float32 of each frame, in its character frame."""
     rig, pose = character.rig.clone(), character.skeleton.rest_pose()
-    clips = {clip.name: clip for clip in character.clips}
     for frame in frames:
-        clips[frame.clip].sample(frame.time, out=pose)
+        frame_pose(character, frame, pose)
         positions, normals = rig.pose(pose)
         to_scene = rig.character_frame(pose)
         rotation, origin = to_scene[:3, :3], to_scene[:3, 3]

@@ -11,7 +11,7 @@ from ..runtime.features import PoseFeatures
 from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
 from .fit import POSE_GRID, FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
-from .frames import select_frames
+from .frames import frame_pose, select_frames
 from .gltf_import import load_character
 from .metrics import transfer_error, weighted_squares
 
@@ -82,7 +82,7 @@ def model_metadata(character, options, features, settings, model, report):
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
-        "bake": settings.as_dict(),
+        "bake": {**settings.as_dict(), "fps": options.fps},
         "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
@@ -105,8 +105,7 @@ def frame_features(character, features, frames):
     pose = character.skeleton.rest_pose()
     out = np.empty((len(frames), features.count))
     for row, frame in enumerate(frames):
-        character.clip(frame.clip).sample(frame.time, out=pose)
-        features.compute(pose, out=out[row])
+        features.compute(frame_pose(character, frame, pose), out=out[row])
     return out
 
 

@@ -9,7 +9,7 @@ clip lasts 3.33333325 s, and its frame 100 must still count.
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,10 +104,20 @@ def parse_clip_list(text):
 
 @dataclass(frozen=True)
 class Frame:
-    """One sampled pose: the clip (by name) and the time in seconds."""
+    """One pose to work on: a clip (by name) at a time in seconds, or a pose of its own
+    that no clip holds (``clip`` then names where it came from, ``time`` numbers it)."""
 
     clip: str
     time: float
+    pose: object = field(default=None, compare=False, repr=False)
+
+
+def frame_pose(character, frame, out):
+    """The pose of ``frame`` in ``out``: its own, or its clip's at its time."""
+    if frame.pose is None:
+        return character.clip(frame.clip).sample(frame.time, out=out)
+    out.assign(frame.pose)
+    return out
 
 
 def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):

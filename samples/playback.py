@@ -14,10 +14,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..exporter.asset_content import file_sha256
+from ..exporter.asset_content import open_exported
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
-from ..runtime import Character
 from ..runtime.render import Renderer, look_at, perspective
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
@@ -117,21 +116,7 @@ def clip_times(duration, fps, limit=None):
 def open_clip(source, asset, clip):
     """The asset's character and clip ``clip``, checked against the glTF ``source`` it
     was exported from (whose textures a renderer takes)."""
-    try:
-        character = Character.load(asset)
-    except (OSError, ValueError) as exc:
-        message = str(exc)
-        raise PlaybackError(message if message.startswith(str(asset)) else f"{asset}: {message}") from None
-    if character.model is None:
-        raise PlaybackError(f"{asset}: has no transfer model (export it with artprt export)")
-    try:
-        digest = file_sha256(source)
-    except OSError as exc:
-        raise PlaybackError(f"{source}: cannot read file ({exc.strerror or exc})") from None
-    recorded = character.metadata.get("source", {}).get("sha256")
-    if recorded and recorded != digest:
-        raise PlaybackError(f"{source}: is not the file {Path(asset).name} was exported from "
-                            f"({character.metadata['source'].get('file')}, sha256 differs)")
+    character = open_exported(source, asset, PlaybackError)
     if clip not in character.clips:
         raise PlaybackError(f"{asset}: no clip {clip!r} (clips: {', '.join(character.clips) or 'none'})")
     return character, character.clips[clip]
@@ -160,10 +145,15 @@ class Camera:
 
     @classmethod
     def framing(cls, character, clip, times, size, fov_y=np.radians(35.0)):
-        pose, points = character.rest_pose(), []
-        for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]:
-            points.append(character.rig.pose(clip.sample(t, out=pose))[0])
-        points = np.vstack(points)
+        pose = character.rest_pose()
+        poses = [clip.sample(t, out=pose).copy()
+                 for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]]
+        return cls.around(character, poses, size, fov_y)
+
+    @classmethod
+    def around(cls, character, poses, size, fov_y=np.radians(35.0)):
+        """A camera that keeps every one of ``poses`` in view."""
+        points = np.vstack([character.rig.pose(pose)[0] for pose in poses])
         low, high = points.min(axis=0), points.max(axis=0)
         target, radius = (low + high) / 2, max(np.linalg.norm(high - low) / 2, 1e-6)
         aspect = size[0] / size[1]

@@ -1,0 +1,288 @@
+"""``artprt evaluate``: an asset and EVALUATION.md's baselines against ray-traced truth.
+
+Three sets of frames are scored: training frames (a spread of them), held-out clips,
+and dynamic poses that no clip holds (blends of two training clips, and training poses
+whose joints each move on their own, as under IK or a ragdoll). Ground truth is baked
+at ``gt_rays`` through the bake cache; the fitted baselines learn from the same training
+bake, at the asset's rays and rate, that the asset was fitted to.
+"""
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..format import read_asset
+from ..runtime import blend_poses
+from ..runtime.features import PoseFeatures
+from ..runtime.transforms import quat_slerp
+from .asset_content import open_exported
+from .bake import BakeSettings, bake, posed_frames
+from .baselines import BASELINES, LABELS, Model, Sample, fitted_baselines
+from .export import frame_features
+from .fit import FitSums
+from .frames import Frame, frame_pose, parse_clip_list, select_frames
+from .gltf_import import load_character
+from .metrics import coefficient_weights
+from .speed import frame_timings
+
+SETS = ("training", "held_out", "dynamic")
+SET_LABELS = {"training": "training", "held_out": "held-out", "dynamic": "dynamic"}
+
+
+class EvaluationError(ValueError):
+    """Bad evaluation input, with a one-line message naming the file or option."""
+
+
+@dataclass
+class EvaluateOptions:
+    held_out: list = None  # clip spans; None: the asset's validation clips
+    train: list = None  # clip spans; None: the asset's training clips
+    dynamic: int = 0  # dynamic poses to add
+    gt_rays: int = 1024
+    baselines: tuple = BASELINES
+    train_frames: int = 64  # training frames scored against ground truth (evenly spread)
+    seed: int = 0
+    speed_frames: int = 300  # 0: no runtime timing
+    folds: str = "blocks"
+    jobs: int = 1
+    cache: object = None
+    progress: bool = True
+    images: bool = True
+    extra: dict = field(default_factory=dict)  # more methods by name (benchmarks: a sweep of models)
+
+
+@dataclass
+class Scores:
+    """Weighted squared error per vertex and per frame of each method, and the truth's energy."""
+
+    vertex_count: int
+    frame_count: int
+    squared: dict = field(default_factory=dict)
+    frame_squared: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.energy = np.zeros(self.vertex_count)
+        self.frame_energy = np.zeros(self.frame_count)
+
+    def add_truth(self, index, truth, weights):
+        energy = (truth.astype(np.float64) ** 2) @ weights
+        self.energy += energy
+        self.frame_energy[index] = energy.sum()
+
+    def add(self, name, index, estimate, truth, weights):
+        squared = ((estimate - truth).astype(np.float64) ** 2) @ weights
+        self.squared.setdefault(name, np.zeros(self.vertex_count))
+        self.frame_squared.setdefault(name, np.zeros(self.frame_count))
+        self.squared[name] += squared
+        self.frame_squared[name][index] = squared.sum()
+
+    def summary(self, name):
+        """E over the set, per-vertex E percentiles, and E of each frame."""
+        vertex = self.vertex_errors(name)
+        return {"error": float(np.sqrt(self.squared[name].sum() / self.energy.sum())),
+                "vertex_error_median": float(np.median(vertex)),
+                "vertex_error_p90": float(np.percentile(vertex, 90)),
+                "vertex_error_p99": float(np.percentile(vertex, 99)),
+                "frame_errors": np.sqrt(self.frame_squared[name] / self.frame_energy).tolist()}
+
+    def vertex_errors(self, name):
+        """E of each vertex that the light reaches in some frame (a vertex always fully
+        shadowed, inside the mesh, has no relative error)."""
+        lit = self.energy > 1e-9 * self.energy.mean()
+        return np.sqrt(self.squared[name][lit] / self.energy[lit])
+
+
+def recorded_spans(character, key):
+    """The clip spans the asset records under ``key`` (training_clips or validation_clips)."""
+    spans = character.metadata.get(key) or []
+    return parse_clip_list(",".join(spans)) if spans else None
+
+
+def dynamic_frames(character, frames, count, seed=0):
+    """``count`` poses no clip holds, seeded: even ones blend two training frames of
+    different clips (a random weight in [0.25, 0.75]); odd ones move every joint of a
+    training pose on its own, a random part of the way to where that joint is in another
+    random training frame (so each joint stays within its observed range)."""
+    rng = np.random.default_rng(seed)
+    poses = [frame_pose(character, f, character.skeleton.rest_pose()) for f in frames]
+    clips = np.array([f.clip for f in frames])
+    out = []
+    for k in range(count):
+        base = int(rng.integers(len(frames)))
+        pose = poses[base].copy()
+        if k % 2 == 0:
+            others = np.flatnonzero(clips != clips[base])
+            other = int(rng.choice(others)) if len(others) else int(rng.integers(len(frames)))
+            blend_poses(pose, poses[other], rng.uniform(0.25, 0.75), out=pose)
+            out.append(Frame(f"blend {clips[base]} + {clips[other]}", float(k), pose=pose))
+        else:
+            donors = rng.integers(len(frames), size=len(pose.rotation))
+            targets = np.array([poses[d].rotation[j] for j, d in enumerate(donors)])
+            quat_slerp(poses[base].rotation, targets, rng.uniform(0.0, 1.0, len(targets)), out=pose.rotation)
+            out.append(Frame(f"joints of {clips[base]} moved apart", float(k), pose=pose))
+    return out
+
+
+def spread(frames, count):
+    """At most ``count`` of ``frames``, evenly spread; and their indices."""
+    if count is None or len(frames) <= count:
+        return frames, np.arange(len(frames))
+    keep = np.unique(np.round(np.linspace(0, len(frames) - 1, count)).astype(int))
+    return [frames[i] for i in keep], keep
+
+
+class Evaluation:
+    """The data of one run: the characters, the frame sets, their truth and the methods.
+
+    ``evaluate`` runs it end to end; benchmarks use its parts to score other models on
+    the same truth.
+    """
+
+    def __init__(self, source, asset, options):
+        self.source, self.asset_path, self.options = Path(source), Path(asset), options
+        self.runtime = open_exported(source, asset, EvaluationError)
+        self.character = load_character(source)
+        if self.character.skeleton.node_count != self.runtime.skeleton.node_count:
+            raise EvaluationError(f"{asset}: its skeleton has {self.runtime.skeleton.node_count} nodes, "
+                                  f"{source} has {self.character.skeleton.node_count}")
+        doc = self.runtime.metadata
+        self.order = self.runtime.sh_order
+        bake_doc = doc.get("bake", {})
+        recorded = {k: bake_doc[k] for k in ("rays", "seed", "directions", "offset") if k in bake_doc}
+        self.train_settings = BakeSettings(**{"rays": 256, **recorded, "order": self.order})
+        self.truth_settings = replace(self.train_settings, rays=options.gt_rays)
+        self.fps = float(bake_doc.get("fps", 30.0))
+        train_spans = options.train or recorded_spans(self.runtime, "training_clips")
+        held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips")
+        self.train_frames = select_frames(self.character, train_spans, self.fps)
+        scored, self.scored_training = spread(self.train_frames, options.train_frames)
+        self.frame_sets = {"training": scored,
+                           "held_out": select_frames(self.character, held_spans, 30.0) if held_spans else [],
+                           "dynamic": dynamic_frames(self.character, self.train_frames, options.dynamic, options.seed)}
+        self.features = PoseFeatures(self.character.skeleton, "matrix")
+        self.weights = coefficient_weights(self.order ** 2)
+
+    def bake(self, frames, settings):
+        o = self.options
+        return bake(self.character, frames, settings, jobs=o.jobs, cache=o.cache, progress=o.progress)
+
+    def train(self):
+        """Bake the training frames and fit the baselines; returns the training bake."""
+        o = self.options
+        self.training = self.bake(self.train_frames, self.train_settings)
+        transfer = self.training.transfer
+        groups = [f.clip for f in self.train_frames]
+        self.train_features = frame_features(self.character, self.features, self.train_frames)
+        self.sums = FitSums(self.train_features, groups, transfer.shape[1], self.order)
+        for index, frame_transfer in enumerate(transfer):
+            self.sums.add(index, frame_transfer)
+        rest = self.bake([Frame("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
+        self.methods, self.fits = fitted_baselines(o.baselines, self.sums, self.train_features, groups, transfer,
+                                                   rest.transfer[0], o.folds)
+        model = self.runtime.model
+        self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path)
+                                       .group_bytes()["model"],
+                                       components=(model.coefficients.shape[2] - 1, model.vertex_components))
+        self.methods.update(o.extra)
+        return self.training
+
+    def truth(self, name):
+        """Ground-truth transfer ``(N, V, n²)`` of a frame set (empty when the set is)."""
+        frames = self.frame_sets[name]
+        if not frames:
+            return None
+        return self.bake(frames, self.truth_settings).transfer
+
+    def samples(self, frames):
+        """A :class:`Sample` of each frame, in order."""
+        pose = self.character.skeleton.rest_pose()
+        for frame, (_, normals) in zip(frames, posed_frames(self.character, frames)):
+            frame_pose(self.character, frame, pose)
+            yield Sample(self.features.compute(pose), self.runtime.pose_features(pose).copy(), normals, self.order)
+
+    def score(self, name, truth, methods=None):
+        """Scores of ``methods`` (default: all) on frame set ``name``."""
+        methods = self.methods if methods is None else methods
+        frames = self.frame_sets[name]
+        scores = Scores(truth.shape[1], len(frames))
+        for index, sample in enumerate(self.samples(frames)):
+            scores.add_truth(index, truth[index], self.weights)
+            for method_name, method in methods.items():
+                scores.add(method_name, index, method.transfer(sample), truth[index], self.weights)
+        return scores
+
+    def storage(self, method):
+        """The seed paper's storage columns for a model of ``method.model_bytes``."""
+        v, c = self.runtime.mesh.vertex_count, self.order ** 2
+        training_bytes = len(self.train_frames) * v * c * 4
+        return {"model_bytes": int(method.model_bytes),
+                "percent_of_training_data": 100.0 * method.model_bytes / training_bytes,
+                "percent_of_mesh_transfer": 100.0 * method.model_bytes / (v * c * 4)}
+
+
+def evaluate(source, asset, output, options):
+    """Score the asset and the baselines, write ``report.json`` and ``report.html`` into
+    the folder ``output``; returns the report (a dict)."""
+    from .report import write_report
+
+    output = Path(output)
+    if output.exists() and not output.is_dir():
+        raise EvaluationError(f"{output}: exists and is not a folder")
+    if not output.parent.is_dir():
+        raise EvaluationError(f"{output.parent}: no such folder")
+    run = Evaluation(source, asset, options)
+    if not run.frame_sets["held_out"] and not options.dynamic:
+        raise EvaluationError(f"{asset}: records no held-out clips; give --clips or --dynamic")
+    training = run.train()
+    truths, scores = {}, {}
+    for name in SETS:
+        truths[name] = run.truth(name)
+        if truths[name] is not None:
+            scores[name] = run.score(name, truths[name])
+    report = summarize(run, training, truths, scores)
+    output.mkdir(exist_ok=True)
+    write_report(output, report, run, truths, scores)
+    return report
+
+
+def summarize(run, training, truths, scores):
+    """The report's numbers: every method's errors on every set, sizes, noise and speed."""
+    v, c = run.runtime.mesh.vertex_count, run.order ** 2
+    noise = {}
+    if truths["training"] is not None:
+        squared = [((training.transfer[i] - truths["training"][k]) ** 2) @ run.weights
+                   for k, i in enumerate(run.scored_training)]
+        energy = [(truths["training"][k] ** 2) @ run.weights for k in range(len(run.scored_training))]
+        noise = {"rays": run.train_settings.rays, "error": float(np.sqrt(np.sum(squared) / np.sum(energy)))}
+    methods = {}
+    for name, method in run.methods.items():
+        row = {"label": LABELS.get(name, name)}
+        for set_name, set_scores in scores.items():
+            row[set_name] = set_scores.summary(name)
+        if getattr(method, "model_bytes", None) is not None:
+            row.update(run.storage(method), components=method.components)
+        methods[name] = row
+    report = {
+        "source": str(run.source), "asset": str(run.asset_path), "character": run.runtime.name,
+        "vertices": v, "sh_order": run.order, "pose_features": run.features.kind,
+        "asset_pose_features": run.runtime.features.kind, "asset_bytes": run.asset_path.stat().st_size,
+        "mesh_transfer_bytes": v * c * 4, "training_data_bytes": len(run.train_frames) * v * c * 4,
+        "training_frames": len(run.train_frames), "training_rays": run.train_settings.rays,
+        "ground_truth_rays": run.truth_settings.rays, "seed": run.options.seed,
+        "frames": {name: len(frames) for name, frames in run.frame_sets.items()},
+        "frame_labels": {name: [f"{f.clip} @ {f.time:g}" for f in frames] for name, frames in run.frame_sets.items()},
+        "noise": noise, "methods": methods,
+        "pose_variances": run.sums.variances.tolist(),
+    }
+    if run.options.speed_frames:
+        report["speed"] = frame_timings(run.runtime, run.options.speed_frames)
+    return report
+
+
+def write_json(path, report):
+    """``report.json``, written whole or not at all."""
+    from ..format.atomic import write_atomic
+
+    write_atomic(path, (json.dumps(report, indent=2) + "\n").encode())
