@@ -262,7 +262,7 @@ def summarize(run, training, truths, scores):
         for set_name, set_scores in scores.items():
             row[set_name] = set_scores.summary(name)
         if getattr(method, "model_bytes", None) is not None:
-            row.update(run.storage(method), components=method.components)
+            row.update(run.storage(method), components=list(method.components))
         methods[name] = row
     report = {
         "source": str(run.source), "asset": str(run.asset_path), "character": run.runtime.name,

@@ -1,0 +1,151 @@
+"""artprt evaluate: its errors are EVALUATION.md's E recomputed independently, its
+baselines behave as their definitions say, its dynamic poses are seeded and new, and
+its report is whole and self-contained."""
+
+import base64
+import json
+import re
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.bake_cache import BakeCache
+from artprt.exporter.baselines import ambient_occlusion
+from artprt.exporter.evaluate import EvaluateOptions, EvaluationError, dynamic_frames, evaluate
+from artprt.exporter.frames import Frame, parse_clip_list, select_frames
+from artprt.exporter.metrics import transfer_error
+from artprt.runtime import Character, PoseFeatures
+from artprt.runtime.sh import clamped_cosine
+from artprt.samples.sample_character import SAMPLE_PATH
+from test_cli import artprt
+
+HELD_OUT = "crouch@50%:100%"
+GT_RAYS = 96
+
+
+@pytest.fixture(scope="module")
+def evaluation(sample_asset, tmp_path_factory):
+    asset, cache = sample_asset
+    folder = tmp_path_factory.mktemp("evaluation") / "report"
+    options = EvaluateOptions(held_out=parse_clip_list(HELD_OUT), dynamic=6, gt_rays=GT_RAYS, train_frames=8,
+                              speed_frames=20, jobs=2, cache=BakeCache(cache), progress=False)
+    return evaluate(SAMPLE_PATH, asset, folder, options), folder, asset, cache
+
+
+def test_held_out_error_is_the_asset_transfer_against_its_own_bake(evaluation):
+    report, _, asset, cache = evaluation
+    source = load_character(SAMPLE_PATH)
+    frames = select_frames(source, parse_clip_list(HELD_OUT))
+    truth = bake(source, frames, BakeSettings(rays=GT_RAYS), jobs=2, cache=BakeCache(cache), progress=False).transfer
+    character = Character.load(asset)
+    estimate = np.array([character.transfer(character.clips[f.clip].sample(f.time)) for f in frames])
+    assert report["frames"]["held_out"] == len(frames)
+    assert report["methods"]["artprt"]["held_out"]["error"] == pytest.approx(transfer_error(estimate, truth), rel=1e-5)
+
+
+def test_noise_is_the_training_bake_against_ground_truth(evaluation):
+    report, _, _, cache = evaluation
+    source = load_character(SAMPLE_PATH)
+    frames = select_frames(source, parse_clip_list("walk,wave,crouch@0%:50%"))
+    picked = [frames[i] for i in np.unique(np.round(np.linspace(0, len(frames) - 1, 8)).astype(int))]
+    low, high = (bake(source, picked, BakeSettings(rays=r), jobs=2, cache=BakeCache(cache), progress=False).transfer
+                 for r in (32, GT_RAYS))
+    assert report["noise"] == {"rays": 32, "error": pytest.approx(transfer_error(low, high), rel=1e-5)}
+    assert 0.02 < report["noise"]["error"] < report["methods"]["unshadowed"]["training"]["error"]
+
+
+def test_baselines_order_as_their_capacity_says(evaluation):
+    methods = evaluation[0]["methods"]
+
+    def error(name, set_name="training"):
+        return methods[name][set_name]["error"]
+
+    assert error("unshadowed") > error("static_ao") > error("dynamic_ao")  # occlusion helps; a pose-aware one more
+    assert error("linear") < error("pca_8_22") < error("mean")
+    assert error("linear", "held_out") < error("mean", "held_out") < error("unshadowed", "held_out")
+    sizes = [methods[name]["model_bytes"] for name in ("linear", "pca_15_500", "pca_8_22")]
+    assert sizes == sorted(sizes, reverse=True)
+    assert methods["pca_8_22"]["components"] == [8, 22]
+
+
+def test_ambient_occlusion_of_an_open_vertex_is_one():
+    normals = np.random.default_rng(1).normal(size=(50, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    np.testing.assert_allclose(ambient_occlusion(clamped_cosine(normals, 4)), 1.0, rtol=1e-6)
+
+
+def test_dynamic_poses_are_seeded_and_held_by_no_clip():
+    source = load_character(SAMPLE_PATH)
+    frames = select_frames(source, parse_clip_list("walk,wave"))
+    features = PoseFeatures(source.skeleton)
+
+    def vectors(poses):
+        return np.array([features.compute(f.pose) for f in poses])
+
+    first, again, other = (dynamic_frames(source, frames, 8, seed) for seed in (0, 0, 1))
+    np.testing.assert_array_equal(vectors(first), vectors(again))
+    assert not np.allclose(vectors(first), vectors(other))
+    pose = source.skeleton.rest_pose()
+    seen = np.array([features.compute(source.clip(f.clip).sample(f.time, out=pose)) for f in frames])
+    nearest = np.min(np.linalg.norm(vectors(first)[:, None] - seen[None], axis=2), axis=1)
+    assert np.all(nearest > 1e-3)
+    assert [f.clip.split()[0] for f in first] == ["blend", "joints"] * 4
+
+
+def test_a_frame_with_its_own_pose_bakes_as_its_clip_frame():
+    source = load_character(SAMPLE_PATH)
+    settings = BakeSettings(rays=16)
+    clip_frame = bake(source, [Frame("walk", 0.3)], settings, progress=False).transfer
+    pose = source.clip("walk").sample(0.3)
+    posed = bake(source, [Frame("mine", 0.0, pose=pose)], settings, progress=False).transfer
+    np.testing.assert_array_equal(clip_frame, posed)
+
+
+def test_report_is_self_contained_and_every_picture_reads(evaluation):
+    report, folder, _, _ = evaluation
+    assert json.loads((folder / "report.json").read_text()) == json.loads(json.dumps(report))
+    page = (folder / "report.html").read_text()
+    assert not re.search(r"""(src|href)=["'](?!data:)""", page)  # nothing outside the file
+    images = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
+    assert len(images) == 5
+    for data in images:
+        picture = iio.imread(base64.b64decode(data))
+        assert picture.shape[0] > 200 and picture.std() > 10
+    for name in ("paper PCA (8, 22)", "baker noise", "frame ÷ skinning"):
+        assert name in page
+
+
+def test_cli_writes_the_report_and_prints_the_table(sample_asset, tmp_path):
+    asset, cache = sample_asset
+    result = artprt("evaluate", SAMPLE_PATH, asset, "--clips", "crouch@80%:100%", "--gt-rays", "32",
+                    "--baselines", "mean,unshadowed", "--train-frames", "2", "--speed-frames", "0", "--no-images",
+                    "--cache", cache, "-o", tmp_path / "r")
+    assert result.returncode == 0, result.stderr
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert list(report["methods"]) == ["mean", "unshadowed", "artprt"]
+    assert "speed" not in report
+    assert "mean transfer" in result.stdout and "artprt (the asset)" in result.stdout
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--baselines", "mean,bogus"], "--baselines mean,bogus: give all, none or some of"),
+    (["--gt-rays", "0"], "--gt-rays: rays must be an integer"),
+    (["--clips", "nosuch"], "no clip named 'nosuch' (clips: walk, wave, crouch)"),
+    ([], "records no held-out clips; give --clips or --dynamic"),
+])
+def test_cli_bad_input_is_one_line(sample_asset, tmp_path, extra, message):
+    asset, cache = sample_asset
+    result = artprt("evaluate", SAMPLE_PATH, asset, *extra, "--cache", cache, "-o", tmp_path / "r")
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_glb_the_asset_did_not_come_from_is_refused(sample_asset, tmp_path):
+    other = tmp_path / "other.glb"
+    other.write_bytes(SAMPLE_PATH.read_bytes() + b"  ")
+    with pytest.raises(EvaluationError, match="is not the file sample.prt was exported from"):
+        evaluate(other, sample_asset[0], tmp_path / "r", EvaluateOptions(dynamic=2))
