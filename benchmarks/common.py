@@ -11,6 +11,20 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "assets"
+STANDARD_SPLITS = {  # ../shared/assets/ATTRIBUTION.md: train clips, held-out clips
+    "RobotExpressive.glb": ("Dance,Death,Idle,Jump,Punch,Running,ThumbsUp,Walking,Wave", "No,Sitting,Standing,WalkJump,Yes"),
+    "Fox.glb": ("Survey,Walk", "Run"),
+    "BrainStem.glb": ("animation_0@0%:60%", "animation_0@60%:100%"),
+}
+
+
+def default_export(source, train, held_out, output, cache, jobs=2):
+    """``artprt export`` with no model options on a train / held-out split: artprt's default asset."""
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.exporter.frames import parse_clip_list
+
+    options = ExportOptions(train=parse_clip_list(train), validate=parse_clip_list(held_out))
+    return export(source, output, options, jobs=jobs, cache=cache)
 
 
 def context():

@@ -16,7 +16,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
+from common import SHARED, STANDARD_SPLITS, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
@@ -24,7 +24,6 @@ from artprt.exporter.export import ExportOptions, choose_model, frame_features, 
 from artprt.exporter.frames import parse_clip_list, select_frames
 from artprt.runtime.features import PoseFeatures
 
-ROBOT_TRAIN = "Dance,Death,Idle,Jump,Punch,Running,ThumbsUp,Walking,Wave"
 MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
 
 
@@ -49,7 +48,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--file", type=Path, default=SHARED / "RobotExpressive.glb")
-    parser.add_argument("--train", default=ROBOT_TRAIN)
+    parser.add_argument("--train", default=STANDARD_SPLITS["RobotExpressive.glb"][0])
     parser.add_argument("--rays", type=int, default=256)
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()

@@ -140,6 +140,7 @@ def _parser():
                                "pca_8_22,pca_15_500")
     evaluate.add_argument("--train-frames", type=int, default=64,
                           help="training frames scored against ground truth, evenly spread (default 64)")
+    evaluate.add_argument("--max-frames", type=int, help="score at most N held-out frames, evenly spread")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the dynamic poses (default 0)")
     evaluate.add_argument("--speed-frames", type=int, default=300,
                           help="frames of the runtime timing, 0 for none (default 300)")
@@ -478,7 +479,8 @@ def run_evaluate(args):
             held_out=parse_clip_list(args.clips) if args.clips else None,
             train=parse_clip_list(args.train) if args.train else None, dynamic=args.dynamic,
             gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
-            train_frames=_at_least_one("--train-frames", args.train_frames), seed=args.seed,
+            train_frames=_at_least_one("--train-frames", args.train_frames),
+            max_frames=_at_least_one("--max-frames", args.max_frames), seed=args.seed,
             speed_frames=args.speed_frames, images=not args.no_images, jobs=_jobs(args), cache=_cache(args))
         report = evaluate(args.file, args.asset, args.output, options)
     except (EvaluationError, SpanError) as exc:

@@ -43,6 +43,7 @@ class EvaluateOptions:
     gt_rays: int = 1024
     baselines: tuple = BASELINES
     train_frames: int = 64  # training frames scored against ground truth (evenly spread)
+    max_frames: int = None  # held-out frames scored, evenly spread; None: all
     seed: int = 0
     speed_frames: int = 300  # 0: no runtime timing
     folds: str = "blocks"
@@ -50,7 +51,6 @@ class EvaluateOptions:
     cache: object = None
     progress: bool = True
     images: bool = True
-    extra: dict = field(default_factory=dict)  # more methods by name (benchmarks: a sweep of models)
 
 
 @dataclass
@@ -159,10 +159,12 @@ class Evaluation:
         self.train_frames = select_frames(self.character, train_spans, self.fps)
         scored, self.scored_training = spread(self.train_frames, options.train_frames)
         self.frame_sets = {"training": scored,
-                           "held_out": select_frames(self.character, held_spans, 30.0) if held_spans else [],
+                           "held_out": select_frames(self.character, held_spans, 30.0, max_frames=options.max_frames)
+                           if held_spans else [],
                            "dynamic": dynamic_frames(self.character, self.train_frames, options.dynamic, options.seed)}
         self.features = PoseFeatures(self.character.skeleton, "matrix")
         self.weights = coefficient_weights(self.order ** 2)
+        self._samples = {}
 
     def bake(self, frames, settings):
         o = self.options
@@ -185,7 +187,6 @@ class Evaluation:
         self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path)
                                        .group_bytes()["model"],
                                        components=(model.coefficients.shape[2] - 1, model.vertex_components))
-        self.methods.update(o.extra)
         return self.training
 
     def truth(self, name):
@@ -194,6 +195,12 @@ class Evaluation:
         if not frames:
             return None
         return self.bake(frames, self.truth_settings).transfer
+
+    def set_samples(self, name):
+        """The samples of frame set ``name``, made once (scoring many models reuses them)."""
+        if name not in self._samples:
+            self._samples[name] = list(self.samples(self.frame_sets[name]))
+        return self._samples[name]
 
     def samples(self, frames):
         """A :class:`Sample` of each frame, in order."""
@@ -207,7 +214,7 @@ class Evaluation:
         methods = self.methods if methods is None else methods
         frames = self.frame_sets[name]
         scores = Scores(truth.shape[1], len(frames))
-        for index, sample in enumerate(self.samples(frames)):
+        for index, sample in enumerate(self.set_samples(name)):
             scores.add_truth(index, truth[index], self.weights)
             for method_name, method in methods.items():
                 scores.add(method_name, index, method.transfer(sample), truth[index], self.weights)

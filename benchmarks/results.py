@@ -1,0 +1,182 @@
+"""docs/RESULTS.md and its images, from ``artprt evaluate`` on every test character.
+
+    python benchmarks/results.py [--cache DIR] [--dynamic 40] [--jobs 2]
+
+Exports each character's default asset on its standard split (ATTRIBUTION.md; the
+sample character trains on walk, wave and the first half of crouch), evaluates it with
+``--dynamic`` poses into out/results/NAME/ (report.html, report.json), copies the main
+images into docs/images/results/, and writes docs/RESULTS.md from the reports, adding
+benchmarks/results/size_accuracy.json and runtime.json where they exist. Every sentence
+that compares artprt with another method is computed from the reports.
+"""
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export
+
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.evaluate import EvaluateOptions, evaluate
+from artprt.samples.demo import TRAIN, VALIDATE
+from artprt.samples.sample_character import SAMPLE_PATH
+
+CHARACTERS = {"Fox": SHARED / "Fox.glb", "RobotExpressive": SHARED / "RobotExpressive.glb",
+              "BrainStem": SHARED / "BrainStem.glb", "sample": SAMPLE_PATH}
+SPLITS = {**{Path(name).stem: split for name, split in STANDARD_SPLITS.items()}, "sample": (TRAIN, VALIDATE)}
+# An independent implementation's held-out E on RobotExpressive's standard split (issue 7)
+INDEPENDENT = {"unshadowed": 1.08, "mean": 0.30, "dynamic_ao": 0.20, "linear": 0.09, "pca_8_22": 0.20}
+IMAGES = ("errors", "frame", "linearity")
+DOCS = ROOT / "docs"
+
+
+def run(name, folder, cache, dynamic, jobs):
+    """Export and evaluate one character; returns its report."""
+    asset = folder / f"{name}.prt"
+    default_export(CHARACTERS[name], *SPLITS[name], asset, cache, jobs)
+    options = EvaluateOptions(dynamic=dynamic, jobs=jobs, cache=cache)
+    report = evaluate(CHARACTERS[name], asset, folder / name, options)
+    images = DOCS / "images" / "results"
+    images.mkdir(parents=True, exist_ok=True)
+    for image in IMAGES:
+        shutil.copyfile(folder / name / f"{image}.png", images / f"{name}_{image}.png")
+    return report
+
+
+def e(row, set_name):
+    return row[set_name]["error"] if set_name in row else float("nan")
+
+
+def error_table(report):
+    lines = ["| method | E held-out | E training | E dynamic | vertex E held-out (median / p90 / p99) | model bytes "
+             "| % of training data | % of one mesh's transfer |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for row in report["methods"].values():
+        held = row["held_out"]
+        sizes = ("—", "—", "—") if "model_bytes" not in row else (
+            f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}", f"{row['percent_of_mesh_transfer']:.0f}")
+        lines.append(f"| {row['label']} | {e(row, 'held_out'):.3f} | {e(row, 'training'):.3f} | {e(row, 'dynamic'):.3f} "
+                     f"| {held['vertex_error_median']:.3f} / {held['vertex_error_p90']:.3f} / "
+                     f"{held['vertex_error_p99']:.3f} | " + " | ".join(sizes) + " |")
+    noise = report["noise"]
+    lines.append(f"| *baker noise, {noise['rays']} against {report['ground_truth_rays']} rays* | | {noise['error']:.3f} "
+                 "| | | | | |")
+    return "\n".join(lines)
+
+
+def verdicts(report):
+    """What artprt beats and what it does not, in sentences computed from the report."""
+    m, out = report["methods"], []
+    a = m["artprt"]
+
+    def compare(name, set_name, what):
+        mine, theirs = e(a, set_name), e(m[name], set_name)
+        verb = "beats" if mine < theirs else "does **not** beat"
+        size = ""
+        if "model_bytes" in m[name]:
+            size = f", at {a['model_bytes'] / m[name]['model_bytes']:.2g}× its model bytes"
+        out.append(f"- {what}: artprt {verb} {m[name]['label']} ({mine:.3f} against {theirs:.3f}){size}.")
+
+    compare("pca_8_22", "held_out", "Held-out clips")
+    compare("linear", "held_out", "Held-out clips")
+    compare("dynamic_ao", "held_out", "Held-out clips")
+    if "dynamic" in a:
+        compare("linear", "dynamic", "Dynamic poses")
+        compare("mean", "dynamic", "Dynamic poses")
+        compare("dynamic_ao", "dynamic", "Dynamic poses")
+    small = a["model_bytes"] <= report["mesh_transfer_bytes"]
+    out.append(f"- Issue 8's goal (held-out E ≤ 0.10 within one mesh's raw transfer, "
+               f"{report['mesh_transfer_bytes']:,} bytes): {'met' if small and e(a, 'held_out') <= 0.10 else 'not met'} "
+               f"(E {e(a, 'held_out'):.3f} at {a['model_bytes']:,} bytes).")
+    if "speed" in report:
+        s = report["speed"]
+        out.append(f"- Runtime: a frame takes {s['frame_ms_median']:.2f} ms (median) against {s['skinning_ms_median']:.2f} ms "
+                   f"for sampling and skinning alone: ratio {s['ratio']:.2f} "
+                   f"({'within' if s['ratio'] <= 1.3 else 'above'} the 1.3 the runtime issue asks).")
+    return "\n".join(out)
+
+
+def storage_table(report):
+    lines = ["| model | a′, v′ | model bytes | % of training data | % of one mesh's transfer | E held-out |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for name in ("linear", "pca_15_500", "pca_8_22", "artprt"):
+        row = report["methods"][name]
+        a, v = row["components"]
+        lines.append(f"| {row['label']} | {a}, {v or 'all'} | {row['model_bytes']:,} | {row['percent_of_training_data']:.3f} "
+                     f"| {row['percent_of_mesh_transfer']:.0f} | {e(row, 'held_out'):.3f} |")
+    return "\n".join(lines)
+
+
+def independent_table(report):
+    lines = ["| method | independent implementation | artprt evaluate | difference |", "| --- | --- | --- | --- |"]
+    for name, theirs in INDEPENDENT.items():
+        ours = e(report["methods"][name], "held_out")
+        lines.append(f"| {report['methods'][name]['label']} | ≈ {theirs:.2f} | {ours:.3f} | {100 * (ours / theirs - 1):+.0f} % |")
+    return "\n".join(lines)
+
+
+def size_accuracy_section():
+    path = ROOT / "benchmarks" / "results" / "size_accuracy.json"
+    if not path.exists():
+        return ""
+    shutil.copyfile(path.with_suffix(".png"), DOCS / "images" / "results" / "size_accuracy.png")
+    lines = ["## Size against accuracy", "",
+             "`python benchmarks/size_accuracy.py` sweeps the paper's reduction over a′ × v′ × quantization and scores "
+             "every model on the same held-out frames (grey points; the line is their lower envelope). "
+             "The dotted line is one mesh's raw transfer.", "",
+             "![size–accuracy](images/results/size_accuracy.png)", "",
+             "| character | held-out frames | paper PCA (8, 22) | best paper reduction within one mesh's transfer | artprt default |",
+             "| --- | --- | --- | --- | --- |"]
+    for result in json.loads(path.read_text()):
+        within = [p for p in result["paper_envelope"] if p["model_bytes"] <= result["mesh_transfer_bytes"]]
+        best = min(within, key=lambda p: p["held_out_error"]) if within else None
+        paper, mine = result["paper"]["pca_8_22"], result["artprt"]
+        best_text = (f"E {best['held_out_error']:.3f} at {best['model_bytes']:,} B (a′ {best['pose_components']}, "
+                     f"v′ {best['vertex_components']}, {best['encoding']})" if best else "none")
+        lines.append(f"| {result['character']} | {result['held_out_frames']} | E {paper['held_out_error']:.3f} at "
+                     f"{paper['model_bytes']:,} B | {best_text} | E {mine['held_out_error']:.3f} at {mine['model_bytes']:,} B |")
+    return "\n".join(lines) + "\n"
+
+
+def document(reports, run_context):
+    parts = ["# Results", "",
+             "Generated by `python benchmarks/results.py` (commit " f"{run_context['commit']}, {run_context['machine']}); "
+             "do not edit by hand. Every figure follows `../shared/design/EVALUATION.md`: E is the relative RMS "
+             "shading error under random ordinary lighting, against 1024-ray ground truth, on training frames "
+             "(64, evenly spread), held-out clips and seeded dynamic poses (blends of two training clips, and "
+             "training poses whose joints each move on their own). artprt is the default export (no model options: "
+             "the best estimated E within a 1 MB model) at 256 training rays.", ""]
+    robot = reports.get("RobotExpressive")
+    if robot:
+        parts += ["## RobotExpressive against an independent implementation", "", independent_table(robot), ""]
+    for name, report in reports.items():
+        parts += [f"## {name}", "",
+                  f"{report['vertices']:,} vertices, {report['training_frames']} training frames; scored "
+                  f"{report['frames']['training']} training, {report['frames']['held_out']} held-out and "
+                  f"{report['frames']['dynamic']} dynamic frames. Full report: `out/results/{name}/report.html`.", "",
+                  error_table(report), "", "The seed paper's storage table:", "", storage_table(report), "",
+                  "Where artprt stands:", "", verdicts(report), "",
+                  f"![errors](images/results/{name}_errors.png)", "",
+                  f"![a held-out frame](images/results/{name}_frame.png)", "",
+                  f"![training against held-out](images/results/{name}_linearity.png)", ""]
+    parts.append(size_accuracy_section())
+    return "\n".join(parts)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("characters", nargs="*", default=list(CHARACTERS))
+    parser.add_argument("--cache", type=Path, help="bake cache (default: the user's)")
+    parser.add_argument("--dynamic", type=int, default=40)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    cache = BakeCache(args.cache or default_cache_folder())
+    folder = ROOT / "out" / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    reports = {name: run(name, folder, cache, args.dynamic, args.jobs) for name in args.characters}
+    (DOCS / "RESULTS.md").write_text(document(reports, context()))
+    print(f"wrote {DOCS / 'RESULTS.md'}")
+
+
+if __name__ == "__main__":
+    main()
