@@ -100,6 +100,9 @@ def _parser():
                         help="pose features (default matrix: measured best)")
     export.add_argument("--folds", choices=["blocks", "clips"], default="blocks",
                         help="cross-validation holds out time blocks of every clip (default) or whole clips")
+    export.add_argument("--augment", type=int, default=0,
+                        help="also train on N dynamic poses made from the training clips (blends, joints moved "
+                             "apart), baked like them: better on poses no clip holds")
     export.add_argument("--no-clips", action="store_true", help="leave the animation clips out of the asset")
     export.add_argument("--report", type=Path, help="also write the report as JSON here")
     export.set_defaults(run=run_export)
@@ -419,7 +422,8 @@ def run_export(args):
             order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
             pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
             target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
-            features=args.features, folds=args.folds, store_clips=not args.no_clips)
+            features=args.features, folds=args.folds, store_clips=not args.no_clips,
+            augment=_at_least_zero("--augment", args.augment))
     except SpanError as exc:
         raise UsageError(str(exc)) from None
     cache = _cache(args)
@@ -472,16 +476,16 @@ def run_evaluate(args):
     from .exporter.frames import SpanError, parse_clip_list
 
     _check_rays("--gt-rays", args.gt_rays)
-    if args.dynamic < 0 or args.speed_frames < 0:
-        raise UsageError("--dynamic and --speed-frames must be at least 0")
     try:
         options = EvaluateOptions(
             held_out=parse_clip_list(args.clips) if args.clips else None,
-            train=parse_clip_list(args.train) if args.train else None, dynamic=args.dynamic,
+            train=parse_clip_list(args.train) if args.train else None,
+            dynamic=_at_least_zero("--dynamic", args.dynamic),
             gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
             train_frames=_at_least_one("--train-frames", args.train_frames),
             max_frames=_at_least_one("--max-frames", args.max_frames), seed=args.seed,
-            speed_frames=args.speed_frames, images=not args.no_images, jobs=_jobs(args), cache=_cache(args))
+            speed_frames=_at_least_zero("--speed-frames", args.speed_frames), images=not args.no_images,
+            jobs=_jobs(args), cache=_cache(args))
         report = evaluate(args.file, args.asset, args.output, options)
     except (EvaluationError, SpanError) as exc:
         raise UsageError(str(exc)) from None
@@ -535,6 +539,12 @@ def _size(text):
 def _at_least_one(option, value):
     if value is not None and value < 1:
         raise UsageError(f"{option} must be at least 1, got {value}")
+    return value
+
+
+def _at_least_zero(option, value):
+    if value < 0:
+        raise UsageError(f"{option} must be at least 0, got {value}")
     return value
 
 

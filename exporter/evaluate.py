@@ -14,15 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from ..format import read_asset
-from ..runtime import blend_poses
 from ..runtime.features import PoseFeatures
-from ..runtime.transforms import quat_slerp
 from .asset_content import open_exported
 from .bake import BakeSettings, bake, posed_frames
 from .baselines import BASELINES, LABELS, Model, Sample, fitted_baselines
 from .export import frame_features
 from .fit import FitSums
-from .frames import Frame, frame_pose, parse_clip_list, select_frames
+from .frames import Frame, dynamic_frames, frame_pose, parse_clip_list, select_frames
 from .gltf_import import load_character
 from .metrics import coefficient_weights
 from .speed import frame_timings
@@ -100,31 +98,6 @@ def recorded_spans(character, key):
     return parse_clip_list(",".join(spans)) if spans else None
 
 
-def dynamic_frames(character, frames, count, seed=0):
-    """``count`` poses no clip holds, seeded: even ones blend two training frames of
-    different clips (a random weight in [0.25, 0.75]); odd ones move every joint of a
-    training pose on its own, a random part of the way to where that joint is in another
-    random training frame (so each joint stays within its observed range)."""
-    rng = np.random.default_rng(seed)
-    poses = [frame_pose(character, f, character.skeleton.rest_pose()) for f in frames]
-    clips = np.array([f.clip for f in frames])
-    out = []
-    for k in range(count):
-        base = int(rng.integers(len(frames)))
-        pose = poses[base].copy()
-        if k % 2 == 0:
-            others = np.flatnonzero(clips != clips[base])
-            other = int(rng.choice(others)) if len(others) else int(rng.integers(len(frames)))
-            blend_poses(pose, poses[other], rng.uniform(0.25, 0.75), out=pose)
-            out.append(Frame(f"blend {clips[base]} + {clips[other]}", float(k), pose=pose))
-        else:
-            donors = rng.integers(len(frames), size=len(pose.rotation))
-            targets = np.array([poses[d].rotation[j] for j, d in enumerate(donors)])
-            quat_slerp(poses[base].rotation, targets, rng.uniform(0.0, 1.0, len(targets)), out=pose.rotation)
-            out.append(Frame(f"joints of {clips[base]} moved apart", float(k), pose=pose))
-    return out
-
-
 def spread(frames, count):
     """At most ``count`` of ``frames``, evenly spread; and their indices."""
     if count is None or len(frames) <= count:
@@ -154,6 +127,9 @@ class Evaluation:
         self.train_settings = BakeSettings(**{"rays": 256, **recorded, "order": self.order})
         self.truth_settings = replace(self.train_settings, rays=options.gt_rays)
         self.fps = float(bake_doc.get("fps", 30.0))
+        if bake_doc.get("augment") and bake_doc.get("augment_seed") == options.seed:
+            raise EvaluationError(f"{asset}: was trained on the dynamic poses of seed {options.seed}; "
+                                  "give --seed another value")
         train_spans = options.train or recorded_spans(self.runtime, "training_clips")
         held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips")
         self.train_frames = select_frames(self.character, train_spans, self.fps)
@@ -279,7 +255,8 @@ def summarize(run, training, truths, scores):
         "training_frames": len(run.train_frames), "training_rays": run.train_settings.rays,
         "ground_truth_rays": run.truth_settings.rays, "seed": run.options.seed,
         "frames": {name: len(frames) for name, frames in run.frame_sets.items()},
-        "frame_labels": {name: [f"{f.clip} @ {f.time:g}" for f in frames] for name, frames in run.frame_sets.items()},
+        "frame_labels": {name: [f.label or f"{f.clip} @ {f.time:g}" for f in frames]
+                         for name, frames in run.frame_sets.items()},
         "noise": noise, "methods": methods,
         "pose_variances": run.sums.variances.tolist(),
     }

@@ -11,11 +11,12 @@ from ..runtime.features import PoseFeatures
 from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
 from .fit import POSE_GRID, FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
-from .frames import frame_pose, select_frames
+from .frames import dynamic_frames, frame_pose, select_frames
 from .gltf_import import load_character
 from .metrics import transfer_error, weighted_squares
 
 DEFAULT_BUDGET_MB = 1.0
+AUGMENT_SEED = 2007  # of the training's dynamic poses; artprt evaluate draws its own from seed 0
 
 
 @dataclass
@@ -36,6 +37,7 @@ class ExportOptions:
     features: str = "matrix"
     folds: str = "blocks"
     store_clips: bool = True
+    augment: int = 0  # dynamic poses made from the training frames and trained on with them
 
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
@@ -44,6 +46,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     character = load_character(source)
     settings = BakeSettings(order=options.order, rays=options.rays)
     frames = select_frames(character, options.train, options.fps)
+    frames += dynamic_frames(character, frames, options.augment, AUGMENT_SEED)
     held = select_frames(character, options.validate, options.fps) if options.validate else None  # fail early
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
@@ -82,7 +85,7 @@ def model_metadata(character, options, features, settings, model, report):
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
-        "bake": {**settings.as_dict(), "fps": options.fps},
+        "bake": {**settings.as_dict(), "fps": options.fps, "augment": options.augment, "augment_seed": AUGMENT_SEED},
         "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",

@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..runtime import blend_poses
+from ..runtime.transforms import quat_slerp
+
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
 
@@ -110,6 +113,10 @@ class Frame:
     clip: str
     time: float
     pose: object = field(default=None, compare=False, repr=False)
+    label: str = None  # what a pose of its own is
+
+
+DYNAMIC = "dynamic"  # the clip name of poses made by dynamic_frames
 
 
 def frame_pose(character, frame, out):
@@ -148,3 +155,29 @@ def check_frame_options(fps, stride, max_frames):
         raise SpanError(f"stride must be a whole number of frames, at least 1, got {stride!r}")
     if max_frames is not None and not (isinstance(max_frames, int) and max_frames >= 1):
         raise SpanError(f"max-frames must be at least 1, got {max_frames!r}")
+
+
+def dynamic_frames(character, frames, count, seed=0):
+    """``count`` poses no clip holds, seeded, made from ``frames`` (clip ``"dynamic"``):
+    even ones blend two frames of different clips (a random weight in [0.25, 0.75]);
+    odd ones move every joint of a frame's pose on its own, a random part of the way to
+    where that joint is in another random frame (so each joint stays within its
+    observed range), as IK, ragdolls and blending move joints."""
+    rng = np.random.default_rng(seed)
+    poses = [frame_pose(character, f, character.skeleton.rest_pose()) for f in frames]
+    clips = np.array([f.clip for f in frames])
+    out = []
+    for k in range(count):
+        base = int(rng.integers(len(frames)))
+        pose = poses[base].copy()
+        if k % 2 == 0:
+            others = np.flatnonzero(clips != clips[base])
+            other = int(rng.choice(others)) if len(others) else int(rng.integers(len(frames)))
+            blend_poses(pose, poses[other], rng.uniform(0.25, 0.75), out=pose)
+            out.append(Frame(DYNAMIC, float(k), pose=pose, label=f"blend of {clips[base]} and {clips[other]}"))
+        else:
+            donors = rng.integers(len(frames), size=len(pose.rotation))
+            targets = np.array([poses[d].rotation[j] for j, d in enumerate(donors)])
+            quat_slerp(poses[base].rotation, targets, rng.uniform(0.0, 1.0, len(targets)), out=pose.rotation)
+            out.append(Frame(DYNAMIC, float(k), pose=pose, label=f"joints of {clips[base]} moved apart"))
+    return out

@@ -92,7 +92,8 @@ def test_dynamic_poses_are_seeded_and_held_by_no_clip():
     seen = np.array([features.compute(source.clip(f.clip).sample(f.time, out=pose)) for f in frames])
     nearest = np.min(np.linalg.norm(vectors(first)[:, None] - seen[None], axis=2), axis=1)
     assert np.all(nearest > 1e-3)
-    assert [f.clip.split()[0] for f in first] == ["blend", "joints"] * 4
+    assert [f.label.split()[0] for f in first] == ["blend", "joints"] * 4
+    assert {f.clip for f in first} == {"dynamic"}
 
 
 def test_a_frame_with_its_own_pose_bakes_as_its_clip_frame():

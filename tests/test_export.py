@@ -91,3 +91,24 @@ def test_fox_exports_within_the_budget(tmp_path):
     assert report["cross_validation_error"] < report["mean_transfer_cv_error"] / 1.5
     # Run is an extrapolation from Survey and Walk: the model is about as good as the mean there
     assert report["validation_error"] < 1.1 * report["mean_transfer_validation_error"]
+
+
+def test_augmented_training_adds_dynamic_poses_that_evaluate_does_not_draw(sample_asset, tmp_path):
+    from artprt.exporter.evaluate import EvaluateOptions, EvaluationError, evaluate
+    from artprt.exporter.export import AUGMENT_SEED
+    from artprt.exporter.frames import dynamic_frames
+
+    _, cache = sample_asset
+    train = parse_clip_list("walk,wave,crouch@0%:50%")
+    options = ExportOptions(train=train, rays=32, pca=(8, 32), augment=6)
+    report = export(SAMPLE_PATH, tmp_path / "aug.prt", options, jobs=2, cache=BakeCache(cache), progress=False)
+    source = load_character(SAMPLE_PATH)
+    clip_frames = select_frames(source, train)
+    assert report["training_frames"] == len(clip_frames) + 6
+    bake_doc = Character.load(tmp_path / "aug.prt").metadata["bake"]
+    assert (bake_doc["augment"], bake_doc["augment_seed"]) == (6, AUGMENT_SEED)
+    trained = np.array([f.pose.rotation for f in dynamic_frames(source, clip_frames, 6, AUGMENT_SEED)])
+    scored = np.array([f.pose.rotation for f in dynamic_frames(source, clip_frames, 6, EvaluateOptions().seed)])
+    assert not np.allclose(trained, scored)
+    with pytest.raises(EvaluationError, match=f"trained on the dynamic poses of seed {AUGMENT_SEED}"):
+        evaluate(SAMPLE_PATH, tmp_path / "aug.prt", tmp_path / "r", EvaluateOptions(dynamic=2, seed=AUGMENT_SEED))
