@@ -7,7 +7,6 @@ at ``gt_rays`` through the bake cache; the fitted baselines learn from the same 
 bake, at the asset's rays and rate, that the asset was fitted to.
 """
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -20,13 +19,12 @@ from .bake import BakeSettings, bake, posed_frames
 from .baselines import BASELINES, LABELS, Model, Sample, fitted_baselines
 from .export import frame_features
 from .fit import FitSums
-from .frames import Frame, dynamic_frames, frame_pose, parse_clip_list, select_frames
+from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
 from .gltf_import import load_character
 from .metrics import coefficient_weights
 from .speed import frame_timings
 
 SETS = ("training", "held_out", "dynamic")
-SET_LABELS = {"training": "training", "held_out": "held-out", "dynamic": "dynamic"}
 
 
 class EvaluationError(ValueError):
@@ -98,14 +96,6 @@ def recorded_spans(character, key):
     return parse_clip_list(",".join(spans)) if spans else None
 
 
-def spread(frames, count):
-    """At most ``count`` of ``frames``, evenly spread; and their indices."""
-    if count is None or len(frames) <= count:
-        return frames, np.arange(len(frames))
-    keep = np.unique(np.round(np.linspace(0, len(frames) - 1, count)).astype(int))
-    return [frames[i] for i in keep], keep
-
-
 class Evaluation:
     """The data of one run: the characters, the frame sets, their truth and the methods.
 
@@ -133,8 +123,8 @@ class Evaluation:
         train_spans = options.train or recorded_spans(self.runtime, "training_clips")
         held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips")
         self.train_frames = select_frames(self.character, train_spans, self.fps)
-        scored, self.scored_training = spread(self.train_frames, options.train_frames)
-        self.frame_sets = {"training": scored,
+        self.scored_training = evenly_spread(len(self.train_frames), options.train_frames)
+        self.frame_sets = {"training": [self.train_frames[i] for i in self.scored_training],
                            "held_out": select_frames(self.character, held_spans, 30.0, max_frames=options.max_frames)
                            if held_spans else [],
                            "dynamic": dynamic_frames(self.character, self.train_frames, options.dynamic, options.seed)}
@@ -263,10 +253,3 @@ def summarize(run, training, truths, scores):
     if run.options.speed_frames:
         report["speed"] = frame_timings(run.runtime, run.options.speed_frames)
     return report
-
-
-def write_json(path, report):
-    """``report.json``, written whole or not at all."""
-    from ..format.atomic import write_atomic
-
-    write_atomic(path, (json.dumps(report, indent=2) + "\n").encode())

@@ -141,10 +141,15 @@ def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
     for span in spans:
         clip = character.clip(span.name)
         frames += [Frame(clip.name, float(t)) for t in span.times(clip.duration, fps)[::stride]]
-    if max_frames is not None and len(frames) > max_frames:
-        keep = np.unique(np.round(np.linspace(0, len(frames) - 1, max_frames)).astype(int))
-        frames = [frames[i] for i in keep]
-    return frames
+    return [frames[i] for i in evenly_spread(len(frames), max_frames)]
+
+
+def evenly_spread(count, most):
+    """Indices of at most ``most`` of ``count`` items, evenly spread, first and last kept
+    (all of them when ``most`` is None)."""
+    if most is None or count <= most:
+        return np.arange(count)
+    return np.unique(np.round(np.linspace(0, count - 1, most)).astype(int))
 
 
 def check_frame_options(fps, stride, max_frames):

@@ -3,6 +3,7 @@
 
 import base64
 import html
+import json
 import io
 from pathlib import Path
 
@@ -34,9 +35,7 @@ def write_report(folder, report, run, truths, scores):
     for name, figure in figures.items():
         pngs[name] = figure if isinstance(figure, bytes) else _png(figure)
         write_atomic(Path(folder) / f"{name}.png", pngs[name])
-    from .evaluate import write_json
-
-    write_json(Path(folder) / "report.json", report)
+    write_atomic(Path(folder) / "report.json", (json.dumps(report, indent=2) + "\n").encode())
     write_atomic(Path(folder) / "report.html", page(report, pngs).encode())
 
 

@@ -156,8 +156,11 @@ class Camera:
         points = np.vstack([character.rig.pose(pose)[0] for pose in poses])
         low, high = points.min(axis=0), points.max(axis=0)
         target, radius = (low + high) / 2, max(np.linalg.norm(high - low) / 2, 1e-6)
+        across = max(np.hypot(high[0] - low[0], high[2] - low[2]) / 2, 1e-6)  # any turn about +y
+        up = max((high[1] - low[1]) / 2, 1e-6)
         aspect = size[0] / size[1]
-        distance = 1.1 * radius / np.sin(min(fov_y, fov_y * aspect) / 2)
+        tan_y = np.tan(fov_y / 2)
+        distance = across + 1.1 * max(across / (tan_y * aspect), up / tan_y)
         return cls(target, distance, 0.15 * radius,
                    perspective(fov_y, aspect, distance / 100, distance + 4 * radius))
 

@@ -50,7 +50,7 @@ def test_noise_is_the_training_bake_against_ground_truth(evaluation):
     report, _, _, cache = evaluation
     source = load_character(SAMPLE_PATH)
     frames = select_frames(source, parse_clip_list("walk,wave,crouch@0%:50%"))
-    picked = [frames[i] for i in np.unique(np.round(np.linspace(0, len(frames) - 1, 8)).astype(int))]
+    picked = [frames[i] for i in np.unique(np.round(np.linspace(0, len(frames) - 1, 8)).astype(int))]  # 8, spread
     low, high = (bake(source, picked, BakeSettings(rays=r), jobs=2, cache=BakeCache(cache), progress=False).transfer
                  for r in (32, GT_RAYS))
     assert report["noise"] == {"rays": 32, "error": pytest.approx(transfer_error(low, high), rel=1e-5)}
