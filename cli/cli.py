@@ -473,13 +473,12 @@ def run_view(args):
 
 def run_evaluate(args):
     from .exporter.evaluate import EvaluateOptions, EvaluationError, evaluate
-    from .exporter.frames import SpanError, parse_clip_list
+    from .exporter.frames import SpanError
 
     _check_rays("--gt-rays", args.gt_rays)
     try:
         options = EvaluateOptions(
-            held_out=parse_clip_list(args.clips) if args.clips else None,
-            train=parse_clip_list(args.train) if args.train else None,
+            held_out=_spans("--clips", args.clips), train=_spans("--train", args.train),
             dynamic=_at_least_zero("--dynamic", args.dynamic),
             gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
             train_frames=_at_least_one("--train-frames", args.train_frames),
@@ -490,6 +489,15 @@ def run_evaluate(args):
     except (EvaluationError, SpanError) as exc:
         raise UsageError(str(exc)) from None
     _print_evaluation(report, args.output)
+
+
+def _spans(option, text):
+    from .exporter.frames import SpanError, parse_clip_list
+
+    try:
+        return parse_clip_list(text) if text else None
+    except SpanError as exc:
+        raise UsageError(f"{option}: {exc}") from None
 
 
 def _baselines(text):
@@ -509,8 +517,8 @@ def _print_evaluation(report, folder):
     print(f"wrote {Path(folder) / 'report.html'} and report.json")
     print(f"  {'method':<24}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
     for row in report["methods"].values():
-        size = f"{row['model_bytes']:,}" if "model_bytes" in row else "—"
-        print(f"  {row['label']:<24}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets) + f"{size:>14}")
+        print(f"  {row['label']:<24}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets)
+              + f"{row['model_bytes']:>14,}")
     if report["noise"]:
         print(f"  baker noise at {report['noise']['rays']} rays: E {report['noise']['error']:.4f}")
 

@@ -7,6 +7,7 @@ The fitted baselines learn from the same training bake the asset was fitted to.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 from math import pi, sqrt
 
 import numpy as np
@@ -31,6 +32,7 @@ class Sample:
     normals: np.ndarray  # skinned unit normals (V, 3), character frame
     order: int
 
+    @cached_property
     def lobe(self):
         """The unshadowed transfer of the frame: the clamped-cosine lobe of each normal."""
         return clamped_cosine(self.normals, self.order).astype(np.float32)
@@ -43,18 +45,24 @@ def ambient_occlusion(transfer):
 
 
 class Unshadowed:
+    model_bytes, components = 0, None
+
     def transfer(self, sample):
-        return sample.lobe()
+        return sample.lobe
 
 
 class StaticAO:
-    """AO baked once in the bind pose, times the lobe of the skinned normal."""
+    """AO baked once in the rest pose (the glTF's own node transforms: glTF defines a bind
+    pose per skin only, and none for rigid parts), times the lobe of the skinned normal."""
+
+    components = None
 
     def __init__(self, rest_transfer):
         self.occlusion = ambient_occlusion(rest_transfer)[:, None]
+        self.model_bytes = self.occlusion.size * 4
 
     def transfer(self, sample):
-        return self.occlusion * sample.lobe()
+        return self.occlusion * sample.lobe
 
 
 class DynamicAO:
@@ -66,17 +74,22 @@ class DynamicAO:
         for index, frame in enumerate(transfer):
             sums.add(index, ambient_occlusion(frame)[:, None])
         self.model = LinearTransferFit(folds=folds).fit(sums, consume=True).model()
+        self.model_bytes = 4 * (self.model.coefficients.size + self.model.pose_basis.size + len(features[0]))
+        self.components = (self.model.coefficients.shape[2] - 1, None)
 
     def transfer(self, sample):
         occlusion = np.clip(self.model.evaluate(sample.features), 0.0, 1.0)
-        return occlusion * sample.lobe()
+        return occlusion * sample.lobe
 
 
 class Constant:
     """One transfer for every pose: the mean of the training transfer."""
 
+    components = None
+
     def __init__(self, transfer):
         self.value = transfer
+        self.model_bytes = transfer.size * 4
 
     def transfer(self, sample):
         return self.value
@@ -93,15 +106,23 @@ class Model:
         return self.model.evaluate(sample.asset_features if self.own_features else sample.features)
 
 
-def fitted_baselines(names, sums, features, groups, transfer, rest_transfer, folds="blocks"):
-    """The methods ``names`` (of BASELINES) from the training data: ``sums`` over every
-    feature axis, the features ``(N, F)`` and clip of each frame, and its transfer."""
-    methods, fits = {}, {}
+class Fits:
+    """Linear fits of the training sums by pose components (None: every one), each made once."""
 
-    def fit(components):
-        if components not in fits:
-            fits[components] = LinearTransferFit(pose_components=components, folds=folds).fit(sums)
-        return fits[components]
+    def __init__(self, sums, folds="blocks"):
+        self.sums, self.folds, self._fits = sums, folds, {}
+
+    def __call__(self, components):
+        if components not in self._fits:
+            self._fits[components] = LinearTransferFit(pose_components=components, folds=self.folds).fit(self.sums)
+        return self._fits[components]
+
+
+def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
+    """The methods ``names`` (of BASELINES) from the training data: ``fit`` (:class:`Fits`
+    of sums over every feature axis), the features ``(N, F)`` and clip of each frame,
+    and its transfer."""
+    methods, sums = {}, fit.sums
 
     for name in names:
         if name == "unshadowed":
@@ -109,7 +130,7 @@ def fitted_baselines(names, sums, features, groups, transfer, rest_transfer, fol
         elif name == "static_ao":
             methods[name] = StaticAO(rest_transfer)
         elif name == "dynamic_ao":
-            methods[name] = DynamicAO(features, groups, transfer, folds)
+            methods[name] = DynamicAO(features, groups, transfer, fit.folds)
         elif name == "mean":
             methods[name] = Constant((sums.sum_y / sums.count).reshape(transfer.shape[1:]).astype(np.float32))
         elif name == "linear":
@@ -122,4 +143,4 @@ def fitted_baselines(names, sums, features, groups, transfer, rest_transfer, fol
                                   components=(reduced.pose_components, reduced.vertex_components))
         else:
             raise ValueError(f"unknown baseline {name!r} (known: {', '.join(BASELINES)})")
-    return methods, fits
+    return methods

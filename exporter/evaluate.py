@@ -3,8 +3,9 @@
 Three sets of frames are scored: training frames (a spread of them), held-out clips,
 and dynamic poses that no clip holds (blends of two training clips, and training poses
 whose joints each move on their own, as under IK or a ragdoll). Ground truth is baked
-at ``gt_rays`` through the bake cache; the fitted baselines learn from the same training
-bake, at the asset's rays and rate, that the asset was fitted to.
+at ``gt_rays`` through the bake cache. The fitted baselines learn from the training
+clips the asset records, baked at its rays and rate (not from any augmented poses it
+also trained on, which the report counts).
 """
 
 from dataclasses import dataclass, field, replace
@@ -16,7 +17,7 @@ from ..format import read_asset
 from ..runtime.features import PoseFeatures
 from .asset_content import open_exported
 from .bake import BakeSettings, bake, posed_frames
-from .baselines import BASELINES, LABELS, Model, Sample, fitted_baselines
+from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Fits, Model, Sample, fitted_baselines
 from .export import frame_features
 from .fit import FitSums
 from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
@@ -41,7 +42,7 @@ class EvaluateOptions:
     train_frames: int = 64  # training frames scored against ground truth (evenly spread)
     max_frames: int = None  # held-out frames scored, evenly spread; None: all
     seed: int = 0
-    speed_frames: int = 300  # 0: no runtime timing
+    speed_frames: int = 500  # 0: no runtime timing
     folds: str = "blocks"
     jobs: int = 1
     cache: object = None
@@ -117,12 +118,16 @@ class Evaluation:
         self.train_settings = BakeSettings(**{"rays": 256, **recorded, "order": self.order})
         self.truth_settings = replace(self.train_settings, rays=options.gt_rays)
         self.fps = float(bake_doc.get("fps", 30.0))
-        if bake_doc.get("augment") and bake_doc.get("augment_seed") == options.seed:
+        self.augmented = int(bake_doc.get("augment", 0))
+        if options.dynamic and self.augmented and bake_doc.get("augment_seed") == options.seed:
             raise EvaluationError(f"{asset}: was trained on the dynamic poses of seed {options.seed}; "
                                   "give --seed another value")
         train_spans = options.train or recorded_spans(self.runtime, "training_clips")
         held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips")
         self.train_frames = select_frames(self.character, train_spans, self.fps)
+        if len(self.train_frames) < 2:
+            raise EvaluationError(f"{asset}: the training clips give {len(self.train_frames)} frame(s) at "
+                                  f"{self.fps:g} fps; the baselines need at least two")
         self.scored_training = evenly_spread(len(self.train_frames), options.train_frames)
         self.frame_sets = {"training": [self.train_frames[i] for i in self.scored_training],
                            "held_out": select_frames(self.character, held_spans, 30.0, max_frames=options.max_frames)
@@ -147,8 +152,8 @@ class Evaluation:
         for index, frame_transfer in enumerate(transfer):
             self.sums.add(index, frame_transfer)
         rest = self.bake([Frame("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
-        self.methods, self.fits = fitted_baselines(o.baselines, self.sums, self.train_features, groups, transfer,
-                                                   rest.transfer[0], o.folds)
+        self.fits = Fits(self.sums, o.folds)
+        self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
         model = self.runtime.model
         self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path)
                                        .group_bytes()["model"],
@@ -234,8 +239,9 @@ def summarize(run, training, truths, scores):
         row = {"label": LABELS.get(name, name)}
         for set_name, set_scores in scores.items():
             row[set_name] = set_scores.summary(name)
-        if getattr(method, "model_bytes", None) is not None:
-            row.update(run.storage(method), components=list(method.components))
+        row.update(run.storage(method), components=None if method.components is None else list(method.components))
+        if name in PAPER_REDUCTIONS and method.components[1] < PAPER_REDUCTIONS[name][1]:
+            row["label"] += f", v′ capped at its rank {method.components[1]}"
         methods[name] = row
     report = {
         "source": str(run.source), "asset": str(run.asset_path), "character": run.runtime.name,
@@ -243,6 +249,7 @@ def summarize(run, training, truths, scores):
         "asset_pose_features": run.runtime.features.kind, "asset_bytes": run.asset_path.stat().st_size,
         "mesh_transfer_bytes": v * c * 4, "training_data_bytes": len(run.train_frames) * v * c * 4,
         "training_frames": len(run.train_frames), "training_rays": run.train_settings.rays,
+        "asset_augmented_poses": run.augmented,
         "ground_truth_rays": run.truth_settings.rays, "seed": run.options.seed,
         "frames": {name: len(frames) for name, frames in run.frame_sets.items()},
         "frame_labels": {name: [f.label or f"{f.clip} @ {f.time:g}" for f in frames]
@@ -250,6 +257,6 @@ def summarize(run, training, truths, scores):
         "noise": noise, "methods": methods,
         "pose_variances": run.sums.variances.tolist(),
     }
-    if run.options.speed_frames:
+    if run.options.speed_frames and run.runtime.clips:  # the timing samples a clip
         report["speed"] = frame_timings(run.runtime, run.options.speed_frames)
     return report

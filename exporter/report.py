@@ -12,7 +12,7 @@ import numpy as np
 from ..format.atomic import write_atomic
 from ..runtime.lighting import Lighting
 from .baselines import LABELS, Model
-from .fit import LinearTransferFit, reduce_vertices, vertex_spectrum
+from .fit import reduce_vertices, vertex_spectrum
 from .frames import frame_pose
 
 STORAGE_ROWS = ("linear", "pca_15_500", "pca_8_22", "artprt")
@@ -119,8 +119,7 @@ def spectra(report, run):
     figure, (pose_axes, vertex_axes) = plt.subplots(1, 2, figsize=(11, 3.6))
     variances = np.asarray(report["pose_variances"])
     pose_axes.semilogy(np.arange(1, len(variances) + 1), 1 - np.cumsum(variances) / variances.sum() + 1e-12)
-    vertex_fit = run.fits.get(8) or LinearTransferFit(pose_components=8, folds=run.options.folds).fit(run.sums)
-    sigma = vertex_spectrum(vertex_fit)[1]
+    sigma = vertex_spectrum(run.fits(8))[1]
     energy = sigma ** 2
     vertex_axes.semilogy(np.arange(1, len(energy) + 1), 1 - np.cumsum(energy) / energy.sum() + 1e-12,
                          label="a′ = 8")
@@ -128,7 +127,7 @@ def spectra(report, run):
         components = report["methods"].get(name, {}).get("components")
         if components:
             pose_axes.axvline(components[0], color=COLOURS[name], linestyle=":", label=LABELS[name])
-            if components[1]:
+            if components[1] and components[1] <= len(energy):
                 vertex_axes.axvline(components[1], color=COLOURS[name], linestyle=":", label=LABELS[name])
     pose_axes.set(xlabel="pose components a′", ylabel="variance left out", xscale="log",
                   title="PCA over pose features")
@@ -153,7 +152,7 @@ def frame_images(run, truths):
     character = run.runtime
     pose = frame_pose(run.character, frame, character.rest_pose())
     shaded = character.evaluate(pose, Lighting.preset("sky", order=run.order))
-    sample = next(run.samples([frame]))
+    sample = run.set_samples(set_name)[index]
 
     def radiance(transfer):
         return character.albedo_over_pi * (transfer @ shaded.lighting)
@@ -184,7 +183,7 @@ def frame_images(run, truths):
         labels = [["ground truth"] + [LABELS[n] for n in shown],
                   ["|error| / mean: 0 ... 0.5"] + [f"E {_frame_error(estimates[n], truth, run):.3f}" for n in shown]]
         grid = label_grid([top, bottom], labels)
-        fit = run.fits.get(8) or LinearTransferFit(pose_components=8, folds=run.options.folds).fit(run.sums)
+        fit = run.fits(8)
         spectrum = vertex_spectrum(fit)
         sweep = [k for k in SWEEP_COMPONENTS if k <= len(spectrum[1])]
         models = [Model(reduce_vertices(fit, k, spectrum=spectrum).runtime_model()).transfer(sample) for k in sweep]
@@ -222,12 +221,13 @@ def page(report, pngs):
                 f"<p>{e(Path(report['asset']).name)} ({report['asset_bytes']:,} bytes) against "
                 f"{report['ground_truth_rays']}-ray ground truth; {report['vertices']:,} vertices, SH order "
                 f"{report['sh_order']}; frames scored: {_frame_counts(report)}. E is EVALUATION.md's relative RMS "
-                f"shading error under random ordinary lighting.</p>",
+                f"shading error under random ordinary lighting.{_caveats(report)}</p>",
                 "<h2>Errors</h2>", error_table(report), image("errors", "error per method"),
                 "<h2>Storage (the seed paper's table)</h2>", storage_table(report),
                 "<h2>Training against held-out: linearity</h2>", image("linearity", "errors per frame"),
                 "<h2>PCA drop-off</h2>", image("spectra", "PCA spectra"),
-                "<h2>One held-out frame</h2>", image("frame", "frame images"),
+                f"<h2>One {'held-out' if report['frames']['held_out'] else 'training'} frame</h2>",
+                image("frame", "frame images"),
                 "<h2>Visual artifacts due to PCA: increasing v′</h2>", image("vertex_components", "v′ strip")]
     if "speed" in report:
         sections += ["<h2>Speed</h2>", speed_table(report)]
@@ -236,6 +236,17 @@ def page(report, pngs):
              "text-align:right}th:first-child,td:first-child{text-align:left}img{max-width:100%}")
     return (f"<!doctype html><html><head><meta charset='utf-8'><title>artprt evaluation: "
             f"{e(report['character'])}</title><style>{style}</style></head><body>{''.join(sections)}</body></html>")
+
+
+def _caveats(report):
+    notes = []
+    if report["ground_truth_rays"] < 1024:
+        notes.append(" The ground truth has fewer than the 1024 rays EVALUATION.md asks for: a quick look, "
+                     "not a result.")
+    if report["asset_augmented_poses"]:
+        notes.append(f" The asset also trained on {report['asset_augmented_poses']} dynamic poses of its own "
+                     f"seed; the dynamic set here (seed {report['seed']}) is made the same way.")
+    return "".join(notes)
 
 
 def _frame_counts(report):
@@ -250,15 +261,14 @@ def _table(header, rows):
 
 def error_table(report):
     sets = _sets(report)
-    header = ["method"] + [f"E {s.replace('_', '-')}" for s in sets] + [
-        "vertex E median / p90 / p99 (" + sets[-1 if "held_out" not in sets else sets.index("held_out")]
-        .replace("_", "-") + ")", "model bytes", "% of training data", "% of one mesh's transfer"]
     key = "held_out" if "held_out" in sets else sets[-1]
+    header = ["method"] + [f"E {s.replace('_', '-')}" for s in sets] + [
+        f"vertex E median / p90 / p99 ({key.replace('_', '-')})", "model bytes", "% of training data",
+        "% of one mesh's transfer"]
     rows = []
     for row in report["methods"].values():
-        sizes = (["—"] * 3 if "model_bytes" not in row else
-                 [f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
-                  f"{row['percent_of_mesh_transfer']:.1f}"])
+        sizes = [f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
+                 f"{row['percent_of_mesh_transfer']:.1f}"]
         rows.append([row["label"]] + [f"{row[s]['error']:.3f}" for s in sets] + [
             f"{row[key]['vertex_error_median']:.3f} / {row[key]['vertex_error_p90']:.3f} / "
             f"{row[key]['vertex_error_p99']:.3f}"] + sizes)
@@ -272,7 +282,7 @@ def storage_table(report):
     rows = []
     for name in STORAGE_ROWS:
         row = report["methods"].get(name)
-        if row and "model_bytes" in row:
+        if row:
             a, v = row["components"]
             held = row.get("held_out", {}).get("error")
             rows.append([row["label"], f"a′ {a}, v′ {v if v else 'all'}", f"{row['model_bytes']:,}",
@@ -284,6 +294,7 @@ def storage_table(report):
 
 def speed_table(report):
     s = report["speed"]
-    return _table(["frame median (ms)", "frame p99 (ms)", "skinning median (ms)", "frame ÷ skinning", "clip"],
+    return _table(["frame median (ms)", "frame p99 (ms)", "sample + skin median (ms)", "frame ÷ (sample + skin)",
+                   "frame ÷ skin alone", "frames", "clip"],
                   [[f"{s['frame_ms_median']:.3f}", f"{s['frame_ms_p99']:.3f}", f"{s['skinning_ms_median']:.3f}",
-                    f"{s['ratio']:.2f}", s["clip"]]])
+                    f"{s['ratio']:.2f}", f"{s['ratio_to_skin_only']:.2f}", s["frames"], s["clip"]]])

@@ -85,7 +85,8 @@ class Character:
 
     @property
     def sh_order(self):
-        return self.metadata["sh"]["order"]
+        """The SH order of the model (4, the project's default, for an asset without one)."""
+        return self.metadata.get("sh", {}).get("order", 4)
 
     @property
     def name(self):

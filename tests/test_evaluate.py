@@ -115,7 +115,7 @@ def test_report_is_self_contained_and_every_picture_reads(evaluation):
     for data in images:
         picture = iio.imread(base64.b64decode(data))
         assert picture.shape[0] > 200 and picture.std() > 10
-    for name in ("paper PCA (8, 22)", "baker noise", "frame ÷ skinning"):
+    for name in ("paper PCA (8, 22)", "baker noise", "frame ÷ (sample + skin)"):
         assert name in page
 
 
@@ -150,3 +150,29 @@ def test_a_glb_the_asset_did_not_come_from_is_refused(sample_asset, tmp_path):
     other.write_bytes(SAMPLE_PATH.read_bytes() + b"  ")
     with pytest.raises(EvaluationError, match="is not the file sample.prt was exported from"):
         evaluate(other, sample_asset[0], tmp_path / "r", EvaluateOptions(dynamic=2))
+
+
+def test_an_asset_without_clips_is_scored_without_the_timing(sample_asset, tmp_path):
+    from artprt.exporter.export import ExportOptions, export
+
+    _, cache = sample_asset
+    train = parse_clip_list("walk,wave,crouch@0%:50%")
+    export(SAMPLE_PATH, tmp_path / "bare.prt", ExportOptions(train=train, rays=32, pca=(8, 32), store_clips=False),
+           jobs=2, cache=BakeCache(cache), progress=False)
+    report = evaluate(SAMPLE_PATH, tmp_path / "bare.prt", tmp_path / "r",
+                      EvaluateOptions(dynamic=2, gt_rays=32, train_frames=2, images=False, jobs=2,
+                                      cache=BakeCache(cache), progress=False))
+    assert "speed" not in report and report["frames"]["dynamic"] == 2
+    assert (tmp_path / "r" / "report.html").is_file()
+
+
+def test_inputs_the_baselines_cannot_use_are_refused(sample_asset, tmp_path):
+    from artprt.exporter.asset_content import write_character_asset
+
+    with pytest.raises(EvaluationError, match=r"the training clips give 1 frame\(s\)"):
+        evaluate(SAMPLE_PATH, sample_asset[0], tmp_path / "r",
+                 EvaluateOptions(train=parse_clip_list("wave@0%:1%"), dynamic=2))
+    write_character_asset(load_character(SAMPLE_PATH), tmp_path / "no_model.prt")
+    with pytest.raises(EvaluationError, match="has no transfer model"):
+        evaluate(SAMPLE_PATH, tmp_path / "no_model.prt", tmp_path / "r", EvaluateOptions(dynamic=2))
+    assert not (tmp_path / "r").exists()
