@@ -3,7 +3,7 @@
 Every method answers ``transfer(sample)`` with ``(V, n²)`` float32 in the character
 frame, where ``sample`` carries what a runtime would know about the frame: the pose
 features (for the baselines' fits and for the asset's own kind) and the skinned normals.
-The fitted baselines learn from the same training bake the asset was fitted to.
+The fitted baselines learn from the training clips the asset was fitted to.
 """
 
 from dataclasses import dataclass

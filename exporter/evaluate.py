@@ -185,7 +185,8 @@ class Evaluation:
         methods = self.methods if methods is None else methods
         frames = self.frame_sets[name]
         scores = Scores(truth.shape[1], len(frames))
-        for index, sample in enumerate(self.set_samples(name)):
+        for index, kept in enumerate(self.set_samples(name)):
+            sample = replace(kept)  # a copy per pass: its lobe, made once, goes when the frame is done
             scores.add_truth(index, truth[index], self.weights)
             for method_name, method in methods.items():
                 scores.add(method_name, index, method.transfer(sample), truth[index], self.weights)
