@@ -24,9 +24,6 @@ COLOURS = {"unshadowed": "#999999", "static_ao": "#b8a26b", "dynamic_ao": "#e0a0
 
 def write_report(folder, report, run, truths, scores):
     """Plots and images into ``report``'s figures, then ``report.json`` and ``report.html``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     figures = {"errors": error_bars(report), "linearity": linearity(report, scores),
                "spectra": spectra(report, run)}
     if run.options.images:
@@ -39,12 +36,17 @@ def write_report(folder, report, run, truths, scores):
     write_atomic(Path(folder) / "report.html", page(report, pngs).encode())
 
 
-def _png(figure):
-    import matplotlib.pyplot as plt
+def _figure(*grid, **options):
+    """A matplotlib figure and its axes, outside pyplot: no backend or global state touched."""
+    from matplotlib.figure import Figure
 
+    figure = Figure(figsize=options.pop("figsize"))
+    return figure, figure.subplots(*grid, **options)
+
+
+def _png(figure):
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
-    plt.close(figure)
     return buffer.getvalue()
 
 
@@ -55,15 +57,15 @@ def _sets(report):
 
 def error_bars(report):
     """E of every method on every set, the baker's noise as a dashed line."""
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
 
     sets, names = _sets(report), list(report["methods"])
-    figure, axes = plt.subplots(figsize=(9, 4))
+    figure, axes = _figure(figsize=(9, 4))
     width = 0.8 / len(sets)
     for s, set_name in enumerate(sets):
         values = [report["methods"][n].get(set_name, {}).get("error", np.nan) for n in names]
         bars = axes.bar(np.arange(len(names)) + (s - (len(sets) - 1) / 2) * width, values, width,
-                        label=set_name.replace("_", "-"), color=plt.cm.viridis(0.2 + 0.6 * s / max(len(sets) - 1, 1)))
+                        label=set_name.replace("_", "-"), color=colormaps["viridis"](0.2 + 0.6 * s / max(len(sets) - 1, 1)))
         axes.bar_label(bars, fmt="%.2f", fontsize=7, padding=1)
     if report["noise"]:
         axes.axhline(report["noise"]["error"], color="k", linestyle="--", linewidth=1,
@@ -80,10 +82,8 @@ def error_bars(report):
 def linearity(report, scores):
     """The paper's empirical proof of linearity: E per frame on training, held-out and
     dynamic frames side by side, and the distribution of per-vertex errors."""
-    import matplotlib.pyplot as plt
-
     shown = [n for n in ("mean", "linear", "pca_8_22", "artprt") if n in report["methods"]]
-    figure, (frames_axes, vertex_axes) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
+    figure, (frames_axes, vertex_axes) = _figure(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [3, 2]})
     start = 0
     for set_name in _sets(report):
         count = report["frames"][set_name]
@@ -114,9 +114,7 @@ def linearity(report, scores):
 def spectra(report, run):
     """PCA drop-off over pose features and over vertices, with the paper's and the
     asset's sizes marked."""
-    import matplotlib.pyplot as plt
-
-    figure, (pose_axes, vertex_axes) = plt.subplots(1, 2, figsize=(11, 3.6))
+    figure, (pose_axes, vertex_axes) = _figure(1, 2, figsize=(11, 3.6))
     variances = np.asarray(report["pose_variances"])
     pose_axes.semilogy(np.arange(1, len(variances) + 1), 1 - np.cumsum(variances) / variances.sum() + 1e-12)
     sigma = vertex_spectrum(run.fits(8))[1]
