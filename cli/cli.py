@@ -515,9 +515,10 @@ def _baselines(text):
 def _print_evaluation(report, folder):
     sets = [name for name in ("training", "held_out", "dynamic") if report["frames"][name]]
     print(f"wrote {Path(folder) / 'report.html'} and report.json")
-    print(f"  {'method':<24}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
+    width = max(len(row["label"]) for row in report["methods"].values())
+    print(f"  {'method':<{width}}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
     for row in report["methods"].values():
-        print(f"  {row['label']:<24}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets)
+        print(f"  {row['label']:<{width}}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets)
               + f"{row['model_bytes']:>14,}")
     if report["noise"]:
         print(f"  baker noise at {report['noise']['rays']} rays: E {report['noise']['error']:.4f}")
