@@ -10,6 +10,8 @@ held-out frames (at most ``--max-frames``, evenly spread) against 1024-ray truth
 - the paper's reduction (PCA over pose features, one global vertex basis) over a grid
   of a′ × v′ × quantization, every point and its lower envelope;
 - the paper's own points in float32: the full linear model, PCA (8, 22) and (15, 500);
+- vertex blocks (``exporter/blocks.py``) on the same fit at a′ = 32, over a_b × K, int8
+  bases: the curve artprt's next model is measured by;
 - the mean transfer, as the line a model must stay under.
 
 Prints one JSON object per character, and writes benchmarks/results/size_accuracy.json
@@ -28,11 +30,13 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export, write
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import Model
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
+from artprt.exporter.blocks import BlockModel, dominant_joint_blocks
 from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, reduce_vertices, vertex_spectrum
 
 POSE_GRID = (4, 8, 16, 32)
 VERTEX_GRID = (4, 8, 16, 22, 32, 64, 128, 256)
 PAPER_POINTS = ("linear", "pca_8_22", "pca_15_500")
+BLOCK_POSE_GRID, BLOCK_VERTEX_GRID = (4, 6, 8, 12), (8, 12, 16, 24)
 
 
 def encoding_label(choice):
@@ -58,6 +62,17 @@ def paper_sweep(run, truth):
     return points
 
 
+def block_sweep(run, truth, pose_components=32):
+    """Vertex-block models of the fit at ``pose_components`` over a_b × K, scored on held-out frames."""
+    fit = run.fits(pose_components)
+    blocks = dominant_joint_blocks(run.character.mesh)
+    models = {(a, k): BlockModel(fit, blocks, a, k) for a in BLOCK_POSE_GRID for k in BLOCK_VERTEX_GRID}
+    scores = run.score("held_out", truth, {key: Model(model) for key, model in models.items()})
+    return [{"pose_components": fit.components_, "block_pose_components": a, "block_vertex_components": k,
+             "blocks": len(blocks), "encoding": "I8 basis, F16 rest", "model_bytes": model.bytes,
+             "held_out_error": scores.summary((a, k))["error"]} for (a, k), model in models.items()]
+
+
 def lower_envelope(points):
     """The points no smaller point beats: the curve."""
     front, best = [], np.inf
@@ -74,6 +89,7 @@ def measure(name, asset, options):
     truth = run.truth("held_out")
     scores = run.score("held_out", truth)
     points = paper_sweep(run, truth)
+    blocks = block_sweep(run, truth)
 
     def point(method_name):
         method, row = run.methods[method_name], scores.summary(method_name)
@@ -88,6 +104,7 @@ def measure(name, asset, options):
         "mean_transfer_error": scores.summary("mean")["error"],
         "artprt": point("artprt"), "paper": {n: point(n) for n in PAPER_POINTS},
         "paper_envelope": lower_envelope(points), "paper_sweep": points,
+        "blocks_envelope": lower_envelope(blocks), "blocks_sweep": blocks,
     }
 
 
@@ -109,6 +126,9 @@ def plot(results, path):
             p = result["paper"][key]
             ax.scatter(p["model_bytes"], p["held_out_error"], marker=marker, s=50, color="#c0504d", zorder=3,
                        label=f"paper {label}")
+        blocks = result["blocks_envelope"]
+        ax.plot([p["model_bytes"] for p in blocks], [p["held_out_error"] for p in blocks], color="#2e8b57",
+                marker="o", markersize=3, label="vertex blocks (a′ 32; a_b × K)")
         p = result["artprt"]
         ax.scatter(p["model_bytes"], p["held_out_error"], marker="*", s=160, color="#2e8b57", zorder=4,
                    label="artprt default")
@@ -136,7 +156,7 @@ def main():
             asset = Path(folder) / name.replace(".glb", ".prt")
             default_export(SHARED / name, *STANDARD_SPLITS[name], asset, cache, args.jobs)
             result = {**measure(name, asset, options), **context()}
-            print(json.dumps({k: v for k, v in result.items() if k != "paper_sweep"}), flush=True)
+            print(json.dumps({k: v for k, v in result.items() if not k.endswith("_sweep")}), flush=True)
             results.append(result)
     write_results("size_accuracy", results)
     plot(results, ROOT / "benchmarks" / "results" / "size_accuracy.png")
