@@ -123,19 +123,30 @@ def size_accuracy_section():
     shutil.copyfile(path.with_suffix(".png"), DOCS / "images" / "results" / "size_accuracy.png")
     lines = ["## Size against accuracy", "",
              "`python benchmarks/size_accuracy.py` sweeps the paper's reduction over a′ × v′ × quantization and scores "
-             "every model on the same held-out frames (grey points; the line is their lower envelope). "
+             "every model on the same held-out frames (grey points; the blue line is their lower envelope). "
+             "The green line is vertex blocks (`exporter/blocks.py`: per-block pose projections and bases, on the "
+             "same fit at a′ = 32), measured here but not yet in the asset format. "
              "The dotted line is one mesh's raw transfer.", "",
              "![size–accuracy](images/results/size_accuracy.png)", "",
-             "| character | held-out frames | paper PCA (8, 22) | best paper reduction within one mesh's transfer | artprt default |",
-             "| --- | --- | --- | --- | --- |"]
+             "| character | held-out frames | paper PCA (8, 22) | best paper reduction within one mesh's transfer "
+             "| best vertex-block model within it | artprt default |", "| --- | --- | --- | --- | --- | --- |"]
+
+    def best_within(envelope, limit):
+        within = [p for p in envelope if p["model_bytes"] <= limit]
+        return min(within, key=lambda p: p["held_out_error"]) if within else None
+
     for result in json.loads(path.read_text()):
-        within = [p for p in result["paper_envelope"] if p["model_bytes"] <= result["mesh_transfer_bytes"]]
-        best = min(within, key=lambda p: p["held_out_error"]) if within else None
-        paper, mine = result["paper"]["pca_8_22"], result["artprt"]
-        best_text = (f"E {best['held_out_error']:.3f} at {best['model_bytes']:,} B (a′ {best['pose_components']}, "
-                     f"v′ {best['vertex_components']}, {best['encoding']})" if best else "none")
-        lines.append(f"| {result['character']} | {result['held_out_frames']} | E {paper['held_out_error']:.3f} at "
-                     f"{paper['model_bytes']:,} B | {best_text} | E {mine['held_out_error']:.3f} at {mine['model_bytes']:,} B |")
+        limit = result["mesh_transfer_bytes"]
+        paper, blocks = best_within(result["paper_envelope"], limit), best_within(result["blocks_envelope"], limit)
+        paper_text = (f"E {paper['held_out_error']:.3f} at {paper['model_bytes']:,} B (a′ {paper['pose_components']}, "
+                      f"v′ {paper['vertex_components']}, {paper['encoding']})" if paper else "none")
+        blocks_text = (f"E {blocks['held_out_error']:.3f} at {blocks['model_bytes']:,} B ({blocks['blocks']} blocks, "
+                       f"a_b {blocks['block_pose_components']}, K {blocks['block_vertex_components']})"
+                       if blocks else "none")
+        pca, mine = result["paper"]["pca_8_22"], result["artprt"]
+        lines.append(f"| {result['character']} | {result['held_out_frames']} | E {pca['held_out_error']:.3f} at "
+                     f"{pca['model_bytes']:,} B | {paper_text} | {blocks_text} | E {mine['held_out_error']:.3f} at "
+                     f"{mine['model_bytes']:,} B |")
     return "\n".join(lines) + "\n"
 
 
