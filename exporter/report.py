@@ -56,17 +56,25 @@ def _sets(report):
 
 
 def error_bars(report):
-    """E of every method on every set, the baker's noise as a dashed line."""
+    """E of every method on every set, the baker's noise as a dashed line. The axis
+    stops a little above the worst method but one (an unshadowed E of 1.4 would flatten
+    the rest); a bar that runs past it carries its value at the top."""
     from matplotlib import colormaps
 
     sets, names = _sets(report), list(report["methods"])
+    values = np.array([[report["methods"][n].get(s, {}).get("error", np.nan) for n in names] for s in sets])
+    worst = np.sort(np.nanmax(values, axis=0))
+    top = 1.15 * (worst[-1] if len(worst) < 2 or worst[-1] <= 1.6 * worst[-2] else 1.3 * worst[-2])
     figure, axes = _figure(figsize=(9, 4))
     width = 0.8 / len(sets)
     for s, set_name in enumerate(sets):
-        values = [report["methods"][n].get(set_name, {}).get("error", np.nan) for n in names]
-        bars = axes.bar(np.arange(len(names)) + (s - (len(sets) - 1) / 2) * width, values, width,
-                        label=set_name.replace("_", "-"), color=colormaps["viridis"](0.2 + 0.6 * s / max(len(sets) - 1, 1)))
-        axes.bar_label(bars, fmt="%.2f", fontsize=7, padding=1)
+        x = np.arange(len(names)) + (s - (len(sets) - 1) / 2) * width
+        bars = axes.bar(x, values[s], width, label=set_name.replace("_", "-"),
+                        color=colormaps["viridis"](0.2 + 0.6 * s / max(len(sets) - 1, 1)))
+        axes.bar_label(bars, labels=[f"{v:.2f}" if v <= top else "" for v in values[s]], fontsize=7, padding=1)
+        for xi, v in zip(x, values[s]):
+            if v > top:
+                axes.text(xi, 0.97 * top, f"{v:.2f}", ha="center", va="top", fontsize=7, rotation=90, color="white")
     if report["noise"]:
         axes.axhline(report["noise"]["error"], color="k", linestyle="--", linewidth=1,
                      label=f"baker noise at {report['noise']['rays']} rays")
@@ -74,8 +82,7 @@ def error_bars(report):
     axes.set_ylabel("E (relative RMS shading error)")
     axes.set_title(f"{report['character']}: error against {report['ground_truth_rays']}-ray ground truth")
     axes.legend(fontsize=8)
-    axes.set_ylim(0, min(1.3, 1.15 * np.nanmax([report["methods"][n].get(s, {}).get("error", 0)
-                                                 for n in names for s in sets])))
+    axes.set_ylim(0, top)
     return figure
 
 
