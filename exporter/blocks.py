@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.quantize import decode, encode
-from .fit import _tensor_bytes
+from .fit import tensor_bytes
 from .metrics import coefficient_weights
 
 
@@ -50,10 +50,10 @@ class BlockModel:
     @property
     def bytes(self):
         basis, rest = self.encodings
-        size = _tensor_bytes(self.feature_mean.shape, "F32") + _tensor_bytes(self.pose_basis.shape, rest)
+        size = tensor_bytes(self.feature_mean.shape, "F32") + tensor_bytes(self.pose_basis.shape, rest)
         for block in self.blocks:
-            size += (_tensor_bytes(block.projection.shape, rest) + _tensor_bytes(block.coefficients.shape, rest)
-                     + _tensor_bytes(block.basis.shape, basis))
+            size += (tensor_bytes(block.projection.shape, rest) + tensor_bytes(block.coefficients.shape, rest)
+                     + tensor_bytes(block.basis.shape, basis))
         return size + 2 * self.shape[0]  # a block index per vertex
 
     def evaluate(self, features):

@@ -289,7 +289,7 @@ class ReducedModel:
 
     @property
     def bytes(self):
-        return sum(_tensor_bytes(a.shape, self.encodings.get(name, "F32")) for name, a in self.arrays.items())
+        return sum(tensor_bytes(a.shape, self.encodings.get(name, "F32")) for name, a in self.arrays.items())
 
     def describe(self):
         """What was chosen, as the export reports it."""
@@ -372,7 +372,7 @@ _ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
 SHORTLIST = 8  # candidates whose quantization is measured once one meets the ask
 
 
-def _tensor_bytes(shape, encoding):
+def tensor_bytes(shape, encoding):
     """Stored bytes of one tensor: its values, and an int8 tensor's per-column scale and offset."""
     return int(np.prod(shape)) * _ITEM_BYTES[encoding] + (8 * shape[-1] if encoding == "I8" else 0)
 
@@ -382,7 +382,7 @@ def reduced_bytes(features, pose, vertices, vertex_components, coefficients, enc
     shapes = {"model/feature_mean": (features,), "model/pose_basis": (features, pose),
               "model/vertex_basis": (vertices, vertex_components),
               "model/coefficients": (vertex_components, coefficients, pose + 1)}
-    return sum(_tensor_bytes(shape, encodings.get(name, "F32")) for name, shape in shapes.items())
+    return sum(tensor_bytes(shape, encodings.get(name, "F32")) for name, shape in shapes.items())
 
 
 def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks",
