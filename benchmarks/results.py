@@ -45,7 +45,7 @@ def run(name, folder, cache, dynamic, jobs):
     return report
 
 
-def e(row, set_name):
+def error_of(row, set_name):
     return row[set_name]["error"] if set_name in row else float("nan")
 
 
@@ -56,7 +56,8 @@ def error_table(report):
         held = row["held_out"]
         sizes = (f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
                  f"{row['percent_of_mesh_transfer']:.0f}")
-        lines.append(f"| {row['label']} | {e(row, 'held_out'):.3f} | {e(row, 'training'):.3f} | {e(row, 'dynamic'):.3f} "
+        errors = " | ".join(f"{error_of(row, s):.3f}" for s in ("held_out", "training", "dynamic"))
+        lines.append(f"| {row['label']} | {errors} "
                      f"| {held['vertex_error_median']:.3f} / {held['vertex_error_p90']:.3f} / "
                      f"{held['vertex_error_p99']:.3f} | " + " | ".join(sizes) + " |")
     noise = report["noise"]
@@ -71,7 +72,7 @@ def verdicts(report):
     a = m["artprt"]
 
     def compare(name, set_name, what):
-        mine, theirs = e(a, set_name), e(m[name], set_name)
+        mine, theirs = error_of(a, set_name), error_of(m[name], set_name)
         verb = "beats" if mine < theirs else "does **not** beat"
         size = ""
         if "model_bytes" in m[name]:
@@ -87,8 +88,8 @@ def verdicts(report):
         compare("dynamic_ao", "dynamic", "Dynamic poses")
     small = a["model_bytes"] <= report["mesh_transfer_bytes"]
     out.append(f"- Issue 8's goal (held-out E ≤ 0.10 within one mesh's raw transfer, "
-               f"{report['mesh_transfer_bytes']:,} bytes): {'met' if small and e(a, 'held_out') <= 0.10 else 'not met'} "
-               f"(E {e(a, 'held_out'):.3f} at {a['model_bytes']:,} bytes).")
+               f"{report['mesh_transfer_bytes']:,} bytes): {'met' if small and error_of(a, 'held_out') <= 0.10 else 'not met'} "
+               f"(E {error_of(a, 'held_out'):.3f} at {a['model_bytes']:,} bytes).")
     if "speed" in report:
         s = report["speed"]
         out.append(f"- Runtime: a frame takes {s['frame_ms_median']:.2f} ms (median) against {s['skinning_ms_median']:.2f} ms "
@@ -104,14 +105,14 @@ def storage_table(report):
         row = report["methods"][name]
         a, v = row["components"]
         lines.append(f"| {row['label']} | {a}, {v or 'all'} | {row['model_bytes']:,} | {row['percent_of_training_data']:.3f} "
-                     f"| {row['percent_of_mesh_transfer']:.0f} | {e(row, 'held_out'):.3f} |")
+                     f"| {row['percent_of_mesh_transfer']:.0f} | {error_of(row, 'held_out'):.3f} |")
     return "\n".join(lines)
 
 
 def independent_table(report):
     lines = ["| method | independent implementation | artprt evaluate | difference |", "| --- | --- | --- | --- |"]
     for name, theirs in INDEPENDENT.items():
-        ours = e(report["methods"][name], "held_out")
+        ours = error_of(report["methods"][name], "held_out")
         lines.append(f"| {report['methods'][name]['label']} | ≈ {theirs:.2f} | {ours:.3f} | {100 * (ours / theirs - 1):+.0f} % |")
     return "\n".join(lines)
 

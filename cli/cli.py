@@ -108,31 +108,26 @@ def _parser():
     export.set_defaults(run=run_export)
 
     play = commands.add_parser("play", help="render a clip of an exported character to a video")
-    play.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from (its textures)")
-    play.add_argument("asset", type=Path, help="the .prt asset")
+    _add_exported_inputs(play)
     play.add_argument("--clip", required=True, help="clip name")
     _add_playback_options(play)
     play.add_argument("--compare", action="store_true",
                       help="ray-traced ground truth, artprt and unshadowed side by side, error maps below")
     play.add_argument("--truth-rays", type=int, default=256, help="rays of the ground truth (default 256)")
     play.add_argument("--max-frames", type=int, help="render at most N frames, evenly spread")
-    play.add_argument("--jobs", type=int, help="ground-truth bake threads (default: the cores)")
-    play.set_defaults(scheduler=None)
-    _add_cache_options(play, "bake cache folder for the ground truth")
+    _add_local_bake_options(play, "bake cache folder for the ground truth")
     play.add_argument("-o", "--output", type=Path, required=True, help="OUT.mp4, OUT.gif, OUT.png (a still) or a folder")
     play.set_defaults(run=run_play)
 
     view = commands.add_parser("view", help="an interactive window: a clip, a light you turn, three shadings")
-    view.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from")
-    view.add_argument("asset", type=Path, help="the .prt asset")
+    _add_exported_inputs(view)
     view.add_argument("--clip", required=True, help="clip name")
     view.add_argument("--light", default="sky", help="as for play (default sky)")
     view.set_defaults(run=run_view)
 
     evaluate = commands.add_parser("evaluate", help="the asset and the baselines against ray-traced truth: "
                                                     "report.json and report.html")
-    evaluate.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from")
-    evaluate.add_argument("asset", type=Path, help="the .prt asset")
+    _add_exported_inputs(evaluate)
     evaluate.add_argument("--clips", help="held-out clips, as --clips of bake (default: the asset's validation clips)")
     evaluate.add_argument("--train", help="training clips (default: those the asset records)")
     evaluate.add_argument("--dynamic", type=int, default=0,
@@ -145,19 +140,16 @@ def _parser():
                           help="training frames scored against ground truth, evenly spread (default 64)")
     evaluate.add_argument("--max-frames", type=int, help="score at most N held-out frames, evenly spread")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the dynamic poses (default 0)")
-    evaluate.add_argument("--speed-frames", type=int, default=300,
-                          help="frames of the runtime timing, 0 for none (default 300)")
+    evaluate.add_argument("--speed-frames", type=int, default=500,
+                          help="frames of the runtime timing, 0 for none (default 500)")
     evaluate.add_argument("--no-images", action="store_true", help="plots only, no rendered frames")
-    evaluate.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
-    evaluate.set_defaults(scheduler=None)
-    _add_cache_options(evaluate, "bake cache folder")
+    _add_local_bake_options(evaluate, "bake cache folder")
     evaluate.add_argument("-o", "--output", type=Path, required=True, help="report folder")
     evaluate.set_defaults(run=run_evaluate)
 
     demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
     demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
     demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
-    demo.set_defaults(scheduler=None)
     demo.set_defaults(run=run_demo)
     return parser
 
@@ -179,6 +171,18 @@ def _add_baking_options(command, rays_help):
     command.add_argument("--jobs", type=int, help="local threads (default: the cores this process may use)")
     command.add_argument("--scheduler", metavar="ADDRESS", help="bake on a dask.distributed cluster")
     _add_cache_options(command, "bake cache folder")
+
+
+def _add_exported_inputs(command):
+    """The two inputs of every command that works on an export: the glTF and its asset."""
+    command.add_argument("file", type=Path, help="the .glb or .gltf the asset was exported from (its textures)")
+    command.add_argument("asset", type=Path, help="the .prt asset")
+
+
+def _add_local_bake_options(command, what):
+    """Threads and cache of a command that bakes only on this machine (ground truth)."""
+    command.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
+    _add_cache_options(command, what)
 
 
 def _add_cache_options(command, what):
@@ -276,7 +280,7 @@ def _check_output(path, suffix, option="-o"):
 def _jobs(args):
     """Local threads for the bake: ``--jobs``, or the cores this process may run on
     (its affinity, not the machine's count)."""
-    if args.scheduler and args.jobs is not None:
+    if getattr(args, "scheduler", None) and args.jobs is not None:  # only bake and export have --scheduler
         raise UsageError("--jobs sets local threads; with --scheduler the cluster's workers bake")
     if args.jobs is not None:
         if args.jobs < 1:
@@ -401,7 +405,7 @@ def run_export(args):
     from .exporter import GltfError
     from .exporter.bake import BakeSettings
     from .exporter.export import ExportOptions, export
-    from .exporter.frames import SpanError, check_frame_options, parse_clip_list
+    from .exporter.frames import check_frame_options
     from .format import FormatError
     from .format.atomic import write_atomic
 
@@ -415,17 +419,13 @@ def run_export(args):
         check_frame_options(args.fps, 1, None)
     except ValueError as exc:
         raise UsageError(f"--{exc}".replace("--rays", "--rays/--validate-rays")) from None
-    try:
-        options = ExportOptions(
-            train=parse_clip_list(args.train) if args.train else None,
-            validate=parse_clip_list(args.validate) if args.validate else None,
-            order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
-            pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
-            target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
-            features=args.features, folds=args.folds, store_clips=not args.no_clips,
-            augment=_at_least_zero("--augment", args.augment))
-    except SpanError as exc:
-        raise UsageError(str(exc)) from None
+    options = ExportOptions(
+        train=_spans("--train", args.train), validate=_spans("--validate", args.validate),
+        order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
+        pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
+        target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
+        features=args.features, folds=args.folds, store_clips=not args.no_clips,
+        augment=_at_least_zero("--augment", args.augment))
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:

@@ -73,9 +73,9 @@ class DynamicAO:
         sums = FitSums(features, groups, transfer.shape[1], 1)
         for index, frame in enumerate(transfer):
             sums.add(index, ambient_occlusion(frame)[:, None])
-        self.model = LinearTransferFit(folds=folds).fit(sums, consume=True).model()
-        self.model_bytes = 4 * (self.model.coefficients.size + self.model.pose_basis.size + len(features[0]))
-        self.components = (self.model.coefficients.shape[2] - 1, None)
+        stored = full_model(LinearTransferFit(folds=folds).fit(sums, consume=True))
+        self.model, self.model_bytes = stored.fit.model(), stored.bytes
+        self.components = (stored.pose_components, None)
 
     def transfer(self, sample):
         occlusion = np.clip(self.model.evaluate(sample.features), 0.0, 1.0)

@@ -22,7 +22,7 @@ from .export import frame_features
 from .fit import FitSums
 from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
 from .gltf_import import load_character
-from .metrics import coefficient_weights
+from .metrics import coefficient_weights, transfer_error
 from .speed import frame_timings
 
 SETS = ("training", "held_out", "dynamic")
@@ -135,6 +135,9 @@ class Evaluation:
                            "dynamic": dynamic_frames(self.character, self.train_frames, options.dynamic, options.seed)}
         self.features = PoseFeatures(self.character.skeleton, "matrix")
         self.weights = coefficient_weights(self.order ** 2)
+        v, c = self.runtime.mesh.vertex_count, self.order ** 2
+        self.mesh_transfer_bytes = v * c * 4  # the seed paper's storage units
+        self.training_data_bytes = len(self.train_frames) * self.mesh_transfer_bytes
         self._samples = {}
 
     def bake(self, frames, settings):
@@ -194,11 +197,9 @@ class Evaluation:
 
     def storage(self, method):
         """The seed paper's storage columns for a model of ``method.model_bytes``."""
-        v, c = self.runtime.mesh.vertex_count, self.order ** 2
-        training_bytes = len(self.train_frames) * v * c * 4
         return {"model_bytes": int(method.model_bytes),
-                "percent_of_training_data": 100.0 * method.model_bytes / training_bytes,
-                "percent_of_mesh_transfer": 100.0 * method.model_bytes / (v * c * 4)}
+                "percent_of_training_data": 100.0 * method.model_bytes / self.training_data_bytes,
+                "percent_of_mesh_transfer": 100.0 * method.model_bytes / self.mesh_transfer_bytes}
 
 
 def evaluate(source, asset, output, options):
@@ -228,13 +229,10 @@ def evaluate(source, asset, output, options):
 
 def summarize(run, training, truths, scores):
     """The report's numbers: every method's errors on every set, sizes, noise and speed."""
-    v, c = run.runtime.mesh.vertex_count, run.order ** 2
     noise = {}
-    if truths["training"] is not None:
-        squared = [((training.transfer[i] - truths["training"][k]) ** 2) @ run.weights
-                   for k, i in enumerate(run.scored_training)]
-        energy = [(truths["training"][k] ** 2) @ run.weights for k in range(len(run.scored_training))]
-        noise = {"rays": run.train_settings.rays, "error": float(np.sqrt(np.sum(squared) / np.sum(energy)))}
+    if truths["training"] is not None:  # the training bake against the truth on the same frames
+        noise = {"rays": run.train_settings.rays,
+                 "error": transfer_error(training.transfer[run.scored_training], truths["training"])}
     methods = {}
     for name, method in run.methods.items():
         row = {"label": LABELS.get(name, name)}
@@ -246,9 +244,9 @@ def summarize(run, training, truths, scores):
         methods[name] = row
     report = {
         "source": str(run.source), "asset": str(run.asset_path), "character": run.runtime.name,
-        "vertices": v, "sh_order": run.order, "pose_features": run.features.kind,
+        "vertices": run.runtime.mesh.vertex_count, "sh_order": run.order, "pose_features": run.features.kind,
         "asset_pose_features": run.runtime.features.kind, "asset_bytes": run.asset_path.stat().st_size,
-        "mesh_transfer_bytes": v * c * 4, "training_data_bytes": len(run.train_frames) * v * c * 4,
+        "mesh_transfer_bytes": run.mesh_transfer_bytes, "training_data_bytes": run.training_data_bytes,
         "training_frames": len(run.train_frames), "training_rays": run.train_settings.rays,
         "asset_augmented_poses": run.augmented,
         "ground_truth_rays": run.truth_settings.rays, "seed": run.options.seed,

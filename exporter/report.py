@@ -14,6 +14,7 @@ from ..runtime.lighting import Lighting
 from .baselines import LABELS, Model
 from .fit import reduce_vertices, vertex_spectrum
 from .frames import frame_pose
+from .metrics import transfer_error
 
 STORAGE_ROWS = ("linear", "pca_15_500", "pca_8_22", "artprt")
 SWEEP_COMPONENTS = (1, 2, 4, 8, 22, 64)  # v′ of the "visual artifacts due to PCA" strip
@@ -186,7 +187,7 @@ def frame_images(run, truths):
         top = [render(truth, exposure)] + [render(estimates[n], exposure) for n in shown]
         bottom = [colour_bar(top[0].shape)] + [error_map(estimates[n]) for n in shown]
         labels = [["ground truth"] + [LABELS[n] for n in shown],
-                  ["|error| / mean: 0 ... 0.5"] + [f"E {_frame_error(estimates[n], truth, run):.3f}" for n in shown]]
+                  ["|error| / mean: 0 ... 0.5"] + [f"E {transfer_error(estimates[n], truth):.3f}" for n in shown]]
         grid = label_grid([top, bottom], labels)
         fit = run.fits(8)
         spectrum = vertex_spectrum(fit)
@@ -195,14 +196,10 @@ def frame_images(run, truths):
         strip = label_grid([[render(m, exposure) for m in models] + [render(truth, exposure)],
                             [error_map(m) for m in models] + [colour_bar(top[0].shape)]],
                            [[f"a' 8, v' {k}" for k in sweep] + ["ground truth"],
-                            [f"E {_frame_error(m, truth, run):.3f}" for m in models] + ["0 ... 0.5"]])
+                            [f"E {transfer_error(m, truth):.3f}" for m in models] + ["0 ... 0.5"]])
     finally:
         renderer.release()
     return {"frame": _image_png(grid), "vertex_components": _image_png(strip)}
-
-
-def _frame_error(estimate, truth, run):
-    return float(np.sqrt(((estimate - truth) ** 2 @ run.weights).sum() / ((truth ** 2) @ run.weights).sum()))
 
 
 def _image_png(image):
