@@ -55,7 +55,6 @@ class Character:
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
-        self._local_lighting = np.empty((self.sh_order ** 2, 3))
         v, c = rig.mesh.vertex_count, self.sh_order ** 2
         self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
                              "lighting": (c, 3), "weights": None if model is None else (model.vertex_components, 3)}
@@ -101,7 +100,7 @@ class Character:
         ``{node name or index: value}`` or a full ``(N, 4)`` / ``(N, 3)`` array;
         rotations are unit quaternions x, y, z, w (normalized here)."""
         pose = self.rest_pose() if out is None else out
-        pose.assign(self.rest_pose() if base is None else base)
+        pose.assign(self.skeleton.rest if base is None else base)
         for path, values, width in (("rotation", rotations, 4), ("translation", translations, 3),
                                     ("scale", scales, 3)):
             if values is not None:
@@ -171,8 +170,7 @@ class Character:
         self._set_world_lighting(lighting)
         self.rig.pose(pose, frame.positions, frame.normals, out_frame=frame.character_frame)
         # L_char(ω) = L_world(Rω): the world light turned by Rᵀ
-        self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=self._local_lighting)
-        frame.lighting[...] = self._local_lighting
+        self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=frame.lighting)
         features = self.pose_features(pose)
         self.model.irradiance(features, frame.lighting, out=frame.radiance)
         frame.weights[...] = self.model.weights

@@ -170,7 +170,7 @@ class Lighting:
             raise LightingError("rotation", f"must be a finite 3 × 3 matrix, got shape {r.shape}")
         if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
             raise LightingError("rotation", "must be a proper rotation (orthonormal, determinant +1)")
-        return Lighting(sh.rotate_sh(self._coefficients.T, r, self.order).T)
+        return Lighting(sh.sh_rotation(r, self.order) @ self._coefficients)
 
     def rotated_about_y(self, angle):
         """``rotated`` by ``angle`` radians about +y (right-handed: +z turns towards +x)."""

@@ -205,9 +205,9 @@ class Renderer:
     def set_weights(self, weights):
         """PRT shading from the folded weights ``(K, 3)`` of a frame (``frame.weights``);
         the full model's weights are per vertex already."""
-        if self.components == 0:
-            weights = np.asarray(weights) * self.character.albedo_over_pi
-            self._upload_light(weights, VERTEX)
+        if self.components == 0:  # albedo / π folded in place, into the upload buffer
+            np.multiply(weights, self.character.albedo_over_pi, out=self._light[:len(weights), :3])
+            self._send(len(weights), VERTEX)
         else:
             self._upload_light(weights, PRT)
 
@@ -218,7 +218,10 @@ class Renderer:
     def _upload_light(self, values, source):
         values = np.asarray(values)
         self._light[:len(values), :3] = values
-        self._storage[4].write(self._light[:len(values)])
+        self._send(len(values), source)
+
+    def _send(self, count, source):
+        self._storage[4].write(self._light[:count])
         self.source = source
 
     def _bind(self, program):

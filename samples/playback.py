@@ -190,7 +190,8 @@ class Shading:
         unshadowed = unshadowed_radiance(self.character, frame, world_light)
         self._expose(truth_radiance)
         self.renderer.set_pose(pose)
-        scale = np.mean(luminance(truth_radiance)) + 1e-12
+        truth_luminance = luminance(truth_radiance)
+        scale = np.mean(truth_luminance) + 1e-12
         top, bottom = [], []
         for radiance in (truth_radiance, frame.radiance, unshadowed):
             self.renderer.exposure = self.exposure
@@ -200,7 +201,7 @@ class Shading:
                 bottom.append(colour_bar(top[0].shape))  # truth has no error: the scale goes here
                 continue
             self.renderer.exposure = 1.0
-            relative = np.abs(luminance(radiance) - luminance(truth_radiance)) / scale
+            relative = np.abs(luminance(radiance) - truth_luminance) / scale
             self.renderer.set_vertex_radiance(error_colours(relative))
             bottom.append(self.renderer.render(view, textured=False))
         self.renderer.exposure = self.exposure

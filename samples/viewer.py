@@ -8,10 +8,11 @@ without a display it says so and stops before opening anything.
 
 import os
 import time
-from math import pi, sqrt
+from math import pi
 
 import numpy as np
 
+from ..exporter.baselines import ambient_occlusion
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
@@ -44,6 +45,8 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
     occlusion = _rest_occlusion(character)
     state = {"mode": 0, "light": 0.0, "orbit": 0.0, "paused": False, "time": 0.0, "last": time.perf_counter()}
     frame, pose = character.new_frame(), character.rest_pose()
+    character.evaluate(clip.sample(0.0, out=pose), lighting, out=frame)
+    renderer.exposure = exposure_for(frame.radiance)  # fixed on the first frame, then held
 
     @window.event
     def on_key_press(symbol, _modifiers):
@@ -74,8 +77,6 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
         else:
             unshadowed = unshadowed_radiance(character, frame, light)
             renderer.set_vertex_radiance(unshadowed * (occlusion if state["mode"] == 2 else 1.0))
-        if renderer.exposure == 1.0:  # fixed on the first frame, then held
-            renderer.exposure = exposure_for(frame.radiance)
         renderer.draw(camera.view_projection(state["orbit"]))
         ctx.copy_framebuffer(ctx.screen, renderer.framebuffer)
 
@@ -85,7 +86,5 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
 
 
 def _rest_occlusion(character):
-    """Per-vertex ambient occlusion of the rest pose: its transfer's DC term over the
-    unoccluded one (A₀·Y₀₀ = π / (2√π)), a column ``(V, 1)``."""
-    transfer = character.transfer(character.rest_pose())
-    return np.clip(transfer[:, :1] / (pi / (2 * sqrt(pi))), 0.0, 1.0)
+    """Per-vertex ambient occlusion of the rest pose, a column ``(V, 1)``."""
+    return np.clip(ambient_occlusion(character.transfer(character.rest_pose())), 0.0, 1.0)[:, None]

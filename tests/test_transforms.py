@@ -1,7 +1,7 @@
 """The runtime's quaternion math against scipy.spatial.transform."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation, Slerp
@@ -15,6 +15,7 @@ quaternions = arrays(np.float64, (4,), elements=st.floats(-1, 1)).filter(lambda 
 @given(quaternions, quaternions, st.floats(0, 1))
 def test_slerp_matches_scipy(a, b, alpha):
     a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    assume(abs(np.dot(a, b)) > 1e-6)  # a half turn apart, two shortest paths: either is right
     ours = quat_slerp(a[None], b[None], np.array([alpha]))[0]
     theirs = Slerp([0, 1], Rotation.from_quat([a, b]))([alpha])
     assert np.allclose(Rotation.from_quat(ours).as_matrix(), theirs.as_matrix(), atol=1e-6)
