@@ -120,14 +120,16 @@ class Document:
             data = blob
         elif not isinstance(uri, str):
             raise self.error(_join(path, "uri"), "must be a string")
-        elif uri.startswith("data:"):
-            data = self._decode_data_uri(uri, _join(path, "uri"))
         else:
-            data = self._read_external(uri, _join(path, "uri"))
+            data = self._read_uri(uri, _join(path, "uri"))
         if len(data) < length:
             raise self.error(_join(path, "byteLength"),
                              f"is {length} but the buffer holds only {len(data)} bytes (truncated?)")
         return memoryview(data)[:length]
+
+    def _read_uri(self, uri, path):
+        """The bytes behind a buffer's or an image's ``uri``: a data: URI or a file beside this one."""
+        return self._decode_data_uri(uri, path) if uri.startswith("data:") else self._read_external(uri, path)
 
     def _decode_data_uri(self, uri, path):
         header, _, payload = uri.partition(",")
@@ -165,9 +167,7 @@ class Document:
         uri = image.get("uri")
         if not isinstance(uri, str):
             raise self.error(path, "needs a bufferView or a uri")
-        if uri.startswith("data:"):
-            return self._decode_data_uri(uri, _join(path, "uri"))
-        return self._read_external(uri, _join(path, "uri"))
+        return self._read_uri(uri, _join(path, "uri"))
 
     # -- accessors --------------------------------------------------------------------
 

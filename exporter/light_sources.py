@@ -57,7 +57,10 @@ def load_lighting(spec, order=4, light=None):
     if light is not None and suffix not in GLTF_SUFFIXES:
         raise LightSourceError(path, "", "only a glTF file holds numbered lights")
     if suffix in IMAGE_SUFFIXES:
-        return Lighting.from_equirect(read_equirect(path), order)
+        try:
+            return Lighting.from_equirect(read_equirect(path), order)
+        except LightingError as exc:  # a NaN pixel: the projection checks the image once
+            raise LightSourceError(path, "pixels", exc.problem) from None
     if suffix == ".json":
         return _load_json(path).with_order(order)
     return _load_gltf_light(path, light).with_order(order)
@@ -69,13 +72,7 @@ def load_lighting(spec, order=4, light=None):
 def read_equirect(path):
     """An (H, W, 3) float32 linear-radiance image from a .hdr or .exr file, top row first."""
     path = Path(path)
-    if path.suffix.lower() == ".hdr":
-        image = _read_hdr(path)
-    else:
-        image = _read_exr(path)
-    if not np.all(np.isfinite(image)):
-        raise LightSourceError(path, "pixels", "must be finite (found NaN or infinity)")
-    return image
+    return _read_hdr(path) if path.suffix.lower() == ".hdr" else _read_exr(path)
 
 
 def _read_hdr(path):

@@ -14,7 +14,7 @@ def base_color_images(file):
     import imageio.v3 as iio
 
     doc = Document.load(file)
-    images = {}
+    images, decoded = {}, {}  # decoded: by image index, as materials may share one
     for m, material in enumerate(doc.list("materials")):
         pbr = material.get("pbrMetallicRoughness", {})
         info = pbr.get("baseColorTexture") if isinstance(pbr, dict) else None
@@ -23,8 +23,10 @@ def base_color_images(file):
         path = f"materials[{m}].pbrMetallicRoughness.baseColorTexture"
         texture = doc.item("textures", doc.integer(info, "index", path), f"{path}.index")
         source = doc.integer(texture, "source", f"textures[{info['index']}]")
-        try:
-            images[m] = np.asarray(iio.imread(io.BytesIO(doc.image_bytes(source))), dtype=np.uint8)
-        except (OSError, ValueError) as exc:
-            raise doc.error(f"images[{source}]", f"does not decode as an image ({exc})") from None
+        if source not in decoded:
+            try:
+                decoded[source] = np.asarray(iio.imread(io.BytesIO(doc.image_bytes(source))), dtype=np.uint8)
+            except (OSError, ValueError) as exc:
+                raise doc.error(f"images[{source}]", f"does not decode as an image ({exc})") from None
+        images[m] = decoded[source]
     return images
