@@ -94,6 +94,9 @@ def _parser():
     size.add_argument("--budget-mb", type=float, help="smallest error within this many model MB (default 1)")
     size.add_argument("--target-error", type=float, help="smallest model within this estimated E")
     size.add_argument("--pca", help="A,V pose and vertex components by hand, or 'none' for the full linear model")
+    export.add_argument("--layout", choices=["blocks", "global"], default="blocks",
+                        help="searched model: a vertex basis per block of vertices (default: measured smaller at "
+                             "equal error, and cheaper per frame) or one for the whole mesh, as the paper")
     export.add_argument("--lambda", dest="ridge", default="auto",
                         help="ridge λ in units of the mean feature variance, or auto (default)")
     export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",
@@ -425,7 +428,7 @@ def run_export(args):
         pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
         target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
         features=args.features, folds=args.folds, store_clips=not args.no_clips,
-        augment=_at_least_zero("--augment", args.augment))
+        augment=_at_least_zero("--augment", args.augment), layout=args.layout)
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:
@@ -598,10 +601,15 @@ def _ridge(text):
 
 def _print_export(report):
     rows = [("training frames", report["training_frames"]), ("λ (ridge)", f"{report['ridge']:.3g}"),
-            ("a′ pose components", report["pose_components"]), ("v′ vertex components", report["vertex_components"]),
-            ("quantization", ", ".join(f"{k.split('/')[1]} {v}" for k, v in report["encodings"].items()) or "float32"),
-            ("E training", f"{report['training_error']:.4f}"),
-            ("E cross-validated", f"{report['cross_validation_error']:.4f}")]
+            ("a′ pose components", report["pose_components"]), ("v′ vertex components", report["vertex_components"])]
+    if "blocks" in report:
+        blocks = report["blocks"]
+        rows[-1] = ("vertex blocks", f"{blocks['block_count']} of {blocks['block_size']}, each R "
+                    f"{blocks['block_pose_components']} pose directions and K {report['vertex_components']} "
+                    "vertex components")
+    rows += [("quantization", ", ".join(f"{k.split('/')[1]} {v}" for k, v in report["encodings"].items()) or "float32"),
+             ("E training", f"{report['training_error']:.4f}"),
+             ("E cross-validated", f"{report['cross_validation_error']:.4f}")]
     if "validation_error" in report:
         rows.append((f"E held-out ({report['validation_frames']} frames, {report['validation_rays']} rays)",
                      f"{report['validation_error']:.4f}  (mean transfer: "

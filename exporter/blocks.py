@@ -1,95 +1,191 @@
 """Vertex blocks: the fitted model reduced block by block instead of by one global basis.
 
-After clustered PCA (Sloan et al. 2003), with the pose reduced per block as well: the
-vertices are grouped by the joint that moves them most, and each block keeps
+After clustered PCA (Sloan et al. 2003), with the pose reduced per block as well. The
+vertices are sorted by the joint that moves them most and cut into blocks of S slots
+(equal sizes, so a frame is one batched product); each block keeps
 
-- its own few pose directions ``a_b`` within the model's principal pose coordinates
-  (a reduced-rank regression of the block's slopes, weighted by the training spread),
-- its own vertex basis of ``K`` components (a weighted SVD of the block's model, the
+- its own R pose directions within the model's principal pose coordinates (a
+  reduced-rank regression of the block's slopes, weighted by the training spread),
+- its own vertex basis of K components (a weighted SVD of the block's model, the
   constant column weighted by √N as the global reduction does).
 
 A vertex then costs K products per frame instead of the global basis's v′, and the
-bases fit the local structure. Measured against the paper's reduction by
-``benchmarks/size_accuracy.py``; not yet in the asset format.
+bases fit the local structure. Stored as FORMAT.md §3.5 (``blocks/``).
+
+Both truncations are measured in the metric of :func:`fit.vertex_spectrum` (E against
+the full fit's predictions on the training frames), and they add: the pose truncation
+leaves out directions orthogonal to the ones the vertex basis then reduces.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..format.quantize import decode, encode
-from .fit import tensor_bytes
+from .fit import ReducedModel, model_bytes
 from .metrics import coefficient_weights
 
+PROJECTED_POSE_GRID = (16, 24, 32)  # a′ of the fit the blocks reduce
+BLOCK_SIZES = (128, 256, 512)
+BLOCK_POSE_GRID = (4, 6, 8, 12, 16)
+BLOCK_VERTEX_GRID = (4, 6, 8, 12, 16, 24, 32)
+BLOCK_ENCODINGS = (
+    dict.fromkeys(("blocks/basis", "blocks/coefficients", "blocks/projection", "blocks/pose_basis"), "F32"),
+    dict.fromkeys(("blocks/basis", "blocks/coefficients", "blocks/projection", "blocks/pose_basis"), "F16"),
+    {"blocks/basis": "I8", **dict.fromkeys(("blocks/coefficients", "blocks/projection", "blocks/pose_basis"), "F16")},
+)
 
-def dominant_joint_blocks(mesh):
-    """Vertex indices of each block: the vertices whose largest skin weight is on the
-    same palette node."""
+
+def block_rows(mesh, block_size):
+    """The basis row (b·S + s) of each vertex: vertices sorted by the palette node of
+    their largest skin weight (glTF order within one), then cut into runs of ``block_size``."""
     strongest = mesh.palette_nodes[mesh.joints[np.arange(mesh.vertex_count), np.argmax(mesh.weights, axis=1)]]
-    return [np.flatnonzero(strongest == node) for node in np.unique(strongest)]
+    rows = np.empty(mesh.vertex_count, np.uint32)
+    rows[np.argsort(strongest, kind="stable")] = np.arange(mesh.vertex_count)
+    return rows
 
 
 @dataclass
-class Block:
-    vertices: np.ndarray  # (V_b,) vertex indices
-    projection: np.ndarray  # (A, a_b): block pose coordinates u = projectionᵀ a
-    coefficients: np.ndarray  # (K, C, a_b + 1)
-    basis: np.ndarray  # (V_b, K)
+class BlockSpectra:
+    """Each block's pose SVD for one fit and partition: what every (R, K) needs."""
 
+    fit: object
+    rows: np.ndarray
+    block_size: int
 
-class BlockModel:
-    """A fit reduced by vertex blocks, stored under ``encodings`` (basis, the rest)."""
-
-    def __init__(self, fit, blocks, pose_components, vertex_components, encodings=("I8", "F16")):
-        self.feature_mean, self.pose_basis = fit.feature_mean_, fit.pose_basis_
-        self.shape, self.encodings = fit.shape_, encodings
-        self.pose_components, self.vertex_components = pose_components, vertex_components
-        self.blocks = [_reduce_block(fit, vertices, pose_components, vertex_components, encodings)
-                       for vertices in blocks]
+    def __post_init__(self):
+        c = self.fit.shape_[1]
+        self.root_weights = np.sqrt(coefficient_weights(c))
+        self.spread = np.sqrt(self.fit.pose_variances_)  # principal coordinates: uncorrelated
+        order = np.argsort(self.rows)
+        self.members = [order[lo:lo + self.block_size] for lo in range(0, len(order), self.block_size)]
+        self.pose_svds = [self._pose_svd(vertices) for vertices in self.members]
 
     @property
-    def bytes(self):
-        basis, rest = self.encodings
-        size = tensor_bytes(self.feature_mean.shape, "F32") + tensor_bytes(self.pose_basis.shape, rest)
-        for block in self.blocks:
-            size += (tensor_bytes(block.projection.shape, rest) + tensor_bytes(block.coefficients.shape, rest)
-                     + tensor_bytes(block.basis.shape, basis))
-        return size + 2 * self.shape[0]  # a block index per vertex
+    def block_count(self):
+        return len(self.members)
 
-    def evaluate(self, features):
-        """Transfer ``(V, C)`` float32 for pose features ``(F,)``."""
-        a = (np.asarray(features) - self.feature_mean) @ self.pose_basis
-        out = np.empty(self.shape, np.float32)
-        for block in self.blocks:
-            x = np.concatenate([[1.0], a @ block.projection])
-            out[block.vertices] = block.basis @ (block.coefficients @ x)
-        return out
+    def _pose_svd(self, vertices, most=max(BLOCK_POSE_GRID)):
+        """The block's weighted slopes' SVD, its left vectors kept for R ≤ ``most``."""
+        slopes = self.fit.coefficients_[vertices, :, 1:] * self.root_weights[None, :, None]  # weighted for E
+        u, s, vt = np.linalg.svd(slopes.reshape(-1, len(self.spread)) * self.spread, full_matrices=False)
+        return u[:, :most], s, vt
 
+    def block_model(self, block, pose_directions):
+        """A block's weighted model ``(V_b, C·(R+1))`` on R unit-spread pose directions,
+        the directions ``(A, R)`` and the pose truncation (weighted squared error)."""
+        u, s, vt = self.pose_svds[block]
+        vertices, c = self.members[block], self.fit.shape_[1]
+        r = min(pose_directions, len(s))
+        safe_spread = np.where(self.spread > 0, self.spread, np.inf)
+        projection = np.zeros((len(self.spread), pose_directions))
+        projection[:, :r] = vt[:r].T / safe_spread[:, None]
+        reduced = np.zeros((len(vertices), c, pose_directions))
+        reduced[:, :, :r] = (u[:, :r] * s[:r]).reshape(len(vertices), c, r)
+        constant = self.fit.coefficients_[vertices, :, 0] * self.root_weights * np.sqrt(self.fit.frames_)
+        model = np.concatenate([constant[:, :, None], reduced], axis=2).reshape(len(vertices), -1)
+        return model, projection, float(np.sum(s[r:] ** 2))
 
-def _reduce_block(fit, vertices, pose_components, vertex_components, encodings):
-    c = fit.shape_[1]
-    root_w = np.sqrt(coefficient_weights(c))
-    spread = np.sqrt(fit.pose_variances_)  # the principal coordinates are uncorrelated
-    slopes = fit.coefficients_[vertices, :, 1:] * root_w[None, :, None]  # (V_b, C, A), weighted for E
-    u, s, vt = np.linalg.svd(slopes.reshape(-1, len(spread)) * spread, full_matrices=False)
-    r = min(pose_components, len(s))
-    projection = vt[:r].T / np.where(spread > 0, spread, np.inf)[:, None]  # (A, r): u = projectionᵀ a, unit spread
-    reduced = (u[:, :r] * s[:r]).reshape(len(vertices), c, r)
-    constant = fit.coefficients_[vertices, :, 0] * root_w * np.sqrt(fit.frames_)  # weighted by its spread √N
-    model = np.concatenate([constant[:, :, None], reduced], axis=2).reshape(len(vertices), -1)
-    left, sigma, right = np.linalg.svd(model, full_matrices=False)
-    k = min(vertex_components, len(sigma))
-    basis = left[:, :k] * sigma[:k]
-    norms = np.linalg.norm(basis, axis=0)
-    norms[norms == 0] = 1.0
-    coefficients = (right[:k] * norms[:, None]).reshape(k, c, r + 1)
-    coefficients[:, :, 0] /= np.sqrt(fit.frames_)
-    coefficients /= root_w[None, :, None]
-    basis_encoding, rest = encodings
-    return Block(vertices, _stored(projection, rest), _stored(coefficients, rest), _stored(basis / norms, basis_encoding))
+    def tails(self, pose_directions, most=max(BLOCK_VERTEX_GRID)):
+        """Truncation (weighted squared error, summed over blocks) at K = 0 … ``most``."""
+        total = np.zeros(most + 1)
+        for block in range(self.block_count):
+            model, _, pose_tail = self.block_model(block, pose_directions)
+            sigma2 = np.clip(np.linalg.eigvalsh(model.T @ model)[::-1], 0.0, None)
+            tail = np.concatenate([np.cumsum(sigma2[::-1])[::-1], np.zeros(most + 1)])[:most + 1]
+            total += tail + pose_tail
+        return total
 
 
-def _stored(values, encoding):
-    """``values`` as they read back after storing under ``encoding``."""
-    stored = encode("block", values.astype(np.float32), encoding)
-    return decode(stored["block"], stored.get("block.scale"), stored.get("block.offset"))
+class BlockReduction:
+    """The search layout of vertex blocks (for ``fit.search_reduction``): a′ × block size
+    × R × K × quantization. ``partitions`` maps a block size to :func:`block_rows`."""
+
+    def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
+                 block_vertex_grid=BLOCK_VERTEX_GRID, encodings=BLOCK_ENCODINGS):
+        self.partitions, self.pose_grid, self.encodings = partitions, pose_grid, encodings
+        self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
+        self._spectra = (None, {})  # of the latest fit, per block size
+
+    def spectra(self, fit, block_size):
+        if self._spectra[0] is not fit:
+            self._spectra = (fit, {})
+        cache = self._spectra[1]
+        if block_size not in cache:
+            cache[block_size] = BlockSpectra(fit, self.partitions[block_size], block_size)
+        return cache[block_size]
+
+    def candidates(self, fits):
+        """``(estimated error, bytes, key, encodings)`` of every model of the grid."""
+        sums = fits.sums
+        c, f, v = sums.order ** 2, sums.feature_count, sums.vertex_count
+        for a in (a for a in self.pose_grid if a <= sums.components):
+            fit = fits(a)
+            for size in self.partitions:
+                spectra = self.spectra(fit, size)
+                b = spectra.block_count
+                for r in (r for r in self.block_pose_grid if r <= a):
+                    tails = spectra.tails(r)
+                    for k in self.block_vertex_grid:
+                        error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
+                        shapes = {"blocks/feature_mean": (f,), "blocks/pose_basis": (f, a),
+                                  "blocks/projection": (b, a, r), "blocks/coefficients": (b, k, c, r + 1),
+                                  "blocks/basis": (b, size, k)}
+                        for choice in self.encodings:
+                            yield error, model_bytes(shapes, choice) + 4 * v, (a, size, r, k), choice
+
+    def build(self, fits, key, choice):
+        """The model of a candidate, its quantization error measured."""
+        a, size, r, k = key
+        fit = fits(a)
+        spectra = self.spectra(fit, size)
+        arrays, truncation = reduce_blocks(spectra, r, k)
+        layout = {"block_size": size, "block_count": spectra.block_count, "block_pose_components": r}
+        model = ReducedModel(arrays, dict(choice), a, k, float(np.hypot(fit.cv_error_, truncation)), truncation,
+                             fit, layout)
+        model.estimated_error = float(np.hypot(model.estimated_error, block_quantization_error(model, spectra)))
+        return model
+
+
+def reduce_blocks(spectra, pose_directions, vertex_components):
+    """The arrays of the block model (FORMAT.md §3.5, float64) and its truncation error
+    (relative, against the fit's training energy)."""
+    fit, c, s = spectra.fit, spectra.fit.shape_[1], spectra.block_size
+    b, r, k = spectra.block_count, pose_directions, vertex_components
+    projection = np.zeros((b, len(spectra.spread), r))
+    coefficients = np.zeros((b, k, c, r + 1))
+    basis = np.zeros((b, s, k))
+    squared = 0.0
+    for block in range(b):
+        model, projection[block], pose_tail = spectra.block_model(block, r)
+        left, sigma, right = np.linalg.svd(model, full_matrices=False)
+        kept = min(k, len(sigma))
+        columns = left[:, :kept] * sigma[:kept]
+        norms = np.linalg.norm(columns, axis=0)
+        norms[norms == 0] = 1.0
+        basis[block, :len(model), :kept] = columns / norms
+        coefficients[block, :kept] = (right[:kept] * norms[:, None]).reshape(kept, c, r + 1)
+        squared += pose_tail + float(np.sum(sigma[kept:] ** 2))
+    coefficients[:, :, :, 0] /= np.sqrt(fit.frames_)
+    coefficients /= spectra.root_weights[None, None, :, None]
+    arrays = {"blocks/feature_mean": fit.feature_mean_, "blocks/pose_basis": fit.pose_basis_,
+              "blocks/projection": projection, "blocks/coefficients": coefficients, "blocks/basis": basis,
+              "blocks/rows": spectra.rows}
+    return arrays, float(np.sqrt(squared / fit.training_energy_))
+
+
+def block_quantization_error(model, spectra):
+    """Relative training error that storing the basis and coefficients under their
+    encodings adds, in the same weighted metric (the pose tensors' F16 rounding is
+    far smaller and left out)."""
+    if all(model.encodings.get(n, "F32") == "F32" for n in ("blocks/basis", "blocks/coefficients")):
+        return 0.0
+    decoded = model.runtime_model()
+    column = spectra.root_weights[:, None] * np.concatenate([[np.sqrt(spectra.fit.frames_)],
+                                                            np.ones(model.arrays["blocks/projection"].shape[2])])
+    squared = 0.0
+    for block in range(spectra.block_count):
+        exact = model.arrays["blocks/basis"][block] @ model.arrays["blocks/coefficients"][block].reshape(
+            model.vertex_components, -1)
+        stored = decoded.basis[block] @ decoded.coefficients[block].reshape(model.vertex_components, -1)
+        squared += float(np.sum(((stored - exact).reshape(len(exact), *column.shape) * column) ** 2))
+    return float(np.sqrt(squared / spectra.fit.training_energy_))

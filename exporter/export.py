@@ -10,7 +10,8 @@ from ..format import SH_CONVENTION
 from ..runtime.features import PoseFeatures
 from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
-from .fit import POSE_GRID, FitSums, LinearTransferFit, full_model, reduce_vertices, search_reduction
+from .blocks import BLOCK_SIZES, BlockReduction, block_rows
+from .fit import POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import dynamic_frames, frame_pose, select_frames
 from .gltf_import import load_character
 from .metrics import transfer_error, weighted_squares
@@ -38,6 +39,7 @@ class ExportOptions:
     folds: str = "blocks"
     store_clips: bool = True
     augment: int = 0  # dynamic poses made from the training frames and trained on with them
+    layout: str = "blocks"  # of the searched model: "blocks" (FORMAT.md §3.5) or "global" (one vertex basis)
 
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
@@ -53,7 +55,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
     fit_start = time.perf_counter()
     sums = training_sums(frames, train_features, baked.transfer, options)
-    model = choose_model(sums, options)
+    model = choose_model(sums, options, character.mesh)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
     report = {
@@ -84,7 +86,8 @@ def model_metadata(character, options, features, settings, model, report):
         "sh": {"order": options.order, "convention": SH_CONVENTION},
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
-                "vertex_components": model.vertex_components, "encodings": dict(model.encodings)},
+                "vertex_components": model.vertex_components, **({"blocks": model.blocks} if model.blocks else {}),
+                "encodings": dict(model.encodings)},
         "bake": {**settings.as_dict(), "fps": options.fps, "augment": options.augment, "augment_seed": AUGMENT_SEED},
         "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
         "validation_clips": [str(s) for s in options.validate or []],
@@ -119,7 +122,7 @@ def components_needed(options):
     return options.pca[0] if options.pca is not None else max(POSE_GRID)
 
 
-def choose_model(sums, options):
+def choose_model(sums, options, mesh):
     """The stored model (with the fit it came from), as the options ask."""
     if options.pca == "none":  # the sums are not needed again: the model takes their memory
         return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums, consume=True))
@@ -131,7 +134,17 @@ def choose_model(sums, options):
     if budget is None and options.target_error is None:
         budget = DEFAULT_BUDGET_MB
     return search_reduction(sums, budget_bytes=None if budget is None else budget * 1e6,
-                            target_error=options.target_error, ridge=options.ridge, folds=options.folds)
+                            target_error=options.target_error, ridge=options.ridge, folds=options.folds,
+                            layout=search_layout(options.layout, mesh))
+
+
+def search_layout(name, mesh):
+    """The layout ``search_reduction`` searches: vertex blocks (the default) or one basis."""
+    if name == "global":
+        return GlobalReduction()
+    if name != "blocks":
+        raise ValueError(f"the model layout must be 'blocks' or 'global', got {name!r}")
+    return BlockReduction({size: block_rows(mesh, size) for size in BLOCK_SIZES})
 
 
 def predicted_error(model, features, truth, batch=32):

@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..format.quantize import decode, encode
-from ..runtime.transfer_model import TransferModel
+from ..format.schema import BY_NAME
+from ..runtime.transfer_model import BlockTransferModel, TransferModel
 from .metrics import band_weights, coefficient_weights
 
 SKETCH_SIZE = 2048
@@ -268,7 +269,8 @@ def cross_validate(features, sketches, held_out, components, grid):
 
 @dataclass
 class ReducedModel:
-    """A model ready to store: its arrays, encodings, bytes and estimated error."""
+    """A model ready to store: its arrays, encodings, bytes and estimated error;
+    ``blocks`` describes a model of vertex blocks (None: one vertex basis)."""
 
     arrays: dict
     encodings: dict
@@ -277,23 +279,30 @@ class ReducedModel:
     estimated_error: float
     truncation_error: float
     fit: object = None  # the LinearTransferFit it came from
+    blocks: dict = None
     _stored: dict = field(default=None, repr=False, compare=False)
 
     def stored(self):
-        """The tensors as the asset stores them (encoded once)."""
+        """The tensors as the asset stores them (encoded once; index tensors as they are)."""
         if self._stored is None:
             self._stored = {}
             for name, values in self.arrays.items():
-                self._stored.update(encode(name, values, self.encodings.get(name, "F32")))
+                if values.dtype.kind in "iu":
+                    self._stored[name] = values
+                else:
+                    self._stored.update(encode(name, values, self.encodings.get(name, "F32"), _per_block(name)))
         return self._stored
 
     @property
     def bytes(self):
-        return sum(tensor_bytes(a.shape, self.encodings.get(name, "F32")) for name, a in self.arrays.items())
+        floats = {name: a.shape for name, a in self.arrays.items() if a.dtype.kind not in "iu"}
+        return model_bytes(floats, self.encodings) + sum(
+            a.nbytes for a in self.arrays.values() if a.dtype.kind in "iu")
 
     def describe(self):
         """What was chosen, as the export reports it."""
         return {"pose_components": self.pose_components, "vertex_components": self.vertex_components,
+                **({"blocks": dict(self.blocks)} if self.blocks else {}),
                 "encodings": dict(self.encodings), "model_bytes": self.bytes,
                 "estimated_error": self.estimated_error}
 
@@ -305,6 +314,9 @@ class ReducedModel:
                 return None
             return decode(stored[name], stored.get(f"{name}.scale"), stored.get(f"{name}.offset"))
 
+        if self.blocks:
+            return BlockTransferModel(*(tensor(f"blocks/{name}") for name in (
+                "coefficients", "feature_mean", "pose_basis", "projection", "basis")), stored["blocks/rows"])
         return TransferModel(tensor("model/coefficients"), tensor("model/feature_mean"),
                              tensor("model/pose_basis"), tensor("model/vertex_basis"))
 
@@ -372,23 +384,76 @@ _ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
 SHORTLIST = 8  # candidates whose quantization is measured once one meets the ask
 
 
-def tensor_bytes(shape, encoding):
-    """Stored bytes of one tensor: its values, and an int8 tensor's per-column scale and offset."""
-    return int(np.prod(shape)) * _ITEM_BYTES[encoding] + (8 * shape[-1] if encoding == "I8" else 0)
+def tensor_bytes(shape, encoding, per_block=False):
+    """Stored bytes of one tensor: its values, and an int8 tensor's per-column (or per
+    block and column) scale and offset."""
+    companions = (shape[0] * shape[-1] if per_block else shape[-1]) if encoding == "I8" else 0
+    return int(np.prod(shape)) * _ITEM_BYTES[encoding] + 8 * companions
 
 
-def reduced_bytes(features, pose, vertices, vertex_components, coefficients, encodings):
-    """Model bytes of a reduced model of these sizes, before building it."""
-    shapes = {"model/feature_mean": (features,), "model/pose_basis": (features, pose),
-              "model/vertex_basis": (vertices, vertex_components),
-              "model/coefficients": (vertex_components, coefficients, pose + 1)}
-    return sum(tensor_bytes(shape, encodings.get(name, "F32")) for name, shape in shapes.items())
+def model_bytes(shapes, encodings):
+    """Bytes of model tensors of these shapes (name -> shape) under ``encodings``."""
+    return sum(tensor_bytes(shape, encodings.get(name, "F32"), per_block=_per_block(name))
+               for name, shape in shapes.items())
 
 
-def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks",
-                     pose_grid=POSE_GRID, vertex_grid=VERTEX_GRID, encodings=ENCODING_CHOICES):
+def _per_block(name):
+    return name in BY_NAME and BY_NAME[name].block_scales
+
+
+class FitsByPose:
+    """The fit at each a′, made when first asked for; only the latest is kept, so the
+    search's memory stays one fit's (it asks for each a′ in one run of requests)."""
+
+    def __init__(self, sums, ridge="auto", folds="blocks"):
+        self.sums, self.ridge, self.folds, self._latest = sums, ridge, folds, (None, None)
+
+    def __call__(self, components):
+        if self._latest[0] != components:
+            fit = LinearTransferFit(ridge=self.ridge, pose_components=components, folds=self.folds).fit(self.sums)
+            self._latest = (components, fit)
+        return self._latest[1]
+
+
+class GlobalReduction:
+    """The paper's layout: one vertex basis (``model/``), searched over a′, v′ and
+    quantization."""
+
+    def __init__(self, pose_grid=POSE_GRID, vertex_grid=VERTEX_GRID, encodings=ENCODING_CHOICES):
+        self.pose_grid, self.vertex_grid, self.encodings = pose_grid, vertex_grid, encodings
+        self._spectrum = (None, None)
+
+    def candidates(self, fits):
+        """``(estimated error, bytes, key, encodings)`` of every model of the grid."""
+        sums = fits.sums
+        for a in (a for a in self.pose_grid if a <= sums.components):
+            fit = fits(a)
+            sigma = vertex_spectrum(fit)[1]
+            tails = np.concatenate([np.cumsum((sigma**2)[::-1])[::-1], [0.0]])
+            for k in (k for k in self.vertex_grid if k <= len(sigma)):
+                error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
+                shapes = {"model/feature_mean": (sums.feature_count,), "model/pose_basis": (sums.feature_count, a),
+                          "model/vertex_basis": (sums.vertex_count, k),
+                          "model/coefficients": (k, sums.order ** 2, a + 1)}
+                for choice in self.encodings:
+                    yield error, model_bytes(shapes, choice), (a, k), choice
+
+    def build(self, fits, key, choice):
+        """The model of a candidate, its quantization error measured."""
+        a, k = key
+        fit = fits(a)
+        if self._spectrum[0] is not fit:
+            self._spectrum = (fit, vertex_spectrum(fit))
+        spectrum = self._spectrum[1]
+        model = reduce_vertices(fit, k, choice, spectrum)
+        model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
+        return model
+
+
+def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks", layout=None):
     """The smallest estimated error within ``budget_bytes``, or the smallest model
-    within ``target_error``, over a′, v′ and quantization.
+    within ``target_error``, over the ``layout``'s grid (default
+    :class:`GlobalReduction`; ``blocks.BlockReduction`` for vertex blocks).
 
     The estimate is √(CV error² + truncation error² + quantization error²): the first
     two come from every candidate's cross-validation and singular values, the last is
@@ -396,17 +461,9 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     """
     if (budget_bytes is None) == (target_error is None):
         raise ValueError("give exactly one of budget_bytes and target_error")
-    c = sums.order ** 2
-    candidates = []
-    for a in (a for a in pose_grid if a <= sums.components):
-        fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
-        sigma = vertex_spectrum(fit)[1]
-        tails = np.concatenate([np.cumsum((sigma**2)[::-1])[::-1], [0.0]])
-        for k in (k for k in vertex_grid if k <= len(sigma)):
-            error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
-            for choice in encodings:
-                size = reduced_bytes(sums.feature_count, a, sums.vertex_count, k, c, choice)
-                candidates.append((error, size, a, k, choice))
+    layout = GlobalReduction() if layout is None else layout
+    fits = FitsByPose(sums, ridge, folds)
+    candidates = list(layout.candidates(fits))
     if budget_bytes is not None:
         ranked = sorted((cand for cand in candidates if cand[1] <= budget_bytes), key=lambda x: x[:2])
     else:
@@ -414,16 +471,11 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     if not ranked:
         raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
-    fits, best = {}, None  # measure quantization down the ranked list, a fit per a′ kept
-    for evaluated, (_, _, a, k, choice) in enumerate(ranked):
+    best = None  # measure quantization down the ranked list
+    for evaluated, (_, _, key, choice) in enumerate(ranked):
         if best is not None and evaluated >= SHORTLIST:
             break
-        if a not in fits:
-            fit = LinearTransferFit(ridge=ridge, pose_components=a, folds=folds).fit(sums)
-            fits = {a: (fit, vertex_spectrum(fit))}  # one a′ at a time: memory stays small
-        fit, spectrum = fits[a]
-        model = reduce_vertices(fit, k, choice, spectrum)
-        model.estimated_error = float(np.hypot(model.estimated_error, quantization_error(model, fit, spectrum)))
+        model = layout.build(fits, key, choice)
         if target_error is not None and model.estimated_error > target_error:
             continue
         best = _better(best, model, budget_bytes is not None)

@@ -18,7 +18,7 @@ from .errors import FormatError
 from .metadata import (CHECKSUM_KEY, DOCUMENT_KEY, HEX64, SCHEMA_VERSION, check_counts,
                        check_document, dumps, parse_document, version_problem)
 from .quantize import decode
-from .schema import GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, match
+from .schema import GROUPS, MODEL_GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, match
 
 PLACEHOLDER = "0" * 64
 
@@ -139,7 +139,10 @@ def _structure_problems(tensors, doc, validate=False):
     clean = {n: a for n, a in tensors.items() if n not in bad}
     yield from check_indices(clean, dims)
     clips = {int(scope.split("/")[1]) for scope in clip_scopes(tensors)}
-    yield from check_counts(doc, dims, clips, any(group_of(n) == "model" for n in tensors))
+    models = sorted({group_of(n) for n in tensors} & set(MODEL_GROUPS))
+    if len(models) > 1:
+        yield "blocks", "an asset holds one transfer model: model/ or blocks/, not both"
+    yield from check_counts(doc, dims, clips, bool(models))
     if validate:
         yield from check_values(clean, dims)
 

@@ -2,7 +2,8 @@
 
 "Column" is the last axis: an int8 tensor ``q`` of shape ``(..., n)`` decodes as
 ``x = offset[j] + scale[j] * q[..., j]`` with ``scale`` and ``offset`` float32 of shape
-``(n,)``. Error bounds (tested):
+``(n,)``; with per-block scales, ``q`` ``(B, S, n)`` has ``scale`` and ``offset`` of
+shape ``(B, n)``: ``x[b, s, j] = offset[b, j] + scale[b, j] * q[b, s, j]``. Error bounds (tested):
 
 - float32: exact.
 - float16: |x - x'| <= 2**-11 |x| for 2**-14 <= |x| <= 65504, <= 2**-25 below; values
@@ -18,9 +19,9 @@ ENCODINGS = ("F32", "F16", "I8")
 INT8_LEVELS = 254  # q in [-127, 127]: symmetric, -128 unused
 
 
-def encode(name, values, encoding):
+def encode(name, values, encoding, per_block=False):
     """The stored tensors of ``values`` under ``encoding``: ``{name: q}``, plus
-    ``name.scale`` and ``name.offset`` for int8."""
+    ``name.scale`` and ``name.offset`` for int8 (per block and column with ``per_block``)."""
     values = np.asarray(values)
     if not np.all(np.isfinite(values)):
         raise ValueError(f"{name}: holds NaN or infinite values")
@@ -29,7 +30,7 @@ def encode(name, values, encoding):
     if encoding == "F16":
         return {name: to_float16(name, values)}
     if encoding == "I8":
-        q, scale, offset = to_int8(values)
+        q, scale, offset = to_int8(values, per_block)
         return {name: q, f"{name}.scale": scale, f"{name}.offset": offset}
     raise ValueError(f"{name}: unknown encoding {encoding!r} (use {', '.join(ENCODINGS)})")
 
@@ -41,12 +42,14 @@ def to_float16(name, values):
     return values.astype(np.float16)
 
 
-def to_int8(values):
-    """``(q int8, scale float32, offset float32)`` with one scale and offset per column."""
+def to_int8(values, per_block=False):
+    """``(q int8, scale float32, offset float32)`` with one scale and offset per column
+    (per block and column of a ``(B, S, n)`` tensor with ``per_block``)."""
     values = np.asarray(values, dtype=np.float64)
-    columns = values.reshape(-1, values.shape[-1])
-    lo = columns.min(axis=0) if len(columns) else np.zeros(columns.shape[1])
-    hi = columns.max(axis=0) if len(columns) else np.zeros(columns.shape[1])
+    axes = 1 if per_block else tuple(range(values.ndim - 1))
+    kept = np.zeros(values.shape, dtype=bool).sum(axis=axes, keepdims=True).shape
+    lo = values.min(axis=axes, keepdims=True) if values.size else np.zeros(kept)
+    hi = values.max(axis=axes, keepdims=True) if values.size else np.zeros(kept)
     offset = ((hi + lo) / 2).astype(np.float32)
     # A hair wider than (max - min) / 254, so float32 rounding of scale and offset
     # never pushes an extreme past q = +-127.
@@ -54,14 +57,16 @@ def to_int8(values):
     # scale would lose the relative precision the decode relies on.
     scale = (hi - lo) / INT8_LEVELS * (1 + 2**-20)
     scale = np.where(scale > 0, np.maximum(scale, np.finfo(np.float32).tiny), 0.0).astype(np.float32)
-    step = np.where(scale > 0, scale, 1.0)
-    q = np.rint((values - offset.astype(np.float64)) / step)
-    return np.clip(q, -127, 127).astype(np.int8), scale, offset
+    q = np.rint((values - offset.astype(np.float64)) / np.where(scale > 0, scale, 1.0))
+    companion = (values.shape[0], values.shape[-1]) if per_block else values.shape[-1:]
+    return np.clip(q, -127, 127).astype(np.int8), scale.reshape(companion), offset.reshape(companion)
 
 
 def decode(stored, scale=None, offset=None):
     """Float32 values of a stored tensor (zero-copy for float32)."""
     if stored.dtype == np.int8:
+        if scale.ndim == 2 and stored.ndim == 3:  # per block and column
+            scale, offset = scale[:, None, :], offset[:, None, :]
         return offset + scale * stored.astype(np.float32)
     if stored.dtype == np.float32:
         return stored

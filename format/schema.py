@@ -15,7 +15,8 @@ import numpy as np
 
 from .container import DTYPE_NAMES
 
-GROUPS = ("mesh", "skin", "skeleton", "model", "clips")
+GROUPS = ("mesh", "skin", "skeleton", "model", "blocks", "clips")
+MODEL_GROUPS = ("model", "blocks")  # an asset holds at most one transfer model
 REQUIRED_GROUPS = ("mesh", "skin", "skeleton")
 MODEL_DTYPES = ("F32", "F16", "I8")
 QUANT_SUFFIXES = (".scale", ".offset")
@@ -32,6 +33,7 @@ class Field:
     shape: tuple
     required: bool
     meaning: str
+    block_scales: bool = False  # int8 companions per block and column, (B, K), not per column
 
     @property
     def quantizable(self):
@@ -60,6 +62,15 @@ FIELDS = [
     Field("model/coefficients", MODEL_DTYPES, ("K", "C", "A+1"), True, "transfer per vertex component, "
           "SH coefficient and [1, pose component]"),
     Field("model/vertex_basis", MODEL_DTYPES, ("V", "K"), False, "vertex components (absent: identity, K = V)"),
+    Field("blocks/feature_mean", MODEL_DTYPES, ("F",), True, "mean pose feature vector"),
+    Field("blocks/pose_basis", MODEL_DTYPES, ("F", "A"), True, "pose components as columns"),
+    Field("blocks/projection", MODEL_DTYPES, ("B", "A", "R"), True, "each block's own pose directions "
+          "within the pose components"),
+    Field("blocks/coefficients", MODEL_DTYPES, ("B", "K", "C", "R+1"), True, "transfer per block, vertex "
+          "component, SH coefficient and [1, block pose direction]"),
+    Field("blocks/basis", MODEL_DTYPES, ("B", "S", "K"), True, "each block's vertex components, a row per "
+          "block slot", block_scales=True),
+    Field("blocks/rows", ("U32",), ("V",), True, "the basis row b·S + s of each vertex"),
     Field("clips/{clip}/{path}/nodes", ("U16", "U32"), ("G",), True, "animated node of each channel"),
     Field("clips/{clip}/{path}/interpolation", ("U8",), ("G",), True, "0 STEP, 1 LINEAR, 2 CUBICSPLINE"),
     Field("clips/{clip}/{path}/key_offsets", ("U32",), ("G+1",), True, "channel c's keys are "
@@ -158,11 +169,11 @@ def check_tensors(tensors, sh_order=None):
         if scope and (scope, "D") not in dims.values:
             dims.values[(scope, "D")] = PATH_WIDTH[scope.rsplit("/", 1)[1]]
             dims.source[(scope, "D")] = f"the {scope.rsplit('/', 1)[1]} path"
-        problem = dims.check(name, field, scope, a.shape, rename)
+        problem = dims.check(name, field, scope, a.shape, rename if group_of(name) == "model" else {})
         if problem:
             yield name, problem
         if field.quantizable:
-            yield from _companions(name, a, tensors)
+            yield from _companions(name, field, a, tensors)
     return dims
 
 
@@ -188,9 +199,10 @@ def _missing(names):
             yield name, f"is a quantization companion of {base}, which is missing"
 
 
-def _companions(name, a, tensors):
-    """An int8 tensor needs float32 ``.scale`` and ``.offset`` of its last dimension;
-    other encodings must have neither."""
+def _companions(name, field, a, tensors):
+    """An int8 tensor needs float32 ``.scale`` and ``.offset`` of its last dimension
+    (of its first and last for per-block scales); other encodings must have neither."""
+    shape = (a.shape[0], a.shape[-1]) if field.block_scales and a.ndim else a.shape[-1:]
     for suffix in QUANT_SUFFIXES:
         companion = tensors.get(name + suffix)
         if a.dtype != np.int8:
@@ -198,8 +210,8 @@ def _companions(name, a, tensors):
                 yield name + suffix, f"present but {name} is not int8"
         elif companion is None:
             yield name + suffix, f"is required because {name} is int8"
-        elif companion.dtype != np.float32 or companion.shape != a.shape[-1:]:
-            yield name + suffix, (f"must be F32 of shape {list(a.shape[-1:])}, got "
+        elif companion.dtype != np.float32 or companion.shape != shape:
+            yield name + suffix, (f"must be F32 of shape {list(shape)}, got "
                                   f"{DTYPE_NAMES.get(companion.dtype) or companion.dtype} {list(companion.shape)}")
 
 
@@ -216,6 +228,8 @@ def check_indices(tensors, dims):
     yield from _below("skin/palette_nodes", tensors, 0, n, "skeleton nodes")
     yield from _below("skeleton/joints", tensors, 0, n, "skeleton nodes")
     yield from _below("mesh/material_index", tensors, -1, m, "materials")
+    b, s = dims.get("B"), dims.get("S")
+    yield from _below("blocks/rows", tensors, 0, None if b is None or s is None else b * s, "block rows")
     yield from _parents(tensors.get("skeleton/parents"))
     for scope in clip_scopes(tensors):
         yield from _below(f"{scope}/nodes", tensors, 0, n, "skeleton nodes")

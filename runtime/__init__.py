@@ -11,7 +11,7 @@ from .lighting import Lighting
 from .rig import Rig
 from .skeleton import Pose, Skeleton
 from .skinning import SkinnedMesh, SkinningWork
-from .transfer_model import TransferModel
+from .transfer_model import BlockTransferModel, TransferModel
 
-__all__ = ["Channel", "Character", "Clip", "FEATURE_KINDS", "Frame", "Lighting", "Pose", "PoseFeatures", "Rig",
-           "Skeleton", "SkinnedMesh", "SkinningWork", "TransferModel", "blend_poses"]
+__all__ = ["BlockTransferModel", "Channel", "Character", "Clip", "FEATURE_KINDS", "Frame", "Lighting", "Pose",
+           "PoseFeatures", "Rig", "Skeleton", "SkinnedMesh", "SkinningWork", "TransferModel", "blend_poses"]

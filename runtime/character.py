@@ -14,7 +14,7 @@ from .rig import Rig
 from .skeleton import Pose, Skeleton
 from .sh import ShRotation
 from .skinning import SkinnedMesh
-from .transfer_model import TransferModel
+from .transfer_model import BlockTransferModel, TransferModel
 from .transforms import quat_normalize, quat_slerp
 
 
@@ -28,7 +28,8 @@ class Frame:
     channel-planar (``radiance.T`` is contiguous) because that is the fast product;
     ``character_frame`` ``(4, 4)`` character → scene; ``lighting`` ``(C, 3)`` float32,
     the light turned into the character frame; ``weights`` ``(K, 3)`` float32, pose and
-    lighting folded per vertex component (what a GPU needs, beside the vertex basis).
+    lighting folded per vertex component (``(B·K, 3)``, K per block, for a model of
+    vertex blocks): what a GPU needs, beside the vertex basis.
     """
 
     positions: np.ndarray
@@ -57,7 +58,7 @@ class Character:
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
         v, c = rig.mesh.vertex_count, self.sh_order ** 2
         self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
-                             "lighting": (c, 3), "weights": None if model is None else (model.vertex_components, 3)}
+                             "lighting": (c, 3), "weights": None if model is None else model.weight_shape}
 
     @classmethod
     def load(cls, path):
@@ -67,8 +68,8 @@ class Character:
         rig = Rig(skeleton, _mesh(asset))
         clips = {clip.name: clip for clip in clips_from_asset(asset, skeleton.rest)}
         model = features = None
-        if "model/coefficients" in asset:
-            model = TransferModel.from_asset(asset)
+        if "model/coefficients" in asset or "blocks/coefficients" in asset:
+            model = (TransferModel if "model/coefficients" in asset else BlockTransferModel).from_asset(asset)
             features = PoseFeatures(skeleton, doc["pose_features"]["kind"])
         optional = {name: asset[f"mesh/{name}"] if f"mesh/{name}" in asset else None
                     for name in ("texcoords", "material_index")}

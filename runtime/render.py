@@ -1,11 +1,11 @@
 """The GPU path: skinning and PRT shading in a moderngl vertex shader.
 
 Per frame the CPU uploads two small buffers: the joint palette (P mat4) and the folded
-pose-and-lighting weights W (K RGB, see ``TransferModel.lighting_weights``), which the
-shader reads as ``light[]`` (``weights[]`` there are the skin weights). Each vertex
-blends its palette matrices, turns its normal by the cofactor, and sums its row of the
-vertex basis against W: radiance = albedo/π · Σ_k B[v, k] W[k], exactly the CPU
-``Character.evaluate``. The fragment shader multiplies in the base colour texture.
+pose-and-lighting weights W (K RGB per block, see ``TransferModel.lighting_weights``),
+which the shader reads as ``light[]`` (``weights[]`` there are the skin weights). Each
+vertex blends its palette matrices, turns its normal by the cofactor, and sums its row
+of the vertex basis against its block's W: radiance = albedo/π · Σ_k B[v, k] W[b_v, k],
+exactly the CPU ``Character.evaluate`` (a global basis is one block). The fragment shader multiplies in the base colour texture.
 
 The same program also draws an uploaded per-vertex radiance (``"vertex"``): ground
 truth, unshadowed or an error map for comparisons, and the full model's shading, which
@@ -30,6 +30,7 @@ layout(std430, binding = 1) readonly buffer Joints { uint joints[]; };
 layout(std430, binding = 2) readonly buffer Weights { float weights[]; };
 layout(std430, binding = 3) readonly buffer Basis { float basis[]; };
 layout(std430, binding = 4) readonly buffer Light { vec4 light[]; };
+layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 uniform int source;  // 0: basis x light (PRT), 1: light[vertex] is the radiance
 uniform mat4 view_projection;
 out vec3 v_position;
@@ -51,7 +52,8 @@ void main() {
     vec3 irradiance = vec3(0.0);
     if (source == 0) {
         int row = gl_VertexID * COMPONENTS;
-        for (int k = 0; k < COMPONENTS; ++k) irradiance += basis[row + k] * light[k].rgb;
+        int weights_row = int(blocks[gl_VertexID]) * COMPONENTS;  // its block's K weights
+        for (int k = 0; k < COMPONENTS; ++k) irradiance += basis[row + k] * light[weights_row + k].rgb;
         v_radiance = in_albedo * irradiance;
     } else {
         v_radiance = light[gl_VertexID].rgb;
@@ -115,15 +117,16 @@ class Renderer:
         self.ctx = create_context() if ctx is None else ctx
         mesh, model = character.mesh, character.model
         self.vertex_count, self.influences = mesh.vertex_count, mesh.joints.shape[1]
-        self.components = 0 if model is None or model.vertex_basis is None else model.vertex_basis.shape[1]
+        rows = None if model is None else model.vertex_rows()
+        self.components = 0 if rows is None else rows[0].shape[1]
         defines = f"#define INFLUENCES {self.influences}\n#define COMPONENTS {max(self.components, 1)}\n"
         vertex_shader = _VERTEX_SHADER.replace("#version 430\n", "#version 430\n" + defines)
         self.program = self.ctx.program(vertex_shader=vertex_shader, fragment_shader=_FRAGMENT_SHADER)
         self.capture_program = self.ctx.program(vertex_shader=vertex_shader,
                                                 varyings=["v_position", "v_normal", "v_radiance"])
-        self._storage = self._storage_buffers(character)
+        self._storage = self._storage_buffers(character, rows)
         self._palette = np.empty((mesh.palette_size, 4, 4), np.float32)
-        self._light = np.zeros((max(self.components, self.vertex_count), 4), np.float32)
+        self._light = np.zeros((self._light_rows(model), 4), np.float32)
         self._vertices = self._vertex_buffer(character)
         self._draws = self._material_draws(character, textures or {})
         self.source = PRT
@@ -134,16 +137,20 @@ class Renderer:
         self.view_projection = np.eye(4)
         self._moderngl = moderngl
 
-    def _storage_buffers(self, character):
-        mesh, model = character.mesh, character.model
-        basis = (np.zeros(1, np.float32) if self.components == 0
-                 else np.ascontiguousarray(model.vertex_basis, dtype=np.float32))
+    def _light_rows(self, model):
+        """Rows of the light buffer: the weights, or a radiance per vertex."""
+        return max(self.vertex_count, 0 if self.components == 0 else model.weight_shape[0])
+
+    def _storage_buffers(self, character, rows):
+        mesh = character.mesh
+        basis, blocks = ((np.zeros(1, np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
         return {
             0: self.ctx.buffer(reserve=mesh.palette_size * 64),
             1: self.ctx.buffer(np.ascontiguousarray(mesh.joints, dtype=np.uint32).tobytes()),
             2: self.ctx.buffer(np.ascontiguousarray(mesh.weights, dtype=np.float32).tobytes()),
-            3: self.ctx.buffer(basis.tobytes()),
-            4: self.ctx.buffer(reserve=max(self.components, self.vertex_count) * 16),
+            3: self.ctx.buffer(np.ascontiguousarray(basis, dtype=np.float32).tobytes()),
+            4: self.ctx.buffer(reserve=self._light_rows(character.model) * 16),
+            5: self.ctx.buffer(np.ascontiguousarray(blocks, dtype=np.uint32).tobytes()),
         }
 
     def _vertex_buffer(self, character):
@@ -203,8 +210,8 @@ class Renderer:
         self._storage[0].write(self._palette)
 
     def set_weights(self, weights):
-        """PRT shading from the folded weights ``(K, 3)`` of a frame (``frame.weights``);
-        the full model's weights are per vertex already."""
+        """PRT shading from the folded weights ``(K, 3)`` or ``(B·K, 3)`` of a frame
+        (``frame.weights``); the full model's weights are per vertex already."""
         if self.components == 0:  # albedo / π folded in place, into the upload buffer
             np.multiply(weights, self.character.albedo_over_pi, out=self._light[:len(weights), :3])
             self._send(len(weights), VERTEX)

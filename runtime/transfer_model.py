@@ -1,5 +1,6 @@
 """The transfer model of an asset: every vertex's SH transfer as a linear function of
-the pose features (FORMAT.md §3.4), evaluated exactly as the exporter fitted it."""
+the pose features, evaluated exactly as the exporter fitted it: one vertex basis for the
+whole mesh (FORMAT.md §3.4) or one per vertex block (§3.5)."""
 
 import numpy as np
 
@@ -34,6 +35,18 @@ class TransferModel:
     def vertex_components(self):
         """K: the rows of ``coefficients`` (the vertex count when there is no vertex basis)."""
         return self.coefficients.shape[0]
+
+    @property
+    def weight_shape(self):
+        """Shape of :attr:`weights`: an RGB weight per vertex component."""
+        return (self.vertex_components, 3)
+
+    def vertex_rows(self):
+        """The vertex basis ``(V, K)`` and every vertex's block ``(V,)`` (all 0: one
+        block), as :meth:`BlockTransferModel.vertex_rows`; None without a basis."""
+        if self.vertex_basis is None:
+            return None
+        return self.vertex_basis, np.zeros(len(self.vertex_basis), np.uint32)
 
     @classmethod
     def from_asset(cls, asset):
@@ -104,3 +117,106 @@ class TransferModel:
         if self.vertex_basis is not None:
             reduced = (self.vertex_basis @ reduced.reshape(k, -1)).reshape(-1, c, len(pose))
         return np.ascontiguousarray(reduced.transpose(2, 0, 1))
+
+
+class BlockTransferModel:
+    """Vertex blocks (FORMAT.md §3.5): each block of S vertex slots has its own pose
+    directions and its own vertex basis of K components, so a frame costs V × K.
+
+    a = pose_basisᵀ (f − feature_mean); for block b, x_b = [1, projection[b]ᵀ a],
+    Z_b = coefficients[b] · x_b ``(K, C)``, and vertex v, in slot ``rows[v]`` = b·S + s,
+    has T_v = basis[b, s] · Z_b. All float32 once decoded.
+    """
+
+    def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows):
+        self.coefficients = np.asarray(coefficients, dtype=np.float32)  # (B, K, C, R+1)
+        b, k, c, r1 = self.coefficients.shape
+        self.feature_mean = np.asarray(feature_mean, dtype=np.float32)
+        self.pose_basis = np.asarray(pose_basis, dtype=np.float32)
+        self.projection = np.asarray(projection, dtype=np.float32)
+        self.basis = np.asarray(basis, dtype=np.float32)  # (B, S, K)
+        self.rows = np.asarray(rows, dtype=np.intp)
+        self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
+        slots = self.basis.shape[1]
+        self._flat_coefficients = self.coefficients.reshape(b, k * c, r1)
+        self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
+        # radiance is made block by block as (B, 3, S); vertex v's channel j sits at
+        # b·3S + j·S + s, gathered straight into a channel-planar frame
+        block, slot = np.divmod(self.rows, slots)
+        self._radiance_index = block * 3 * slots + np.arange(3)[:, None] * slots + slot  # (3, V)
+        self._centred = np.empty(self.feature_count, np.float32)
+        self._coordinates = np.empty(self.pose_basis.shape[1], np.float32)
+        self._pose = np.ones((b, r1, 1), np.float32)  # [1, u_b] per block
+        self._reduced = np.empty((b, k * c, 1), np.float32)
+        self._weight_rows = np.empty((b, 3, k), np.float32)  # W_bᵀ
+        self._weights = np.empty((b, k, 3), np.float32)
+        self._block_radiance = np.empty((b, 3, slots), np.float32)
+        self._block_transfer = None  # (B·S, C), made on the first evaluate
+
+    @property
+    def weight_shape(self):
+        """Shape of :attr:`weights`: K RGB weights per block."""
+        return (self.block_count * self.vertex_components, 3)
+
+    @classmethod
+    def from_asset(cls, asset):
+        names = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
+        return cls(*(asset.float32(f"blocks/{name}") for name in names), asset["blocks/rows"])
+
+    def vertex_rows(self):
+        """Each vertex's row of its block's basis ``(V, K)`` and its block ``(V,)``: what
+        a shader sums against ``weights[block·K + k]``."""
+        block, slot = np.divmod(self.rows, self.basis.shape[1])
+        return self.basis[block, slot], block.astype(np.uint32)
+
+    def _block_coordinates(self, features):
+        features = np.asarray(features)
+        if features.shape != (self.feature_count,):
+            raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
+        np.subtract(features, self.feature_mean, out=self._centred)
+        np.matmul(self._centred, self.pose_basis, out=self._coordinates)
+        np.matmul(self._coordinates, self.projection, out=self._pose[:, 1:, 0])
+        np.matmul(self._flat_coefficients, self._pose, out=self._reduced)
+        return self._reduced.reshape(self.block_count, self.vertex_components, -1)  # Z (B, K, C)
+
+    def evaluate(self, features, out=None):
+        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``."""
+        reduced = self._block_coordinates(features)
+        if self._block_transfer is None:
+            self._block_transfer = np.empty((self.block_count, self.basis.shape[1], reduced.shape[2]), np.float32)
+        np.matmul(self.basis, reduced, out=self._block_transfer)
+        flat = self._block_transfer.reshape(-1, reduced.shape[2])
+        if out is None:
+            return flat[self.rows]
+        return np.take(flat, self.rows, axis=0, out=out, mode="clip")  # rows < B·S: checked on load
+
+    def lighting_weights(self, features, lighting):
+        """W ``(B·K, 3)``: pose and character-frame lighting ``(C, 3)`` folded per block and
+        vertex component (the model's buffer)."""
+        reduced = self._block_coordinates(features)
+        np.matmul(lighting.T, reduced.transpose(0, 2, 1), out=self._weight_rows)
+        self._weights[...] = self._weight_rows.transpose(0, 2, 1)
+        return self.weights
+
+    @property
+    def weights(self):
+        """W ``(B·K, 3)`` of the last :meth:`lighting_weights` or :meth:`irradiance` call."""
+        return self._weights.reshape(self.weight_shape)
+
+    def irradiance(self, features, lighting, out):
+        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work. ``out`` must be
+        channel-planar (``out.T`` contiguous), as frames are."""
+        self.lighting_weights(features, lighting)
+        np.matmul(self._weight_rows, self._basis_columns, out=self._block_radiance)
+        np.take(self._block_radiance, self._radiance_index, out=out.T, mode="clip")
+        return out
+
+    def evaluate_batch(self, features):
+        """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features."""
+        features = np.atleast_2d(np.asarray(features, dtype=np.float32))
+        coordinates = (features - self.feature_mean) @ self.pose_basis  # (N, A)
+        block_pose = np.einsum("na,bar->nbr", coordinates, self.projection)
+        pose = np.concatenate([np.ones(block_pose.shape[:2] + (1,), np.float32), block_pose], axis=2)
+        reduced = np.einsum("bkcr,nbr->nbkc", self.coefficients, pose)
+        transfer = np.einsum("bsk,nbkc->nbsc", self.basis, reduced)
+        return np.ascontiguousarray(transfer.reshape(len(features), -1, transfer.shape[3])[:, self.rows])

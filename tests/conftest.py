@@ -42,3 +42,18 @@ def sample_asset(tmp_path_factory):
     options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32))
     export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"), progress=False)
     return folder / "sample.prt", folder / "cache"
+
+
+@pytest.fixture(scope="session")
+def sample_blocks_asset(sample_asset):
+    """The sample character exported with the default model search (vertex blocks),
+    from the same cached bakes."""
+    from artprt.exporter.bake_cache import BakeCache
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.exporter.frames import parse_clip_list
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    path = sample_asset[0].with_name("sample_blocks.prt")
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, budget_mb=0.4)
+    export(SAMPLE_PATH, path, options, jobs=2, cache=BakeCache(sample_asset[1]), progress=False)
+    return path

@@ -1,17 +1,22 @@
-"""Vertex blocks: exact at full rank, and a truncation error that falls as blocks keep more."""
+"""Vertex blocks: exact at full rank, a truncation estimate that is the measured error,
+and a runtime (CPU and GPU) that shades them as the transfer says."""
 
 import numpy as np
 import pytest
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.blocks import BlockModel, dominant_joint_blocks
+from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_rows, reduce_blocks
 from artprt.exporter.export import frame_features
-from artprt.exporter.fit import FitSums, LinearTransferFit
+from artprt.exporter.fit import FitSums, LinearTransferFit, ReducedModel, search_reduction
 from artprt.exporter.frames import parse_clip_list, select_frames
 from artprt.exporter.metrics import transfer_error
+from artprt.runtime import Character, Lighting
 from artprt.runtime.features import PoseFeatures
+from artprt.runtime.render import Renderer
 from artprt.samples.sample_character import SAMPLE_PATH
+
+SIZE = 512
 
 
 @pytest.fixture(scope="module")
@@ -23,27 +28,103 @@ def fitted():
     sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], 4, components=6)
     for index, frame in enumerate(transfer):
         sums.add(index, frame)
-    return source, features, LinearTransferFit(pose_components=6).fit(sums)
+    fit = LinearTransferFit(pose_components=6).fit(sums)
+    return source, features, sums, BlockSpectra(fit, block_rows(source.mesh, SIZE), SIZE)
 
 
-def test_blocks_cover_every_vertex_once(fitted):
-    source, _, _ = fitted
-    blocks = dominant_joint_blocks(source.mesh)
-    assert np.array_equal(np.sort(np.concatenate(blocks)), np.arange(source.mesh.vertex_count))
+def block_model(spectra, r, k, encodings=None):
+    arrays, truncation = reduce_blocks(spectra, r, k)
+    layout = {"block_size": SIZE, "block_count": spectra.block_count, "block_pose_components": r}
+    return ReducedModel(arrays, encodings or {}, 6, k, truncation, truncation, spectra.fit, layout)
+
+
+def test_rows_give_every_vertex_its_own_slot_grouped_by_joint(fitted):
+    source, _, _, spectra = fitted
+    rows = block_rows(source.mesh, SIZE)
+    assert np.array_equal(np.sort(rows), np.arange(source.mesh.vertex_count))
+    mesh = source.mesh
+    strongest = mesh.palette_nodes[mesh.joints[np.arange(mesh.vertex_count), np.argmax(mesh.weights, axis=1)]]
+    assert np.all(np.diff(strongest[np.argsort(rows)]) >= 0)
+    assert spectra.block_count == -(-mesh.vertex_count // SIZE)
 
 
 def test_full_rank_blocks_are_the_fit_itself(fitted):
-    source, features, fit = fitted
-    model = BlockModel(fit, dominant_joint_blocks(source.mesh), 6, 16 * 7, encodings=("F32", "F32"))
+    _, features, _, spectra = fitted
+    model = block_model(spectra, 6, 16 * 7)
+    runtime = model.runtime_model()
+    assert model.truncation_error < 1e-6
     for f in features[::7]:
-        np.testing.assert_allclose(model.evaluate(f), fit.model().evaluate(f), rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(runtime.evaluate(f), spectra.fit.model().evaluate(f), rtol=1e-4, atol=1e-5)
+
+
+def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fitted):
+    """The search ranks by this estimate: it must be the measured error, not a bound."""
+    _, features, sums, spectra = fitted
+    fit, exact = spectra.fit, spectra.fit.predict(features)
+    for r, k in ((2, 3), (4, 8), (6, 16)):
+        model = block_model(spectra, r, k)
+        measured = np.sqrt(sum(float(np.sum((model.runtime_model().evaluate(f) - e) ** 2 * _weights(e.shape)))
+                               for f, e in zip(features, exact)) / fit.training_energy_)
+        assert model.truncation_error == pytest.approx(measured, rel=1e-3)
+        assert spectra.tails(r)[k] == pytest.approx(model.truncation_error ** 2 * fit.training_energy_, rel=1e-6)
+
+
+def _weights(shape):
+    from artprt.exporter.metrics import coefficient_weights
+    return coefficient_weights(shape[1])[None, :]
 
 
 def test_smaller_blocks_cost_error_and_save_bytes(fitted):
-    source, features, fit = fitted
-    blocks = dominant_joint_blocks(source.mesh)
-    full = fit.predict(features)
-    models = [BlockModel(fit, blocks, a, k) for a, k in ((2, 2), (4, 6), (6, 16))]
-    errors = [transfer_error(np.array([m.evaluate(f) for f in features]), full) for m in models]
+    _, features, _, spectra = fitted
+    full = spectra.fit.predict(features)
+    models = [block_model(spectra, r, k, {"blocks/basis": "I8", "blocks/coefficients": "F16"})
+              for r, k in ((2, 2), (4, 6), (6, 16))]
+    errors = [transfer_error(m.runtime_model().evaluate_batch(features), full) for m in models]
     assert errors == sorted(errors, reverse=True) and errors[-1] < 0.05
     assert [m.bytes for m in models] == sorted(m.bytes for m in models)
+
+
+def test_the_search_keeps_its_budget_and_measures_quantization(fitted):
+    source, features, sums, spectra = fitted
+    layout = BlockReduction({SIZE: spectra.rows}, pose_grid=(4, 6), block_pose_grid=(2, 4), block_vertex_grid=(4, 8))
+    chosen = search_reduction(sums, budget_bytes=60_000, layout=layout)
+    assert chosen.bytes <= 60_000 and chosen.blocks["block_size"] == SIZE
+    assert chosen.bytes == sum(a.nbytes for a in chosen.stored().values())
+    measured = transfer_error(chosen.runtime_model().evaluate_batch(features), chosen.fit.predict(features))
+    assert chosen.estimated_error >= chosen.fit.cv_error_
+    assert measured < chosen.estimated_error
+
+
+def test_block_runtime_paths_agree(fitted):
+    """evaluate, evaluate_batch, irradiance and the folded weights the GPU reads."""
+    _, features, _, spectra = fitted
+    model = block_model(spectra, 4, 8, {"blocks/basis": "I8"}).runtime_model()
+    light = np.random.default_rng(1).normal(size=(16, 3)).astype(np.float32)
+    batch = model.evaluate_batch(features[:3])
+    out = np.zeros((3, len(model.rows)), np.float32).T  # channel-planar, as frames are
+    basis, blocks = model.vertex_rows()
+    for f, transfer in zip(features[:3], batch):
+        np.testing.assert_allclose(model.evaluate(f), transfer, rtol=1e-4, atol=1e-5)
+        model.irradiance(f, light, out)
+        np.testing.assert_allclose(out, transfer @ light, rtol=1e-3, atol=1e-4)
+        weights = model.weights.reshape(model.block_count, -1, 3)
+        np.testing.assert_allclose(np.einsum("vk,vkc->vc", basis, weights[blocks]), out, rtol=1e-3, atol=1e-4)
+
+
+def test_default_export_holds_blocks_and_the_gpu_shades_them_as_the_cpu(sample_blocks_asset):
+    character = Character.load(sample_blocks_asset)
+    assert "blocks" in character.metadata["fit"] and character.model.block_count > 1
+    renderer = Renderer(character, size=(64, 48))
+    try:
+        for clip, t in (("wave", 0.7), ("crouch", 1.2)):
+            pose = character.clips[clip].sample(t)
+            frame = character.evaluate(pose, Lighting.preset("sky", order=4))
+            np.testing.assert_allclose(frame.radiance, character.transfer(pose) @ frame.lighting
+                                       * character.albedo_over_pi, rtol=1e-3, atol=1e-5)
+            renderer.set_pose(pose)
+            renderer.set_weights(frame.weights)
+            radiance = renderer.capture()[2]
+            relative = np.abs(radiance - frame.radiance) / np.maximum(np.abs(frame.radiance), 1e-3)
+            assert relative.max() <= 1e-3
+    finally:
+        renderer.release()
