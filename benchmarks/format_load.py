@@ -57,7 +57,7 @@ def measure(glb, loads, folder):
         "model": {**SIZES, "vertex_basis": "I8", "coefficients": "F16"},
         "tensors": len(asset.tensors),
         "bytes": asset.size,
-        "model_bytes": asset.group_bytes()["model"],
+        "model_bytes": asset.model_bytes,
         "loads": loads,
         "median_ms": 1e3 * float(np.median(times)),
         "p99_ms": 1e3 * float(np.percentile(times, 99)),

@@ -10,8 +10,8 @@ held-out frames (at most ``--max-frames``, evenly spread) against 1024-ray truth
 - the paper's reduction (PCA over pose features, one global vertex basis) over a grid
   of a′ × v′ × quantization, every point and its lower envelope;
 - the paper's own points in float32: the full linear model, PCA (8, 22) and (15, 500);
-- vertex blocks (``exporter/blocks.py``) on the same fit at a′ = 32, over a_b × K, int8
-  bases: the curve artprt's next model is measured by;
+- vertex blocks (``exporter/blocks.py``, artprt's default layout) over a′ × block size ×
+  R × K × quantization, every point and its lower envelope;
 - the mean transfer, as the line a model must stay under.
 
 Prints one JSON object per character, and writes benchmarks/results/size_accuracy.json
@@ -30,13 +30,15 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export, write
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import Model
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.blocks import BlockModel, dominant_joint_blocks
-from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, reduce_vertices, vertex_spectrum
+from artprt.exporter.blocks import BLOCK_ENCODINGS, BlockSpectra, block_rows, reduce_blocks
+from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, ReducedModel, reduce_vertices, vertex_spectrum
 
 POSE_GRID = (4, 8, 16, 32)
 VERTEX_GRID = (4, 8, 16, 22, 32, 64, 128, 256)
 PAPER_POINTS = ("linear", "pca_8_22", "pca_15_500")
-BLOCK_POSE_GRID, BLOCK_VERTEX_GRID = (4, 6, 8, 12), (8, 12, 16, 24)
+BLOCK_GRID = {"pose_components": (32, 64), "block_size": (256, 512), "block_pose_components": (8, 12, 16, 20),
+              "vertex_components": (8, 12, 16, 24, 32)}
+BLOCK_CHOICES = BLOCK_ENCODINGS[3:]  # int8 bases: with F16 or int8 coefficients
 
 
 def encoding_label(choice):
@@ -62,15 +64,28 @@ def paper_sweep(run, truth):
     return points
 
 
-def block_sweep(run, truth, pose_components=32):
-    """Vertex-block models of the fit at ``pose_components`` over a_b × K, scored on held-out frames."""
-    fit = run.fits(pose_components)
-    blocks = dominant_joint_blocks(run.character.mesh)
-    models = {(a, k): BlockModel(fit, blocks, a, k) for a in BLOCK_POSE_GRID for k in BLOCK_VERTEX_GRID}
-    scores = run.score("held_out", truth, {key: Model(model) for key, model in models.items()})
-    return [{"pose_components": fit.components_, "block_pose_components": a, "block_vertex_components": k,
-             "blocks": len(blocks), "encoding": "I8 basis, F16 rest", "model_bytes": model.bytes,
-             "held_out_error": scores.summary((a, k))["error"]} for (a, k), model in models.items()]
+def block_sweep(run, truth):
+    """Every point of ``BLOCK_GRID`` × ``BLOCK_CHOICES`` of vertex blocks, scored on held-out frames."""
+    points, grid = [], BLOCK_GRID
+    for a in sorted({min(a, run.sums.components) for a in grid["pose_components"]}):
+        fit = run.fits(a)
+        for size in grid["block_size"]:
+            spectra = BlockSpectra(fit, block_rows(run.character.mesh, size), size, max(grid["block_pose_components"]))
+            models = {}
+            for r in grid["block_pose_components"]:
+                for k in grid["vertex_components"]:
+                    arrays, truncation = reduce_blocks(spectra, r, k)
+                    layout = {"block_size": size, "block_count": spectra.block_count, "block_pose_components": r}
+                    for choice in BLOCK_CHOICES:
+                        reduced = ReducedModel(arrays, choice, a, k, truncation, truncation, fit, layout)
+                        label = "I8" if choice["blocks/coefficients"] == "I8" else "I8 basis, F16 coefficients"
+                        models[(r, k, label)] = (Model(reduced.runtime_model()), reduced.bytes)
+            scores = run.score("held_out", truth, {key: model for key, (model, _) in models.items()})
+            points += [{"pose_components": a, "block_size": size, "block_pose_components": r,
+                        "vertex_components": k, "encoding": label, "model_bytes": nbytes,
+                        "held_out_error": scores.summary((r, k, label))["error"]}
+                       for (r, k, label), (_, nbytes) in models.items()]
+    return points
 
 
 def lower_envelope(points):
@@ -127,8 +142,10 @@ def plot(results, path):
             ax.scatter(p["model_bytes"], p["held_out_error"], marker=marker, s=50, color="#c0504d", zorder=3,
                        label=f"paper {label}")
         blocks = result["blocks_envelope"]
+        ax.scatter([p["model_bytes"] for p in result["blocks_sweep"]], [p["held_out_error"] for p in result["blocks_sweep"]],
+                   s=8, color="#a8d5ba", label="vertex blocks: a′ × S × R × K × quantization")
         ax.plot([p["model_bytes"] for p in blocks], [p["held_out_error"] for p in blocks], color="#2e8b57",
-                marker="o", markersize=3, label="vertex blocks (a′ 32; a_b × K)")
+                marker="o", markersize=3, label="their lower envelope")
         p = result["artprt"]
         ax.scatter(p["model_bytes"], p["held_out_error"], marker="*", s=160, color="#2e8b57", zorder=4,
                    label="artprt default")

@@ -158,9 +158,8 @@ class Evaluation:
         self.fits = Fits(self.sums, o.folds)
         self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
         model = self.runtime.model
-        self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path)
-                                       .group_bytes()["model"],
-                                       components=(model.coefficients.shape[2] - 1, model.vertex_components))
+        self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path).model_bytes,
+                                       components=(model.pose_components, model.vertex_components))
         return self.training
 
     def truth(self, name):
@@ -241,6 +240,9 @@ def summarize(run, training, truths, scores):
         row.update(run.storage(method), components=None if method.components is None else list(method.components))
         if name in PAPER_REDUCTIONS and method.components[1] < PAPER_REDUCTIONS[name][1]:
             row["label"] += f", v′ capped at its rank {method.components[1]}"
+        blocks = run.runtime.metadata.get("fit", {}).get("blocks")
+        if name == "artprt" and blocks:
+            row["blocks"] = blocks
         methods[name] = row
     report = {
         "source": str(run.source), "asset": str(run.asset_path), "character": run.runtime.name,

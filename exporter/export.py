@@ -10,7 +10,7 @@ from ..format import SH_CONVENTION
 from ..runtime.features import PoseFeatures
 from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
-from .blocks import BLOCK_SIZES, BlockReduction, block_rows
+from .blocks import BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows
 from .fit import POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import dynamic_frames, frame_pose, select_frames
 from .gltf_import import load_character
@@ -119,7 +119,9 @@ def components_needed(options):
     """How many principal feature axes the sums must keep for the model asked for."""
     if options.pca == "none":
         return None
-    return options.pca[0] if options.pca is not None else max(POSE_GRID)
+    if options.pca is not None:
+        return options.pca[0]
+    return max(PROJECTED_POSE_GRID if options.layout == "blocks" else POSE_GRID)
 
 
 def choose_model(sums, options, mesh):

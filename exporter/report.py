@@ -130,10 +130,11 @@ def spectra(report, run):
     vertex_axes.semilogy(np.arange(1, len(energy) + 1), 1 - np.cumsum(energy) / energy.sum() + 1e-12,
                          label="a′ = 8")
     for name in ("pca_8_22", "pca_15_500", "artprt"):
-        components = report["methods"].get(name, {}).get("components")
+        row = report["methods"].get(name, {})
+        components = row.get("components")
         if components:
             pose_axes.axvline(components[0], color=COLOURS[name], linestyle=":", label=LABELS[name])
-            if components[1] and components[1] <= len(energy):
+            if components[1] and components[1] <= len(energy) and not row.get("blocks"):  # one basis only
                 vertex_axes.axvline(components[1], color=COLOURS[name], linestyle=":", label=LABELS[name])
     pose_axes.set(xlabel="pose components a′", ylabel="variance left out", xscale="log",
                   title="PCA over pose features")
@@ -287,7 +288,10 @@ def storage_table(report):
         if row:
             a, v = row["components"]
             held = row.get("held_out", {}).get("error")
-            rows.append([row["label"], f"a′ {a}, v′ {v if v else 'all'}", f"{row['model_bytes']:,}",
+            blocks = row.get("blocks")
+            components = (f"a′ {a}; {blocks['block_count']} vertex blocks of {blocks['block_size']}, each R "
+                          f"{blocks['block_pose_components']}, K {v}" if blocks else f"a′ {a}, v′ {v if v else 'all'}")
+            rows.append([row["label"], components, f"{row['model_bytes']:,}",
                          f"{row['percent_of_training_data']:.3f}", f"{row['percent_of_mesh_transfer']:.1f}",
                          "—" if held is None else f"{held:.3f}"])
     return _table(["model", "components", "bytes", "% of training data", "% of one mesh's transfer",

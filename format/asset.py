@@ -50,8 +50,14 @@ class Asset:
         stored = self.tensors[name]
         return decode(stored, self.tensors.get(f"{name}.scale"), self.tensors.get(f"{name}.offset"))
 
+    @property
+    def model_bytes(self):
+        """Data bytes of the transfer model, whichever its layout (``model`` or ``blocks``)."""
+        groups = self.group_bytes()
+        return sum(groups[g] for g in MODEL_GROUPS)
+
     def group_bytes(self):
-        """Data bytes per group (``mesh``, ``skin``, ``skeleton``, ``model``, ``clips``, ``other``)."""
+        """Data bytes per group (``mesh``, ``skin``, ``skeleton``, ``model``, ``blocks``, ``clips``, ``other``)."""
         totals = dict.fromkeys(GROUPS + ("other",), 0)
         for name, a in self.tensors.items():
             totals[group_of(name)] += a.nbytes
@@ -125,6 +131,9 @@ def _document(container, path):
 def _structure_problems(tensors, doc, validate=False):
     """Metadata, schema and index problems, in that order; value scans when validating."""
     yield from check_document(doc)
+    models = {group_of(n) for n in tensors} & set(MODEL_GROUPS)
+    if len(models) > 1:
+        yield "blocks", "an asset holds one transfer model: model/ or blocks/, not both"
     sh = doc.get("sh") if isinstance(doc.get("sh"), dict) else {}
     order = sh.get("order") if type(sh.get("order")) is int and 0 < sh.get("order") <= 16 else None
     bad, schema = set(), check_tensors(tensors, order)
@@ -139,9 +148,6 @@ def _structure_problems(tensors, doc, validate=False):
     clean = {n: a for n, a in tensors.items() if n not in bad}
     yield from check_indices(clean, dims)
     clips = {int(scope.split("/")[1]) for scope in clip_scopes(tensors)}
-    models = sorted({group_of(n) for n in tensors} & set(MODEL_GROUPS))
-    if len(models) > 1:
-        yield "blocks", "an asset holds one transfer model: model/ or blocks/, not both"
     yield from check_counts(doc, dims, clips, bool(models))
     if validate:
         yield from check_values(clean, dims)

@@ -14,7 +14,7 @@ def asset_summary(asset):
         "schema_version": asset.schema_version,
         "bytes": asset.size,
         "header_bytes": asset.header_size,
-        "model_bytes": groups["model"],
+        "model_bytes": asset.model_bytes,
         "groups": groups,
         "tensors": [
             {"name": name, "dtype": DTYPE_NAMES[a.dtype], "shape": list(a.shape), "bytes": a.nbytes,

@@ -2,8 +2,8 @@
 
 "Column" is the last axis: an int8 tensor ``q`` of shape ``(..., n)`` decodes as
 ``x = offset[j] + scale[j] * q[..., j]`` with ``scale`` and ``offset`` float32 of shape
-``(n,)``; with per-block scales, ``q`` ``(B, S, n)`` has ``scale`` and ``offset`` of
-shape ``(B, n)``: ``x[b, s, j] = offset[b, j] + scale[b, j] * q[b, s, j]``. Error bounds (tested):
+``(n,)``; with per-block scales, ``q`` ``(B, ..., n)`` has ``scale`` and ``offset`` of
+shape ``(B, n)``: ``x[b, ..., j] = offset[b, j] + scale[b, j] * q[b, ..., j]``. Error bounds (tested):
 
 - float32: exact.
 - float16: |x - x'| <= 2**-11 |x| for 2**-14 <= |x| <= 65504, <= 2**-25 below; values
@@ -44,9 +44,9 @@ def to_float16(name, values):
 
 def to_int8(values, per_block=False):
     """``(q int8, scale float32, offset float32)`` with one scale and offset per column
-    (per block and column of a ``(B, S, n)`` tensor with ``per_block``)."""
+    (per block and column of a ``(B, ..., n)`` tensor with ``per_block``)."""
     values = np.asarray(values, dtype=np.float64)
-    axes = 1 if per_block else tuple(range(values.ndim - 1))
+    axes = tuple(range(1 if per_block else 0, values.ndim - 1))
     kept = np.zeros(values.shape, dtype=bool).sum(axis=axes, keepdims=True).shape
     lo = values.min(axis=axes, keepdims=True) if values.size else np.zeros(kept)
     hi = values.max(axis=axes, keepdims=True) if values.size else np.zeros(kept)
@@ -65,8 +65,9 @@ def to_int8(values, per_block=False):
 def decode(stored, scale=None, offset=None):
     """Float32 values of a stored tensor (zero-copy for float32)."""
     if stored.dtype == np.int8:
-        if scale.ndim == 2 and stored.ndim == 3:  # per block and column
-            scale, offset = scale[:, None, :], offset[:, None, :]
+        if scale.ndim == 2 and stored.ndim > 2:  # per block and column
+            middle = (1,) * (stored.ndim - 2)
+            scale, offset = scale.reshape(len(scale), *middle, -1), offset.reshape(len(offset), *middle, -1)
         return offset + scale * stored.astype(np.float32)
     if stored.dtype == np.float32:
         return stored

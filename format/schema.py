@@ -33,7 +33,7 @@ class Field:
     shape: tuple
     required: bool
     meaning: str
-    block_scales: bool = False  # int8 companions per block and column, (B, K), not per column
+    block_scales: bool = False  # int8 companions per block and column (first and last axis), not per column
 
     @property
     def quantizable(self):
@@ -65,12 +65,12 @@ FIELDS = [
     Field("blocks/feature_mean", MODEL_DTYPES, ("F",), True, "mean pose feature vector"),
     Field("blocks/pose_basis", MODEL_DTYPES, ("F", "A"), True, "pose components as columns"),
     Field("blocks/projection", MODEL_DTYPES, ("B", "A", "R"), True, "each block's own pose directions "
-          "within the pose components"),
+          "within the pose components", block_scales=True),
     Field("blocks/coefficients", MODEL_DTYPES, ("B", "K", "C", "R+1"), True, "transfer per block, vertex "
-          "component, SH coefficient and [1, block pose direction]"),
+          "component, SH coefficient and [1, block pose direction]", block_scales=True),
     Field("blocks/basis", MODEL_DTYPES, ("B", "S", "K"), True, "each block's vertex components, a row per "
           "block slot", block_scales=True),
-    Field("blocks/rows", ("U32",), ("V",), True, "the basis row b·S + s of each vertex"),
+    Field("blocks/rows", ("U16", "U32"), ("V",), True, "the basis row b·S + s of each vertex"),
     Field("clips/{clip}/{path}/nodes", ("U16", "U32"), ("G",), True, "animated node of each channel"),
     Field("clips/{clip}/{path}/interpolation", ("U8",), ("G",), True, "0 STEP, 1 LINEAR, 2 CUBICSPLINE"),
     Field("clips/{clip}/{path}/key_offsets", ("U32",), ("G+1",), True, "channel c's keys are "
@@ -280,6 +280,9 @@ def check_values(tensors, dims):
         worst = int(np.argmax(np.abs(total - 1)))
         if abs(total[worst] - 1) > 1e-3 or (weights.dtype.kind == "f" and weights.min() < 0):
             yield "skin/weights", f"vertex {worst}'s weights sum to {total[worst]:.6g}, not 1 (or are negative)"
+    rows = tensors.get("blocks/rows")
+    if rows is not None and len(np.unique(rows)) != len(rows):
+        yield "blocks/rows", "two vertices share a block slot"
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
 

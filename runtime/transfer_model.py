@@ -37,6 +37,11 @@ class TransferModel:
         return self.coefficients.shape[0]
 
     @property
+    def pose_components(self):
+        """A: the pose coordinates the coefficients take (F without a pose basis)."""
+        return self.coefficients.shape[2] - 1
+
+    @property
     def weight_shape(self):
         """Shape of :attr:`weights`: an RGB weight per vertex component."""
         return (self.vertex_components, 3)
@@ -152,6 +157,11 @@ class BlockTransferModel:
         self._weights = np.empty((b, k, 3), np.float32)
         self._block_radiance = np.empty((b, 3, slots), np.float32)
         self._block_transfer = None  # (B·S, C), made on the first evaluate
+
+    @property
+    def pose_components(self):
+        """A: the model's principal pose coordinates (each block takes R of them)."""
+        return self.pose_basis.shape[1]
 
     @property
     def weight_shape(self):

@@ -59,6 +59,25 @@ def model_arrays(rng, v, f, a, k, c, encodings):
     return stored
 
 
+def block_tensors(seed=0, encodings=None):
+    """``tiny_tensors`` with a model of vertex blocks instead (2 blocks of 3 slots, basis int8)."""
+    rng = np.random.default_rng(seed)
+    tensors = {n: a for n, a in tiny_tensors(seed).items() if not n.startswith("model/")}
+    f, a, b, s, r, k, c = 6, 2, 2, 3, 1, 2, 4
+    floats = {
+        "blocks/feature_mean": rng.normal(size=f),
+        "blocks/pose_basis": rng.normal(size=(f, a)),
+        "blocks/projection": rng.normal(size=(b, a, r)),
+        "blocks/coefficients": rng.normal(size=(b, k, c, r + 1)),
+        "blocks/basis": rng.normal(size=(b, s, k)) * np.array([1.0, 100.0])[:, None, None],
+    }
+    encodings = {"blocks/basis": "I8"} if encodings is None else encodings
+    for name, values in floats.items():
+        tensors.update(encode(name, values, encodings.get(name, "F32"), per_block=name != "blocks/pose_basis" and name != "blocks/feature_mean"))
+    tensors["blocks/rows"] = np.array([4, 0, 1, 3], np.uint32)
+    return tensors
+
+
 def tiny_metadata():
     return {
         "generator": "artprt tests",

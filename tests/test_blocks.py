@@ -44,7 +44,7 @@ def test_rows_give_every_vertex_its_own_slot_grouped_by_joint(fitted):
     assert np.array_equal(np.sort(rows), np.arange(source.mesh.vertex_count))
     mesh = source.mesh
     strongest = mesh.palette_nodes[mesh.joints[np.arange(mesh.vertex_count), np.argmax(mesh.weights, axis=1)]]
-    assert np.all(np.diff(strongest[np.argsort(rows)]) >= 0)
+    assert np.all(np.diff(strongest[np.argsort(rows)]) >= 0)  # joint by joint
     assert spectra.block_count == -(-mesh.vertex_count // SIZE)
 
 
@@ -66,7 +66,8 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
         measured = np.sqrt(sum(float(np.sum((model.runtime_model().evaluate(f) - e) ** 2 * _weights(e.shape)))
                                for f, e in zip(features, exact)) / fit.training_energy_)
         assert model.truncation_error == pytest.approx(measured, rel=1e-3)
-        assert spectra.tails(r)[k] == pytest.approx(model.truncation_error ** 2 * fit.training_energy_, rel=1e-6)
+        assert spectra.tails([r, 6])[r][k] == pytest.approx(model.truncation_error ** 2 * fit.training_energy_,
+                                                             rel=1e-6)
 
 
 def _weights(shape):

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from artprt.exporter.fit import (FitSums, LinearTransferFit, full_model, held_out_sets, reduce_vertices,
-                                 search_reduction)
+from artprt.exporter.fit import (FitSums, GlobalReduction, LinearTransferFit, full_model, held_out_sets,
+                                 reduce_vertices, search_reduction)
 
 V, ORDER = 40, 2
 C = ORDER * ORDER
@@ -121,13 +121,13 @@ def test_the_search_keeps_to_the_budget_or_the_target():
     sums = sums_of(x, y, groups)
     full = full_model(LinearTransferFit().fit(sums))
     budget = full.bytes // 3
-    chosen = search_reduction(sums, budget_bytes=budget, pose_grid=(2, 4, 8), vertex_grid=(4, 8, 16, 32))
+    chosen = search_reduction(sums, budget_bytes=budget, layout=GlobalReduction((2, 4, 8), (4, 8, 16, 32)))
     assert chosen.bytes <= budget and chosen.estimated_error < 0.5
     assert chosen.bytes == sum(a.nbytes for a in chosen.stored().values())
-    target = search_reduction(sums, target_error=0.05, pose_grid=(2, 4, 10), vertex_grid=(8, 16, 32, 44))
+    target = search_reduction(sums, target_error=0.05, layout=GlobalReduction((2, 4, 10), (8, 16, 32, 44)))
     assert target.estimated_error <= 0.05 and target.pose_components == 10
     with pytest.raises(ValueError, match="no reduction fits"):
-        search_reduction(sums, budget_bytes=10, pose_grid=(2,), vertex_grid=(4,))
+        search_reduction(sums, budget_bytes=10, layout=GlobalReduction((2,), (4,)))
 
 
 def test_held_out_sets_are_time_blocks_of_every_clip_or_whole_clips():
@@ -161,7 +161,7 @@ def test_a_target_is_met_even_when_the_smallest_candidates_lose_it_to_quantizati
     exact = reduce_vertices(LinearTransferFit(pose_components=10).fit(sums), C * 11).estimated_error
     target = exact * (1 + 1e-6)  # only float32 storage keeps it
     grid = (12, 16, 20, 24, 28, 32, 36, 40, 44)
-    chosen = search_reduction(sums, target_error=target, pose_grid=(10,), vertex_grid=grid)
+    chosen = search_reduction(sums, target_error=target, layout=GlobalReduction((10,), grid))
     assert chosen.estimated_error <= target
 
 

@@ -5,7 +5,7 @@ import os
 
 import numpy as np
 import pytest
-from prt_assets import tiny_metadata, tiny_tensors
+from prt_assets import block_tensors, tiny_metadata, tiny_tensors
 
 from artprt.format import FormatError, asset_bytes, read_asset, validate_asset, write_asset
 from artprt.format.container import encode
@@ -32,7 +32,7 @@ def test_every_field_round_trips(tiny):
     for name, values in original.items():
         assert asset[name].dtype == values.dtype, name
         np.testing.assert_array_equal(asset[name], values, err_msg=name)
-    expected = {**tiny_metadata(), "schema_version": "1.0"}
+    expected = {**tiny_metadata(), "schema_version": "1.1"}
     assert asset.metadata == expected
     assert validate_asset(tiny) == []
 
@@ -83,7 +83,7 @@ def test_official_safetensors_reads_our_files(tiny):
         np.testing.assert_array_equal(loaded[name], values, err_msg=name)
     with safe_open(str(tiny), framework="numpy") as handle:
         metadata = handle.metadata()
-    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": "1.0"}
+    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": "1.1"}
 
 
 def test_two_writes_give_identical_bytes(tmp_path):
@@ -144,10 +144,10 @@ def test_a_newer_major_is_refused_naming_both_versions(tmp_path):
     path = write_raw(tmp_path / "v2.prt", tiny_tensors(), {**tiny_metadata(), "schema_version": "2.0"})
     with pytest.raises(FormatError) as caught:
         read_asset(path)
-    assert "2.0" in str(caught.value) and "1.0" in str(caught.value)
+    assert "2.0" in str(caught.value) and "1.1" in str(caught.value)
     assert caught.value.field == "metadata.schema_version"
     [problem] = validate_asset(path)
-    assert "schema version 2.0" in problem and "version 1.0" in problem
+    assert "schema version 2.0" in problem and "version 1.1" in problem
 
 
 @pytest.mark.parametrize("name, change, message", [
@@ -309,3 +309,49 @@ def test_metadata_document_must_be_an_object(tmp_path):
 def test_a_missing_file_is_a_format_error(tmp_path):
     with pytest.raises(FormatError, match="cannot read file"):
         read_asset(tmp_path / "absent.prt")
+
+
+def test_a_block_model_round_trips_with_scales_per_block(tmp_path):
+    path = tmp_path / "blocks.prt"
+    tensors = block_tensors()
+    write_asset(path, tensors, tiny_metadata())
+    asset = read_asset(path)
+    assert validate_asset(path) == [] and asset.unknown == []
+    q, scale, offset = (tensors[f"blocks/basis{s}"] for s in ("", ".scale", ".offset"))
+    assert scale.shape == (2, 2) and scale[1, 0] > 50 * scale[0, 0]  # block 1 is 100× larger
+    np.testing.assert_allclose(asset.float32("blocks/basis"), offset[:, None] + scale[:, None] * q)
+
+
+@pytest.mark.parametrize("name, change, message", [
+    ("blocks/rows", lambda a: a + 2, "blocks/rows: index 6 is out of range for 6 block rows"),
+    ("blocks/basis.scale", lambda a: a[0], "blocks/basis.scale: must be F32 of shape [2, 2]"),
+    ("blocks/coefficients", lambda a: a[:, :, :, :1], "blocks/coefficients: shape [2, 2, 4, 1] does not match "
+                                                      "(B, K, C, R+1): R = 1 from blocks/projection"),
+    ("blocks/rows", lambda a: a.astype(np.int32), "blocks/rows: dtype I32 is not allowed (use U16 or U32)"),
+])
+def test_wrong_block_tensors_are_refused_by_name(tmp_path, name, change, message):
+    tensors = block_tensors()
+    tensors[name] = change(tensors[name])
+    with pytest.raises(FormatError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")
+                       .replace("+", r"\+")):
+        write_asset(tmp_path / "bad.prt", tensors, tiny_metadata())
+
+
+def test_validate_finds_two_vertices_in_one_block_slot(tmp_path):
+    tensors = block_tensors()
+    tensors["blocks/rows"] = np.array([4, 0, 0, 3], np.uint32)
+    path = write_raw(tmp_path / "shared.prt", tensors, {**tiny_metadata(), "schema_version": "1.1"})
+    assert read_asset(path)["blocks/rows"].tolist() == [4, 0, 0, 3]  # safe to index: the reader allows it
+    assert validate_asset(path) == [f"{path}: blocks/rows: two vertices share a block slot"]
+
+
+def test_an_asset_holds_one_transfer_model(tmp_path):
+    tensors = {**tiny_tensors(), **{n: a for n, a in block_tensors().items() if n.startswith("blocks/")}}
+    with pytest.raises(FormatError, match="blocks: an asset holds one transfer model"):
+        write_asset(tmp_path / "both.prt", tensors, tiny_metadata())
+
+
+def test_a_block_model_needs_the_model_metadata(tmp_path):
+    doc = {k: v for k, v in tiny_metadata().items() if k != "pose_features"}
+    with pytest.raises(FormatError, match="metadata.pose_features: is required with a model"):
+        write_asset(tmp_path / "blocks.prt", block_tensors(), doc)

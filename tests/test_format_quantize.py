@@ -49,6 +49,16 @@ def test_int8_error_is_at_most_half_a_step(values):
     assert q.dtype == np.int8 and q.min() >= -127 and scale.shape == offset.shape == (values.shape[1],)
 
 
+@settings(max_examples=100, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 4), st.integers(1, 9), st.integers(1, 5)), elements=FINITE))
+def test_per_block_int8_error_is_at_most_half_a_step_of_its_block(values):
+    q, scale, offset = to_int8(values, per_block=True)
+    assert scale.shape == offset.shape == (values.shape[0], values.shape[2])
+    decoded = decode(q, scale, offset).astype(np.float64)
+    rounding = 2**-23 * np.abs(values).max(axis=1, keepdims=True) + 2 * 2.0**-149
+    assert np.all(np.abs(decoded - values) <= scale[:, None].astype(np.float64) / 2 * (1 + 1e-6) + rounding)
+
+
 def test_int8_uses_the_full_range_per_column():
     values = np.stack([np.linspace(-3, 5, 100), np.linspace(10, 10.5, 100), np.full(100, 2.5)], axis=1)
     q, scale, offset = to_int8(values)
