@@ -143,7 +143,10 @@ class BlockTransferModel:
         self.rows = np.asarray(rows, dtype=np.intp)
         self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
         slots = self.basis.shape[1]
-        self._flat_coefficients = self.coefficients.reshape(b, k * c, r1)
+        # laid out for the fast products: x_bᵀ · coefficients_bᵀ per block, one (A, B·R) projection
+        self._coefficient_rows = np.ascontiguousarray(self.coefficients.reshape(b, k * c, r1).transpose(0, 2, 1))
+        self._projection_columns = np.ascontiguousarray(
+            self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
         self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
         # radiance is made block by block as (B, 3, S); vertex v's channel j sits at
         # b·3S + j·S + s, gathered straight into a channel-planar frame
@@ -151,8 +154,9 @@ class BlockTransferModel:
         self._radiance_index = block * 3 * slots + np.arange(3)[:, None] * slots + slot  # (3, V)
         self._centred = np.empty(self.feature_count, np.float32)
         self._coordinates = np.empty(self.pose_basis.shape[1], np.float32)
-        self._pose = np.ones((b, r1, 1), np.float32)  # [1, u_b] per block
-        self._reduced = np.empty((b, k * c, 1), np.float32)
+        self._directions = np.empty(b * (r1 - 1), np.float32)  # u_b of every block
+        self._pose = np.ones((b, 1, r1), np.float32)  # [1, u_b] per block
+        self._reduced = np.empty((b, 1, k * c), np.float32)
         self._weight_rows = np.empty((b, 3, k), np.float32)  # W_bᵀ
         self._weights = np.empty((b, k, 3), np.float32)
         self._block_radiance = np.empty((b, 3, slots), np.float32)
@@ -185,8 +189,9 @@ class BlockTransferModel:
             raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
         np.subtract(features, self.feature_mean, out=self._centred)
         np.matmul(self._centred, self.pose_basis, out=self._coordinates)
-        np.matmul(self._coordinates, self.projection, out=self._pose[:, 1:, 0])
-        np.matmul(self._flat_coefficients, self._pose, out=self._reduced)
+        np.matmul(self._coordinates, self._projection_columns, out=self._directions)
+        self._pose[:, 0, 1:] = self._directions.reshape(self.block_count, -1)
+        np.matmul(self._pose, self._coefficient_rows, out=self._reduced)
         return self._reduced.reshape(self.block_count, self.vertex_components, -1)  # Z (B, K, C)
 
     def evaluate(self, features, out=None):
