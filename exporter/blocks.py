@@ -69,7 +69,8 @@ class BlockSpectra:
         self.root_weights = np.sqrt(coefficient_weights(c))
         self.spread = np.sqrt(self.fit.pose_variances_)  # principal coordinates: uncorrelated
         order = np.argsort(self.rows)
-        self.members = [order[lo:lo + self.block_size] for lo in range(0, len(order), self.block_size)]
+        blocks = self.rows[order] // self.block_size
+        self.members = [order[blocks == b] for b in range(int(blocks[-1]) + 1)]  # by slot
         self.pose_svds = [self._pose_svd(vertices) for vertices in self.members]
 
     @property
@@ -182,7 +183,7 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
         columns = left[:, :kept] * sigma[:kept]
         norms = np.linalg.norm(columns, axis=0)
         norms[norms == 0] = 1.0
-        basis[block, :len(model), :kept] = columns / norms
+        basis[block, spectra.rows[spectra.members[block]] % s, :kept] = columns / norms
         coefficients[block, :kept] = (right[:kept] * norms[:, None]).reshape(kept, c, r + 1)
         squared += pose_tail + float(np.sum(sigma[kept:] ** 2))
     coefficients[:, :, :, 0] /= np.sqrt(fit.frames_)
@@ -194,18 +195,28 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
 
 
 def block_quantization_error(model, spectra):
-    """Relative training error that storing the basis and coefficients under their
-    encodings adds, in the same weighted metric (the pose tensors' F16 rounding is
-    far smaller and left out)."""
-    if all(model.encodings.get(n, "F32") == "F32" for n in ("blocks/basis", "blocks/coefficients")):
+    """Relative training error that storing the basis, coefficients and projections
+    under their encodings adds, in the same weighted metric: each vertex's slopes on the
+    principal coordinates, decoded against exact (the pose basis's own rounding, common
+    to every vertex, is left out)."""
+    names = ("blocks/basis", "blocks/coefficients", "blocks/projection")
+    if all(model.encodings.get(n, "F32") == "F32" for n in names):
         return 0.0
-    decoded = model.runtime_model()
-    column = spectra.root_weights[:, None] * np.concatenate([[np.sqrt(spectra.fit.frames_)],
-                                                            np.ones(model.arrays["blocks/projection"].shape[2])])
+    decoded, arrays = model.runtime_model(), model.arrays
+    root_n = np.sqrt(spectra.fit.frames_)
     squared = 0.0
     for block in range(spectra.block_count):
-        exact = model.arrays["blocks/basis"][block] @ model.arrays["blocks/coefficients"][block].reshape(
-            model.vertex_components, -1)
-        stored = decoded.basis[block] @ decoded.coefficients[block].reshape(model.vertex_components, -1)
-        squared += float(np.sum(((stored - exact).reshape(len(exact), *column.shape) * column) ** 2))
+        exact = _weighted_slopes(arrays["blocks/basis"][block], arrays["blocks/coefficients"][block],
+                                 arrays["blocks/projection"][block], spectra, root_n)
+        stored = _weighted_slopes(decoded.basis[block], decoded.coefficients[block], decoded.projection[block],
+                                  spectra, root_n)
+        squared += float(np.sum((stored - exact) ** 2))
     return float(np.sqrt(squared / spectra.fit.training_energy_))
+
+
+def _weighted_slopes(basis, coefficients, projection, spectra, root_n):
+    """A block's model ``(S, C, A+1)`` on the constant and the principal coordinates,
+    weighted as the truncation is (√w_l; √N for the constant, the spread for a slope)."""
+    model = np.einsum("sk,kcj->scj", basis, coefficients)
+    full = np.concatenate([model[:, :, :1] * root_n, (model[:, :, 1:] @ projection.T) * spectra.spread], axis=2)
+    return full * spectra.root_weights[None, :, None]

@@ -6,7 +6,8 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_rows, reduce_blocks
+from artprt.exporter.blocks import (BlockReduction, BlockSpectra, block_quantization_error, block_rows,
+                                    reduce_blocks)
 from artprt.exporter.export import frame_features
 from artprt.exporter.fit import FitSums, LinearTransferFit, ReducedModel, search_reduction
 from artprt.exporter.frames import parse_clip_list, select_frames
@@ -68,6 +69,16 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
         assert model.truncation_error == pytest.approx(measured, rel=1e-3)
         assert spectra.tails([r, 6])[r][k] == pytest.approx(model.truncation_error ** 2 * fit.training_energy_,
                                                              rel=1e-6)
+
+
+def test_quantization_estimate_is_the_error_storage_adds_on_training_frames(fitted):
+    _, features, _, spectra = fitted
+    encodings = {"blocks/basis": "I8", "blocks/coefficients": "I8", "blocks/projection": "I8"}
+    exact, stored = block_model(spectra, 4, 8), block_model(spectra, 4, 8, encodings)
+    estimate = block_quantization_error(stored, spectra)
+    difference = stored.runtime_model().evaluate_batch(features) - exact.runtime_model().evaluate_batch(features)
+    measured = np.sqrt(np.sum(difference ** 2 * _weights(difference.shape[1:])) / spectra.fit.training_energy_)
+    assert 0 < estimate == pytest.approx(measured, rel=1e-2)
 
 
 def _weights(shape):
