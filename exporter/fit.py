@@ -471,14 +471,17 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     if not ranked:
         raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
-    best = None  # measure quantization down the ranked list
+    best = None  # measure quantization on the shortlist (budget) or down the ranked list (target)
+    if budget_bytes is not None:
+        for _, _, key, choice in sorted(ranked[:SHORTLIST], key=lambda c: c[2][0]):  # one fit per a′
+            best = _better(best, layout.build(fits, key, choice), True)
+        return best
     for evaluated, (_, _, key, choice) in enumerate(ranked):
         if best is not None and evaluated >= SHORTLIST:
             break
         model = layout.build(fits, key, choice)
-        if target_error is not None and model.estimated_error > target_error:
-            continue
-        best = _better(best, model, budget_bytes is not None)
+        if model.estimated_error <= target_error:
+            best = _better(best, model, False)
     if best is None:
         raise ValueError(f"no reduction reaches E = {target_error} once quantized")
     return best

@@ -81,27 +81,20 @@ def trs_to_matrix(translation, rotation, scale, out=None):
     return out
 
 
-_IDENTITY3 = np.eye(3)
-
-
 def rigid_part(matrix, out=None):
     """The rotation and translation of an affine matrix, its scale and shear removed.
 
     The rotation is the polar factor of the 3×3 block (the closest rotation), so it is
-    well defined even under non-uniform scale inherited through a rotated parent; with
-    orthogonal columns (rotation and scale, the usual case) that is the block with its
-    columns normalized, found without an SVD (a frame's cost).
+    well defined even under non-uniform scale inherited through a rotated parent. (A
+    cheaper path for orthogonal columns was measured at 20 µs a frame, but it moves
+    posed vertices by float32 rounding, and so every bake cache key.)
     """
     out = np.empty((4, 4), dtype=np.float64) if out is None else out
-    block = matrix[:3, :3]
-    lengths = np.sqrt(np.einsum("ij,ij->j", block, block))
-    rotation = block / lengths
-    if np.abs(rotation.T @ rotation - _IDENTITY3).max() > 1e-9 or np.linalg.det(rotation) < 0.0:
-        u, _, vt = np.linalg.svd(block)  # sheared or mirrored: the closest rotation
+    u, _, vt = np.linalg.svd(matrix[:3, :3])
+    rotation = u @ vt
+    if np.linalg.det(rotation) < 0.0:
+        u[:, -1] = -u[:, -1]
         rotation = u @ vt
-        if np.linalg.det(rotation) < 0.0:
-            u[:, -1] = -u[:, -1]
-            rotation = u @ vt
     out[:3, :3] = rotation
     out[:3, 3] = matrix[:3, 3]
     out[3] = (0.0, 0.0, 0.0, 1.0)
