@@ -86,10 +86,12 @@ def verdicts(report):
         compare("linear", "dynamic", "Dynamic poses")
         compare("mean", "dynamic", "Dynamic poses")
         compare("dynamic_ao", "dynamic", "Dynamic poses")
-    small = a["model_bytes"] <= report["mesh_transfer_bytes"]
-    out.append(f"- Issue 8's goal (held-out E ≤ 0.10 within one mesh's raw transfer, "
-               f"{report['mesh_transfer_bytes']:,} bytes): {'met' if small and error_of(a, 'held_out') <= 0.10 else 'not met'} "
-               f"(E {error_of(a, 'held_out'):.3f} at {a['model_bytes']:,} bytes).")
+        below = 1 - error_of(a, "dynamic") / error_of(m["linear"], "dynamic")
+        out.append(f"- Dynamic poses: artprt's E is {100 * below:.0f} % below the full linear model's "
+                   f"({'meets' if below >= 0.3 else 'short of'} issue 8's 30 %).")
+    out.append(f"- Size: the default asset holds {a['model_bytes']:,} model bytes, "
+               f"{a['model_bytes'] / report['mesh_transfer_bytes']:.2f}× one mesh's raw transfer "
+               f"({report['mesh_transfer_bytes']:,} bytes); the best model within that is in the size–accuracy section.")
     if "speed" in report:
         s = report["speed"]
         out.append(f"- Runtime: a frame takes {s['frame_ms_median']:.2f} ms (median) against {s['skinning_ms_median']:.2f} ms "
@@ -99,12 +101,15 @@ def verdicts(report):
 
 
 def storage_table(report):
-    lines = ["| model | a′, v′ | model bytes | % of training data | % of one mesh's transfer | E held-out |",
+    lines = ["| model | a′, v′ (or blocks) | model bytes | % of training data | % of one mesh's transfer | E held-out |",
              "| --- | --- | --- | --- | --- | --- |"]
     for name in ("linear", "pca_15_500", "pca_8_22", "artprt"):
         row = report["methods"][name]
         a, v = row["components"]
-        lines.append(f"| {row['label']} | {a}, {v or 'all'} | {row['model_bytes']:,} | {row['percent_of_training_data']:.3f} "
+        blocks = row.get("blocks")
+        sizes = (f"{a}; {blocks['block_count']} blocks of {blocks['block_size']}, R {blocks['block_pose_components']}, "
+                 f"K {v}" if blocks else f"{a}, {v or 'all'}")
+        lines.append(f"| {row['label']} | {sizes} | {row['model_bytes']:,} | {row['percent_of_training_data']:.3f} "
                      f"| {row['percent_of_mesh_transfer']:.0f} | {error_of(row, 'held_out'):.3f} |")
     return "\n".join(lines)
 
@@ -125,9 +130,9 @@ def size_accuracy_section():
     lines = ["## Size against accuracy", "",
              "`python benchmarks/size_accuracy.py` sweeps the paper's reduction over a′ × v′ × quantization and scores "
              "every model on the same held-out frames (grey points; the blue line is their lower envelope). "
-             "The green line is vertex blocks (`exporter/blocks.py`: per-block pose projections and bases, on the "
-             "same fit at a′ = 32), measured here but not yet in the asset format. "
-             "The dotted line is one mesh's raw transfer.", "",
+             "The green points are vertex blocks, artprt's default layout (`exporter/blocks.py`, FORMAT.md §3.5: "
+             "per-block pose directions and bases) over a′ × block size × R × K × quantization, and the green line "
+             "their envelope. The dotted line is one mesh's raw transfer.", "",
              "![size–accuracy](images/results/size_accuracy.png)", "",
              "| character | held-out frames | paper PCA (8, 22) | best paper reduction within one mesh's transfer "
              "| best vertex-block model within it | artprt default |", "| --- | --- | --- | --- | --- | --- |"]
@@ -141,9 +146,9 @@ def size_accuracy_section():
         paper, blocks = best_within(result["paper_envelope"], limit), best_within(result["blocks_envelope"], limit)
         paper_text = (f"E {paper['held_out_error']:.3f} at {paper['model_bytes']:,} B (a′ {paper['pose_components']}, "
                       f"v′ {paper['vertex_components']}, {paper['encoding']})" if paper else "none")
-        blocks_text = (f"E {blocks['held_out_error']:.3f} at {blocks['model_bytes']:,} B ({blocks['blocks']} blocks, "
-                       f"a_b {blocks['block_pose_components']}, K {blocks['block_vertex_components']})"
-                       if blocks else "none")
+        blocks_text = (f"E {blocks['held_out_error']:.3f} at {blocks['model_bytes']:,} B (a′ {blocks['pose_components']}, "
+                       f"blocks of {blocks['block_size']}, R {blocks['block_pose_components']}, "
+                       f"K {blocks['vertex_components']}, {blocks['encoding']})" if blocks else "none")
         pca, mine = result["paper"]["pca_8_22"], result["artprt"]
         lines.append(f"| {result['character']} | {result['held_out_frames']} | E {pca['held_out_error']:.3f} at "
                      f"{pca['model_bytes']:,} B | {paper_text} | {blocks_text} | E {mine['held_out_error']:.3f} at "

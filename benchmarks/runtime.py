@@ -66,7 +66,8 @@ def measure(path, frames, gpu_frames, ctx):
     model = character.model
     return {
         "name": "runtime", "asset": Path(path).name, "vertices": character.mesh.vertex_count,
-        "pose_components": model.coefficients.shape[2] - 1, "vertex_components": model.vertex_components,
+        "pose_components": model.pose_components, "vertex_components": model.vertex_components,
+        **({"blocks": character.metadata["fit"]["blocks"]} if "blocks" in character.metadata.get("fit", {}) else {}),
         **result, "gpu_fps": float(1.0 / np.median(gpu_s)), "gpu_frames": gpu_frames,
         "gpu_renderer": ctx.info["GL_RENDERER"],
     }
