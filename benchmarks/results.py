@@ -86,9 +86,10 @@ def verdicts(report):
         compare("linear", "dynamic", "Dynamic poses")
         compare("mean", "dynamic", "Dynamic poses")
         compare("dynamic_ao", "dynamic", "Dynamic poses")
-        below = 1 - error_of(a, "dynamic") / error_of(m["linear"], "dynamic")
-        out.append(f"- Dynamic poses: artprt's E is {100 * below:.0f} % below the full linear model's "
-                   f"({'meets' if below >= 0.3 else 'short of'} issue 8's 30 %).")
+        below = round(100 * (1 - error_of(a, "dynamic") / error_of(m["linear"], "dynamic")))
+        where = f"{below} % below" if below >= 0 else f"{-below} % above"
+        out.append(f"- Dynamic poses: artprt's E is {where} the full linear model's "
+                   f"({'meets' if below >= 30 else 'short of'} issue 8's 30 % below).")
     out.append(f"- Size: the default asset holds {a['model_bytes']:,} model bytes, "
                f"{a['model_bytes'] / report['mesh_transfer_bytes']:.2f}× one mesh's raw transfer "
                f"({report['mesh_transfer_bytes']:,} bytes); the best model within that is in the size–accuracy section.")
