@@ -8,13 +8,14 @@ from datetime import timedelta
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from prt_assets import tiny_metadata, tiny_tensors
+from prt_assets import block_tensors, tiny_metadata, tiny_tensors
 from prt_mutations import HUGE, header_span, inflate_number, probe, set_header_length, splice, truncate, flip
 
 from artprt.format import asset_bytes
 
 BASE = asset_bytes(tiny_tensors(), {**tiny_metadata(), "schema_version": "1.0"})
 HEADER_END = header_span(BASE)[1]
+BLOCKS = asset_bytes(block_tensors(), {**tiny_metadata(), "schema_version": "1.1"})  # the vertex-block model
 FUZZ = settings(max_examples=200, deadline=timedelta(seconds=2),
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 SLACK = 2**20  # bytes of allocation any read may make, whatever the file
@@ -25,7 +26,7 @@ def target(tmp_path_factory):
     return tmp_path_factory.mktemp("fuzz") / "case.prt"
 
 
-def survives(target, data):
+def survives(target, data, base=BASE):
     """Probe one case under tracemalloc: only FormatError, bounded allocation, and any
     change to the bytes caught by validate (the checksum covers the whole file)."""
     tracemalloc.start()
@@ -35,11 +36,11 @@ def survives(target, data):
     finally:
         tracemalloc.stop()
     assert peak < 64 * len(data) + SLACK, f"peak {peak} bytes for a {len(data)}-byte file"
-    assert outcome != "clean" or data == BASE, "a corrupted file passed validate"
+    assert outcome != "clean" or data == base, "a corrupted file passed validate"
 
 
 def test_the_base_file_loads(target):
-    assert probe(target, BASE) == "clean"
+    assert probe(target, BASE) == "clean" and probe(target, BLOCKS) == "clean"
 
 
 @FUZZ
@@ -86,3 +87,16 @@ def test_spliced_bytes(target, at, chunk):
 def test_random_bytes(target, data):
     survives(target, data)
     assert probe(target, data) == "refused"
+
+
+@FUZZ
+@given(bits=st.lists(st.integers(0, 8 * header_span(BLOCKS)[1] - 1), min_size=1, max_size=3))
+def test_bit_flips_in_a_block_model_header(target, bits):
+    survives(target, flip(BLOCKS, bits), BLOCKS)
+
+
+@FUZZ
+@given(which=st.integers(0, 10**6), value=st.one_of(st.sampled_from(HUGE), st.integers(0, 2**70)),
+       fix_length=st.booleans())
+def test_inflated_numbers_of_a_block_model(target, which, value, fix_length):
+    survives(target, inflate_number(BLOCKS, which, value, fix_length), BLOCKS)
