@@ -11,7 +11,7 @@ held-out frames (at most ``--max-frames``, evenly spread) against 1024-ray truth
   of a′ × v′ × quantization, every point and its lower envelope;
 - the paper's own points in float32: the full linear model, PCA (8, 22) and (15, 500);
 - vertex blocks (``exporter/blocks.py``, artprt's default layout) over a′ × block size ×
-  R × K × quantization, every point and its lower envelope;
+  R × K, stored int8, every point and its lower envelope;
 - the mean transfer, as the line a model must stay under.
 
 Prints one JSON object per character, and writes benchmarks/results/size_accuracy.json
@@ -30,15 +30,15 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export, write
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import Model
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.blocks import BLOCK_ENCODINGS, BlockSpectra, block_rows, reduce_blocks
-from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, ReducedModel, reduce_vertices, vertex_spectrum
+from artprt.exporter.blocks import BLOCK_ENCODINGS, BlockSpectra, block_model, block_rows
+from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, reduce_vertices, vertex_spectrum
 
 POSE_GRID = (4, 8, 16, 32)
 VERTEX_GRID = (4, 8, 16, 22, 32, 64, 128, 256)
 PAPER_POINTS = ("linear", "pca_8_22", "pca_15_500")
 BLOCK_GRID = {"pose_components": (32, 64), "block_size": (256, 512), "block_pose_components": (8, 12, 16, 20),
               "vertex_components": (8, 12, 16, 24, 32)}
-BLOCK_CHOICES = BLOCK_ENCODINGS[3:]  # int8 bases: with F16 or int8 coefficients
+BLOCK_CHOICE = BLOCK_ENCODINGS[-1]  # int8 throughout: the smallest, and within 1 % of float16 (exporter/blocks.py)
 
 
 def encoding_label(choice):
@@ -65,26 +65,19 @@ def paper_sweep(run, truth):
 
 
 def block_sweep(run, truth):
-    """Every point of ``BLOCK_GRID`` × ``BLOCK_CHOICES`` of vertex blocks, scored on held-out frames."""
+    """Every point of ``BLOCK_GRID`` of vertex blocks, stored as ``BLOCK_CHOICE``, scored on held-out frames."""
     points, grid = [], BLOCK_GRID
     for a in sorted({min(a, run.sums.components) for a in grid["pose_components"]}):
         fit = run.fits(a)
         for size in grid["block_size"]:
             spectra = BlockSpectra(fit, block_rows(run.character.mesh, size), size, max(grid["block_pose_components"]))
-            models = {}
-            for r in grid["block_pose_components"]:
-                for k in grid["vertex_components"]:
-                    arrays, truncation = reduce_blocks(spectra, r, k)
-                    layout = {"block_size": size, "block_count": spectra.block_count, "block_pose_components": r}
-                    for choice in BLOCK_CHOICES:
-                        reduced = ReducedModel(arrays, choice, a, k, truncation, truncation, fit, layout)
-                        label = "I8" if choice["blocks/coefficients"] == "I8" else "I8 basis, F16 coefficients"
-                        models[(r, k, label)] = (Model(reduced.runtime_model()), reduced.bytes)
-            scores = run.score("held_out", truth, {key: model for key, (model, _) in models.items()})
+            models = {(r, k): block_model(spectra, r, k, BLOCK_CHOICE)
+                      for r in grid["block_pose_components"] for k in grid["vertex_components"]}
+            scores = run.score("held_out", truth, {key: Model(m.runtime_model()) for key, m in models.items()})
             points += [{"pose_components": a, "block_size": size, "block_pose_components": r,
-                        "vertex_components": k, "encoding": label, "model_bytes": nbytes,
-                        "held_out_error": scores.summary((r, k, label))["error"]}
-                       for (r, k, label), (_, nbytes) in models.items()]
+                        "vertex_components": k, "encoding": "I8", "model_bytes": model.bytes,
+                        "held_out_error": scores.summary((r, k))["error"]}
+                       for (r, k), model in models.items()]
     return points
 
 
@@ -143,7 +136,7 @@ def plot(results, path):
                        label=f"paper {label}")
         blocks = result["blocks_envelope"]
         ax.scatter([p["model_bytes"] for p in result["blocks_sweep"]], [p["held_out_error"] for p in result["blocks_sweep"]],
-                   s=8, color="#a8d5ba", label="vertex blocks: a′ × S × R × K × quantization")
+                   s=8, color="#a8d5ba", label="vertex blocks: a′ × S × R × K, int8")
         ax.plot([p["model_bytes"] for p in blocks], [p["held_out_error"] for p in blocks], color="#2e8b57",
                 marker="o", markersize=3, label="their lower envelope")
         p = result["artprt"]

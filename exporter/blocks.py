@@ -1,7 +1,7 @@
 """Vertex blocks: the fitted model reduced block by block instead of by one global basis.
 
 After clustered PCA (Sloan et al. 2003), with the pose reduced per block as well. The
-vertices are sorted by the joint that moves them most and cut into blocks of S slots
+vertices are sorted by the joint that moves them most and cut into blocks of S slots (W in FORMAT.md)
 (equal sizes, so a frame is one batched product); each block keeps
 
 - its own R pose directions within the model's principal pose coordinates (a
@@ -145,6 +145,8 @@ class BlockReduction:
                 spectra = self.spectra(fit, size)
                 b = spectra.block_count
                 pose_grid = [r for r in self.block_pose_grid if r <= a]
+                if not pose_grid:
+                    continue
                 for r, tails in spectra.tails(pose_grid, max(self.block_vertex_grid)).items():
                     for k in self.block_vertex_grid:
                         error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
@@ -157,14 +159,21 @@ class BlockReduction:
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""
         a, size, r, k = key
-        fit = fits(a)
-        spectra = self.spectra(fit, size)
-        arrays, truncation = reduce_blocks(spectra, r, k)
-        layout = {"block_size": size, "block_count": spectra.block_count, "block_pose_components": r}
-        model = ReducedModel(arrays, dict(choice), a, k, float(np.hypot(fit.cv_error_, truncation)), truncation,
-                             fit, layout)
+        spectra = self.spectra(fits(a), size)
+        model = block_model(spectra, r, k, choice)
         model.estimated_error = float(np.hypot(model.estimated_error, block_quantization_error(model, spectra)))
         return model
+
+
+def block_model(spectra, pose_directions, vertex_components, encodings):
+    """The stored model of R pose directions and K vertex components per block, its
+    estimate the fit's CV error and the truncation (quantization not yet measured)."""
+    arrays, truncation = reduce_blocks(spectra, pose_directions, vertex_components)
+    layout = {"block_size": spectra.block_size, "block_count": spectra.block_count,
+              "block_pose_components": pose_directions}
+    fit = spectra.fit
+    return ReducedModel(arrays, dict(encodings), fit.components_, vertex_components,
+                        float(np.hypot(fit.cv_error_, truncation)), truncation, fit, layout)
 
 
 def reduce_blocks(spectra, pose_directions, vertex_components):

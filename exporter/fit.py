@@ -403,7 +403,7 @@ def _per_block(name):
 
 class FitsByPose:
     """The fit at each a′, made when first asked for; only the latest is kept, so the
-    search's memory stays one fit's (it asks for each a′ in one run of requests)."""
+    search's memory stays one fit's (a request for another a′ refits)."""
 
     def __init__(self, sums, ridge="auto", folds="blocks"):
         self.sums, self.ridge, self.folds, self._latest = sums, ridge, folds, (None, None)

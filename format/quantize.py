@@ -47,7 +47,7 @@ def to_int8(values, per_block=False):
     (per block and column of a ``(B, ..., n)`` tensor with ``per_block``)."""
     values = np.asarray(values, dtype=np.float64)
     axes = tuple(range(1 if per_block else 0, values.ndim - 1))
-    kept = np.zeros(values.shape, dtype=bool).sum(axis=axes, keepdims=True).shape
+    kept = tuple(1 if axis in axes else n for axis, n in enumerate(values.shape))
     lo = values.min(axis=axes, keepdims=True) if values.size else np.zeros(kept)
     hi = values.max(axis=axes, keepdims=True) if values.size else np.zeros(kept)
     offset = ((hi + lo) / 2).astype(np.float32)

@@ -68,9 +68,9 @@ FIELDS = [
           "within the pose components", block_scales=True),
     Field("blocks/coefficients", MODEL_DTYPES, ("B", "K", "C", "R+1"), True, "transfer per block, vertex "
           "component, SH coefficient and [1, block pose direction]", block_scales=True),
-    Field("blocks/basis", MODEL_DTYPES, ("B", "S", "K"), True, "each block's vertex components, a row per "
+    Field("blocks/basis", MODEL_DTYPES, ("B", "W", "K"), True, "each block's vertex components, a row per "
           "block slot", block_scales=True),
-    Field("blocks/rows", ("U16", "U32"), ("V",), True, "the basis row b·S + s of each vertex"),
+    Field("blocks/rows", ("U16", "U32"), ("V",), True, "the slot b·W + s of each vertex"),
     Field("clips/{clip}/{path}/nodes", ("U16", "U32"), ("G",), True, "animated node of each channel"),
     Field("clips/{clip}/{path}/interpolation", ("U8",), ("G",), True, "0 STEP, 1 LINEAR, 2 CUBICSPLINE"),
     Field("clips/{clip}/{path}/key_offsets", ("U32",), ("G+1",), True, "channel c's keys are "
@@ -228,13 +228,26 @@ def check_indices(tensors, dims):
     yield from _below("skin/palette_nodes", tensors, 0, n, "skeleton nodes")
     yield from _below("skeleton/joints", tensors, 0, n, "skeleton nodes")
     yield from _below("mesh/material_index", tensors, -1, m, "materials")
-    b, s = dims.get("B"), dims.get("S")
-    yield from _below("blocks/rows", tensors, 0, None if b is None or s is None else b * s, "block rows")
+    yield from _blocks_not_empty(tensors, dims)
+    b, w = dims.get("B"), dims.get("W")
+    yield from _below("blocks/rows", tensors, 0, None if b is None or w is None else b * w, "block slots")
     yield from _parents(tensors.get("skeleton/parents"))
     for scope in clip_scopes(tensors):
         yield from _below(f"{scope}/nodes", tensors, 0, n, "skeleton nodes")
         yield from _below(f"{scope}/interpolation", tensors, 0, 3, "interpolation codes")
         yield from _key_offsets(scope, tensors, dims)
+
+
+def _blocks_not_empty(tensors, dims):
+    """Every dimension of a block model at least 1: then each is bounded by the bytes
+    of a tensor that has it, and so are a runtime's buffers."""
+    if "blocks/coefficients" not in tensors:
+        return
+    for symbol, name, what in (("B", "basis", "blocks"), ("W", "basis", "slots per block"),
+                               ("K", "basis", "vertex components"), ("A", "projection", "pose components"),
+                               ("R", "projection", "block pose directions"), ("F", "feature_mean", "pose features")):
+        if dims.get(symbol) == 0:
+            yield f"blocks/{name}", f"a block model needs at least one of its {what} ({symbol} = 0)"
 
 
 def _below(name, tensors, low, high, what):

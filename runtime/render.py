@@ -124,9 +124,11 @@ class Renderer:
         self.program = self.ctx.program(vertex_shader=vertex_shader, fragment_shader=_FRAGMENT_SHADER)
         self.capture_program = self.ctx.program(vertex_shader=vertex_shader,
                                                 varyings=["v_position", "v_normal", "v_radiance"])
+        # the light buffer's rows: the weights, or a radiance per vertex
+        light_rows = max(self.vertex_count, 0 if rows is None else model.weight_shape[0])
+        self._light = np.zeros((light_rows, 4), np.float32)
         self._storage = self._storage_buffers(character, rows)
         self._palette = np.empty((mesh.palette_size, 4, 4), np.float32)
-        self._light = np.zeros((self._light_rows(model), 4), np.float32)
         self._vertices = self._vertex_buffer(character)
         self._draws = self._material_draws(character, textures or {})
         self.source = PRT
@@ -137,10 +139,6 @@ class Renderer:
         self.view_projection = np.eye(4)
         self._moderngl = moderngl
 
-    def _light_rows(self, model):
-        """Rows of the light buffer: the weights, or a radiance per vertex."""
-        return max(self.vertex_count, 0 if self.components == 0 else model.weight_shape[0])
-
     def _storage_buffers(self, character, rows):
         mesh = character.mesh
         basis, blocks = ((np.zeros(1, np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
@@ -149,7 +147,7 @@ class Renderer:
             1: self.ctx.buffer(np.ascontiguousarray(mesh.joints, dtype=np.uint32).tobytes()),
             2: self.ctx.buffer(np.ascontiguousarray(mesh.weights, dtype=np.float32).tobytes()),
             3: self.ctx.buffer(np.ascontiguousarray(basis, dtype=np.float32).tobytes()),
-            4: self.ctx.buffer(reserve=self._light_rows(character.model) * 16),
+            4: self.ctx.buffer(reserve=self._light.nbytes),
             5: self.ctx.buffer(np.ascontiguousarray(blocks, dtype=np.uint32).tobytes()),
         }
 

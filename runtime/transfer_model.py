@@ -125,12 +125,12 @@ class TransferModel:
 
 
 class BlockTransferModel:
-    """Vertex blocks (FORMAT.md §3.5): each block of S vertex slots has its own pose
+    """Vertex blocks (FORMAT.md §3.5): each block of W vertex slots has its own pose
     directions and its own vertex basis of K components, so a frame costs V × K.
 
     a = pose_basisᵀ (f − feature_mean); for block b, x_b = [1, projection[b]ᵀ a],
-    Z_b = coefficients[b] · x_b ``(K, C)``, and vertex v, in slot ``rows[v]`` = b·S + s,
-    has T_v = basis[b, s] · Z_b. All float32 once decoded.
+    Z_b = coefficients[b] · x_b ``(K, C)``, and vertex v, in slot ``rows[v]`` = b·W + s,
+    has T_v = basis[b, s] · Z_b. All float32 once decoded; frames' buffers are float32.
     """
 
     def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows):
@@ -139,17 +139,19 @@ class BlockTransferModel:
         self.feature_mean = np.asarray(feature_mean, dtype=np.float32)
         self.pose_basis = np.asarray(pose_basis, dtype=np.float32)
         self.projection = np.asarray(projection, dtype=np.float32)
-        self.basis = np.asarray(basis, dtype=np.float32)  # (B, S, K)
+        self.basis = np.asarray(basis, dtype=np.float32)  # (B, W, K)
         self.rows = np.asarray(rows, dtype=np.intp)
         self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
         slots = self.basis.shape[1]
+        if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
+            raise ValueError(f"block rows must be slots below B·W = {b * slots}")
         # laid out for the fast products: x_bᵀ · coefficients_bᵀ per block, one (A, B·R) projection
         self._coefficient_rows = np.ascontiguousarray(self.coefficients.reshape(b, k * c, r1).transpose(0, 2, 1))
         self._projection_columns = np.ascontiguousarray(
             self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
         self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
-        # radiance is made block by block as (B, 3, S); vertex v's channel j sits at
-        # b·3S + j·S + s, gathered straight into a channel-planar frame
+        # radiance is made block by block as (B, 3, W); vertex v's channel j sits at
+        # b·3W + j·W + s, gathered straight into a channel-planar frame
         block, slot = np.divmod(self.rows, slots)
         self._radiance_index = block * 3 * slots + np.arange(3)[:, None] * slots + slot  # (3, V)
         self._centred = np.empty(self.feature_count, np.float32)
@@ -160,7 +162,7 @@ class BlockTransferModel:
         self._weight_rows = np.empty((b, 3, k), np.float32)  # W_bᵀ
         self._weights = np.empty((b, k, 3), np.float32)
         self._block_radiance = np.empty((b, 3, slots), np.float32)
-        self._block_transfer = None  # (B·S, C), made on the first evaluate
+        self._block_transfer = None  # (B, W, C), made on the first evaluate
 
     @property
     def pose_components(self):
@@ -190,9 +192,9 @@ class BlockTransferModel:
         np.subtract(features, self.feature_mean, out=self._centred)
         np.matmul(self._centred, self.pose_basis, out=self._coordinates)
         np.matmul(self._coordinates, self._projection_columns, out=self._directions)
-        self._pose[:, 0, 1:] = self._directions.reshape(self.block_count, -1)
+        self._pose[:, 0, 1:] = self._directions.reshape(self._pose[:, 0, 1:].shape)
         np.matmul(self._pose, self._coefficient_rows, out=self._reduced)
-        return self._reduced.reshape(self.block_count, self.vertex_components, -1)  # Z (B, K, C)
+        return self._reduced.reshape(self.coefficients.shape[:3])  # Z (B, K, C)
 
     def evaluate(self, features, out=None):
         """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``."""
@@ -203,7 +205,7 @@ class BlockTransferModel:
         flat = self._block_transfer.reshape(-1, reduced.shape[2])
         if out is None:
             return flat[self.rows]
-        return np.take(flat, self.rows, axis=0, out=out, mode="clip")  # rows < B·S: checked on load
+        return np.take(flat, self.rows, axis=0, out=out, mode="clip")  # rows < B·W: checked above
 
     def lighting_weights(self, features, lighting):
         """W ``(B·K, 3)``: pose and character-frame lighting ``(C, 3)`` folded per block and
@@ -219,7 +221,7 @@ class BlockTransferModel:
         return self._weights.reshape(self.weight_shape)
 
     def irradiance(self, features, lighting, out):
-        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work. ``out`` must be
+        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work. Fastest when ``out`` is
         channel-planar (``out.T`` contiguous), as frames are."""
         self.lighting_weights(features, lighting)
         np.matmul(self._weight_rows, self._basis_columns, out=self._block_radiance)

@@ -4,6 +4,7 @@ import numpy as np
 
 from artprt.format import SH_CONVENTION
 from artprt.format.quantize import encode
+from artprt.format.schema import BY_NAME
 
 
 def tiny_tensors(seed=0):
@@ -73,7 +74,7 @@ def block_tensors(seed=0, encodings=None):
     }
     encodings = {"blocks/basis": "I8"} if encodings is None else encodings
     for name, values in floats.items():
-        tensors.update(encode(name, values, encodings.get(name, "F32"), per_block=name != "blocks/pose_basis" and name != "blocks/feature_mean"))
+        tensors.update(encode(name, values, encodings.get(name, "F32"), per_block=BY_NAME[name].block_scales))
     tensors["blocks/rows"] = np.array([4, 0, 1, 3], np.uint32)
     return tensors
 

@@ -6,10 +6,9 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.blocks import (BlockReduction, BlockSpectra, block_quantization_error, block_rows,
-                                    reduce_blocks)
+from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_model, block_quantization_error, block_rows
 from artprt.exporter.export import frame_features
-from artprt.exporter.fit import FitSums, LinearTransferFit, ReducedModel, search_reduction
+from artprt.exporter.fit import FitSums, LinearTransferFit, search_reduction
 from artprt.exporter.frames import parse_clip_list, select_frames
 from artprt.exporter.metrics import transfer_error
 from artprt.runtime import Character, Lighting
@@ -33,12 +32,6 @@ def fitted():
     return source, features, sums, BlockSpectra(fit, block_rows(source.mesh, SIZE), SIZE)
 
 
-def block_model(spectra, r, k, encodings=None):
-    arrays, truncation = reduce_blocks(spectra, r, k)
-    layout = {"block_size": SIZE, "block_count": spectra.block_count, "block_pose_components": r}
-    return ReducedModel(arrays, encodings or {}, 6, k, truncation, truncation, spectra.fit, layout)
-
-
 def test_rows_give_every_vertex_its_own_slot_grouped_by_joint(fitted):
     source, _, _, spectra = fitted
     rows = block_rows(source.mesh, SIZE)
@@ -51,7 +44,7 @@ def test_rows_give_every_vertex_its_own_slot_grouped_by_joint(fitted):
 
 def test_full_rank_blocks_are_the_fit_itself(fitted):
     _, features, _, spectra = fitted
-    model = block_model(spectra, 6, 16 * 7)
+    model = block_model(spectra, 6, 16 * 7, {})
     runtime = model.runtime_model()
     assert model.truncation_error < 1e-6
     for f in features[::7]:
@@ -63,7 +56,7 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
     _, features, sums, spectra = fitted
     fit, exact = spectra.fit, spectra.fit.predict(features)
     for r, k in ((2, 3), (4, 8), (6, 16)):
-        model = block_model(spectra, r, k)
+        model = block_model(spectra, r, k, {})
         measured = np.sqrt(sum(float(np.sum((model.runtime_model().evaluate(f) - e) ** 2 * _weights(e.shape)))
                                for f, e in zip(features, exact)) / fit.training_energy_)
         assert model.truncation_error == pytest.approx(measured, rel=1e-3)
@@ -74,7 +67,7 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
 def test_quantization_estimate_is_the_error_storage_adds_on_training_frames(fitted):
     _, features, _, spectra = fitted
     encodings = {"blocks/basis": "I8", "blocks/coefficients": "I8", "blocks/projection": "I8"}
-    exact, stored = block_model(spectra, 4, 8), block_model(spectra, 4, 8, encodings)
+    exact, stored = block_model(spectra, 4, 8, {}), block_model(spectra, 4, 8, encodings)
     estimate = block_quantization_error(stored, spectra)
     difference = stored.runtime_model().evaluate_batch(features) - exact.runtime_model().evaluate_batch(features)
     measured = np.sqrt(np.sum(difference ** 2 * _weights(difference.shape[1:])) / spectra.fit.training_energy_)
@@ -121,6 +114,15 @@ def test_block_runtime_paths_agree(fitted):
         np.testing.assert_allclose(out, transfer @ light, rtol=1e-3, atol=1e-4)
         weights = model.weights.reshape(model.block_count, -1, 3)
         np.testing.assert_allclose(np.einsum("vk,vkc->vc", basis, weights[blocks]), out, rtol=1e-3, atol=1e-4)
+
+
+def test_a_block_model_refuses_rows_beyond_its_slots(fitted):
+    _, _, _, spectra = fitted
+    model = block_model(spectra, 2, 2, {}).runtime_model()
+    rows = model.rows.copy()
+    rows[0] = model.block_count * model.basis.shape[1]
+    with pytest.raises(ValueError, match="block rows must be slots below"):
+        type(model)(model.coefficients, model.feature_mean, model.pose_basis, model.projection, model.basis, rows)
 
 
 def test_default_export_holds_blocks_and_the_gpu_shades_them_as_the_cpu(sample_blocks_asset):

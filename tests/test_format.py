@@ -323,7 +323,7 @@ def test_a_block_model_round_trips_with_scales_per_block(tmp_path):
 
 
 @pytest.mark.parametrize("name, change, message", [
-    ("blocks/rows", lambda a: a + 2, "blocks/rows: index 6 is out of range for 6 block rows"),
+    ("blocks/rows", lambda a: a + 2, "blocks/rows: index 6 is out of range for 6 block slots"),
     ("blocks/basis.scale", lambda a: a[0], "blocks/basis.scale: must be F32 of shape [2, 2]"),
     ("blocks/coefficients", lambda a: a[:, :, :, :1], "blocks/coefficients: shape [2, 2, 4, 1] does not match "
                                                       "(B, K, C, R+1): R = 1 from blocks/projection"),
@@ -335,6 +335,25 @@ def test_wrong_block_tensors_are_refused_by_name(tmp_path, name, change, message
     with pytest.raises(FormatError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")
                        .replace("+", r"\+")):
         write_asset(tmp_path / "bad.prt", tensors, tiny_metadata())
+
+
+@pytest.mark.parametrize("name, shape, message", [
+    ("blocks/basis", (2, 3, 0), "needs at least one of its vertex components (K = 0)"),
+    ("blocks/projection", (2, 0, 1), "needs at least one of its pose components (A = 0)"),
+])
+def test_an_empty_block_dimension_is_refused(tmp_path, name, shape, message):
+    """With every dimension at least 1, each is bounded by the bytes of a tensor: a tiny
+    file cannot ask the runtime for huge buffers."""
+    tensors = block_tensors(encodings={})
+    b, k, c, r1 = tensors["blocks/coefficients"].shape
+    sizes = {"K": shape[2], "A": shape[1]} if name == "blocks/basis" else {"K": k, "A": shape[1]}
+    tensors["blocks/basis"] = np.zeros((b, 3, sizes["K"]), np.float32)
+    tensors["blocks/coefficients"] = np.zeros((b, sizes["K"], c, r1), np.float32)
+    tensors["blocks/pose_basis"] = np.zeros((6, sizes["A"]), np.float32)
+    tensors["blocks/projection"] = np.zeros((b, sizes["A"], r1 - 1), np.float32)
+    path = write_raw(tmp_path / "empty.prt", tensors, {**tiny_metadata(), "schema_version": "1.1"})
+    with pytest.raises(FormatError, match=f"{name}: a block model {message.replace('(', '[(]').replace(')', '[)]')}"):
+        read_asset(path)
 
 
 def test_validate_finds_two_vertices_in_one_block_slot(tmp_path):
