@@ -96,7 +96,7 @@ def _parser():
     size.add_argument("--pca", help="A,V pose and vertex components by hand, or 'none' for the full linear model")
     export.add_argument("--layout", choices=["blocks", "global"], default="blocks",
                         help="searched model: a vertex basis per block of vertices (default: measured smaller at "
-                             "equal error, and cheaper per frame) or one for the whole mesh, as the paper")
+                             "equal error) or one for the whole mesh, as the paper")
     export.add_argument("--lambda", dest="ridge", default="auto",
                         help="ridge λ in units of the mean feature variance, or auto (default)")
     export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",
@@ -599,14 +599,18 @@ def _ridge(text):
     return value
 
 
+def _vertex_row(report):
+    """How the model reduces the vertices: its blocks, or one basis of v′ components."""
+    blocks = report.get("blocks")
+    if not blocks:
+        return "v′ vertex components", report["vertex_components"]
+    return "vertex blocks", (f"{blocks['block_count']} of {blocks['block_size']}, each R {blocks['block_pose_components']} "
+                             f"pose directions and K {report['vertex_components']} vertex components")
+
+
 def _print_export(report):
     rows = [("training frames", report["training_frames"]), ("λ (ridge)", f"{report['ridge']:.3g}"),
-            ("a′ pose components", report["pose_components"]), ("v′ vertex components", report["vertex_components"])]
-    if "blocks" in report:
-        blocks = report["blocks"]
-        rows[-1] = ("vertex blocks", f"{blocks['block_count']} of {blocks['block_size']}, each R "
-                    f"{blocks['block_pose_components']} pose directions and K {report['vertex_components']} "
-                    "vertex components")
+            ("a′ pose components", report["pose_components"]), _vertex_row(report)]
     rows += [("quantization", ", ".join(f"{k.split('/')[1]} {v}" for k, v in report["encodings"].items()) or "float32"),
              ("E training", f"{report['training_error']:.4f}"),
              ("E cross-validated", f"{report['cross_validation_error']:.4f}")]

@@ -106,20 +106,8 @@ class Model:
         return self.model.evaluate(sample.asset_features if self.own_features else sample.features)
 
 
-class Fits:
-    """Linear fits of the training sums by pose components (None: every one), each made once."""
-
-    def __init__(self, sums, folds="blocks"):
-        self.sums, self.folds, self._fits = sums, folds, {}
-
-    def __call__(self, components):
-        if components not in self._fits:
-            self._fits[components] = LinearTransferFit(pose_components=components, folds=self.folds).fit(self.sums)
-        return self._fits[components]
-
-
 def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
-    """The methods ``names`` (of BASELINES) from the training data: ``fit`` (:class:`Fits`
+    """The methods ``names`` (of BASELINES) from the training data: ``fit`` (:class:`fit.Fits`
     of sums over every feature axis), the features ``(N, F)`` and clip of each frame,
     and its transfer."""
     methods, sums = {}, fit.sums

@@ -17,9 +17,9 @@ from ..format import read_asset
 from ..runtime.features import PoseFeatures
 from .asset_content import open_exported
 from .bake import BakeSettings, bake, posed_frames
-from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Fits, Model, Sample, fitted_baselines
+from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Model, Sample, fitted_baselines
 from .export import frame_features
-from .fit import FitSums
+from .fit import Fits, FitSums
 from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
 from .gltf_import import load_character
 from .metrics import coefficient_weights, transfer_error
@@ -155,7 +155,7 @@ class Evaluation:
         for index, frame_transfer in enumerate(transfer):
             self.sums.add(index, frame_transfer)
         rest = self.bake([Frame("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
-        self.fits = Fits(self.sums, o.folds)
+        self.fits = Fits(self.sums, folds=o.folds)
         self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
         model = self.runtime.model
         self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path).model_bytes,

@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..format.quantize import decode, encode
+from ..format.quantize import encode
 from ..format.schema import BY_NAME
-from ..runtime.transfer_model import BlockTransferModel, TransferModel
+from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .metrics import band_weights, coefficient_weights
 
 SKETCH_SIZE = 2048
@@ -307,18 +307,7 @@ class ReducedModel:
                 "estimated_error": self.estimated_error}
 
     def runtime_model(self):
-        stored = self.stored()
-
-        def tensor(name):
-            if name not in stored:
-                return None
-            return decode(stored[name], stored.get(f"{name}.scale"), stored.get(f"{name}.offset"))
-
-        if self.blocks:
-            return BlockTransferModel(*(tensor(f"blocks/{name}") for name in (
-                "coefficients", "feature_mean", "pose_basis", "projection", "basis")), stored["blocks/rows"])
-        return TransferModel(tensor("model/coefficients"), tensor("model/feature_mean"),
-                             tensor("model/pose_basis"), tensor("model/vertex_basis"))
+        return model_from_tensors(self.stored())
 
 
 def full_model(fit, encoding="F32"):
@@ -401,18 +390,21 @@ def _per_block(name):
     return name in BY_NAME and BY_NAME[name].block_scales
 
 
-class FitsByPose:
-    """The fit at each a′, made when first asked for; only the latest is kept, so the
-    search's memory stays one fit's (a request for another a′ refits)."""
+class Fits:
+    """The fit at each a′ (None: every axis), made when first asked for. With
+    ``latest_only`` just the last one is kept, so a search's memory stays one fit's
+    (a request for another a′ then refits)."""
 
-    def __init__(self, sums, ridge="auto", folds="blocks"):
-        self.sums, self.ridge, self.folds, self._latest = sums, ridge, folds, (None, None)
+    def __init__(self, sums, ridge="auto", folds="blocks", latest_only=False):
+        self.sums, self.ridge, self.folds, self.latest_only, self._fits = sums, ridge, folds, latest_only, {}
 
     def __call__(self, components):
-        if self._latest[0] != components:
-            fit = LinearTransferFit(ridge=self.ridge, pose_components=components, folds=self.folds).fit(self.sums)
-            self._latest = (components, fit)
-        return self._latest[1]
+        if components not in self._fits:
+            if self.latest_only:
+                self._fits.clear()
+            self._fits[components] = LinearTransferFit(ridge=self.ridge, pose_components=components,
+                                                       folds=self.folds).fit(self.sums)
+        return self._fits[components]
 
 
 class GlobalReduction:
@@ -462,7 +454,7 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     if (budget_bytes is None) == (target_error is None):
         raise ValueError("give exactly one of budget_bytes and target_error")
     layout = GlobalReduction() if layout is None else layout
-    fits = FitsByPose(sums, ridge, folds)
+    fits = Fits(sums, ridge, folds, latest_only=True)
     candidates = list(layout.candidates(fits))
     if budget_bytes is not None:
         ranked = sorted((cand for cand in candidates if cand[1] <= budget_bytes), key=lambda x: x[:2])

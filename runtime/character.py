@@ -14,7 +14,7 @@ from .rig import Rig
 from .skeleton import Pose, Skeleton
 from .sh import ShRotation
 from .skinning import SkinnedMesh
-from .transfer_model import BlockTransferModel, TransferModel
+from .transfer_model import model_from_tensors
 from .transforms import quat_normalize, quat_slerp
 
 
@@ -67,10 +67,8 @@ class Character:
         skeleton = _skeleton(asset, doc["skeleton"]["names"])
         rig = Rig(skeleton, _mesh(asset))
         clips = {clip.name: clip for clip in clips_from_asset(asset, skeleton.rest)}
-        model = features = None
-        if "model/coefficients" in asset or "blocks/coefficients" in asset:
-            model = (TransferModel if "model/coefficients" in asset else BlockTransferModel).from_asset(asset)
-            features = PoseFeatures(skeleton, doc["pose_features"]["kind"])
+        model = model_from_tensors(asset.tensors)
+        features = None if model is None else PoseFeatures(skeleton, doc["pose_features"]["kind"])
         optional = {name: asset[f"mesh/{name}"] if f"mesh/{name}" in asset else None
                     for name in ("texcoords", "material_index")}
         return cls(rig, clips, features, model, doc, vertex_albedo(asset), **optional)

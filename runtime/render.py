@@ -5,7 +5,8 @@ pose-and-lighting weights W (K RGB per block, see ``TransferModel.lighting_weigh
 which the shader reads as ``light[]`` (``weights[]`` there are the skin weights). Each
 vertex blends its palette matrices, turns its normal by the cofactor, and sums its row
 of the vertex basis against its block's W: radiance = albedo/π · Σ_k B[v, k] W[b_v, k],
-exactly the CPU ``Character.evaluate`` (a global basis is one block). The fragment shader multiplies in the base colour texture.
+exactly the CPU ``Character.evaluate`` (a global basis is one block). The fragment
+shader multiplies in the base colour texture.
 
 The same program also draws an uploaded per-vertex radiance (``"vertex"``): ground
 truth, unshadowed or an error map for comparisons, and the full model's shading, which

@@ -4,6 +4,25 @@ whole mesh (FORMAT.md §3.4) or one per vertex block (§3.5)."""
 
 import numpy as np
 
+from ..format.quantize import decode
+
+BLOCK_TENSORS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
+
+
+def model_from_tensors(stored):
+    """The transfer model of stored tensors (name → array, as an asset or an export
+    holds them), quantized ones decoded: one global basis, vertex blocks, or None."""
+    def floats(name):
+        return decode(stored[name], stored.get(f"{name}.scale"), stored.get(f"{name}.offset")) \
+            if name in stored else None
+
+    if "model/coefficients" in stored:
+        return TransferModel(*(floats(f"model/{name}") for name in
+                               ("coefficients", "feature_mean", "pose_basis", "vertex_basis")))
+    if "blocks/coefficients" in stored:
+        return BlockTransferModel(*(floats(f"blocks/{name}") for name in BLOCK_TENSORS), stored["blocks/rows"])
+    return None
+
 
 class TransferModel:
     """T(f) = vertex_basis · (coefficients · [1, pose_basisᵀ (f − feature_mean)]).
@@ -52,15 +71,6 @@ class TransferModel:
         if self.vertex_basis is None:
             return None
         return self.vertex_basis, np.zeros(len(self.vertex_basis), np.uint32)
-
-    @classmethod
-    def from_asset(cls, asset):
-        """The model of a loaded asset (``format.Asset``), quantized tensors decoded."""
-        def tensor(name):
-            return asset.float32(name) if name in asset else None
-
-        return cls(asset.float32("model/coefficients"), tensor("model/feature_mean"),
-                   tensor("model/pose_basis"), tensor("model/vertex_basis"))
 
     def pose_coordinates(self, features):
         """[1, a] with a = pose_basisᵀ (f − feature_mean): what the coefficients multiply
@@ -173,11 +183,6 @@ class BlockTransferModel:
     def weight_shape(self):
         """Shape of :attr:`weights`: K RGB weights per block."""
         return (self.block_count * self.vertex_components, 3)
-
-    @classmethod
-    def from_asset(cls, asset):
-        names = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
-        return cls(*(asset.float32(f"blocks/{name}") for name in names), asset["blocks/rows"])
 
     def vertex_rows(self):
         """Each vertex's row of its block's basis ``(V, K)`` and its block ``(V,)``: what

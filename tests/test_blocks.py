@@ -10,7 +10,7 @@ from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_model, bl
 from artprt.exporter.export import frame_features
 from artprt.exporter.fit import FitSums, LinearTransferFit, search_reduction
 from artprt.exporter.frames import parse_clip_list, select_frames
-from artprt.exporter.metrics import transfer_error
+from artprt.exporter.metrics import transfer_error, weighted_squares
 from artprt.runtime import Character, Lighting
 from artprt.runtime.features import PoseFeatures
 from artprt.runtime.render import Renderer
@@ -57,8 +57,8 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
     fit, exact = spectra.fit, spectra.fit.predict(features)
     for r, k in ((2, 3), (4, 8), (6, 16)):
         model = block_model(spectra, r, k, {})
-        measured = np.sqrt(sum(float(np.sum((model.runtime_model().evaluate(f) - e) ** 2 * _weights(e.shape)))
-                               for f, e in zip(features, exact)) / fit.training_energy_)
+        squared = weighted_squares(model.runtime_model().evaluate_batch(features), exact)[0]
+        measured = np.sqrt(squared / fit.training_energy_)
         assert model.truncation_error == pytest.approx(measured, rel=1e-3)
         assert spectra.tails([r, 6])[r][k] == pytest.approx(model.truncation_error ** 2 * fit.training_energy_,
                                                              rel=1e-6)
@@ -69,14 +69,10 @@ def test_quantization_estimate_is_the_error_storage_adds_on_training_frames(fitt
     encodings = {"blocks/basis": "I8", "blocks/coefficients": "I8", "blocks/projection": "I8"}
     exact, stored = block_model(spectra, 4, 8, {}), block_model(spectra, 4, 8, encodings)
     estimate = block_quantization_error(stored, spectra)
-    difference = stored.runtime_model().evaluate_batch(features) - exact.runtime_model().evaluate_batch(features)
-    measured = np.sqrt(np.sum(difference ** 2 * _weights(difference.shape[1:])) / spectra.fit.training_energy_)
+    squared = weighted_squares(stored.runtime_model().evaluate_batch(features),
+                               exact.runtime_model().evaluate_batch(features))[0]
+    measured = np.sqrt(squared / spectra.fit.training_energy_)
     assert 0 < estimate == pytest.approx(measured, rel=1e-2)
-
-
-def _weights(shape):
-    from artprt.exporter.metrics import coefficient_weights
-    return coefficient_weights(shape[1])[None, :]
 
 
 def test_smaller_blocks_cost_error_and_save_bytes(fitted):

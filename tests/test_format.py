@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -150,7 +151,7 @@ def test_a_newer_major_is_refused_naming_both_versions(tmp_path):
     assert "schema version 2.0" in problem and "version 1.1" in problem
 
 
-@pytest.mark.parametrize("name, change, message", [
+WRONG_TENSORS = [
     ("mesh/normals", lambda a: a[:3], "mesh/normals: shape [3, 3] does not match (V, 3): V = 4 from mesh/positions"),
     ("mesh/positions", lambda a: a.astype(np.float64), "mesh/positions: dtype F64 is not allowed (use F32)"),
     ("skin/inverse_binds", lambda a: a.reshape(2, 16), "skin/inverse_binds: has 2 dimensions, expected 3"),
@@ -165,9 +166,20 @@ def test_a_newer_major_is_refused_naming_both_versions(tmp_path):
     ("clips/0/rotation/key_offsets", lambda a: np.array([0, 2, 4], np.uint32),
      "clips/0/rotation/key_offsets: must run from 0 to 5 keys"),
     ("clips/0/translation/nodes", lambda a: a + 3, "clips/0/translation/nodes: index 3 is out of range"),
-])
-def test_wrong_tensors_are_refused_by_name(tmp_path, name, change, message):
-    tensors = tiny_tensors()
+]
+WRONG_BLOCK_TENSORS = [
+    ("blocks/rows", lambda a: a + 2, "blocks/rows: index 6 is out of range for 6 block slots"),
+    ("blocks/basis.scale", lambda a: a[0], "blocks/basis.scale: must be F32 of shape [2, 2]"),
+    ("blocks/coefficients", lambda a: a[:, :, :, :1], "blocks/coefficients: shape [2, 2, 4, 1] does not match "
+                                                      "(B, K, C, R+1): R = 1 from blocks/projection"),
+    ("blocks/rows", lambda a: a.astype(np.int32), "blocks/rows: dtype I32 is not allowed (use U16 or U32)"),
+]
+
+
+@pytest.mark.parametrize("make, name, change, message", [(tiny_tensors, *case) for case in WRONG_TENSORS]
+                         + [(block_tensors, *case) for case in WRONG_BLOCK_TENSORS])
+def test_wrong_tensors_are_refused_by_name(tmp_path, make, name, change, message):
+    tensors = make()
     tensors[name] = change(tensors[name])
     with pytest.raises(FormatError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")
                        .replace("+", r"\+")):
@@ -322,37 +334,21 @@ def test_a_block_model_round_trips_with_scales_per_block(tmp_path):
     np.testing.assert_allclose(asset.float32("blocks/basis"), offset[:, None] + scale[:, None] * q)
 
 
-@pytest.mark.parametrize("name, change, message", [
-    ("blocks/rows", lambda a: a + 2, "blocks/rows: index 6 is out of range for 6 block slots"),
-    ("blocks/basis.scale", lambda a: a[0], "blocks/basis.scale: must be F32 of shape [2, 2]"),
-    ("blocks/coefficients", lambda a: a[:, :, :, :1], "blocks/coefficients: shape [2, 2, 4, 1] does not match "
-                                                      "(B, K, C, R+1): R = 1 from blocks/projection"),
-    ("blocks/rows", lambda a: a.astype(np.int32), "blocks/rows: dtype I32 is not allowed (use U16 or U32)"),
+@pytest.mark.parametrize("components, pose_components, name, message", [
+    (0, 2, "blocks/basis", "a block model needs at least one of its vertex components (K = 0)"),
+    (2, 0, "blocks/projection", "a block model needs at least one of its pose components (A = 0)"),
 ])
-def test_wrong_block_tensors_are_refused_by_name(tmp_path, name, change, message):
-    tensors = block_tensors()
-    tensors[name] = change(tensors[name])
-    with pytest.raises(FormatError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")
-                       .replace("+", r"\+")):
-        write_asset(tmp_path / "bad.prt", tensors, tiny_metadata())
-
-
-@pytest.mark.parametrize("name, shape, message", [
-    ("blocks/basis", (2, 3, 0), "needs at least one of its vertex components (K = 0)"),
-    ("blocks/projection", (2, 0, 1), "needs at least one of its pose components (A = 0)"),
-])
-def test_an_empty_block_dimension_is_refused(tmp_path, name, shape, message):
+def test_an_empty_block_dimension_is_refused(tmp_path, components, pose_components, name, message):
     """With every dimension at least 1, each is bounded by the bytes of a tensor: a tiny
     file cannot ask the runtime for huge buffers."""
     tensors = block_tensors(encodings={})
-    b, k, c, r1 = tensors["blocks/coefficients"].shape
-    sizes = {"K": shape[2], "A": shape[1]} if name == "blocks/basis" else {"K": k, "A": shape[1]}
-    tensors["blocks/basis"] = np.zeros((b, 3, sizes["K"]), np.float32)
-    tensors["blocks/coefficients"] = np.zeros((b, sizes["K"], c, r1), np.float32)
-    tensors["blocks/pose_basis"] = np.zeros((6, sizes["A"]), np.float32)
-    tensors["blocks/projection"] = np.zeros((b, sizes["A"], r1 - 1), np.float32)
+    b, _, c, r1 = tensors["blocks/coefficients"].shape
+    tensors.update({"blocks/basis": np.zeros((b, 3, components), np.float32),
+                    "blocks/coefficients": np.zeros((b, components, c, r1), np.float32),
+                    "blocks/pose_basis": np.zeros((6, pose_components), np.float32),
+                    "blocks/projection": np.zeros((b, pose_components, r1 - 1), np.float32)})
     path = write_raw(tmp_path / "empty.prt", tensors, {**tiny_metadata(), "schema_version": "1.1"})
-    with pytest.raises(FormatError, match=f"{name}: a block model {message.replace('(', '[(]').replace(')', '[)]')}"):
+    with pytest.raises(FormatError, match=re.escape(f"{name}: {message}")):
         read_asset(path)
 
 
