@@ -4,7 +4,7 @@ one float32 copy of the training transfer.
     python benchmarks/fit.py [--file RobotExpressive.glb] [--train CLIPS] [--rays 256]
 
 Bakes the training clips (no cache, so the bake time is real), then fits each model
-the export offers: the default (best E within 1 MB), the paper's PCA (8, 22) and the
+the export offers: the default (vertex blocks, best E within 1 MB), the paper's PCA (8, 22) and the
 full linear model. Memory is the tracemalloc peak of the fit alone (numpy reports its
 buffers to tracemalloc). Prints one JSON object per model and writes them to
 benchmarks/results/fit.json.
@@ -31,7 +31,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
     tracemalloc.start()
     start = time.perf_counter()
-    model = choose_model(training_sums(frames, features, baked.transfer, options), options)
+    model = choose_model(training_sums(frames, features, baked.transfer, options), options, character.mesh)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -39,7 +39,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
         "name": "fit", "model": name, "character": character.source.name, "frames": len(frames),
         "vertices": character.mesh.vertex_count, "features": features.shape[1],
         "pose_components": model.pose_components, "vertex_components": model.vertex_components,
-        "model_bytes": model.bytes, "fit_seconds": seconds, "bake_seconds": bake_seconds,
+        **({"blocks": model.blocks} if model.blocks else {}), "model_bytes": model.bytes, "fit_seconds": seconds, "bake_seconds": bake_seconds,
         "fit_over_bake": seconds / bake_seconds, "fit_peak_bytes": peak,
         "training_transfer_bytes": baked.transfer.nbytes, "peak_over_training_copy": peak / baked.transfer.nbytes,
     }
