@@ -10,8 +10,10 @@ held-out frames (at most ``--max-frames``, evenly spread) against 1024-ray truth
 - the paper's reduction (PCA over pose features, one global vertex basis) over a grid
   of a′ × v′ × quantization, every point and its lower envelope;
 - the paper's own points in float32: the full linear model, PCA (8, 22) and (15, 500);
-- vertex blocks (``exporter/blocks.py``, artprt's default layout) over a′ × block size ×
-  R × K, stored int8, every point and its lower envelope;
+- vertex blocks in joint frames (``exporter/blocks.py``, artprt's default layout), trained
+  as the default is (the clips and one dynamic pose per clip frame), over a′ × block size
+  × R × K, stored int8, every point and its lower envelope;
+- vertex blocks in the character frame (the layout before), trained on the clips;
 - the mean transfer, as the line a model must stay under.
 
 Prints one JSON object per character, and writes benchmarks/results/size_accuracy.json
@@ -27,18 +29,25 @@ import numpy as np
 
 from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export, write_results  # benchmarks/ is on sys.path
 
+from artprt.exporter.bake import bake
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import Model
+from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, JOINT_BLOCKS, BlockSpectra, block_encodings,
+                                    block_model, block_rows, joint_block_rows)
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.blocks import BLOCK_ENCODINGS, BlockSpectra, block_model, block_rows
-from artprt.exporter.fit import ENCODING_CHOICES, LinearTransferFit, reduce_vertices, vertex_spectrum
+from artprt.exporter.export import AUGMENT_SEED, frame_features
+from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
+from artprt.exporter.frames import dynamic_frames
+from artprt.exporter.joint_frames import to_joint_frames
 
 POSE_GRID = (4, 8, 16, 32)
 VERTEX_GRID = (4, 8, 16, 22, 32, 64, 128, 256)
 PAPER_POINTS = ("linear", "pca_8_22", "pca_15_500")
 BLOCK_GRID = {"pose_components": (32, 64), "block_size": (256, 512), "block_pose_components": (8, 12, 16, 20),
               "vertex_components": (8, 12, 16, 24, 32)}
+JOINT_BLOCK_GRID = {**BLOCK_GRID, "block_size": JOINT_BLOCK_SIZES}
 BLOCK_CHOICE = BLOCK_ENCODINGS[-1]  # int8 throughout: the smallest, and within 1 % of float16 (exporter/blocks.py)
+JOINT_BLOCK_CHOICE = block_encodings(JOINT_BLOCKS)[-1]
 
 
 def encoding_label(choice):
@@ -64,14 +73,16 @@ def paper_sweep(run, truth):
     return points
 
 
-def block_sweep(run, truth):
-    """Every point of ``BLOCK_GRID`` of vertex blocks, stored as ``BLOCK_CHOICE``, scored on held-out frames."""
-    points, grid = [], BLOCK_GRID
-    for a in sorted({min(a, run.sums.components) for a in grid["pose_components"]}):
-        fit = run.fits(a)
+def block_sweep(run, truth, fits, grid, partition, choice):
+    """Every point of ``grid`` of vertex blocks from ``fits``, cut by ``partition(mesh,
+    size)`` (rows, and frames or None), stored as ``choice``, scored on held-out frames."""
+    points = []
+    for a in sorted({min(a, fits.sums.components) for a in grid["pose_components"]}):
+        fit = fits(a)
         for size in grid["block_size"]:
-            spectra = BlockSpectra(fit, block_rows(run.character.mesh, size), size, max(grid["block_pose_components"]))
-            models = {(r, k): block_model(spectra, r, k, BLOCK_CHOICE)
+            rows, frames = partition(run.character.mesh, size)
+            spectra = BlockSpectra(fit, rows, size, max(grid["block_pose_components"]), frames)
+            models = {(r, k): block_model(spectra, r, k, choice)
                       for r in grid["block_pose_components"] for k in grid["vertex_components"]}
             scores = run.score("held_out", truth, {key: Model(m.runtime_model()) for key, m in models.items()})
             points += [{"pose_components": a, "block_size": size, "block_pose_components": r,
@@ -79,6 +90,20 @@ def block_sweep(run, truth):
                         "held_out_error": scores.summary((r, k))["error"]}
                        for (r, k), model in models.items()]
     return points
+
+
+def joint_frame_fits(run):
+    """The fits of the default design: the training clips and one dynamic pose per clip
+    frame (seeded as the export does), in joint frames."""
+    augmented = dynamic_frames(run.character, run.train_frames, len(run.train_frames), AUGMENT_SEED)
+    o = run.options
+    extra = bake(run.character, augmented, run.train_settings, jobs=o.jobs, cache=o.cache, progress=o.progress)
+    frames = run.train_frames + augmented
+    sums = FitSums(np.vstack([run.train_features, frame_features(run.character, run.features, augmented)]),
+                   [f.clip for f in frames], run.training.transfer.shape[1], run.order)
+    for index, (frame, transfer) in enumerate(zip(frames, [*run.training.transfer, *extra.transfer])):
+        sums.add(index, to_joint_frames(run.character, [frame], transfer[None].copy())[0])
+    return Fits(sums, folds=o.folds)
 
 
 def lower_envelope(points):
@@ -97,7 +122,11 @@ def measure(name, asset, options):
     truth = run.truth("held_out")
     scores = run.score("held_out", truth)
     points = paper_sweep(run, truth)
-    blocks = block_sweep(run, truth)
+    blocks = block_sweep(run, truth, run.fits, BLOCK_GRID, lambda mesh, size: (block_rows(mesh, size), None),
+                         BLOCK_CHOICE)
+    joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth.copy())  # E is the same there
+    joints = block_sweep(run, joint_truth, joint_frame_fits(run), JOINT_BLOCK_GRID, joint_block_rows,
+                         JOINT_BLOCK_CHOICE)
 
     def point(method_name):
         method, row = run.methods[method_name], scores.summary(method_name)
@@ -113,6 +142,7 @@ def measure(name, asset, options):
         "artprt": point("artprt"), "paper": {n: point(n) for n in PAPER_POINTS},
         "paper_envelope": lower_envelope(points), "paper_sweep": points,
         "blocks_envelope": lower_envelope(blocks), "blocks_sweep": blocks,
+        "joint_blocks_envelope": lower_envelope(joints), "joint_blocks_sweep": joints,
     }
 
 
@@ -135,9 +165,13 @@ def plot(results, path):
             ax.scatter(p["model_bytes"], p["held_out_error"], marker=marker, s=50, color="#c0504d", zorder=3,
                        label=f"paper {label}")
         blocks = result["blocks_envelope"]
-        ax.scatter([p["model_bytes"] for p in result["blocks_sweep"]], [p["held_out_error"] for p in result["blocks_sweep"]],
-                   s=8, color="#a8d5ba", label="vertex blocks: a′ × S × R × K, int8")
-        ax.plot([p["model_bytes"] for p in blocks], [p["held_out_error"] for p in blocks], color="#2e8b57",
+        ax.plot([p["model_bytes"] for p in blocks], [p["held_out_error"] for p in blocks], color="#d9a441",
+                marker="o", markersize=3, label="vertex blocks, character frame: lower envelope")
+        joints = result["joint_blocks_envelope"]
+        ax.scatter([p["model_bytes"] for p in result["joint_blocks_sweep"]],
+                   [p["held_out_error"] for p in result["joint_blocks_sweep"]], s=8, color="#a8d5ba",
+                   label="vertex blocks in joint frames: a′ × S × R × K, int8")
+        ax.plot([p["model_bytes"] for p in joints], [p["held_out_error"] for p in joints], color="#2e8b57",
                 marker="o", markersize=3, label="their lower envelope")
         p = result["artprt"]
         ax.scatter(p["model_bytes"], p["held_out_error"], marker="*", s=160, color="#2e8b57", zorder=4,

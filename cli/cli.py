@@ -94,18 +94,20 @@ def _parser():
     size.add_argument("--budget-mb", type=float, help="smallest error within this many model MB (default 1)")
     size.add_argument("--target-error", type=float, help="smallest model within this estimated E")
     size.add_argument("--pca", help="A,V pose and vertex components by hand, or 'none' for the full linear model")
-    export.add_argument("--layout", choices=["blocks", "global"], default="blocks",
-                        help="searched model: a vertex basis per block of vertices (default: measured smaller at "
-                             "equal error) or one for the whole mesh, as the paper")
+    export.add_argument("--layout", choices=["joint-blocks", "blocks", "global"], default="joint-blocks",
+                        help="searched model: vertex blocks in the frames of their joints (default: measured most "
+                             "accurate at every size, and on poses no clip holds), vertex blocks in the character "
+                             "frame, or one vertex basis for the whole mesh, as the paper")
     export.add_argument("--lambda", dest="ridge", default="auto",
                         help="ridge λ in units of the mean feature variance, or auto (default)")
     export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",
                         help="pose features (default matrix: measured best)")
     export.add_argument("--folds", choices=["blocks", "clips"], default="blocks",
                         help="cross-validation holds out time blocks of every clip (default) or whole clips")
-    export.add_argument("--augment", type=int, default=0,
+    export.add_argument("--augment", type=int,
                         help="also train on N dynamic poses made from the training clips (blends, joints moved "
-                             "apart), baked like them: better on poses no clip holds")
+                             "apart), baked like them: better on poses no clip holds (default: one per training "
+                             "frame, which doubles the bake; 0 for none)")
     export.add_argument("--no-clips", action="store_true", help="leave the animation clips out of the asset")
     export.add_argument("--report", type=Path, help="also write the report as JSON here")
     export.set_defaults(run=run_export)
@@ -428,7 +430,7 @@ def run_export(args):
         pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
         target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
         features=args.features, folds=args.folds, store_clips=not args.no_clips,
-        augment=_at_least_zero("--augment", args.augment), layout=args.layout)
+        augment=None if args.augment is None else _at_least_zero("--augment", args.augment), layout=args.layout)
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:
@@ -604,7 +606,8 @@ def _vertex_row(report):
     blocks = report.get("blocks")
     if not blocks:
         return "v′ vertex components", report["vertex_components"]
-    return "vertex blocks", (f"{blocks['block_count']} of {blocks['block_size']}, each R {blocks['block_pose_components']} "
+    where = "vertex blocks in joint frames" if blocks.get("joint_frames") else "vertex blocks"
+    return where, (f"{blocks['block_count']} of {blocks['block_size']}, each R {blocks['block_pose_components']} "
                              f"pose directions and K {report['vertex_components']} vertex components")
 
 

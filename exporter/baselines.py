@@ -28,7 +28,7 @@ class Sample:
     """What a method may know about one frame."""
 
     features: np.ndarray  # the baselines' pose features (F,)
-    asset_features: np.ndarray  # the asset's own kind
+    pose: object  # the runtime Pose, for the asset
     normals: np.ndarray  # skinned unit normals (V, 3), character frame
     order: int
 
@@ -96,14 +96,23 @@ class Constant:
 
 
 class Model:
-    """A TransferModel evaluated on the baselines' features, or on the asset's own."""
+    """A TransferModel evaluated on the baselines' features."""
 
-    def __init__(self, model, own_features=False, model_bytes=None, components=None):
-        self.model, self.own_features = model, own_features
-        self.model_bytes, self.components = model_bytes, components
+    def __init__(self, model, model_bytes=None, components=None):
+        self.model, self.model_bytes, self.components = model, model_bytes, components
 
     def transfer(self, sample):
-        return self.model.evaluate(sample.asset_features if self.own_features else sample.features)
+        return self.model.evaluate(sample.features)
+
+
+class Asset:
+    """The asset's own transfer, as its runtime gives it (in the character frame)."""
+
+    def __init__(self, character, model_bytes, components):
+        self.character, self.model_bytes, self.components = character, model_bytes, components
+
+    def transfer(self, sample):
+        return self.character.transfer(sample.pose)
 
 
 def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):

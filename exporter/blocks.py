@@ -22,20 +22,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from .fit import ReducedModel, model_bytes
+from .joint_frames import strongest_entries
 from .metrics import coefficient_weights
 
 PROJECTED_POSE_GRID = (32, 48, 64)  # a′ of the fit the blocks reduce: the blocks pick their R within it
 BLOCK_SIZES = (256, 512)
+JOINT_BLOCK_SIZES = (64, 128, 256)  # blocks of one joint each: small joints want small blocks
 BLOCK_POSE_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 24)
 BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
-_NAMES = ("blocks/basis", "blocks/coefficients", "blocks/projection", "blocks/pose_basis")
-BLOCK_ENCODINGS = (
-    dict.fromkeys(_NAMES, "F32"),
-    dict.fromkeys(_NAMES, "F16"),
-    {**dict.fromkeys(_NAMES, "F16"), "blocks/basis": "I8"},
-    {**dict.fromkeys(_NAMES, "F16"), "blocks/basis": "I8", "blocks/coefficients": "I8"},
-    dict.fromkeys(_NAMES, "I8"),
-)
+BLOCKS, JOINT_BLOCKS = "blocks", "joint_blocks"  # the asset's group: character frame (§3.5), joints' frames (§3.6)
+
+
+def block_encodings(group):
+    """The quantizations the search tries for a block model of ``group``."""
+    names = [f"{group}/{name}" for name in ("basis", "coefficients", "projection", "pose_basis")]
+    basis, coefficients = names[:2]
+    return (dict.fromkeys(names, "F32"), dict.fromkeys(names, "F16"), {**dict.fromkeys(names, "F16"), basis: "I8"},
+            {**dict.fromkeys(names, "F16"), basis: "I8", coefficients: "I8"}, dict.fromkeys(names, "I8"))
+
+
+BLOCK_ENCODINGS = block_encodings(BLOCKS)
 
 
 def block_rows(mesh, block_size):
@@ -43,16 +49,39 @@ def block_rows(mesh, block_size):
     their largest skin weight, and within one along the main axis of that node's
     vertices (bind pose), then cut into runs of ``block_size``. Spatial order within a
     joint measured 4 % lower in truncation error on RobotExpressive than glTF order."""
-    strongest = mesh.palette_nodes[mesh.joints[np.arange(mesh.vertex_count), np.argmax(mesh.weights, axis=1)]]
-    along = np.zeros(mesh.vertex_count)
-    for node in np.unique(strongest):
-        members = strongest == node
-        centred = mesh.positions[members] - mesh.positions[members].mean(axis=0)
-        along[members] = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+    order = _joint_order(mesh, mesh.palette_nodes[strongest_entries(mesh)])
     slots = -(-mesh.vertex_count // block_size) * block_size
     rows = np.empty(mesh.vertex_count, np.uint16 if slots <= 2**16 else np.uint32)
-    rows[np.lexsort((along, strongest))] = np.arange(mesh.vertex_count)
+    rows[order] = np.arange(mesh.vertex_count)
     return rows
+
+
+def joint_block_rows(mesh, block_size):
+    """:func:`block_rows` of a joint-frame model: each joint's vertices (by palette
+    entry) start a block of their own, so a block has one frame; and that frame,
+    the entry of each block ``(B,)``."""
+    entries = strongest_entries(mesh)
+    order = _joint_order(mesh, entries)
+    sorted_entries = entries[order]
+    first = np.flatnonzero(np.r_[True, sorted_entries[1:] != sorted_entries[:-1]])  # each joint's first vertex
+    counts = np.diff(np.r_[first, len(order)])
+    blocks = -(-counts // block_size)
+    start_block = np.r_[0, np.cumsum(blocks)[:-1]]
+    rank = np.arange(len(order)) - np.repeat(first, counts)  # position within its joint
+    slots = int(blocks.sum()) * block_size
+    rows = np.empty(mesh.vertex_count, np.uint16 if slots <= 2**16 else np.uint32)
+    rows[order] = np.repeat(start_block * block_size, counts) + rank
+    return rows, np.repeat(sorted_entries[first], blocks)
+
+
+def _joint_order(mesh, joint_of):
+    """Vertices sorted by ``joint_of``, then along the main axis of that joint's vertices."""
+    along = np.zeros(mesh.vertex_count)
+    for joint in np.unique(joint_of):
+        members = joint_of == joint
+        centred = mesh.positions[members] - mesh.positions[members].mean(axis=0)
+        along[members] = centred @ np.linalg.svd(centred, full_matrices=False)[2][0]
+    return np.lexsort((along, joint_of))
 
 
 @dataclass
@@ -63,6 +92,11 @@ class BlockSpectra:
     rows: np.ndarray
     block_size: int
     most_directions: int = max(BLOCK_POSE_GRID)  # the largest R asked for later
+    frames: np.ndarray = None  # the palette entry of each block, for a joint-frame model
+
+    @property
+    def group(self):
+        return BLOCKS if self.frames is None else JOINT_BLOCKS
 
     def __post_init__(self):
         c = self.fit.shape_[1]
@@ -119,11 +153,13 @@ class BlockSpectra:
 
 class BlockReduction:
     """The search layout of vertex blocks (for ``fit.search_reduction``): a′ × block size
-    × R × K × quantization. ``partitions`` maps a block size to :func:`block_rows`."""
+    × R × K × quantization. ``partitions`` maps a block size to :func:`block_rows`, or,
+    with ``frames``, to :func:`joint_block_rows` (rows and the frame of each block)."""
 
     def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
-                 block_vertex_grid=BLOCK_VERTEX_GRID, encodings=BLOCK_ENCODINGS):
-        self.partitions, self.pose_grid, self.encodings = partitions, pose_grid, encodings
+                 block_vertex_grid=BLOCK_VERTEX_GRID, frames=False):
+        self.partitions, self.pose_grid, self.frames = partitions, pose_grid, frames
+        self.encodings = block_encodings(JOINT_BLOCKS if frames else BLOCKS)
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size
 
@@ -132,7 +168,8 @@ class BlockReduction:
             self._spectra = (fit, {})
         cache = self._spectra[1]
         if block_size not in cache:
-            cache[block_size] = BlockSpectra(fit, self.partitions[block_size], block_size, max(self.block_pose_grid))
+            rows, frames = self.partitions[block_size] if self.frames else (self.partitions[block_size], None)
+            cache[block_size] = BlockSpectra(fit, rows, block_size, max(self.block_pose_grid), frames)
         return cache[block_size]
 
     def candidates(self, fits):
@@ -143,18 +180,19 @@ class BlockReduction:
             fit = fits(a)
             for size in self.partitions:
                 spectra = self.spectra(fit, size)
-                b = spectra.block_count
+                b, group = spectra.block_count, spectra.group
                 pose_grid = [r for r in self.block_pose_grid if r <= a]
                 if not pose_grid:
                     continue
                 for r, tails in spectra.tails(pose_grid, max(self.block_vertex_grid)).items():
                     for k in self.block_vertex_grid:
                         error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
-                        shapes = {"blocks/feature_mean": (f,), "blocks/pose_basis": (f, a),
-                                  "blocks/projection": (b, a, r), "blocks/coefficients": (b, k, c, r + 1),
-                                  "blocks/basis": (b, size, k)}
+                        shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
+                                  f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
+                                  f"{group}/basis": (b, size, k)}
+                        indices = spectra.rows.nbytes + (0 if spectra.frames is None else 2 * b)
                         for choice in self.encodings:
-                            yield error, model_bytes(shapes, choice) + spectra.rows.nbytes, (a, size, r, k), choice
+                            yield error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice
 
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""
@@ -170,7 +208,7 @@ def block_model(spectra, pose_directions, vertex_components, encodings):
     estimate the fit's CV error and the truncation (quantization not yet measured)."""
     arrays, truncation = reduce_blocks(spectra, pose_directions, vertex_components)
     layout = {"block_size": spectra.block_size, "block_count": spectra.block_count,
-              "block_pose_components": pose_directions}
+              "block_pose_components": pose_directions, **({"joint_frames": True} if spectra.frames is not None else {})}
     fit = spectra.fit
     return ReducedModel(arrays, dict(encodings), fit.components_, vertex_components,
                         float(np.hypot(fit.cv_error_, truncation)), truncation, fit, layout)
@@ -197,9 +235,12 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
         squared += pose_tail + float(np.sum(sigma[kept:] ** 2))
     coefficients[:, :, :, 0] /= np.sqrt(fit.frames_)
     coefficients /= spectra.root_weights[None, None, :, None]
-    arrays = {"blocks/feature_mean": fit.feature_mean_, "blocks/pose_basis": fit.pose_basis_,
-              "blocks/projection": projection, "blocks/coefficients": coefficients, "blocks/basis": basis,
-              "blocks/rows": spectra.rows}
+    group = spectra.group
+    arrays = {f"{group}/feature_mean": fit.feature_mean_, f"{group}/pose_basis": fit.pose_basis_,
+              f"{group}/projection": projection, f"{group}/coefficients": coefficients, f"{group}/basis": basis,
+              f"{group}/rows": spectra.rows}
+    if spectra.frames is not None:
+        arrays[f"{group}/frames"] = spectra.frames.astype(np.uint16 if spectra.frames.max() < 2**16 else np.uint32)
     return arrays, float(np.sqrt(squared / fit.training_energy_))
 
 
@@ -208,15 +249,15 @@ def block_quantization_error(model, spectra):
     under their encodings adds, in the same weighted metric: each vertex's slopes on the
     principal coordinates, decoded against exact (the pose basis's own rounding, common
     to every vertex, is left out)."""
-    names = ("blocks/basis", "blocks/coefficients", "blocks/projection")
-    if all(model.encodings.get(n, "F32") == "F32" for n in names):
+    basis, coefficients, projection = (f"{spectra.group}/{name}" for name in ("basis", "coefficients", "projection"))
+    if all(model.encodings.get(n, "F32") == "F32" for n in (basis, coefficients, projection)):
         return 0.0
     decoded, arrays = model.runtime_model(), model.arrays
     root_n = np.sqrt(spectra.fit.frames_)
     squared = 0.0
     for block in range(spectra.block_count):
-        exact = _weighted_slopes(arrays["blocks/basis"][block], arrays["blocks/coefficients"][block],
-                                 arrays["blocks/projection"][block], spectra, root_n)
+        exact = _weighted_slopes(arrays[basis][block], arrays[coefficients][block], arrays[projection][block],
+                                 spectra, root_n)
         stored = _weighted_slopes(decoded.basis[block], decoded.coefficients[block], decoded.projection[block],
                                   spectra, root_n)
         squared += float(np.sum((stored - exact) ** 2))

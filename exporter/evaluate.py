@@ -17,7 +17,7 @@ from ..format import read_asset
 from ..runtime.features import PoseFeatures
 from .asset_content import open_exported
 from .bake import BakeSettings, bake, posed_frames
-from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Model, Sample, fitted_baselines
+from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Asset, Sample, fitted_baselines
 from .export import frame_features
 from .fit import Fits, FitSums
 from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
@@ -158,8 +158,8 @@ class Evaluation:
         self.fits = Fits(self.sums, folds=o.folds)
         self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
         model = self.runtime.model
-        self.methods["artprt"] = Model(model, own_features=True, model_bytes=read_asset(self.asset_path).model_bytes,
-                                       components=(model.pose_components, model.vertex_components))
+        self.methods["artprt"] = Asset(self.runtime, read_asset(self.asset_path).model_bytes,
+                                       (model.pose_components, model.vertex_components))
         return self.training
 
     def truth(self, name):
@@ -180,7 +180,7 @@ class Evaluation:
         pose = self.character.skeleton.rest_pose()
         for frame, (_, normals) in zip(frames, posed_frames(self.character, frames)):
             frame_pose(self.character, frame, pose)
-            yield Sample(self.features.compute(pose), self.runtime.pose_features(pose).copy(), normals, self.order)
+            yield Sample(self.features.compute(pose), pose.copy(), normals, self.order)
 
     def score(self, name, truth, methods=None):
         """Scores of ``methods`` (default: all) on frame set ``name``."""

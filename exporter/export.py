@@ -10,10 +10,11 @@ from ..format import SH_CONVENTION
 from ..runtime.features import PoseFeatures
 from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
-from .blocks import BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows
+from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
 from .frames import dynamic_frames, frame_pose, select_frames
 from .gltf_import import load_character
+from .joint_frames import to_joint_frames
 from .metrics import transfer_error, weighted_squares
 
 DEFAULT_BUDGET_MB = 1.0
@@ -38,9 +39,20 @@ class ExportOptions:
     features: str = "matrix"
     folds: str = "blocks"
     store_clips: bool = True
-    augment: int = 0  # dynamic poses made from the training frames and trained on with them
-    layout: str = "blocks"  # of the searched model: "blocks" (FORMAT.md §3.5) or "global" (one vertex basis)
+    augment: int = None  # dynamic poses made from the training frames and trained on too; None: one per frame
+    layout: str = "joint-blocks"  # of the searched model: see LAYOUTS
 
+    @property
+    def joint_frames(self):
+        """Whether the model's transfer lives in joint frames (the searched joint-blocks layout)."""
+        return self.pca is None and self.layout == "joint-blocks"
+
+
+LAYOUTS = {  # the searched model's layout: what it stores (FORMAT.md)
+    "joint-blocks": "vertex blocks in the frames of their joints (§3.6)",
+    "blocks": "vertex blocks in the character frame (§3.5)",
+    "global": "one vertex basis in the character frame, as the paper (§3.4)",
+}
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
@@ -48,11 +60,15 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     character = load_character(source)
     settings = BakeSettings(order=options.order, rays=options.rays)
     frames = select_frames(character, options.train, options.fps)
-    frames += dynamic_frames(character, frames, options.augment, AUGMENT_SEED)
+    augment = augmented_poses(options, len(frames))
+    frames += dynamic_frames(character, frames, augment, AUGMENT_SEED)
     held = select_frames(character, options.validate, options.fps) if options.validate else None  # fail early
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
+    mean = baked.transfer.mean(axis=0, dtype=np.float64)  # the mean transfer baseline, in the character frame
+    if options.joint_frames:
+        to_joint_frames(character, frames, baked.transfer)
     fit_start = time.perf_counter()
     sums = training_sums(frames, train_features, baked.transfer, options)
     model = choose_model(sums, options, character.mesh)
@@ -68,19 +84,28 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     if held is not None:
         truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
                      jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
-        mean = (sums.sum_y / sums.count).reshape(1, *truth.shape[1:])
+        mean_error = transfer_error(np.broadcast_to(mean, truth.shape), truth)
+        if options.joint_frames:
+            to_joint_frames(character, held, truth)
         report.update(validation_frames=len(held), validation_rays=options.validate_rays,
                       validation_error=predicted_error(runtime_model, frame_features(character, features, held),
                                                        truth),
-                      mean_transfer_validation_error=transfer_error(np.broadcast_to(mean, truth.shape), truth))
-    write_character_asset(character, output, model.stored(), model_metadata(character, options, features, settings, model,
-                                                                          report), clips=options.store_clips)
+                      mean_transfer_validation_error=mean_error)
+    metadata = model_metadata(character, options, features, settings, model, report, augment)
+    write_character_asset(character, output, model.stored(), metadata, clips=options.store_clips)
     report["total_bytes"] = Path(output).stat().st_size
     report["seconds"] = round(time.perf_counter() - start, 2)
     return report
 
 
-def model_metadata(character, options, features, settings, model, report):
+def augmented_poses(options, training_frames):
+    """How many dynamic poses the training adds: one per clip frame unless told.
+    Measured on RobotExpressive (default export, 40 dynamic poses of seed 0): none,
+    dynamic E 0.19; 200, 0.158; one per frame (441), 0.148, at held-out E 0.084 → 0.095."""
+    return training_frames if options.augment is None else options.augment
+
+
+def model_metadata(character, options, features, settings, model, report, augment):
     """The metadata of the model: how it was made and what it measured."""
     return {
         "sh": {"order": options.order, "convention": SH_CONVENTION},
@@ -88,7 +113,7 @@ def model_metadata(character, options, features, settings, model, report):
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, **({"blocks": model.blocks} if model.blocks else {}),
                 "encodings": dict(model.encodings)},
-        "bake": {**settings.as_dict(), "fps": options.fps, "augment": options.augment, "augment_seed": AUGMENT_SEED},
+        "bake": {**settings.as_dict(), "fps": options.fps, "augment": augment, "augment_seed": AUGMENT_SEED},
         "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
@@ -121,7 +146,7 @@ def components_needed(options):
         return None
     if options.pca is not None:
         return options.pca[0]
-    return max(PROJECTED_POSE_GRID if options.layout == "blocks" else POSE_GRID)
+    return max(POSE_GRID if options.layout == "global" else PROJECTED_POSE_GRID)
 
 
 def choose_model(sums, options, mesh):
@@ -141,12 +166,14 @@ def choose_model(sums, options, mesh):
 
 
 def search_layout(name, mesh):
-    """The layout ``search_reduction`` searches: vertex blocks (the default) or one basis."""
+    """The layout ``search_reduction`` searches (one of LAYOUTS)."""
+    if name not in LAYOUTS:
+        raise ValueError(f"the model layout must be one of {', '.join(LAYOUTS)}, got {name!r}")
     if name == "global":
         return GlobalReduction()
-    if name != "blocks":
-        raise ValueError(f"the model layout must be 'blocks' or 'global', got {name!r}")
-    return BlockReduction({size: block_rows(mesh, size) for size in BLOCK_SIZES})
+    if name == "blocks":
+        return BlockReduction({size: block_rows(mesh, size) for size in BLOCK_SIZES})
+    return BlockReduction({size: joint_block_rows(mesh, size) for size in JOINT_BLOCK_SIZES}, frames=True)
 
 
 def predicted_error(model, features, truth, batch=32):

@@ -52,12 +52,12 @@ class Asset:
 
     @property
     def model_bytes(self):
-        """Data bytes of the transfer model, whichever its layout (``model`` or ``blocks``)."""
+        """Data bytes of the transfer model, whichever its layout (``model``, ``blocks`` or ``joint_blocks``)."""
         groups = self.group_bytes()
         return sum(groups[g] for g in MODEL_GROUPS)
 
     def group_bytes(self):
-        """Data bytes per group (``mesh``, ``skin``, ``skeleton``, ``model``, ``blocks``, ``clips``, ``other``)."""
+        """Data bytes per group (``GROUPS`` and ``other``)."""
         totals = dict.fromkeys(GROUPS + ("other",), 0)
         for name, a in self.tensors.items():
             totals[group_of(name)] += a.nbytes
@@ -133,7 +133,7 @@ def _structure_problems(tensors, doc, validate=False):
     yield from check_document(doc)
     models = {group_of(n) for n in tensors} & set(MODEL_GROUPS)
     if len(models) > 1:
-        yield "blocks", "an asset holds one transfer model: model/ or blocks/, not both"
+        yield sorted(models)[0], f"an asset holds one transfer model, got {', '.join(g + '/' for g in sorted(models))}"
     sh = doc.get("sh") if isinstance(doc.get("sh"), dict) else {}
     order = sh.get("order") if type(sh.get("order")) is int and 0 < sh.get("order") <= 16 else None
     bad, schema = set(), check_tensors(tensors, order)

@@ -15,8 +15,9 @@ import numpy as np
 
 from .container import DTYPE_NAMES
 
-GROUPS = ("mesh", "skin", "skeleton", "model", "blocks", "clips")
-MODEL_GROUPS = ("model", "blocks")  # an asset holds at most one transfer model
+GROUPS = ("mesh", "skin", "skeleton", "model", "blocks", "joint_blocks", "clips")
+MODEL_GROUPS = ("model", "blocks", "joint_blocks")  # an asset holds at most one transfer model
+BLOCK_GROUPS = ("blocks", "joint_blocks")  # the same tensors; joint_blocks adds each block's frame
 REQUIRED_GROUPS = ("mesh", "skin", "skeleton")
 MODEL_DTYPES = ("F32", "F16", "I8")
 QUANT_SUFFIXES = (".scale", ".offset")
@@ -38,6 +39,20 @@ class Field:
     @property
     def quantizable(self):
         return self.dtypes == MODEL_DTYPES
+
+
+def _block_fields(group):
+    return [
+        Field(f"{group}/feature_mean", MODEL_DTYPES, ("F",), True, "mean pose feature vector"),
+        Field(f"{group}/pose_basis", MODEL_DTYPES, ("F", "A"), True, "pose components as columns"),
+        Field(f"{group}/projection", MODEL_DTYPES, ("B", "A", "R"), True, "each block's own pose directions "
+              "within the pose components", block_scales=True),
+        Field(f"{group}/coefficients", MODEL_DTYPES, ("B", "K", "C", "R+1"), True, "transfer per block, vertex "
+              "component, SH coefficient and [1, block pose direction]", block_scales=True),
+        Field(f"{group}/basis", MODEL_DTYPES, ("B", "W", "K"), True, "each block's vertex components, a row per "
+              "block slot", block_scales=True),
+        Field(f"{group}/rows", ("U16", "U32"), ("V",), True, "the slot b·W + s of each vertex"),
+    ]
 
 
 FIELDS = [
@@ -62,15 +77,9 @@ FIELDS = [
     Field("model/coefficients", MODEL_DTYPES, ("K", "C", "A+1"), True, "transfer per vertex component, "
           "SH coefficient and [1, pose component]"),
     Field("model/vertex_basis", MODEL_DTYPES, ("V", "K"), False, "vertex components (absent: identity, K = V)"),
-    Field("blocks/feature_mean", MODEL_DTYPES, ("F",), True, "mean pose feature vector"),
-    Field("blocks/pose_basis", MODEL_DTYPES, ("F", "A"), True, "pose components as columns"),
-    Field("blocks/projection", MODEL_DTYPES, ("B", "A", "R"), True, "each block's own pose directions "
-          "within the pose components", block_scales=True),
-    Field("blocks/coefficients", MODEL_DTYPES, ("B", "K", "C", "R+1"), True, "transfer per block, vertex "
-          "component, SH coefficient and [1, block pose direction]", block_scales=True),
-    Field("blocks/basis", MODEL_DTYPES, ("B", "W", "K"), True, "each block's vertex components, a row per "
-          "block slot", block_scales=True),
-    Field("blocks/rows", ("U16", "U32"), ("V",), True, "the slot b·W + s of each vertex"),
+    *(field for group in BLOCK_GROUPS for field in _block_fields(group)),
+    Field("joint_blocks/frames", ("U16", "U32"), ("B",), True, "palette entry in whose frame each block's "
+          "transfer lives"),
     Field("clips/{clip}/{path}/nodes", ("U16", "U32"), ("G",), True, "animated node of each channel"),
     Field("clips/{clip}/{path}/interpolation", ("U8",), ("G",), True, "0 STEP, 1 LINEAR, 2 CUBICSPLINE"),
     Field("clips/{clip}/{path}/key_offsets", ("U32",), ("G+1",), True, "channel c's keys are "
@@ -228,9 +237,11 @@ def check_indices(tensors, dims):
     yield from _below("skin/palette_nodes", tensors, 0, n, "skeleton nodes")
     yield from _below("skeleton/joints", tensors, 0, n, "skeleton nodes")
     yield from _below("mesh/material_index", tensors, -1, m, "materials")
-    yield from _blocks_not_empty(tensors, dims)
     b, w = dims.get("B"), dims.get("W")
-    yield from _below("blocks/rows", tensors, 0, None if b is None or w is None else b * w, "block slots")
+    for group in BLOCK_GROUPS:
+        yield from _blocks_not_empty(group, tensors, dims)
+        yield from _below(f"{group}/rows", tensors, 0, None if b is None or w is None else b * w, "block slots")
+    yield from _below("joint_blocks/frames", tensors, 0, p, "palette entries")
     yield from _parents(tensors.get("skeleton/parents"))
     for scope in clip_scopes(tensors):
         yield from _below(f"{scope}/nodes", tensors, 0, n, "skeleton nodes")
@@ -238,16 +249,16 @@ def check_indices(tensors, dims):
         yield from _key_offsets(scope, tensors, dims)
 
 
-def _blocks_not_empty(tensors, dims):
+def _blocks_not_empty(group, tensors, dims):
     """Every dimension of a block model at least 1: then each is bounded by the bytes
     of a tensor that has it, and so are a runtime's buffers."""
-    if "blocks/coefficients" not in tensors:
+    if f"{group}/coefficients" not in tensors:
         return
     for symbol, name, what in (("B", "basis", "blocks"), ("W", "basis", "slots per block"),
                                ("K", "basis", "vertex components"), ("A", "projection", "pose components"),
                                ("R", "projection", "block pose directions"), ("F", "feature_mean", "pose features")):
         if dims.get(symbol) == 0:
-            yield f"blocks/{name}", f"a block model needs at least one of its {what} ({symbol} = 0)"
+            yield f"{group}/{name}", f"a block model needs at least one of its {what} ({symbol} = 0)"
 
 
 def _below(name, tensors, low, high, what):
@@ -293,9 +304,10 @@ def check_values(tensors, dims):
         worst = int(np.argmax(np.abs(total - 1)))
         if abs(total[worst] - 1) > 1e-3 or (weights.dtype.kind == "f" and weights.min() < 0):
             yield "skin/weights", f"vertex {worst}'s weights sum to {total[worst]:.6g}, not 1 (or are negative)"
-    rows = tensors.get("blocks/rows")
-    if rows is not None and len(np.unique(rows)) != len(rows):
-        yield "blocks/rows", "two vertices share a block slot"
+    for group in BLOCK_GROUPS:
+        rows = tensors.get(f"{group}/rows")
+        if rows is not None and len(np.unique(rows)) != len(rows):
+            yield f"{group}/rows", "two vertices share a block slot"
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
 

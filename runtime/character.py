@@ -10,9 +10,10 @@ from ..format import read_asset
 from ..format.quantize import skin_weights
 from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
+from .joint_frames import JointLighting, joint_rotations
 from .rig import Rig
 from .skeleton import Pose, Skeleton
-from .sh import ShRotation
+from .sh import ShRotation, rotate_sh
 from .skinning import SkinnedMesh
 from .transfer_model import model_from_tensors
 from .transforms import quat_normalize, quat_slerp
@@ -55,6 +56,8 @@ class Character:
         # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
+        self._joint_lighting = (None if getattr(model, "frames", None) is None
+                                else JointLighting(model.frames, self.sh_order))
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
         v, c = rig.mesh.vertex_count, self.sh_order ** 2
         self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
@@ -168,13 +171,20 @@ class Character:
         self.check_pose(pose)
         self._set_world_lighting(lighting)
         self.rig.pose(pose, frame.positions, frame.normals, out_frame=frame.character_frame)
-        # L_char(ω) = L_world(Rω): the world light turned by Rᵀ
-        self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=frame.lighting)
         features = self.pose_features(pose)
-        self.model.irradiance(features, frame.lighting, out=frame.radiance)
+        self.model.irradiance(features, self._lighting(frame), out=frame.radiance)
         frame.weights[...] = self.model.weights
         np.multiply(frame.radiance, self.albedo_over_pi, out=frame.radiance)
         return frame
+
+    def _lighting(self, frame):
+        """The light the model takes: in the character frame (which ``frame.lighting``
+        receives either way), or in each block's joint frame."""
+        if self._joint_lighting is None:
+            # L_char(ω) = L_world(Rω): the world light turned by Rᵀ
+            return self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=frame.lighting)
+        return self._joint_lighting.update(self.rig.joint_matrices, frame.character_frame, self._world_lighting,
+                                           frame.lighting)
 
     def _set_world_lighting(self, lighting):
         coefficients = getattr(lighting, "coefficients", lighting)
@@ -205,7 +215,14 @@ class Character:
     def transfer(self, pose, out=None):
         """Transfer ``(V, n²)`` float32 of ``pose``, in the character frame and vertex order."""
         self._require_model()
-        return self.model.evaluate(self.pose_features(pose), out=out)
+        transfer = self.model.evaluate(self.pose_features(pose), out=out)
+        if self.model.frames is None:
+            return transfer
+        # T_char = T_stored turned by R_charᵀ · R_joint, vertex by vertex
+        axes = joint_rotations(self.rig.palette(pose), np.empty((self.mesh.palette_size, 3, 3)))
+        to_character = np.matmul(self.rig.character_frame(pose)[:3, :3].T, axes.transpose(0, 2, 1))
+        transfer[...] = rotate_sh(transfer, to_character[self.model.vertex_frames()], self.sh_order)
+        return transfer
 
 
 def blend_poses(a, b, weight, out=None):

@@ -43,6 +43,11 @@ class Rig:
         palette = self.mesh.palette_matrices(globals_, out=self._palette)
         return self.mesh.skin(palette, out_positions, out_normals, self._work)
 
+    @property
+    def joint_matrices(self):
+        """The joint matrices ``(P, 4, 4)`` of the latest :meth:`pose` or :meth:`palette` (the buffer)."""
+        return self._palette
+
     def palette(self, pose):
         """Joint matrices ``(P, 4, 4)`` of a pose (the rig's buffer), what a GPU skins with."""
         return self.mesh.palette_matrices(self.global_matrices(pose), out=self._palette)

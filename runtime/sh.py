@@ -241,3 +241,118 @@ class ShRotation:
         np.cos(self._entries, out=self._entries)
         self._turn[self._rows, self._cols] = self._entries
         return self._turn
+
+
+
+class ShRotations(ShRotation):
+    """:class:`ShRotation` for ``count`` turns at once, in its own buffers:
+    ``rotate(rotations, coefficients, out)`` gives D_u·coefficients for each rotation u.
+    Exact at any order; :class:`PolynomialShRotations` is the faster one up to order 4."""
+
+    def __init__(self, order, count):
+        super().__init__(order)
+        size = self.order * self.order
+        self._batch_entries = np.empty((count, len(self._m)))
+        self._turns = np.broadcast_to(np.eye(size), (3, count, size, size)).copy()
+        self._batch_left, self._batch_right = np.empty((count, size, size)), np.empty((count, size, size))
+        self._matrices = np.empty((count, size, size))
+
+    def matrices(self, rotations):
+        """D ``(count, order², order²)`` of proper rotations ``(count, 3, 3)`` (the buffer)."""
+        for turn, angle in zip(self._turns, zyz_angles(rotations)):
+            np.multiply(angle[:, None], self._m, out=self._batch_entries)
+            self._batch_entries -= self._phase
+            np.cos(self._batch_entries, out=self._batch_entries)
+            turn[:, self._rows, self._cols] = self._batch_entries
+        alpha, beta, gamma = self._turns
+        np.matmul(alpha, self._quarter_t, out=self._batch_left)
+        np.matmul(self._batch_left, beta, out=self._batch_right)
+        np.matmul(self._batch_right, self._quarter, out=self._batch_left)
+        return np.matmul(self._batch_left, gamma, out=self._matrices)
+
+    def rotate(self, rotations, coefficients, out):
+        return np.matmul(self.matrices(rotations), coefficients, out=out)
+
+
+class PolynomialShRotations:
+    """Band l of D(R) is a polynomial of degree l in the nine entries of R (it is a
+    piece of R's l-th symmetric power), so the light each of ``count`` rotations turns
+    is a few products of R's monomials with matrices made once per frame's light:
+    about a dozen numpy calls for all rotations together, no trigonometry. The
+    polynomials are fitted, exactly, to :class:`ShRotation` on seeded rotations; order
+    ≤ 4 (165 cubic monomials; the count grows as l⁸ / 8!)."""
+
+    MAX_ORDER = 4
+
+    def __init__(self, order, count):
+        self.order = check_order(order)
+        if self.order > self.MAX_ORDER:
+            raise ValueError(f"polynomial SH rotation goes to order {self.MAX_ORDER}, got {order}")
+        self.bands = band_slices(self.order)
+        self._polynomials = _rotation_polynomials(self.order)  # per band l ≥ 1: (m_l · w, w)
+        pairs, triples = _monomial_indices()
+        self._pairs, self._triples = pairs, triples
+        self._monomials = [None, None] + [np.empty((count, len(index[0]))) for index in (pairs, triples)][:self.order - 2]
+        self._gathered = [np.empty((count, len(index[0]))) for index in (pairs, triples)][:self.order - 2]
+        self._folded = [None] + [np.empty((len(p), 3)) for p in self._polynomials[1:]]
+        self._turned = [None] + [np.empty((count, (2 * l + 1) * 3)) for l in range(1, self.order)]
+
+    def rotate(self, rotations, coefficients, out):
+        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
+        entries = rotations.reshape(len(rotations), 9)
+        monomials = self._monomials
+        monomials[1] = entries
+        for degree, (first, second) in enumerate((self._pairs, self._triples)[:self.order - 2], start=2):
+            np.take(monomials[degree - 1], first, axis=1, out=monomials[degree])
+            np.take(entries, second, axis=1, out=self._gathered[degree - 2])
+            monomials[degree] *= self._gathered[degree - 2]
+        out[:, 0] = coefficients[0]
+        for l in range(1, self.order):
+            band = self.bands[l]
+            np.matmul(self._polynomials[l], coefficients[band], out=self._folded[l])
+            np.matmul(monomials[l], self._folded[l].reshape(monomials[l].shape[1], -1), out=self._turned[l])
+            out[:, band] = self._turned[l].reshape(len(rotations), 2 * l + 1, -1)
+        return out
+
+
+def _monomial_indices():
+    """Column indices building the degree-2 monomials r_a r_b (a ≤ b) from the entries,
+    and the degree-3 ones r_a r_b r_c (a ≤ b ≤ c) from the degree-2 ones."""
+    pairs = [(a, b) for a in range(9) for b in range(a, 9)]
+    pair_index = {p: k for k, p in enumerate(pairs)}
+    triples = [(a, b, c) for a, b in pairs for c in range(b, 9)]
+    return ((np.array([a for a, _ in pairs]), np.array([b for _, b in pairs])),
+            (np.array([pair_index[a, b] for a, b, _ in triples]), np.array([c for *_, c in triples])))
+
+
+@lru_cache(maxsize=None)
+def _rotation_polynomials(order):
+    """Per band l ≥ 1, the ``(m_l · (2l+1), 2l+1)`` matrix P with D_l(R)[i, j] =
+    Σ_m monomial_m(R) · P[m·(2l+1) + i, j], by least squares on 4 × m_l seeded rotations
+    (exact: residuals at rounding level)."""
+    pairs, triples = _monomial_indices()
+    count = 4 * len(triples[0])
+    rng = np.random.default_rng(2007)
+    q = rng.normal(size=(count, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    r = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                  2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                  2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    monomials = [None, r]
+    monomials.append(r[:, pairs[0]] * r[:, pairs[1]])
+    monomials.append(monomials[2][:, triples[0]] * r[:, triples[1]])
+    rotation = ShRotation(order)
+    exact = np.array([rotation.matrix(m.reshape(3, 3)).copy() for m in r])
+    polynomials = [None]
+    for l, band in enumerate(band_slices(order)[1:], start=1):
+        width = 2 * l + 1
+        solution = np.linalg.lstsq(monomials[l], exact[:, band, band].reshape(count, -1), rcond=None)[0]
+        polynomials.append(np.ascontiguousarray(solution.reshape(-1, width)))  # rows m·w + i, columns j
+    return polynomials
+
+
+def light_rotations(order, count):
+    """The fastest exact batched rotation for ``order``: polynomial up to order 4."""
+    cls = PolynomialShRotations if check_order(order) <= PolynomialShRotations.MAX_ORDER else ShRotations
+    return cls(order, count)

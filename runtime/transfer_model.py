@@ -1,6 +1,7 @@
 """The transfer model of an asset: every vertex's SH transfer as a linear function of
 the pose features, evaluated exactly as the exporter fitted it: one vertex basis for the
-whole mesh (FORMAT.md §3.4) or one per vertex block (§3.5)."""
+whole mesh (FORMAT.md §3.4), one per vertex block (§3.5), or one per vertex block in
+the frame of its joint (§3.6)."""
 
 import numpy as np
 
@@ -11,7 +12,8 @@ BLOCK_TENSORS = ("coefficients", "feature_mean", "pose_basis", "projection", "ba
 
 def model_from_tensors(stored):
     """The transfer model of stored tensors (name → array, as an asset or an export
-    holds them), quantized ones decoded: one global basis, vertex blocks, or None."""
+    holds them), quantized ones decoded: one global basis, vertex blocks (in the
+    character frame or in their joints' frames), or None."""
     def floats(name):
         return decode(stored[name], stored.get(f"{name}.scale"), stored.get(f"{name}.offset")) \
             if name in stored else None
@@ -21,6 +23,9 @@ def model_from_tensors(stored):
                                ("coefficients", "feature_mean", "pose_basis", "vertex_basis")))
     if "blocks/coefficients" in stored:
         return BlockTransferModel(*(floats(f"blocks/{name}") for name in BLOCK_TENSORS), stored["blocks/rows"])
+    if "joint_blocks/coefficients" in stored:
+        return BlockTransferModel(*(floats(f"joint_blocks/{name}") for name in BLOCK_TENSORS),
+                                  stored["joint_blocks/rows"], frames=stored["joint_blocks/frames"])
     return None
 
 
@@ -31,6 +36,8 @@ class TransferModel:
     ``pose_basis`` ``(F, A)`` (None: identity, A = F); ``vertex_basis`` ``(V, K)``
     (None: identity, K = V). All float32 once decoded.
     """
+
+    frames = None  # transfer in the character frame
 
     def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)
@@ -141,9 +148,13 @@ class BlockTransferModel:
     a = pose_basisᵀ (f − feature_mean); for block b, x_b = [1, projection[b]ᵀ a],
     Z_b = coefficients[b] · x_b ``(K, C)``, and vertex v, in slot ``rows[v]`` = b·W + s,
     has T_v = basis[b, s] · Z_b. All float32 once decoded; frames' buffers are float32.
+
+    ``frames`` ``(B,)`` (§3.6): the palette entry in whose frame each block's transfer
+    lives (None: the character frame). Lighting is then one light per block, turned
+    into that frame (``joint_frames.JointLighting``).
     """
 
-    def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows):
+    def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows, frames=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)  # (B, K, C, R+1)
         b, k, c, r1 = self.coefficients.shape
         self.feature_mean = np.asarray(feature_mean, dtype=np.float32)
@@ -151,6 +162,9 @@ class BlockTransferModel:
         self.projection = np.asarray(projection, dtype=np.float32)
         self.basis = np.asarray(basis, dtype=np.float32)  # (B, W, K)
         self.rows = np.asarray(rows, dtype=np.intp)
+        self.frames = None if frames is None else np.asarray(frames, dtype=np.intp)
+        if self.frames is not None and self.frames.shape != (b,):
+            raise ValueError(f"block frames must be one palette entry per block ({b}), got shape {self.frames.shape}")
         self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
         slots = self.basis.shape[1]
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
@@ -190,6 +204,10 @@ class BlockTransferModel:
         block, slot = np.divmod(self.rows, self.basis.shape[1])
         return self.basis[block, slot], block.astype(np.uint32)
 
+    def vertex_frames(self):
+        """The palette entry of each vertex's frame ``(V,)`` (None: the character frame)."""
+        return None if self.frames is None else self.frames[self.rows // self.basis.shape[1]]
+
     def _block_coordinates(self, features):
         features = np.asarray(features)
         if features.shape != (self.feature_count,):
@@ -213,10 +231,12 @@ class BlockTransferModel:
         return np.take(flat, self.rows, axis=0, out=out, mode="clip")  # rows < B·W: checked above
 
     def lighting_weights(self, features, lighting):
-        """W ``(B·K, 3)``: pose and character-frame lighting ``(C, 3)`` folded per block and
-        vertex component (the model's buffer)."""
+        """W ``(B·K, 3)``: pose and lighting folded per block and vertex component (the
+        model's buffer). ``lighting``: ``(C, 3)`` in the character frame, or ``(B, C, 3)``,
+        each block's in its own frame."""
         reduced = self._block_coordinates(features)
-        np.matmul(lighting.T, reduced.transpose(0, 2, 1), out=self._weight_rows)
+        light_rows = lighting.T if lighting.ndim == 2 else lighting.transpose(0, 2, 1)
+        np.matmul(light_rows, reduced.transpose(0, 2, 1), out=self._weight_rows)
         self._weights[...] = self._weight_rows.transpose(0, 2, 1)
         return self.weights
 

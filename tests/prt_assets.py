@@ -79,6 +79,15 @@ def block_tensors(seed=0, encodings=None):
     return tensors
 
 
+def joint_block_tensors(seed=0, encodings=None):
+    """``block_tensors`` as a joint-frame model (FORMAT.md §3.6): block 0 in palette
+    entry 1's frame, block 1 in entry 0's."""
+    renamed = {n.replace("blocks/", "joint_blocks/") if n.startswith("blocks/") else n: a
+               for n, a in block_tensors(seed, encodings and {k.replace("joint_blocks/", "blocks/"): v
+                                                              for k, v in encodings.items()}).items()}
+    return {**renamed, "joint_blocks/frames": np.array([1, 0], np.uint16)}
+
+
 def tiny_metadata():
     return {
         "generator": "artprt tests",

@@ -8,8 +8,8 @@ import pytest
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.export import ExportOptions, export
-from artprt.exporter.frames import parse_clip_list, select_frames
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export
+from artprt.exporter.frames import dynamic_frames, frame_pose, parse_clip_list, select_frames
 from artprt.exporter.metrics import transfer_error
 from artprt.format import validate_asset
 from artprt.runtime.character import Character
@@ -45,9 +45,11 @@ def test_the_runtime_reproduces_the_fit_on_training_poses(exported):
     character = Character.load(folder / "sample.prt")
     source = load_character(SAMPLE_PATH)
     frames = select_frames(source, options.train)
+    frames += dynamic_frames(source, frames, character.metadata["bake"]["augment"], AUGMENT_SEED)
     baked = bake(source, frames, BakeSettings(order=4, rays=32), cache=BakeCache(folder / "cache"),
                  progress=False).transfer
-    transfer = np.array([character.transfer(character.clips[f.clip].sample(f.time)) for f in frames])
+    pose = character.rest_pose()
+    transfer = np.array([character.transfer(frame_pose(source, f, pose)) for f in frames])
     assert transfer.shape == baked.shape and transfer.dtype == np.float32
     assert transfer_error(transfer, baked) == pytest.approx(report["training_error"], rel=1e-4)
     out = np.empty_like(transfer[0])

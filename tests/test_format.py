@@ -10,7 +10,7 @@ from prt_assets import block_tensors, tiny_metadata, tiny_tensors
 
 from artprt.format import FormatError, asset_bytes, read_asset, validate_asset, write_asset
 from artprt.format.container import encode
-from artprt.format.metadata import DOCUMENT_KEY, dumps
+from artprt.format.metadata import DOCUMENT_KEY, SCHEMA_VERSION, dumps
 
 
 @pytest.fixture
@@ -33,7 +33,7 @@ def test_every_field_round_trips(tiny):
     for name, values in original.items():
         assert asset[name].dtype == values.dtype, name
         np.testing.assert_array_equal(asset[name], values, err_msg=name)
-    expected = {**tiny_metadata(), "schema_version": "1.1"}
+    expected = {**tiny_metadata(), "schema_version": SCHEMA_VERSION}
     assert asset.metadata == expected
     assert validate_asset(tiny) == []
 
@@ -84,7 +84,7 @@ def test_official_safetensors_reads_our_files(tiny):
         np.testing.assert_array_equal(loaded[name], values, err_msg=name)
     with safe_open(str(tiny), framework="numpy") as handle:
         metadata = handle.metadata()
-    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": "1.1"}
+    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": SCHEMA_VERSION}
 
 
 def test_two_writes_give_identical_bytes(tmp_path):
@@ -145,10 +145,10 @@ def test_a_newer_major_is_refused_naming_both_versions(tmp_path):
     path = write_raw(tmp_path / "v2.prt", tiny_tensors(), {**tiny_metadata(), "schema_version": "2.0"})
     with pytest.raises(FormatError) as caught:
         read_asset(path)
-    assert "2.0" in str(caught.value) and "1.1" in str(caught.value)
+    assert "2.0" in str(caught.value) and SCHEMA_VERSION in str(caught.value)
     assert caught.value.field == "metadata.schema_version"
     [problem] = validate_asset(path)
-    assert "schema version 2.0" in problem and "version 1.1" in problem
+    assert "schema version 2.0" in problem and f"version {SCHEMA_VERSION}" in problem
 
 
 WRONG_TENSORS = [

@@ -8,6 +8,7 @@ import pytest
 from prt_assets import tiny_metadata, tiny_tensors
 
 from artprt.format import write_asset
+from artprt.format.metadata import SCHEMA_VERSION
 
 
 def artprt(*args):
@@ -38,7 +39,7 @@ def test_inspect_json_reports_tensors_groups_and_metadata(good):
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert {"schema_version", "bytes", "model_bytes", "tensors", "metadata"} <= summary.keys()
-    assert summary["schema_version"] == "1.1" and summary["bytes"] == good.stat().st_size
+    assert summary["schema_version"] == SCHEMA_VERSION and summary["bytes"] == good.stat().st_size
     tensors = {t["name"]: t for t in summary["tensors"]}
     assert tensors["mesh/positions"] == {"name": "mesh/positions", "dtype": "F32", "shape": [4, 3],
                                          "bytes": 48, "known": True}
@@ -50,7 +51,7 @@ def test_inspect_json_reports_tensors_groups_and_metadata(good):
 def test_inspect_text_lists_every_tensor_and_the_error_summary(good):
     result = artprt("inspect", good)
     assert result.returncode == 0, result.stderr
-    assert "schema version 1.1" in result.stdout
+    assert f"schema version {SCHEMA_VERSION}" in result.stdout
     for name in tiny_tensors():
         assert name in result.stdout
     assert 'error summary: {"held_out": 0.07, "train": 0.05}' in result.stdout
@@ -98,7 +99,7 @@ def test_a_newer_major_is_one_line_naming_both_versions(tmp_path):
     path = tmp_path / "future.prt"
     path.write_bytes(asset_bytes(tiny_tensors(), {**tiny_metadata(), "schema_version": "2.3"}))
     result = artprt("inspect", path)
-    assert result.returncode == 2 and "2.3" in result.stderr and "1.1" in result.stderr
+    assert result.returncode == 2 and "2.3" in result.stderr and SCHEMA_VERSION in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert artprt("validate", path).returncode == 1
 
@@ -107,4 +108,4 @@ def test_inspect_sniffs_a_prt_without_its_suffix(good, tmp_path):
     other = tmp_path / "asset.bin"
     other.write_bytes(good.read_bytes())
     result = artprt("inspect", other, "--json")
-    assert result.returncode == 0 and json.loads(result.stdout)["schema_version"] == "1.1"
+    assert result.returncode == 0 and json.loads(result.stdout)["schema_version"] == SCHEMA_VERSION

@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artprt.runtime.sh import (MAX_ORDER, check_order, clamped_cosine, clamped_cosine_bands,
-                               rotate_sh, sh_basis, sh_rotation, zyz_angles)
+                               PolynomialShRotations, light_rotations, rotate_sh, sh_basis, sh_rotation,
+                               zyz_angles)
 from sh_reference import scipy_real_sh
 
 
@@ -116,3 +117,18 @@ def test_rotation_on_the_poles_of_the_euler_angles(turn):
     points, weights = sphere_quadrature(12)
     reprojected = (weights * (sh_basis(points @ r, 6) @ c)) @ sh_basis(points, 6)
     np.testing.assert_allclose(sh_rotation(r, 6) @ c, reprojected, atol=1e-9)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4, 5])
+def test_batched_light_rotations_match_one_at_a_time(order):
+    """The runtime turns one light into every joint's frame at once: polynomial up to
+    order 4, Z-Y-Z products above; both equal sh_rotation, the poles included."""
+    turns = np.concatenate([Rotation.random(30, random_state=order).as_matrix(),
+                            [np.eye(3), np.diag([-1.0, -1.0, 1.0]), np.diag([1.0, -1.0, -1.0])]])
+    light = np.random.default_rng(order).normal(size=(order * order, 3))
+    rotation = light_rotations(order, len(turns))
+    assert isinstance(rotation, PolynomialShRotations) == (order <= PolynomialShRotations.MAX_ORDER)
+    out = np.empty((len(turns), order * order, 3))
+    rotation.rotate(turns, light, out)
+    for turn, turned in zip(turns, out):
+        np.testing.assert_allclose(turned, sh_rotation(turn, order) @ light, atol=1e-10)

@@ -1,0 +1,102 @@
+"""Joint frames (FORMAT.md §3.6): the exporter turns baked transfer into each vertex's
+joint frame, the runtime turns the light there instead, and the two agree; the format
+carries each block's frame and refuses one that is not a palette entry."""
+
+import re
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.bake_cache import BakeCache
+from artprt.exporter.blocks import joint_block_rows
+from artprt.exporter.frames import Frame, frame_pose
+from artprt.exporter.joint_frames import strongest_entries, to_joint_frames
+from artprt.exporter.metrics import transfer_error
+from artprt.format import FormatError, read_asset, validate_asset, write_asset
+from artprt.runtime import Character, Lighting
+from artprt.runtime.joint_frames import JointLighting, joint_rotations
+from artprt.runtime.sh import rotate_sh
+from artprt.runtime.transfer_model import model_from_tensors
+from artprt.samples.sample_character import SAMPLE_PATH
+from prt_assets import joint_block_tensors, tiny_metadata
+
+
+def test_a_joint_frame_is_the_rotation_of_a_scaled_rigid_matrix_and_always_a_rotation():
+    turns = Rotation.random(5, random_state=3).as_matrix()
+    matrices = np.tile(np.eye(4), (5, 1, 1))
+    matrices[:, :3, :3] = turns * np.array([0.01, 1.0, 3.0, 7.0, 100.0])[:, None, None]
+    matrices[:, :3, 3] = np.arange(15).reshape(5, 3)
+    np.testing.assert_allclose(joint_rotations(matrices, np.empty((5, 3, 3))), turns.transpose(0, 2, 1), atol=1e-12)
+    sheared = matrices.copy()
+    sheared[:, :3, :3] = np.random.default_rng(1).normal(size=(5, 3, 3))
+    axes = joint_rotations(sheared, np.empty((5, 3, 3)))
+    np.testing.assert_allclose(axes @ axes.transpose(0, 2, 1), np.tile(np.eye(3), (5, 1, 1)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(axes), 1.0)
+    first = sheared[:, :3, 0] / np.linalg.norm(sheared[:, :3, 0], axis=1, keepdims=True)
+    np.testing.assert_allclose(axes[:, 0], first, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return load_character(SAMPLE_PATH)
+
+
+@pytest.mark.parametrize("size", [64, 256])
+def test_joint_blocks_hold_one_joint_each(sample, size):
+    rows, frames = joint_block_rows(sample.mesh, size)
+    entries = strongest_entries(sample.mesh)
+    assert len(np.unique(rows)) == len(rows) and rows.max() < len(frames) * size
+    np.testing.assert_array_equal(frames[rows // size], entries)  # each vertex in its own joint's block
+    assert len(frames) == sum(-(-np.sum(entries == e) // size) for e in np.unique(entries))  # no block to spare
+
+
+def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample, tmp_path):
+    """The exporter's turn of the transfer (to_joint_frames) and the runtime's turn of the
+    light (JointLighting) cancel: T_joint · L_joint = T_char · L_char, vertex by vertex."""
+    pose = sample.clip("wave").sample(0.6)
+    pose.rotation[3] = Rotation.from_euler("xz", [40, -70], degrees=True).as_quat()  # a joint the clip never turns so
+    frames = [Frame("posed", 0.0, pose=pose)]
+    baked = bake(sample, frames, BakeSettings(rays=16), progress=False).transfer
+    joint = to_joint_frames(sample, frames, baked.copy())[0]
+    assert transfer_error(joint, baked[0]) > 0.1  # the frames do turn the transfer
+    world = Lighting.preset("sky", order=4).rotated_about_y(0.8).coefficients
+    lighting = JointLighting(strongest_entries(sample.mesh), 4)  # one "block" per vertex
+    rig = sample.rig
+    rig.pose(frame_pose(sample, frames[0], sample.skeleton.rest_pose()))
+    character_frame = rig.character_frame(pose)
+    in_character = np.empty((16, 3), np.float32)
+    per_vertex = lighting.update(rig.joint_matrices, character_frame, world, in_character)
+    np.testing.assert_allclose(in_character, rotate_sh(world.T, character_frame[:3, :3].T, 4).T, atol=1e-5)
+    np.testing.assert_allclose(np.einsum("vc,vcj->vj", joint, per_vertex), baked[0] @ in_character, atol=1e-4)
+
+
+def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame(sample_blocks_asset, sample_asset):
+    character = Character.load(sample_blocks_asset)
+    assert character.model.frames is not None and character.metadata["fit"]["blocks"]["joint_frames"]
+    frame = Frame("wave", 0.5)
+    pose = character.clips["wave"].sample(0.5)
+    baked = bake(load_character(SAMPLE_PATH), [frame], BakeSettings(rays=32), cache=BakeCache(sample_asset[1]),
+                 progress=False).transfer[0]
+    turned = transfer_error(character.transfer(pose), baked)
+    as_stored = transfer_error(character.model.evaluate(character.pose_features(pose)), baked)
+    assert turned < 0.15 and turned < as_stored / 2, (turned, as_stored)
+
+
+def test_a_joint_block_model_round_trips_and_needs_its_frames_in_the_palette(tmp_path):
+    path = tmp_path / "joints.prt"
+    write_asset(path, joint_block_tensors(), tiny_metadata())
+    assert validate_asset(path) == []
+    model = model_from_tensors(read_asset(path).tensors)
+    np.testing.assert_array_equal(model.frames, [1, 0])
+    np.testing.assert_array_equal(model.vertex_frames(), [0, 1, 1, 0])  # rows 4, 0, 1, 3 with W = 3
+    tensors = joint_block_tensors()
+    tensors["joint_blocks/frames"] = np.array([1, 2], np.uint16)  # two palette entries
+    with pytest.raises(FormatError, match=re.escape("joint_blocks/frames: index 2 is out of range for 2 palette "
+                                                    "entries")):
+        write_asset(tmp_path / "bad.prt", tensors, tiny_metadata())
+    del tensors["joint_blocks/frames"]
+    with pytest.raises(FormatError, match="joint_blocks/frames"):
+        write_asset(tmp_path / "none.prt", tensors, tiny_metadata())
