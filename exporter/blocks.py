@@ -135,17 +135,25 @@ class BlockSpectra:
     def tails(self, pose_grid, most=max(BLOCK_VERTEX_GRID)):
         """Truncation (weighted squared error, summed over blocks) at K = 0 … ``most``,
         for each R of ``pose_grid`` (R → array). A block's model at a smaller R is a
-        subset of its columns at the largest, so one Gram matrix per block serves all."""
+        subset of its columns at the largest, so one model per block serves all; its
+        squared singular values come from the Gram matrix of the smaller side (a block
+        of 64 vertices has at most 64, against C·(R+1) = 400 columns)."""
         pose_grid = sorted(set(pose_grid))
         largest, c = max(pose_grid), self.fit.shape_[1]
         totals = {r: np.zeros(most + 1) for r in pose_grid}
         for block in range(self.block_count):
             model, _, _ = self.block_model(block, largest)
-            gram = model.T @ model
+            by_column = model.shape[1] <= len(model)
+            gram = model.T @ model if by_column else None
             s = self.pose_svds[block][1]
             for r in pose_grid:
                 columns = (np.arange(c)[:, None] * (largest + 1) + np.arange(r + 1)).reshape(-1)
-                sigma2 = np.clip(np.linalg.eigvalsh(gram[np.ix_(columns, columns)])[::-1], 0.0, None)
+                if by_column:
+                    small = gram[np.ix_(columns, columns)]
+                else:
+                    kept = model[:, columns]
+                    small = kept @ kept.T
+                sigma2 = np.clip(np.linalg.eigvalsh(small)[::-1], 0.0, None)
                 tail = np.concatenate([np.cumsum(sigma2[::-1])[::-1], np.zeros(most + 1)])[:most + 1]
                 totals[r] += tail + float(np.sum(s[min(r, len(s), self.most_directions):] ** 2))
         return totals
