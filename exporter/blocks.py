@@ -27,7 +27,7 @@ from .metrics import coefficient_weights
 
 PROJECTED_POSE_GRID = (32, 48, 64)  # a′ of the fit the blocks reduce: the blocks pick their R within it
 BLOCK_SIZES = (256, 512)
-JOINT_BLOCK_SIZES = (64, 128, 256)  # blocks of one joint each: small joints want small blocks
+JOINT_BLOCK_SIZES = (128, 256, 512)  # one joint each; 64 measured no better than 128 on RobotExpressive, with 1.6× the blocks
 BLOCK_POSE_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 24)
 BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
 BLOCKS, JOINT_BLOCKS = "blocks", "joint_blocks"  # the asset's group: character frame (§3.5), joints' frames (§3.6)

@@ -49,8 +49,9 @@ class JointLighting:
         self._rotation = light_rotations(order, count)
         self._matrices = np.empty((count - 1, 4, 4))
         self._inverse = np.empty((count, 3, 3))  # Rᵀ per entry, the character frame's last
-        self._turned = np.empty((count, size, 3), np.float32)
-        self.block_lighting = np.empty((len(self.block_entry), size, 3), np.float32)
+        self._turned_rows = np.empty((count, 3, size), np.float32)  # lights as RGB rows: the fold's layout
+        self._block_rows = np.empty((len(self.block_entry), 3, size), np.float32)
+        self.block_lighting = self._block_rows.transpose(0, 2, 1)
 
     def update(self, joint_matrices, character_frame, world_lighting, character_lighting):
         """Block lights ``(B, n², 3)`` float32 (the buffer) for joint matrices ``(P, 4, 4)``;
@@ -58,7 +59,7 @@ class JointLighting:
         np.take(joint_matrices, self.entries, axis=0, out=self._matrices)
         joint_rotations(self._matrices, self._inverse[:-1])
         self._inverse[-1] = character_frame[:3, :3].T
-        self._rotation.rotate(self._inverse, world_lighting, self._turned)
-        character_lighting[...] = self._turned[-1]
-        np.take(self._turned, self.block_entry, axis=0, out=self.block_lighting)
+        self._rotation.rotate(self._inverse, world_lighting, self._turned_rows.transpose(0, 2, 1))
+        character_lighting[...] = self._turned_rows[-1].T
+        np.take(self._turned_rows, self.block_entry, axis=0, out=self._block_rows)
         return self.block_lighting

@@ -44,7 +44,7 @@ def sample():
     return load_character(SAMPLE_PATH)
 
 
-@pytest.mark.parametrize("size", [64, 256])
+@pytest.mark.parametrize("size", [64, 512])
 def test_joint_blocks_hold_one_joint_each(sample, size):
     rows, frames = joint_block_rows(sample.mesh, size)
     entries = strongest_entries(sample.mesh)
