@@ -108,8 +108,9 @@ def storage_table(report):
         row = report["methods"][name]
         a, v = row["components"]
         blocks = row.get("blocks")
-        sizes = (f"{a}; {blocks['block_count']} blocks of {blocks['block_size']}, R {blocks['block_pose_components']}, "
-                 f"K {v}" if blocks else f"{a}, {v or 'all'}")
+        where = " in joint frames" if blocks and blocks.get("joint_frames") else ""
+        sizes = (f"{a}; {blocks['block_count']} blocks of {blocks['block_size']}{where}, "
+                 f"R {blocks['block_pose_components']}, K {v}" if blocks else f"{a}, {v or 'all'}")
         lines.append(f"| {row['label']} | {sizes} | {row['model_bytes']:,} | {row['percent_of_training_data']:.3f} "
                      f"| {row['percent_of_mesh_transfer']:.0f} | {error_of(row, 'held_out'):.3f} |")
     return "\n".join(lines)
@@ -131,12 +132,16 @@ def size_accuracy_section():
     lines = ["## Size against accuracy", "",
              "`python benchmarks/size_accuracy.py` sweeps the paper's reduction over a′ × v′ × quantization and scores "
              "every model on the same held-out frames (grey points; the blue line is their lower envelope). "
-             "The green points are vertex blocks, artprt's default layout (`exporter/blocks.py`, FORMAT.md §3.5: "
-             "per-block pose directions and bases) over a′ × block size × R × K × quantization, and the green line "
-             "their envelope. The dotted line is one mesh's raw transfer.", "",
+             "The green points are vertex blocks in joint frames, artprt's default layout (`exporter/blocks.py`, "
+             "FORMAT.md §3.6: per-block pose directions and bases, each block's transfer in the frame of its joint), "
+             "trained as the default is (the clips and one dynamic pose per clip frame), over a′ × block size × R × K, "
+             "int8, and the green line their envelope. The orange line is the envelope of vertex blocks in the "
+             "character frame (§3.5, trained on the clips), the layout before. The dotted line is one mesh's raw "
+             "transfer.", "",
              "![size–accuracy](images/results/size_accuracy.png)", "",
              "| character | held-out frames | paper PCA (8, 22) | best paper reduction within one mesh's transfer "
-             "| best vertex-block model within it | artprt default |", "| --- | --- | --- | --- | --- | --- |"]
+             "| best character-frame blocks within it | best joint-frame blocks within it | artprt default |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
 
     def best_within(envelope, limit):
         within = [p for p in envelope if p["model_bytes"] <= limit]
@@ -144,17 +149,23 @@ def size_accuracy_section():
 
     for result in json.loads(path.read_text()):
         limit = result["mesh_transfer_bytes"]
-        paper, blocks = best_within(result["paper_envelope"], limit), best_within(result["blocks_envelope"], limit)
+        paper = best_within(result["paper_envelope"], limit)
         paper_text = (f"E {paper['held_out_error']:.3f} at {paper['model_bytes']:,} B (a′ {paper['pose_components']}, "
                       f"v′ {paper['vertex_components']}, {paper['encoding']})" if paper else "none")
-        blocks_text = (f"E {blocks['held_out_error']:.3f} at {blocks['model_bytes']:,} B (a′ {blocks['pose_components']}, "
-                       f"blocks of {blocks['block_size']}, R {blocks['block_pose_components']}, "
-                       f"K {blocks['vertex_components']}, {blocks['encoding']})" if blocks else "none")
+        block_texts = [block_text(best_within(result[key], limit)) for key in ("blocks_envelope", "joint_blocks_envelope")]
         pca, mine = result["paper"]["pca_8_22"], result["artprt"]
         lines.append(f"| {result['character']} | {result['held_out_frames']} | E {pca['held_out_error']:.3f} at "
-                     f"{pca['model_bytes']:,} B | {paper_text} | {blocks_text} | E {mine['held_out_error']:.3f} at "
-                     f"{mine['model_bytes']:,} B |")
+                     f"{pca['model_bytes']:,} B | {paper_text} | {' | '.join(block_texts)} | "
+                     f"E {mine['held_out_error']:.3f} at {mine['model_bytes']:,} B |")
     return "\n".join(lines) + "\n"
+
+
+def block_text(point):
+    if point is None:
+        return "none"
+    return (f"E {point['held_out_error']:.3f} at {point['model_bytes']:,} B (a′ {point['pose_components']}, blocks of "
+            f"{point['block_size']}, R {point['block_pose_components']}, K {point['vertex_components']}, "
+            f"{point['encoding']})")
 
 
 def document(reports, run_context):
@@ -166,7 +177,8 @@ def document(reports, run_context):
              f"on training frames ({first['frames']['training']}, evenly spread), held-out clips and "
              f"{first['frames']['dynamic']} seeded dynamic poses (blends of two training clips, and training poses "
              "whose joints each move on their own). artprt is the default export (no model options: the best "
-             f"estimated E within a 1 MB model) at {first['training_rays']} training rays.", ""]
+             f"estimated E within a 1 MB model, trained on the clips and on as many dynamic poses of its own seed) at "
+             f"{first['training_rays']} training rays; the baselines learn from the clips alone.", ""]
     robot = reports.get("RobotExpressive")
     if robot:
         parts += ["## RobotExpressive against an independent implementation", "", independent_table(robot), ""]

@@ -10,7 +10,9 @@ vertices are sorted by the joint that moves them most and cut into blocks of S s
   constant column weighted by √N as the global reduction does).
 
 A vertex then costs K products per frame instead of the global basis's v′, and the
-bases fit the local structure. Stored as FORMAT.md §3.5 (``blocks/``).
+bases fit the local structure. Stored as FORMAT.md §3.5 (``blocks/``), or, for a model
+fitted in joint frames (``joint_frames``), as §3.6 (``joint_blocks/``): there each
+joint's vertices start a block of their own, so that a block has one frame.
 
 Both truncations are measured in the metric of :func:`fit.vertex_spectrum` (E against
 the full fit's predictions on the training frames), and they add: the pose truncation

@@ -289,7 +289,8 @@ def storage_table(report):
             a, v = row["components"]
             held = row.get("held_out", {}).get("error")
             blocks = row.get("blocks")
-            components = (f"a′ {a}; {blocks['block_count']} vertex blocks of {blocks['block_size']}, each R "
+            where = " in joint frames" if blocks and blocks.get("joint_frames") else ""
+            components = (f"a′ {a}; {blocks['block_count']} vertex blocks of {blocks['block_size']}{where}, each R "
                           f"{blocks['block_pose_components']}, K {v}" if blocks else f"a′ {a}, v′ {v if v else 'all'}")
             rows.append([row["label"], components, f"{row['model_bytes']:,}",
                          f"{row['percent_of_training_data']:.3f}", f"{row['percent_of_mesh_transfer']:.1f}",
