@@ -8,14 +8,17 @@ from datetime import timedelta
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from prt_assets import block_tensors, tiny_metadata, tiny_tensors
+from prt_assets import block_tensors, joint_block_tensors, tiny_metadata, tiny_tensors
 from prt_mutations import HUGE, header_span, inflate_number, probe, set_header_length, splice, truncate, flip
 
 from artprt.format import asset_bytes
 
 BASE = asset_bytes(tiny_tensors(), {**tiny_metadata(), "schema_version": "1.0"})
 HEADER_END = header_span(BASE)[1]
-BLOCKS = asset_bytes(block_tensors(), {**tiny_metadata(), "schema_version": "1.1"})  # the vertex-block model
+BLOCK_MODELS = {  # the vertex-block models, in the character frame and in joint frames
+    "blocks": asset_bytes(block_tensors(), {**tiny_metadata(), "schema_version": "1.1"}),
+    "joint_blocks": asset_bytes(joint_block_tensors(), {**tiny_metadata(), "schema_version": "1.2"}),
+}
 FUZZ = settings(max_examples=200, deadline=timedelta(seconds=2),
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 SLACK = 2**20  # bytes of allocation any read may make, whatever the file
@@ -40,7 +43,7 @@ def survives(target, data, base=BASE):
 
 
 def test_the_base_file_loads(target):
-    assert probe(target, BASE) == "clean" and probe(target, BLOCKS) == "clean"
+    assert probe(target, BASE) == "clean" and all(probe(target, m) == "clean" for m in BLOCK_MODELS.values())
 
 
 @FUZZ
@@ -89,14 +92,18 @@ def test_random_bytes(target, data):
     assert probe(target, data) == "refused"
 
 
+@pytest.mark.parametrize("model", BLOCK_MODELS)
 @FUZZ
-@given(bits=st.lists(st.integers(0, 8 * header_span(BLOCKS)[1] - 1), min_size=1, max_size=3))
-def test_bit_flips_in_a_block_model_header(target, bits):
-    survives(target, flip(BLOCKS, bits), BLOCKS)
+@given(header_bits=st.lists(st.integers(0, 10**9), min_size=1, max_size=3))
+def test_bit_flips_in_a_block_model_header(target, model, header_bits):
+    data = BLOCK_MODELS[model]
+    survives(target, flip(data, [b % (8 * header_span(data)[1]) for b in header_bits]), data)
 
 
+@pytest.mark.parametrize("model", BLOCK_MODELS)
 @FUZZ
 @given(which=st.integers(0, 10**6), value=st.one_of(st.sampled_from(HUGE), st.integers(0, 2**70)),
        fix_length=st.booleans())
-def test_inflated_numbers_of_a_block_model(target, which, value, fix_length):
-    survives(target, inflate_number(BLOCKS, which, value, fix_length), BLOCKS)
+def test_inflated_numbers_of_a_block_model(target, model, which, value, fix_length):
+    data = BLOCK_MODELS[model]
+    survives(target, inflate_number(data, which, value, fix_length), data)
