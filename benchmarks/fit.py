@@ -3,9 +3,10 @@ one float32 copy of the training transfer.
 
     python benchmarks/fit.py [--file RobotExpressive.glb] [--train CLIPS] [--rays 256]
 
-Bakes the training clips (no cache, so the bake time is real), then fits each model
-the export offers: the default (vertex blocks, best E within 1 MB), the paper's PCA (8, 22) and the
-full linear model. Memory is the tracemalloc peak of the fit alone (numpy reports its
+Bakes the training clips and the export's default dynamic poses (one per clip frame;
+no cache, so the bake time is real), then fits each model the export offers: the
+default (vertex blocks in joint frames, best E within 1 MB; the turn into joint frames
+counts as fit time), the paper's PCA (8, 22) and the full linear model. Memory is the tracemalloc peak of the fit alone (numpy reports its
 buffers to tracemalloc). Prints one JSON object per model and writes them to
 benchmarks/results/fit.json.
 """
@@ -20,8 +21,10 @@ from common import SHARED, STANDARD_SPLITS, context, write_results  # noqa: E402
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.export import ExportOptions, choose_model, frame_features, training_sums
-from artprt.exporter.frames import parse_clip_list, select_frames
+from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, choose_model, frame_features, search_layout,
+                                    training_sums)
+from artprt.exporter.frames import dynamic_frames, parse_clip_list, select_frames
+from artprt.exporter.joint_frames import to_joint_frames
 from artprt.runtime.features import PoseFeatures
 
 MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
@@ -29,9 +32,13 @@ MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full lin
 
 def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
+    transfer = baked.transfer.copy() if options.joint_frames else baked.transfer
     tracemalloc.start()
     start = time.perf_counter()
-    model = choose_model(training_sums(frames, features, baked.transfer, options), options, character.mesh)
+    if options.joint_frames:
+        to_joint_frames(character, frames, transfer)
+    layout = search_layout(options.layout, character.mesh)
+    model = choose_model(training_sums(frames, features, transfer, options), options, layout)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -54,6 +61,7 @@ def main():
     args = parser.parse_args()
     character = load_character(args.file)
     frames = select_frames(character, parse_clip_list(args.train))
+    frames += dynamic_frames(character, frames, len(frames), AUGMENT_SEED)
     features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
     baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
     run, results = context(), []

@@ -95,9 +95,10 @@ def _parser():
     size.add_argument("--target-error", type=float, help="smallest model within this estimated E")
     size.add_argument("--pca", help="A,V pose and vertex components by hand, or 'none' for the full linear model")
     export.add_argument("--layout", choices=["joint-blocks", "blocks", "global"], default="joint-blocks",
-                        help="searched model: vertex blocks in the frames of their joints (default: measured most "
-                             "accurate at every size, and on poses no clip holds), vertex blocks in the character "
-                             "frame, or one vertex basis for the whole mesh, as the paper")
+                        help="searched model: vertex blocks in the frames of their joints (default: on "
+                             "RobotExpressive measured the most accurate of the three within 1 MB and within one "
+                             "mesh's raw transfer, on held-out clips and on poses no clip holds), vertex blocks in "
+                             "the character frame, or one vertex basis for the whole mesh, as the paper")
     export.add_argument("--lambda", dest="ridge", default="auto",
                         help="ridge λ in units of the mean feature variance, or auto (default)")
     export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",

@@ -200,7 +200,7 @@ class BlockReduction:
                         shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
                                   f"{group}/basis": (b, size, k)}
-                        indices = spectra.rows.nbytes + (0 if spectra.frames is None else 2 * b)
+                        indices = spectra.rows.nbytes + (0 if spectra.frames is None else _frame_dtype(spectra).itemsize * b)
                         for choice in self.encodings:
                             yield error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice
 
@@ -250,8 +250,12 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
               f"{group}/projection": projection, f"{group}/coefficients": coefficients, f"{group}/basis": basis,
               f"{group}/rows": spectra.rows}
     if spectra.frames is not None:
-        arrays[f"{group}/frames"] = spectra.frames.astype(np.uint16 if spectra.frames.max() < 2**16 else np.uint32)
+        arrays[f"{group}/frames"] = spectra.frames.astype(_frame_dtype(spectra))
     return arrays, float(np.sqrt(squared / fit.training_energy_))
+
+
+def _frame_dtype(spectra):
+    return np.dtype(np.uint16 if spectra.frames.max() < 2**16 else np.uint32)
 
 
 def block_quantization_error(model, spectra):

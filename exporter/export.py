@@ -48,16 +48,15 @@ class ExportOptions:
         return self.pca is None and self.layout == "joint-blocks"
 
 
-LAYOUTS = {  # the searched model's layout: what it stores (FORMAT.md)
-    "joint-blocks": "vertex blocks in the frames of their joints (§3.6)",
-    "blocks": "vertex blocks in the character frame (§3.5)",
-    "global": "one vertex basis in the character frame, as the paper (§3.4)",
-}
+# the searched model's layout (FORMAT.md): vertex blocks in the frames of their joints (§3.6),
+# vertex blocks in the character frame (§3.5), one vertex basis as the paper (§3.4)
+LAYOUTS = ("joint-blocks", "blocks", "global")
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
     start = time.perf_counter()
     character = load_character(source)
+    layout = search_layout(options.layout, character.mesh)  # fail early
     settings = BakeSettings(order=options.order, rays=options.rays)
     frames = select_frames(character, options.train, options.fps)
     augment = augmented_poses(options, len(frames))
@@ -66,12 +65,12 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
-    mean = baked.transfer.mean(axis=0, dtype=np.float64)  # the mean transfer baseline, in the character frame
+    mean = None if held is None else baked.transfer.mean(axis=0, dtype=np.float64)  # baseline: character frame
+    fit_start = time.perf_counter()
     if options.joint_frames:
         to_joint_frames(character, frames, baked.transfer)
-    fit_start = time.perf_counter()
     sums = training_sums(frames, train_features, baked.transfer, options)
-    model = choose_model(sums, options, character.mesh)
+    model = choose_model(sums, options, layout)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
     report = {
@@ -100,8 +99,9 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
 
 def augmented_poses(options, training_frames):
     """How many dynamic poses the training adds: one per clip frame unless told.
-    Measured on RobotExpressive (default export, 40 dynamic poses of seed 0): none,
-    dynamic E 0.19; 200, 0.158; one per frame (441), 0.148, at held-out E 0.084 → 0.095."""
+    Measured on RobotExpressive's default export (40 dynamic poses of seed 0, where the
+    full linear model has E 0.230): none, dynamic E 0.190 and held-out 0.085; 200, 0.158
+    and 0.092; one per frame (441), 0.148 and 0.096."""
     return training_frames if options.augment is None else options.augment
 
 
@@ -149,7 +149,7 @@ def components_needed(options):
     return max(POSE_GRID if options.layout == "global" else PROJECTED_POSE_GRID)
 
 
-def choose_model(sums, options, mesh):
+def choose_model(sums, options, layout):
     """The stored model (with the fit it came from), as the options ask."""
     if options.pca == "none":  # the sums are not needed again: the model takes their memory
         return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums, consume=True))
@@ -162,7 +162,7 @@ def choose_model(sums, options, mesh):
         budget = DEFAULT_BUDGET_MB
     return search_reduction(sums, budget_bytes=None if budget is None else budget * 1e6,
                             target_error=options.target_error, ridge=options.ridge, folds=options.folds,
-                            layout=search_layout(options.layout, mesh))
+                            layout=layout)
 
 
 def search_layout(name, mesh):

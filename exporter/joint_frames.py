@@ -10,7 +10,7 @@ so E is the same in either frame when truth and estimate turn alike.
 
 import numpy as np
 
-from ..runtime.joint_frames import joint_rotations
+from ..runtime.joint_frames import character_to_joint
 from ..runtime.sh import rotate_sh
 from .frames import frame_pose
 
@@ -22,13 +22,12 @@ def strongest_entries(mesh):
 
 def to_joint_frames(character, frames, transfer):
     """Turn ``transfer`` ``(N, V, n²)`` of ``frames``, baked in the character frame, into
-    each vertex's joint frame, in place: T_joint = T_char turned by R_jointᵀ · R_char."""
+    each vertex's joint frame, in place."""
     rig, entries = character.rig, strongest_entries(character.mesh)
     order = int(np.sqrt(transfer.shape[-1]))
-    pose, axes = character.skeleton.rest_pose(), np.empty((rig.mesh.palette_size, 3, 3))
+    pose = character.skeleton.rest_pose()
     for index, frame in enumerate(frames):
         frame_pose(character, frame, pose)
-        joint_rotations(rig.palette(pose), axes)  # rows: R_jointᵀ
-        to_joint = axes @ rig.character_frame(pose)[:3, :3]
+        to_joint = character_to_joint(rig.palette(pose), rig.character_frame(pose))
         transfer[index] = rotate_sh(transfer[index], to_joint[entries], order)
     return transfer

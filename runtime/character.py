@@ -10,7 +10,7 @@ from ..format import read_asset
 from ..format.quantize import skin_weights
 from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
-from .joint_frames import JointLighting, joint_rotations
+from .joint_frames import JointLighting, character_to_joint
 from .rig import Rig
 from .skeleton import Pose, Skeleton
 from .sh import ShRotation, rotate_sh
@@ -56,8 +56,10 @@ class Character:
         # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
-        self._joint_lighting = (None if getattr(model, "frames", None) is None
-                                else JointLighting(model.frames, self.sh_order))
+        frames = getattr(model, "frames", None)
+        if frames is not None and len(frames) and not 0 <= frames.min() <= frames.max() < rig.mesh.palette_size:
+            raise ValueError(f"block frames must be palette entries below {rig.mesh.palette_size}")
+        self._joint_lighting = None if frames is None else JointLighting(frames, self.sh_order)
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
         v, c = rig.mesh.vertex_count, self.sh_order ** 2
         self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
@@ -218,10 +220,9 @@ class Character:
         transfer = self.model.evaluate(self.pose_features(pose), out=out)
         if self.model.frames is None:
             return transfer
-        # T_char = T_stored turned by R_charᵀ · R_joint, vertex by vertex
-        axes = joint_rotations(self.rig.palette(pose), np.empty((self.mesh.palette_size, 3, 3)))
-        to_character = np.matmul(self.rig.character_frame(pose)[:3, :3].T, axes.transpose(0, 2, 1))
-        transfer[...] = rotate_sh(transfer, to_character[self.model.vertex_frames()], self.sh_order)
+        to_joint = character_to_joint(self.rig.palette(pose), self.rig.character_frame(pose))
+        to_character = to_joint.transpose(0, 2, 1)[self.model.vertex_frames()]
+        transfer[...] = rotate_sh(transfer, to_character, self.sh_order)  # vertex by vertex: not a per-frame path
         return transfer
 
 

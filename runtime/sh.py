@@ -195,6 +195,24 @@ def sh_rotation(rotation, order):
     return ShRotation(order).matrix(np.asarray(rotation, dtype=np.float64)).copy()
 
 
+@lru_cache(maxsize=None)
+def _turn_tables(order):
+    """What building D = Z(α)·Qᵀ·Z(β)·Q·Z(γ) needs: the quarter-turn bands Q (and Qᵀ) as
+    one block-diagonal matrix, and where each Z(θ) has entries cos(mθ − phase): at rows
+    plus/minus, a = cos mθ on the diagonal, −sin mθ = cos(mθ + π/2) at (plus, minus) and
+    sin mθ = cos(mθ − π/2) at (minus, plus) (see _turn_about_z)."""
+    count = order * order
+    quarter = np.zeros((count, count))
+    for band, matrix in zip(band_slices(order), _quarter_turns(order)):
+        quarter[band, band] = matrix
+    pairs = [(l * l + l + m, l * l + l - m, m) for l in range(order) for m in range(1, l + 1)]
+    plus, minus, m = (np.array(column, dtype=np.intp) for column in zip(*pairs)) if pairs else ([],) * 3
+    rows = np.concatenate([plus, minus, plus, minus]).astype(np.intp)
+    cols = np.concatenate([plus, minus, minus, plus]).astype(np.intp)
+    return (quarter, np.ascontiguousarray(quarter.T), rows, cols, np.tile(np.asarray(m, dtype=np.float64), 4),
+            np.repeat([0.0, 0.0, -pi / 2, pi / 2], len(pairs)))
+
+
 class ShRotation:
     """The rotation matrix of one turn at a time, built in its own buffers.
 
@@ -206,18 +224,7 @@ class ShRotation:
     def __init__(self, order):
         self.order = check_order(order)
         count = self.order * self.order
-        self._quarter = np.zeros((count, count))
-        for band, matrix in zip(band_slices(self.order), _quarter_turns(self.order)):
-            self._quarter[band, band] = matrix
-        self._quarter_t = np.ascontiguousarray(self._quarter.T)
-        # Z(θ) (see _turn_about_z): rows plus/minus, a = cos mθ on the diagonal,
-        # −sin mθ = cos(mθ + π/2) at (plus, minus), sin mθ = cos(mθ − π/2) at (minus, plus)
-        pairs = [(l * l + l + m, l * l + l - m, m) for l in range(self.order) for m in range(1, l + 1)]
-        plus, minus, m = (np.array(column, dtype=np.intp) for column in zip(*pairs)) if pairs else ([],) * 3
-        self._rows = np.concatenate([plus, minus, plus, minus]).astype(np.intp)
-        self._cols = np.concatenate([plus, minus, minus, plus]).astype(np.intp)
-        self._m = np.tile(np.asarray(m, dtype=np.float64), 4)
-        self._phase = np.repeat([0.0, 0.0, -pi / 2, pi / 2], len(pairs))
+        self._quarter, self._quarter_t, self._rows, self._cols, self._m, self._phase = _turn_tables(self.order)
         self._entries = np.empty(len(self._m))
         self._turn = np.eye(count)
         self._left, self._right = np.empty((count, count)), np.empty((count, count))
@@ -243,34 +250,35 @@ class ShRotation:
         return self._turn
 
 
-
-class ShRotations(ShRotation):
-    """:class:`ShRotation` for ``count`` turns at once, in its own buffers:
-    ``rotate(rotations, coefficients, out)`` gives D_u·coefficients for each rotation u.
-    Exact at any order; :class:`PolynomialShRotations` is the faster one up to order 4."""
+class ShRotations:
+    """:class:`ShRotation` for ``count`` turns at once, in its own buffers: exact at any
+    order, from vectorized Z-Y-Z angles and batched products. :class:`PolynomialShRotations`
+    is the faster one up to order 4."""
 
     def __init__(self, order, count):
-        super().__init__(order)
+        self.order = check_order(order)
         size = self.order * self.order
-        self._batch_entries = np.empty((count, len(self._m)))
-        self._turns = np.broadcast_to(np.eye(size), (3, count, size, size)).copy()
-        self._batch_left, self._batch_right = np.empty((count, size, size)), np.empty((count, size, size))
+        self._quarter, self._quarter_t, self._rows, self._cols, self._m, self._phase = _turn_tables(self.order)
+        self._entries = np.empty((count, len(self._m)))
+        self._turns = np.broadcast_to(np.eye(size), (3, count, size, size)).copy()  # Z(α), Z(β), Z(γ)
+        self._left, self._right = np.empty((count, size, size)), np.empty((count, size, size))
         self._matrices = np.empty((count, size, size))
 
     def matrices(self, rotations):
         """D ``(count, order², order²)`` of proper rotations ``(count, 3, 3)`` (the buffer)."""
         for turn, angle in zip(self._turns, zyz_angles(rotations)):
-            np.multiply(angle[:, None], self._m, out=self._batch_entries)
-            self._batch_entries -= self._phase
-            np.cos(self._batch_entries, out=self._batch_entries)
-            turn[:, self._rows, self._cols] = self._batch_entries
+            np.multiply(angle[:, None], self._m, out=self._entries)
+            self._entries -= self._phase
+            np.cos(self._entries, out=self._entries)
+            turn[:, self._rows, self._cols] = self._entries
         alpha, beta, gamma = self._turns
-        np.matmul(alpha, self._quarter_t, out=self._batch_left)
-        np.matmul(self._batch_left, beta, out=self._batch_right)
-        np.matmul(self._batch_right, self._quarter, out=self._batch_left)
-        return np.matmul(self._batch_left, gamma, out=self._matrices)
+        np.matmul(alpha, self._quarter_t, out=self._left)
+        np.matmul(self._left, beta, out=self._right)
+        np.matmul(self._right, self._quarter, out=self._left)
+        return np.matmul(self._left, gamma, out=self._matrices)
 
-    def rotate(self, rotations, coefficients, out):
+    def rotate(self, coefficients, rotations, out):
+        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
         return np.matmul(self.matrices(rotations), coefficients, out=out)
 
 
@@ -279,8 +287,8 @@ class PolynomialShRotations:
     piece of R's l-th symmetric power), so the light each of ``count`` rotations turns
     is a few products of R's monomials with matrices made once per frame's light:
     about a dozen numpy calls for all rotations together, no trigonometry. The
-    polynomials are fitted, exactly, to :class:`ShRotation` on seeded rotations; order
-    ≤ 4 (165 cubic monomials; the count grows as l⁸ / 8!)."""
+    polynomials are fitted, exactly, to :class:`ShRotations` on seeded rotations; order
+    ≤ 4 (165 cubic monomials; degree l has C(l + 8, 8))."""
 
     MAX_ORDER = 4
 
@@ -290,21 +298,20 @@ class PolynomialShRotations:
             raise ValueError(f"polynomial SH rotation goes to order {self.MAX_ORDER}, got {order}")
         self.bands = band_slices(self.order)
         self._polynomials = _rotation_polynomials(self.order)  # per band l ≥ 1: (m_l · w, w)
-        pairs, triples = _monomial_indices()
-        self._pairs, self._triples = pairs, triples
-        self._monomials = [None, None] + [np.empty((count, len(index[0]))) for index in (pairs, triples)][:self.order - 2]
-        self._gathered = [np.empty((count, len(index[0]))) for index in (pairs, triples)][:self.order - 2]
+        self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
+        self._monomials = [None, None] + [np.empty((count, len(first))) for first, _ in self._products]
+        self._gathered = [np.empty((count, len(first))) for first, _ in self._products]
         self._folded = [None] + [np.empty((len(p), 3)) for p in self._polynomials[1:]]
         self._turned = [None] + [np.empty((count, (2 * l + 1) * 3)) for l in range(1, self.order)]
 
-    def rotate(self, rotations, coefficients, out):
+    def rotate(self, coefficients, rotations, out):
         """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
         entries = rotations.reshape(len(rotations), 9)
         monomials = self._monomials
         monomials[1] = entries
-        for degree, (first, second) in enumerate((self._pairs, self._triples)[:self.order - 2], start=2):
-            np.take(monomials[degree - 1], first, axis=1, out=monomials[degree])
-            np.take(entries, second, axis=1, out=self._gathered[degree - 2])
+        for degree, (lower, entry) in enumerate(self._products, start=2):
+            np.take(monomials[degree - 1], lower, axis=1, out=monomials[degree], mode="clip")
+            np.take(entries, entry, axis=1, out=self._gathered[degree - 2], mode="clip")
             monomials[degree] *= self._gathered[degree - 2]
         out[:, 0] = coefficients[0]
         for l in range(1, self.order):
@@ -316,8 +323,8 @@ class PolynomialShRotations:
 
 
 def _monomial_indices():
-    """Column indices building the degree-2 monomials r_a r_b (a ≤ b) from the entries,
-    and the degree-3 ones r_a r_b r_c (a ≤ b ≤ c) from the degree-2 ones."""
+    """For degree 2 then 3, the columns (lower-degree monomial, entry) whose products are
+    the monomials r_a r_b (a ≤ b), then r_a r_b r_c (a ≤ b ≤ c)."""
     pairs = [(a, b) for a in range(9) for b in range(a, 9)]
     pair_index = {p: k for k, p in enumerate(pairs)}
     triples = [(a, b, c) for a, b in pairs for c in range(b, 9)]
@@ -342,8 +349,7 @@ def _rotation_polynomials(order):
     monomials = [None, r]
     monomials.append(r[:, pairs[0]] * r[:, pairs[1]])
     monomials.append(monomials[2][:, triples[0]] * r[:, triples[1]])
-    rotation = ShRotation(order)
-    exact = np.array([rotation.matrix(m.reshape(3, 3)).copy() for m in r])
+    exact = ShRotations(order, count).matrices(r.reshape(count, 3, 3))
     polynomials = [None]
     for l, band in enumerate(band_slices(order)[1:], start=1):
         width = 2 * l + 1

@@ -223,7 +223,8 @@ class BlockTransferModel:
         return self._reduced.reshape(b, c, k)  # Z_bᵀ (B, C, K)
 
     def evaluate(self, features, out=None):
-        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``."""
+        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``, each in
+        its block's frame (``Character.transfer`` turns joint frames into the character's)."""
         reduced = self._block_coordinates(features).transpose(0, 2, 1)  # Z_b (B, K, C)
         if self._block_transfer is None:
             self._block_transfer = np.empty((self.block_count, self.basis.shape[1], reduced.shape[2]), np.float32)
@@ -237,6 +238,8 @@ class BlockTransferModel:
         """W ``(B·K, 3)``: pose and lighting folded per block and vertex component (the
         model's buffer). ``lighting``: ``(C, 3)`` in the character frame, or ``(B, C, 3)``,
         each block's in its own frame."""
+        if lighting.ndim == 2 and self.frames is not None:
+            raise ValueError("a model in joint frames takes one light per block (B, C, 3), turned into its frame")
         light_rows = lighting.T if lighting.ndim == 2 else lighting.transpose(0, 2, 1)  # contiguous from JointLighting
         np.matmul(light_rows, self._block_coordinates(features), out=self._weight_rows)
         self._weights[...] = self._weight_rows.transpose(0, 2, 1)
@@ -256,7 +259,7 @@ class BlockTransferModel:
         return out
 
     def evaluate_batch(self, features):
-        """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features."""
+        """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, in the blocks' frames."""
         features = np.atleast_2d(np.asarray(features, dtype=np.float32))
         coordinates = (features - self.feature_mean) @ self.pose_basis  # (N, A)
         block_pose = np.einsum("na,bar->nbr", coordinates, self.projection)

@@ -31,7 +31,7 @@ def shared_character_path(request):
 
 @pytest.fixture(scope="session")
 def sample_asset(tmp_path_factory):
-    """The sample character exported quickly (32 rays, PCA (8, 32)) with its bake cache:
+    """The sample character exported quickly (32 rays, PCA (8, 32), no augmentation) with its bake cache:
     ``(asset path, cache folder)``."""
     from artprt.exporter.bake_cache import BakeCache
     from artprt.exporter.export import ExportOptions, export
@@ -39,21 +39,22 @@ def sample_asset(tmp_path_factory):
     from artprt.samples.sample_character import SAMPLE_PATH
 
     folder = tmp_path_factory.mktemp("sample_asset")
-    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32))
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32), augment=0)
     export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"), progress=False)
     return folder / "sample.prt", folder / "cache"
 
 
 @pytest.fixture(scope="session")
 def sample_blocks_asset(sample_asset):
-    """The sample character exported with the default model search (vertex blocks),
-    from the same cached bakes."""
+    """The sample character exported with the default model search (vertex blocks in
+    joint frames), from the same cached bakes; without augmentation, which only doubles
+    the bake here."""
     from artprt.exporter.bake_cache import BakeCache
     from artprt.exporter.export import ExportOptions, export
     from artprt.exporter.frames import parse_clip_list
     from artprt.samples.sample_character import SAMPLE_PATH
 
     path = sample_asset[0].with_name("sample_blocks.prt")
-    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, budget_mb=0.4)
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, budget_mb=0.4, augment=0)
     export(SAMPLE_PATH, path, options, jobs=2, cache=BakeCache(sample_asset[1]), progress=False)
     return path

@@ -121,9 +121,9 @@ def test_a_block_model_refuses_rows_beyond_its_slots(fitted):
         type(model)(model.coefficients, model.feature_mean, model.pose_basis, model.projection, model.basis, rows)
 
 
-def test_default_export_holds_blocks_and_the_gpu_shades_them_as_the_cpu(sample_blocks_asset):
+def test_default_export_holds_joint_blocks_and_the_gpu_shades_them_as_the_cpu(sample_blocks_asset):
     character = Character.load(sample_blocks_asset)
-    assert "blocks" in character.metadata["fit"] and character.model.block_count > 1
+    assert character.model.frames is not None and character.model.block_count > 1
     renderer = Renderer(character, size=(64, 48))
     try:
         for clip, t in (("wave", 0.7), ("crouch", 1.2)):
@@ -138,3 +138,18 @@ def test_default_export_holds_blocks_and_the_gpu_shades_them_as_the_cpu(sample_b
             assert relative.max() <= 1e-3
     finally:
         renderer.release()
+
+
+def test_character_frame_blocks_are_still_exported_on_request(sample_asset, tmp_path):
+    from artprt.exporter.bake_cache import BakeCache
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.format import read_asset, validate_asset
+
+    path = tmp_path / "blocks.prt"
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, budget_mb=0.3, augment=0,
+                            layout="blocks")
+    report = export(SAMPLE_PATH, path, options, jobs=2, cache=BakeCache(sample_asset[1]), progress=False)
+    assert validate_asset(path) == [] and "blocks/coefficients" in read_asset(path)
+    character = Character.load(path)
+    assert character.model.frames is None and "joint_frames" not in character.metadata["fit"]["blocks"]
+    assert report["training_error"] < 0.2 and report["model_bytes"] <= 3e5

@@ -8,7 +8,7 @@ import pytest
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, export
 from artprt.exporter.frames import dynamic_frames, frame_pose, parse_clip_list, select_frames
 from artprt.exporter.metrics import transfer_error
 from artprt.format import validate_asset
@@ -21,7 +21,7 @@ from test_cli import artprt
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("export")
-    options = ExportOptions(train=parse_clip_list("walk,crouch@0%:50%"), rays=32, pca=(6, 24))
+    options = ExportOptions(train=parse_clip_list("walk,crouch@0%:50%"), rays=32, pca=(6, 24), augment=8)
     report = export(SAMPLE_PATH, folder / "sample.prt", options, jobs=2, cache=BakeCache(folder / "cache"),
                     progress=False)
     return folder, options, report
@@ -114,3 +114,10 @@ def test_augmented_training_adds_dynamic_poses_that_evaluate_does_not_draw(sampl
     assert not np.allclose(trained, scored)
     with pytest.raises(EvaluationError, match=f"trained on the dynamic poses of seed {AUGMENT_SEED}"):
         evaluate(SAMPLE_PATH, tmp_path / "aug.prt", tmp_path / "r", EvaluateOptions(dynamic=2, seed=AUGMENT_SEED))
+
+
+def test_the_default_trains_on_one_dynamic_pose_per_clip_frame():
+    assert augmented_poses(ExportOptions(), 441) == 441
+    assert augmented_poses(ExportOptions(augment=0), 441) == 0 and augmented_poses(ExportOptions(augment=7), 3) == 7
+    assert ExportOptions().joint_frames and not ExportOptions(pca=(8, 22)).joint_frames
+    assert not ExportOptions(layout="blocks").joint_frames

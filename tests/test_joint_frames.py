@@ -18,10 +18,10 @@ from artprt.exporter.metrics import transfer_error
 from artprt.format import FormatError, read_asset, validate_asset, write_asset
 from artprt.runtime import Character, Lighting
 from artprt.runtime.joint_frames import JointLighting, joint_rotations
-from artprt.runtime.sh import rotate_sh
+from artprt.runtime.sh import clamped_cosine, rotate_sh
 from artprt.runtime.transfer_model import model_from_tensors
 from artprt.samples.sample_character import SAMPLE_PATH
-from prt_assets import joint_block_tensors, tiny_metadata
+from prt_assets import block_tensors, joint_block_tensors, tiny_metadata, tiny_tensors
 
 
 def test_a_joint_frame_is_the_rotation_of_a_scaled_rigid_matrix_and_always_a_rotation():
@@ -37,6 +37,12 @@ def test_a_joint_frame_is_the_rotation_of_a_scaled_rigid_matrix_and_always_a_rot
     np.testing.assert_allclose(np.linalg.det(axes), 1.0)
     first = sheared[:, :3, 0] / np.linalg.norm(sheared[:, :3, 0], axis=1, keepdims=True)
     np.testing.assert_allclose(axes[:, 0], first, atol=1e-12)
+    hidden = matrices.copy()
+    hidden[0, :3, :3] = 0.0  # scaled to nothing
+    hidden[1, :3, 1] = hidden[1, :3, 0]  # collinear columns
+    axes = joint_rotations(hidden, np.empty((5, 3, 3)))
+    np.testing.assert_array_equal(axes[:2], np.tile(np.eye(3), (2, 1, 1)))
+    np.testing.assert_allclose(axes[2:], turns[2:].transpose(0, 2, 1), atol=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +59,24 @@ def test_joint_blocks_hold_one_joint_each(sample, size):
     assert len(frames) == sum(-(-np.sum(entries == e) // size) for e in np.unique(entries))  # no block to spare
 
 
-def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample, tmp_path):
+def test_a_rigid_vertex_lobe_stands_still_in_its_joint_frame(sample):
+    """The direction of the turn: the unshadowed lobe of a vertex bound to one joint
+    only is the same in every pose once in its joint's frame, and not in the character
+    frame (both sides sharing joint_rotations cannot hide a reversed convention here)."""
+    rig = sample.rig
+    rigid = np.flatnonzero(sample.mesh.weights.max(axis=1) > 0.999)
+    lobes, turned = [], []
+    for clip, t in (("walk", 0.2), ("wave", 0.9)):
+        pose = sample.clip(clip).sample(t)
+        _, normals = rig.pose(pose)
+        lobe = clamped_cosine(normals @ rig.character_frame(pose)[:3, :3], 4).astype(np.float32)  # Rcᵀ n
+        lobes.append(lobe[rigid])
+        turned.append(to_joint_frames(sample, [Frame("posed", 0.0, pose=pose)], lobe[None].copy())[0][rigid])
+    assert len(rigid) > 100 and np.abs(lobes[0] - lobes[1]).max() > 0.3
+    np.testing.assert_allclose(turned[0], turned[1], atol=2e-3)
+
+
+def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample):
     """The exporter's turn of the transfer (to_joint_frames) and the runtime's turn of the
     light (JointLighting) cancel: T_joint · L_joint = T_char · L_char, vertex by vertex."""
     pose = sample.clip("wave").sample(0.6)
@@ -78,6 +101,9 @@ def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame
     assert character.model.frames is not None and character.metadata["fit"]["blocks"]["joint_frames"]
     frame = Frame("wave", 0.5)
     pose = character.clips["wave"].sample(0.5)
+    with pytest.raises(ValueError, match="one light per block"):  # a character-frame light would shade wrongly
+        character.model.irradiance(character.pose_features(pose), np.ones((16, 3), np.float32),
+                                   np.empty((character.mesh.vertex_count, 3), np.float32))
     baked = bake(load_character(SAMPLE_PATH), [frame], BakeSettings(rays=32), cache=BakeCache(sample_asset[1]),
                  progress=False).transfer[0]
     turned = transfer_error(character.transfer(pose), baked)
@@ -100,3 +126,27 @@ def test_a_joint_block_model_round_trips_and_needs_its_frames_in_the_palette(tmp
     del tensors["joint_blocks/frames"]
     with pytest.raises(FormatError, match="joint_blocks/frames"):
         write_asset(tmp_path / "none.prt", tensors, tiny_metadata())
+
+
+def test_joint_lighting_above_order_four_turns_the_light_exactly(sample):
+    """Orders above 4 take the exact batched rotation instead of the polynomials."""
+    pose = sample.clip("wave").sample(0.3)
+    rig = sample.rig
+    rig.pose(pose)
+    frame_matrix = rig.character_frame(pose)
+    lighting = JointLighting(np.array([0, 3, 3, 1]), 5)
+    world = np.random.default_rng(5).normal(size=(25, 3))
+    in_character = np.empty((25, 3), np.float32)
+    blocks = lighting.update(rig.joint_matrices, frame_matrix, world, in_character)
+    axes = joint_rotations(rig.joint_matrices[[0, 3, 3, 1]], np.empty((4, 3, 3)))
+    for block, rotation in enumerate(axes):
+        np.testing.assert_allclose(blocks[block], rotate_sh(world.T, rotation, 5).T, atol=1e-4)
+    np.testing.assert_allclose(in_character, rotate_sh(world.T, frame_matrix[:3, :3].T, 5).T, atol=1e-4)
+
+
+@pytest.mark.parametrize("other", ["model", "blocks"])
+def test_joint_blocks_are_the_one_model_of_an_asset(tmp_path, other):
+    others = tiny_tensors() if other == "model" else block_tensors()
+    tensors = {**joint_block_tensors(), **{n: a for n, a in others.items() if n.startswith(f"{other}/")}}
+    with pytest.raises(FormatError, match="an asset holds one transfer model"):
+        write_asset(tmp_path / "both.prt", tensors, tiny_metadata())

@@ -129,6 +129,6 @@ def test_batched_light_rotations_match_one_at_a_time(order):
     rotation = light_rotations(order, len(turns))
     assert isinstance(rotation, PolynomialShRotations) == (order <= PolynomialShRotations.MAX_ORDER)
     out = np.empty((len(turns), order * order, 3))
-    rotation.rotate(turns, light, out)
+    rotation.rotate(light, turns, out)
     for turn, turned in zip(turns, out):
         np.testing.assert_allclose(turned, sh_rotation(turn, order) @ light, atol=1e-10)
