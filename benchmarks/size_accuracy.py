@@ -180,7 +180,8 @@ def plot(results, path):
         ax.axvline(result["mesh_transfer_bytes"], color="k", linestyle=":", linewidth=1, label="one mesh's raw transfer")
         ax.set(xscale="log", xlabel="model bytes", ylabel="held-out E", ylim=(0, None),
                title=f"{result['character']} ({result['held_out_frames']} held-out frames)")
-    axes[0][0].legend(fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    figure.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=8, frameon=False)
     figure.savefig(path, dpi=110, bbox_inches="tight")
 
 
