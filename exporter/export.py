@@ -73,6 +73,9 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     model = choose_model(sums, options, layout)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
+    # cross-validated and training E are in the model's frames (E is the same in either; the
+    # mean transfer of joint frames is a better baseline than the character frame's, which
+    # the held-out "mean_transfer_validation_error" keeps)
     report = {
         "source": str(source), "output": str(output), "training_frames": len(frames),
         "bake_seconds": round(baked.seconds, 2), "fit_seconds": round(fit_seconds, 2),
