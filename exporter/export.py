@@ -52,6 +52,7 @@ class ExportOptions:
 # vertex blocks in the character frame (§3.5), one vertex basis as the paper (§3.4)
 LAYOUTS = ("joint-blocks", "blocks", "global")
 
+
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
     start = time.perf_counter()

@@ -42,6 +42,7 @@ class Field:
 
 
 def _block_fields(group):
+    """The tensors of a block model (FORMAT.md §3.5), under ``group`` (§3.6 adds frames)."""
     return [
         Field(f"{group}/feature_mean", MODEL_DTYPES, ("F",), True, "mean pose feature vector"),
         Field(f"{group}/pose_basis", MODEL_DTYPES, ("F", "A"), True, "pose components as columns"),
