@@ -111,6 +111,19 @@ def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame
     assert turned < 0.15 and turned < as_stored / 2, (turned, as_stored)
 
 
+def test_the_runtime_reproduces_the_joint_frame_fit_in_the_character_frame(sample_blocks_asset, sample_asset):
+    """The export measures its training E in joint frames; the runtime's transfer, turned
+    into the character frame, against the character-frame bake gives the same E."""
+    from artprt.exporter.frames import parse_clip_list, select_frames
+
+    character, source = Character.load(sample_blocks_asset), load_character(SAMPLE_PATH)
+    frames = select_frames(source, parse_clip_list(",".join(character.metadata["training_clips"])))
+    baked = bake(source, frames, BakeSettings(rays=32), cache=BakeCache(sample_asset[1]), progress=False).transfer
+    pose = character.rest_pose()
+    transfer = np.array([character.transfer(frame_pose(source, f, pose)) for f in frames])
+    assert transfer_error(transfer, baked) == pytest.approx(character.metadata["errors"]["training_error"], rel=1e-3)
+
+
 def test_a_joint_block_model_round_trips_and_needs_its_frames_in_the_palette(tmp_path):
     path = tmp_path / "joints.prt"
     write_asset(path, joint_block_tensors(), tiny_metadata())
