@@ -6,9 +6,9 @@ one float32 copy of the training transfer.
 Bakes the training clips and the export's default dynamic poses (one per clip frame;
 no cache, so the bake time is real), then fits each model the export offers: the
 default (vertex blocks in joint frames, best E within 1 MB; the turn into joint frames
-counts as fit time), the paper's PCA (8, 22) and the full linear model. Memory is the tracemalloc peak of the fit alone (numpy reports its
-buffers to tracemalloc). Prints one JSON object per model and writes them to
-benchmarks/results/fit.json.
+counts as fit time), the paper's PCA (8, 22) and the full linear model. Memory is the
+tracemalloc peak of the fit alone (numpy reports its buffers to tracemalloc). Prints one
+JSON object per model and writes them to benchmarks/results/fit.json.
 """
 
 import argparse
@@ -46,7 +46,8 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
         "name": "fit", "model": name, "character": character.source.name, "frames": len(frames),
         "vertices": character.mesh.vertex_count, "features": features.shape[1],
         "pose_components": model.pose_components, "vertex_components": model.vertex_components,
-        **({"blocks": model.blocks} if model.blocks else {}), "model_bytes": model.bytes, "fit_seconds": seconds, "bake_seconds": bake_seconds,
+        **({"blocks": model.blocks} if model.blocks else {}), "model_bytes": model.bytes, "fit_seconds": seconds,
+        "bake_seconds": bake_seconds,
         "fit_over_bake": seconds / bake_seconds, "fit_peak_bytes": peak,
         "training_transfer_bytes": baked.transfer.nbytes, "peak_over_training_copy": peak / baked.transfer.nbytes,
     }

@@ -23,6 +23,7 @@ and size_accuracy.png (one panel per character, with one mesh's raw transfer mar
 import argparse
 import json
 import tempfile
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +39,7 @@ from artprt.exporter.evaluate import EvaluateOptions, Evaluation
 from artprt.exporter.export import AUGMENT_SEED, frame_features
 from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
 from artprt.exporter.frames import dynamic_frames
-from artprt.exporter.joint_frames import to_joint_frames
+from artprt.exporter.joint_frames import in_joint_frames, to_joint_frames
 
 POSE_GRID = (4, 8, 16, 32)
 VERTEX_GRID = (4, 8, 16, 22, 32, 64, 128, 256)
@@ -101,8 +102,8 @@ def joint_frame_fits(run):
     frames = run.train_frames + augmented
     sums = FitSums(np.vstack([run.train_features, frame_features(run.character, run.features, augmented)]),
                    [f.clip for f in frames], run.training.transfer.shape[1], run.order)
-    for index, (frame, transfer) in enumerate(zip(frames, [*run.training.transfer, *extra.transfer])):
-        sums.add(index, to_joint_frames(run.character, [frame], transfer[None].copy())[0])
+    for index, transfer in enumerate(in_joint_frames(run.character, frames, chain(run.training.transfer, extra.transfer))):
+        sums.add(index, transfer)
     return Fits(sums, folds=o.folds)
 
 

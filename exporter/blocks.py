@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..format.schema import BLOCK_GROUPS
 from .fit import ReducedModel, model_bytes
 from .joint_frames import strongest_entries
 from .metrics import coefficient_weights
@@ -32,7 +33,7 @@ BLOCK_SIZES = (256, 512)
 JOINT_BLOCK_SIZES = (128, 256, 512)  # one joint each; 64 measured no better than 128 on RobotExpressive, with 1.6× the blocks
 BLOCK_POSE_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 24)
 BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
-BLOCKS, JOINT_BLOCKS = "blocks", "joint_blocks"  # the asset's group: character frame (§3.5), joints' frames (§3.6)
+BLOCKS, JOINT_BLOCKS = BLOCK_GROUPS  # the asset's group: character frame (§3.5), joints' frames (§3.6)
 
 
 def block_encodings(group):
@@ -139,7 +140,7 @@ class BlockSpectra:
         for each R of ``pose_grid`` (R → array). A block's model at a smaller R is a
         subset of its columns at the largest, so one model per block serves all; its
         squared singular values come from the Gram matrix of the smaller side (a block
-        of 64 vertices has at most 64, against C·(R+1) = 400 columns)."""
+        of 128 vertices has at most 128, against C·(R+1) = 400 columns)."""
         pose_grid = sorted(set(pose_grid))
         largest, c = max(pose_grid), self.fit.shape_[1]
         totals = {r: np.zeros(most + 1) for r in pose_grid}
@@ -163,13 +164,15 @@ class BlockSpectra:
 
 class BlockReduction:
     """The search layout of vertex blocks (for ``fit.search_reduction``): a′ × block size
-    × R × K × quantization. ``partitions`` maps a block size to :func:`block_rows`, or,
-    with ``frames``, to :func:`joint_block_rows` (rows and the frame of each block)."""
+    × R × K × quantization. ``partitions`` maps a block size to the rows and the frame of
+    each block: :func:`joint_block_rows`, or :func:`block_rows` and None (the character
+    frame)."""
 
     def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
-                 block_vertex_grid=BLOCK_VERTEX_GRID, frames=False):
-        self.partitions, self.pose_grid, self.frames = partitions, pose_grid, frames
-        self.encodings = block_encodings(JOINT_BLOCKS if frames else BLOCKS)
+                 block_vertex_grid=BLOCK_VERTEX_GRID):
+        self.partitions, self.pose_grid = partitions, pose_grid
+        in_joints = any(frames is not None for _, frames in partitions.values())
+        self.encodings = block_encodings(JOINT_BLOCKS if in_joints else BLOCKS)
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size
 
@@ -178,7 +181,7 @@ class BlockReduction:
             self._spectra = (fit, {})
         cache = self._spectra[1]
         if block_size not in cache:
-            rows, frames = self.partitions[block_size] if self.frames else (self.partitions[block_size], None)
+            rows, frames = self.partitions[block_size]
             cache[block_size] = BlockSpectra(fit, rows, block_size, max(self.block_pose_grid), frames)
         return cache[block_size]
 
@@ -194,13 +197,13 @@ class BlockReduction:
                 pose_grid = [r for r in self.block_pose_grid if r <= a]
                 if not pose_grid:
                     continue
+                indices = spectra.rows.nbytes + (0 if spectra.frames is None else _frame_dtype(spectra).itemsize * b)
                 for r, tails in spectra.tails(pose_grid, max(self.block_vertex_grid)).items():
                     for k in self.block_vertex_grid:
                         error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
                         shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
                                   f"{group}/basis": (b, size, k)}
-                        indices = spectra.rows.nbytes + (0 if spectra.frames is None else _frame_dtype(spectra).itemsize * b)
                         for choice in self.encodings:
                             yield error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice
 

@@ -176,8 +176,8 @@ def search_layout(name, mesh):
     if name == "global":
         return GlobalReduction()
     if name == "blocks":
-        return BlockReduction({size: block_rows(mesh, size) for size in BLOCK_SIZES})
-    return BlockReduction({size: joint_block_rows(mesh, size) for size in JOINT_BLOCK_SIZES}, frames=True)
+        return BlockReduction({size: (block_rows(mesh, size), None) for size in BLOCK_SIZES})
+    return BlockReduction({size: joint_block_rows(mesh, size) for size in JOINT_BLOCK_SIZES})
 
 
 def predicted_error(model, features, truth, batch=32):

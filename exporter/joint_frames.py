@@ -23,11 +23,16 @@ def strongest_entries(mesh):
 def to_joint_frames(character, frames, transfer):
     """Turn ``transfer`` ``(N, V, n²)`` of ``frames``, baked in the character frame, into
     each vertex's joint frame, in place."""
-    rig, entries = character.rig, strongest_entries(character.mesh)
-    order = int(np.sqrt(transfer.shape[-1]))
-    pose = character.skeleton.rest_pose()
-    for index, frame in enumerate(frames):
-        frame_pose(character, frame, pose)
-        to_joint = character_to_joint(rig.palette(pose), rig.character_frame(pose))
-        transfer[index] = rotate_sh(transfer[index], to_joint[entries], order)
+    for index, turned in enumerate(in_joint_frames(character, frames, transfer)):
+        transfer[index] = turned
     return transfer
+
+
+def in_joint_frames(character, frames, transfers):
+    """Each frame's transfer ``(V, n²)`` of ``transfers`` (any iterable, in the order of
+    ``frames``) turned into each vertex's joint frame, one frame at a time."""
+    entries = strongest_entries(character.mesh)
+    pose = character.skeleton.rest_pose()
+    for frame, transfer in zip(frames, transfers):
+        to_joint = character_to_joint(character.rig, frame_pose(character, frame, pose))
+        yield rotate_sh(transfer, to_joint[entries], int(np.sqrt(transfer.shape[-1])))

@@ -56,7 +56,7 @@ class Character:
         # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
-        frames = getattr(model, "frames", None)
+        frames = None if model is None else model.frames
         if frames is not None and len(frames) and not 0 <= frames.min() <= frames.max() < rig.mesh.palette_size:
             raise ValueError(f"block frames must be palette entries below {rig.mesh.palette_size}")
         self._joint_lighting = None if frames is None else JointLighting(frames, self.sh_order)
@@ -220,8 +220,7 @@ class Character:
         transfer = self.model.evaluate(self.pose_features(pose), out=out)
         if self.model.frames is None:
             return transfer
-        to_joint = character_to_joint(self.rig.palette(pose), self.rig.character_frame(pose))
-        to_character = to_joint.transpose(0, 2, 1)[self.model.vertex_frames()]
+        to_character = character_to_joint(self.rig, pose).transpose(0, 2, 1)[self.model.vertex_frames()]
         transfer[...] = rotate_sh(transfer, to_character, self.sh_order)  # vertex by vertex: not a per-frame path
         return transfer
 

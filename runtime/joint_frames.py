@@ -44,11 +44,14 @@ def joint_rotations(matrices, out):
     return out
 
 
-def character_to_joint(joint_matrices, character_frame):
-    """M_j = R_jᵀ · R_c ``(P, 3, 3)`` for every palette entry: ``rotate_sh(T, M_j)`` turns a
-    character-frame transfer into entry j's frame, ``rotate_sh(T, M_jᵀ)`` back."""
-    axes = joint_rotations(joint_matrices, np.empty((len(joint_matrices), 3, 3)))  # rows: R_jᵀ
-    return axes @ character_frame[:3, :3]
+def character_to_joint(rig, pose):
+    """M_j = R_jᵀ · R_c ``(P, 3, 3)`` for every palette entry in ``pose``: ``rotate_sh(T,
+    M_j)`` turns a character-frame transfer into entry j's frame, ``rotate_sh(T, M_jᵀ)``
+    back. Leaves ``rig.joint_matrices``, the latest frame's, alone."""
+    matrices = rig.global_matrices(pose)
+    joints = rig.mesh.palette_matrices(matrices)
+    axes = joint_rotations(joints, np.empty((len(joints), 3, 3)))  # rows: R_jᵀ
+    return axes @ rig.skeleton.character_frame(matrices)[:3, :3]
 
 
 class JointLighting:

@@ -10,6 +10,8 @@ from math import acos, atan2, factorial, hypot, pi, sqrt
 
 import numpy as np
 
+from .transforms import quat_normalize, quat_to_matrix
+
 MAX_ORDER = 8
 
 
@@ -339,17 +341,12 @@ def _rotation_polynomials(order):
     (exact: residuals at rounding level)."""
     pairs, triples = _monomial_indices()
     count = 4 * len(triples[0])
-    rng = np.random.default_rng(2007)
-    q = rng.normal(size=(count, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    x, y, z, w = q.T
-    r = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                  2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                  2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    turns = quat_to_matrix(quat_normalize(np.random.default_rng(2007).normal(size=(count, 4))))
+    r = turns.reshape(count, 9)
     monomials = [None, r]
     monomials.append(r[:, pairs[0]] * r[:, pairs[1]])
     monomials.append(monomials[2][:, triples[0]] * r[:, triples[1]])
-    exact = ShRotations(order, count).matrices(r.reshape(count, 3, 3))
+    exact = ShRotations(order, count).matrices(turns)
     polynomials = [None]
     for l, band in enumerate(band_slices(order)[1:], start=1):
         width = 2 * l + 1

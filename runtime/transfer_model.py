@@ -6,6 +6,7 @@ the frame of its joint (§3.6)."""
 import numpy as np
 
 from ..format.quantize import decode
+from ..format.schema import BLOCK_GROUPS
 
 BLOCK_TENSORS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
 
@@ -21,11 +22,10 @@ def model_from_tensors(stored):
     if "model/coefficients" in stored:
         return TransferModel(*(floats(f"model/{name}") for name in
                                ("coefficients", "feature_mean", "pose_basis", "vertex_basis")))
-    if "blocks/coefficients" in stored:
-        return BlockTransferModel(*(floats(f"blocks/{name}") for name in BLOCK_TENSORS), stored["blocks/rows"])
-    if "joint_blocks/coefficients" in stored:
-        return BlockTransferModel(*(floats(f"joint_blocks/{name}") for name in BLOCK_TENSORS),
-                                  stored["joint_blocks/rows"], frames=stored["joint_blocks/frames"])
+    for group in BLOCK_GROUPS:  # joint_blocks adds each block's frame
+        if f"{group}/coefficients" in stored:
+            return BlockTransferModel(*(floats(f"{group}/{name}") for name in BLOCK_TENSORS), stored[f"{group}/rows"],
+                                      frames=stored.get(f"{group}/frames"))
     return None
 
 

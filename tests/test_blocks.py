@@ -87,7 +87,7 @@ def test_smaller_blocks_cost_error_and_save_bytes(fitted):
 
 def test_the_search_keeps_its_budget_and_measures_quantization(fitted):
     source, features, sums, spectra = fitted
-    layout = BlockReduction({SIZE: spectra.rows}, pose_grid=(4, 6), block_pose_grid=(2, 4), block_vertex_grid=(4, 8))
+    layout = BlockReduction({SIZE: (spectra.rows, None)}, pose_grid=(4, 6), block_pose_grid=(2, 4), block_vertex_grid=(4, 8))
     chosen = search_reduction(sums, budget_bytes=60_000, layout=layout)
     assert chosen.bytes <= 60_000 and chosen.blocks["block_size"] == SIZE
     assert chosen.bytes == sum(a.nbytes for a in chosen.stored().values())

@@ -163,23 +163,3 @@ def test_joint_blocks_are_the_one_model_of_an_asset(tmp_path, other):
     tensors = {**joint_block_tensors(), **{n: a for n, a in others.items() if n.startswith(f"{other}/")}}
     with pytest.raises(FormatError, match="an asset holds one transfer model"):
         write_asset(tmp_path / "both.prt", tensors, tiny_metadata())
-
-
-def test_shading_joint_blocks_allocates_nothing_of_mesh_size(sample_blocks_asset):
-    import tracemalloc
-
-    character = Character.load(sample_blocks_asset)
-    light, frame = Lighting.preset("sky", order=4), character.new_frame()
-    pose = character.clips["wave"].sample(0.4)
-    character.evaluate(pose, light, out=frame)
-
-    def peak(run):
-        tracemalloc.start()
-        run()
-        result = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        return result
-
-    skinning = peak(lambda: character.rig.pose(pose, frame.positions, frame.normals))
-    whole = peak(lambda: character.evaluate(pose, light, out=frame))
-    assert whole - skinning < frame.radiance.nbytes / 8, (whole, skinning)

@@ -63,7 +63,10 @@ def test_a_light_of_another_order_is_truncated_or_padded(character):
                                rtol=1e-6)
 
 
-def test_evaluate_reuses_the_frame_and_shading_allocates_nothing_of_mesh_size(character):
+@pytest.mark.parametrize("model", ["global basis", "joint blocks"])
+def test_evaluate_reuses_the_frame_and_shading_allocates_nothing_of_mesh_size(request, model):
+    character = (request.getfixturevalue("character") if model == "global basis"
+                 else Character.load(request.getfixturevalue("sample_blocks_asset")))
     light, frame = Lighting.preset("sky", order=4), character.new_frame()
     pose = character.clips["wave"].sample(0.4)
     assert character.evaluate(pose, light, out=frame) is frame
