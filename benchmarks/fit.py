@@ -37,7 +37,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
     start = time.perf_counter()
     if options.joint_frames:
         to_joint_frames(character, frames, transfer)
-    layout = search_layout(options.layout, character.mesh)
+    layout = search_layout(options.layout, character.rig)
     model = choose_model(training_sums(frames, features, transfer, options), options, layout)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]

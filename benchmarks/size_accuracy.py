@@ -75,13 +75,13 @@ def paper_sweep(run, truth):
 
 
 def block_sweep(run, truth, fits, grid, partition, choice):
-    """Every point of ``grid`` of vertex blocks from ``fits``, cut by ``partition(mesh,
+    """Every point of ``grid`` of vertex blocks from ``fits``, cut by ``partition(rig,
     size)`` (rows, and frames or None), stored as ``choice``, scored on held-out frames."""
     points = []
     for a in sorted({min(a, fits.sums.components) for a in grid["pose_components"]}):
         fit = fits(a)
         for size in grid["block_size"]:
-            rows, frames = partition(run.character.mesh, size)
+            rows, frames = partition(run.character.rig, size)
             spectra = BlockSpectra(fit, rows, size, max(grid["block_pose_components"]), frames)
             models = {(r, k): block_model(spectra, r, k, choice)
                       for r in grid["block_pose_components"] for k in grid["vertex_components"]}
@@ -123,7 +123,7 @@ def measure(name, asset, options):
     truth = run.truth("held_out")
     scores = run.score("held_out", truth)
     points = paper_sweep(run, truth)
-    blocks = block_sweep(run, truth, run.fits, BLOCK_GRID, lambda mesh, size: (block_rows(mesh, size), None),
+    blocks = block_sweep(run, truth, run.fits, BLOCK_GRID, lambda rig, size: (block_rows(rig.mesh, size), None),
                          BLOCK_CHOICE)
     joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth.copy())  # E is the same there
     joints = block_sweep(run, joint_truth, joint_frame_fits(run), JOINT_BLOCK_GRID, joint_block_rows,

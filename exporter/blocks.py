@@ -25,7 +25,7 @@ import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
 from .fit import ReducedModel, model_bytes
-from .joint_frames import strongest_entries
+from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights
 
 PROJECTED_POSE_GRID = (32, 48, 64)  # a′ of the fit the blocks reduce: the blocks pick their R within it
@@ -59,11 +59,12 @@ def block_rows(mesh, block_size):
     return rows
 
 
-def joint_block_rows(mesh, block_size):
-    """:func:`block_rows` of a joint-frame model: each joint's vertices (by palette
-    entry) start a block of their own, so a block has one frame; and that frame,
-    the entry of each block ``(B,)``."""
-    entries = strongest_entries(mesh)
+def joint_block_rows(rig, block_size):
+    """:func:`block_rows` of a joint-frame model: the vertices of each frame (palette
+    entry, :func:`joint_frames.frame_entries`) start a block of their own, so a block
+    has one frame; and that frame, the entry of each block ``(B,)``."""
+    mesh = rig.mesh
+    entries = frame_entries(rig)
     order = _joint_order(mesh, entries)
     sorted_entries = entries[order]
     first = np.flatnonzero(np.r_[True, sorted_entries[1:] != sorted_entries[:-1]])  # each joint's first vertex

@@ -57,7 +57,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
     start = time.perf_counter()
     character = load_character(source)
-    layout = search_layout(options.layout, character.mesh)  # fail early
+    layout = search_layout(options.layout, character.rig)  # fail early
     settings = BakeSettings(order=options.order, rays=options.rays)
     frames = select_frames(character, options.train, options.fps)
     augment = augmented_poses(options, len(frames))
@@ -169,15 +169,15 @@ def choose_model(sums, options, layout):
                             layout=layout)
 
 
-def search_layout(name, mesh):
-    """The layout ``search_reduction`` searches (one of LAYOUTS)."""
+def search_layout(name, rig):
+    """The layout ``search_reduction`` searches (one of LAYOUTS) for a character's rig."""
     if name not in LAYOUTS:
         raise ValueError(f"the model layout must be one of {', '.join(LAYOUTS)}, got {name!r}")
     if name == "global":
         return GlobalReduction()
     if name == "blocks":
-        return BlockReduction({size: (block_rows(mesh, size), None) for size in BLOCK_SIZES})
-    return BlockReduction({size: joint_block_rows(mesh, size) for size in JOINT_BLOCK_SIZES})
+        return BlockReduction({size: (block_rows(rig.mesh, size), None) for size in BLOCK_SIZES})
+    return BlockReduction({size: joint_block_rows(rig, size) for size in JOINT_BLOCK_SIZES})
 
 
 def predicted_error(model, features, truth, batch=32):

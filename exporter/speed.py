@@ -13,10 +13,10 @@ import numpy as np
 from ..runtime.lighting import Lighting
 
 
-def timings(step, count, warmup=50):
-    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``."""
+def timings(step, count, warmup=50, first=0):
+    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``, k counting from ``first``."""
     seconds = []
-    for k in range(warmup + count):
+    for k in range(first, first + warmup + count):
         start = time.perf_counter()
         step(k)
         seconds.append(time.perf_counter() - start)
@@ -29,8 +29,14 @@ def turning_sky(order, count=64):
     return [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, count, endpoint=False)]
 
 
-def frame_timings(character, frames=500):
-    """Median and 99th-percentile milliseconds of a frame and of skinning, and their ratio."""
+def frame_timings(character, frames=500, rounds=10):
+    """Median and 99th-percentile milliseconds of a frame and of skinning, and their ratio.
+
+    The three measurements take turns in ``rounds`` runs of frames/rounds each (after
+    one warm-up run of each), so that a machine whose speed drifts over seconds slows
+    them alike and the ratio holds; each run keeps its own cache behaviour, as a run of
+    frames in an engine would.
+    """
     clip = max(character.clips.values(), key=lambda c: c.duration)
     times = np.linspace(0.0, clip.duration, frames + 50)
     lights = turning_sky(character.sh_order)
@@ -45,10 +51,18 @@ def frame_timings(character, frames=500):
         clip.sample(times[k], out=pose)
         character.rig.pose(pose, positions, normals)
 
-    frame_s, skin_s = timings(full, frames), timings(skinning, frames)
-    skin_only_s = timings(lambda k: character.rig.pose(pose, positions, normals), frames)
+    def skin_only(k):
+        character.rig.pose(pose, positions, normals)
+
+    steps = (full, skinning, skin_only)
+    run = max(frames // rounds, 1)
+    seconds = [[timings(step, run, warmup=50)] for step in steps]
+    for first in range(run, run * rounds, run):  # warm-ups stay within the 50 spare times
+        for step, measured in zip(steps, seconds):
+            measured.append(timings(step, run, warmup=5, first=first))
+    frame_s, skin_s, skin_only_s = (np.concatenate(measured) for measured in seconds)
     return {
-        "clip": clip.name, "frames": frames,
+        "clip": clip.name, "frames": len(frame_s),
         "frame_ms_median": 1e3 * float(np.median(frame_s)), "frame_ms_p99": 1e3 * float(np.percentile(frame_s, 99)),
         "skinning_ms_median": 1e3 * float(np.median(skin_s)),
         "skinning_ms_p99": 1e3 * float(np.percentile(skin_s, 99)),

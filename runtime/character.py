@@ -2,7 +2,7 @@
 with no glTF in sight; ``evaluate`` turns a pose and a light into a shaded frame."""
 
 from dataclasses import dataclass
-from math import pi
+from math import isfinite, isqrt, pi
 
 import numpy as np
 
@@ -41,6 +41,9 @@ class Frame:
     weights: np.ndarray = None
 
 
+UNIT_QUATERNION = 1e-3  # how far from 1 a pose's quaternion lengths may be
+
+
 class Character:
     """``Character.load(path)``; ``clips[name].sample(t)`` gives a pose, ``evaluate(pose,
     lighting, out=frame)`` its skinned, shaded :class:`Frame` and ``transfer(pose)`` its
@@ -51,15 +54,14 @@ class Character:
         self.rig, self.clips, self.features, self.model, self.metadata = rig, clips, features, model, metadata
         self.texcoords, self.material_index = texcoords, material_index
         self._features = None if features is None else np.empty(features.count)
+        self._rotation_lengths = np.empty(rig.skeleton.node_count)
         self.albedo = (np.ones((rig.mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.ascontiguousarray(albedo, dtype=np.float32))
         # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
         self._rotation = ShRotation(self.sh_order)
         frames = None if model is None else model.frames
-        if frames is not None and len(frames) and not 0 <= frames.min() <= frames.max() < rig.mesh.palette_size:
-            raise ValueError(f"block frames must be palette entries below {rig.mesh.palette_size}")
-        self._joint_lighting = None if frames is None else JointLighting(frames, self.sh_order)
+        self._joint_lighting = None if frames is None else JointLighting(frames, self.sh_order, rig.mesh.palette_size)
         self._world_lighting = np.zeros((self.sh_order ** 2, 3))
         v, c = rig.mesh.vertex_count, self.sh_order ** 2
         self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
@@ -137,7 +139,11 @@ class Character:
         raise ValueError(f"{self.name}: no skeleton node {key!r} (nodes: {len(names)})")
 
     def check_pose(self, pose):
-        """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything."""
+        """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything.
+
+        Every frame checks its pose, so the common case costs five numpy calls: a sum
+        that is finite and quaternion lengths within 10⁻³ of one pass; anything else
+        is looked at value by value."""
         n = self.skeleton.node_count
         if not isinstance(pose, Pose):
             raise ValueError(f"pose must be a runtime Pose, got {type(pose).__name__}")
@@ -146,10 +152,18 @@ class Character:
             if getattr(values, "shape", None) != (n, width):
                 raise ValueError(f"pose.{path} must have shape ({n}, {width}) (one row per skeleton node), "
                                  f"got {getattr(values, 'shape', type(values).__name__)}")
-            if not np.isfinite(values).all():
+        lengths = np.einsum("ij,ij->i", pose.rotation, pose.rotation, out=self._rotation_lengths)
+        shortest, longest = lengths.min(), lengths.max()
+        if not (isfinite(pose.translation.sum() + pose.scale.sum() + shortest + longest)
+                and 1.0 - UNIT_QUATERNION <= shortest and longest <= 1.0 + UNIT_QUATERNION):
+            self._check_pose_values(pose)
+
+    def _check_pose_values(self, pose):
+        for path in ("translation", "rotation", "scale"):
+            if not np.isfinite(getattr(pose, path)).all():
                 raise ValueError(f"pose.{path} has a value that is not finite")
         length = np.einsum("ij,ij->i", pose.rotation, pose.rotation)
-        if np.abs(length - 1.0).max(initial=0.0) > 1e-3:
+        if np.abs(length - 1.0).max(initial=0.0) > UNIT_QUATERNION:
             raise ValueError(f"pose.rotation of node {int(np.abs(length - 1.0).argmax())} is not a unit quaternion")
 
     def new_frame(self):
@@ -192,12 +206,12 @@ class Character:
         coefficients = getattr(lighting, "coefficients", lighting)
         shape = getattr(coefficients, "shape", None)
         if (shape is None or len(shape) != 2 or shape[1] != 3 or shape[0] < 1
-                or int(np.sqrt(shape[0])) ** 2 != shape[0]):
+                or isqrt(shape[0]) ** 2 != shape[0]):
             raise ValueError(f"lighting must be a Lighting or RGB SH coefficients of shape (n², 3), got {shape}")
         count = min(shape[0], len(self._world_lighting))
         self._world_lighting[:count] = coefficients[:count]
         self._world_lighting[count:] = 0.0
-        if not np.isfinite(self._world_lighting).all():
+        if not isfinite(self._world_lighting.sum()) and not np.isfinite(self._world_lighting).all():
             raise ValueError("lighting has a coefficient that is not finite")
 
     def _check_frame(self, frame):

@@ -255,7 +255,12 @@ class ShRotation:
 class ShRotations:
     """:class:`ShRotation` for ``count`` turns at once, in its own buffers: exact at any
     order, from vectorized Z-Y-Z angles and batched products. :class:`PolynomialShRotations`
-    is the faster one up to order 4."""
+    is the faster one up to order 4.
+
+    Both take rotations as columns too: write R's entries into ``entries`` ``(9,
+    count)`` (row 3a + i holds R[a, i]), call :meth:`turn`, and read the result at
+    :meth:`flat_index`: the layout a runtime fills and gathers without transposing.
+    """
 
     def __init__(self, order, count):
         self.order = check_order(order)
@@ -265,6 +270,8 @@ class ShRotations:
         self._turns = np.broadcast_to(np.eye(size), (3, count, size, size)).copy()  # Z(α), Z(β), Z(γ)
         self._left, self._right = np.empty((count, size, size)), np.empty((count, size, size))
         self._matrices = np.empty((count, size, size))
+        self.entries = np.empty((9, count))
+        self._turned = np.empty((count, size, 3))
 
     def matrices(self, rotations):
         """D ``(count, order², order²)`` of proper rotations ``(count, 3, 3)`` (the buffer)."""
@@ -283,14 +290,26 @@ class ShRotations:
         """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
         return np.matmul(self.matrices(rotations), coefficients, out=out)
 
+    def turn(self, coefficients):
+        """The lights ``coefficients`` ``(order², 3)`` turned by each rotation in
+        :attr:`entries`, laid out as :meth:`flat_index` says (the buffer)."""
+        return self.rotate(coefficients, self.entries.T.reshape(-1, 3, 3), self._turned)
+
+    def flat_index(self, coefficient, channel, rotation):
+        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of the light
+        turned by rotation u lies (arrays broadcast)."""
+        return (np.asarray(rotation) * self.order ** 2 + coefficient) * 3 + channel
+
 
 class PolynomialShRotations:
     """Band l of D(R) is a polynomial of degree l in the nine entries of R (it is a
-    piece of R's l-th symmetric power), so the light each of ``count`` rotations turns
-    is a few products of R's monomials with matrices made once per frame's light:
-    about a dozen numpy calls for all rotations together, no trigonometry. The
-    polynomials are fitted, exactly, to :class:`ShRotations` on seeded rotations; order
-    ≤ 4 (165 cubic monomials; degree l has C(l + 8, 8))."""
+    piece of R's l-th symmetric power), so the lights that ``count`` rotations turn are
+    a few products of R's monomials with matrices folded from the light once per call:
+    about a dozen numpy calls for all rotations together, no trigonometry. Rotations
+    are columns (:class:`ShRotations` says how), so every operand is a contiguous row
+    of ``count`` values, which small numpy calls need to be fast. The polynomials are
+    fitted, exactly, to :class:`ShRotations` on seeded rotations; order ≤ 4 (165 cubic
+    monomials; degree l has C(l + 8, 8))."""
 
     MAX_ORDER = 4
 
@@ -298,29 +317,49 @@ class PolynomialShRotations:
         self.order = check_order(order)
         if self.order > self.MAX_ORDER:
             raise ValueError(f"polynomial SH rotation goes to order {self.MAX_ORDER}, got {order}")
-        self.bands = band_slices(self.order)
-        self._polynomials = _rotation_polynomials(self.order)  # per band l ≥ 1: (m_l · w, w)
+        self.count = count
+        self.entries = np.empty((9, count))
+        # band l: (2l+1, (2l+1)·m_l) with [j, i·m_l + m] = P_l[m, i, j], so that the light's
+        # band folds into rows (channel, i) against the monomials m in one product
+        self._polynomials = [None] + [np.ascontiguousarray(p.reshape(-1, 2 * l + 1, 2 * l + 1).transpose(2, 1, 0)
+                                                           .reshape(2 * l + 1, -1))
+                                      for l, p in enumerate(_rotation_polynomials(self.order)[1:], start=1)]
         self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
-        self._monomials = [None, None] + [np.empty((count, len(first))) for first, _ in self._products]
-        self._gathered = [np.empty((count, len(first))) for first, _ in self._products]
-        self._folded = [None] + [np.empty((len(p), 3)) for p in self._polynomials[1:]]
-        self._turned = [None] + [np.empty((count, (2 * l + 1) * 3)) for l in range(1, self.order)]
+        self._monomials = [None, self.entries] + [np.empty((len(first), count)) for first, _ in self._products]
+        self._gathered = [np.empty((len(first), count)) for first, _ in self._products]
+        self._folded = [None] + [np.empty((3 * (2 * l + 1), p.shape[1] // (2 * l + 1)))
+                                 for l, p in enumerate(self._polynomials[1:], start=1)]
+        self._turned = np.empty((3 * self.order ** 2, count))  # band l: rows 3l² + c·(2l+1) + i
+
+    def turn(self, coefficients):
+        """The lights ``coefficients`` ``(order², 3)`` turned by each rotation in
+        :attr:`entries`, laid out as :meth:`flat_index` says (the buffer)."""
+        monomials = self._monomials
+        for degree, (lower, entry) in enumerate(self._products, start=2):
+            np.take(monomials[degree - 1], lower, axis=0, out=monomials[degree], mode="clip")
+            np.take(self.entries, entry, axis=0, out=self._gathered[degree - 2], mode="clip")
+            monomials[degree] *= self._gathered[degree - 2]
+        self._turned[:3] = coefficients[0][:, None]
+        for l in range(1, self.order):
+            rows = slice(3 * l * l, 3 * (l + 1) ** 2)
+            folded = self._folded[l]
+            np.matmul(coefficients[l * l:(l + 1) ** 2].T, self._polynomials[l], out=folded.reshape(3, -1))
+            np.matmul(folded, monomials[l], out=self._turned[rows])
+        return self._turned
+
+    def flat_index(self, coefficient, channel, rotation):
+        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of the light
+        turned by rotation u lies (arrays broadcast)."""
+        coefficient = np.asarray(coefficient)
+        band = np.floor(np.sqrt(coefficient)).astype(np.intp)
+        row = 3 * band * band + channel * (2 * band + 1) + coefficient - band * band
+        return row * self.count + np.asarray(rotation)
 
     def rotate(self, coefficients, rotations, out):
         """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
-        entries = rotations.reshape(len(rotations), 9)
-        monomials = self._monomials
-        monomials[1] = entries
-        for degree, (lower, entry) in enumerate(self._products, start=2):
-            np.take(monomials[degree - 1], lower, axis=1, out=monomials[degree], mode="clip")
-            np.take(entries, entry, axis=1, out=self._gathered[degree - 2], mode="clip")
-            monomials[degree] *= self._gathered[degree - 2]
-        out[:, 0] = coefficients[0]
-        for l in range(1, self.order):
-            band = self.bands[l]
-            np.matmul(self._polynomials[l], coefficients[band], out=self._folded[l])
-            np.matmul(monomials[l], self._folded[l].reshape(monomials[l].shape[1], -1), out=self._turned[l])
-            out[:, band] = self._turned[l].reshape(len(rotations), 2 * l + 1, -1)
+        self.entries[...] = rotations.reshape(len(rotations), 9).T
+        index = self.flat_index(np.arange(self.order ** 2)[:, None], np.arange(3), np.arange(len(rotations))[:, None, None])
+        out[...] = self.turn(coefficients).reshape(-1)[index]
         return out
 
 

@@ -169,10 +169,9 @@ class BlockTransferModel:
         slots = self.basis.shape[1]
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
             raise ValueError(f"block rows must be slots below B·W = {b * slots}")
-        # laid out for the fast products: x_bᵀ · coefficients_bᵀ per block giving Z_bᵀ (C, K), so
-        # that lights ``(B, 3, C)`` fold into W_bᵀ with every operand contiguous; one (A, B·R) projection
-        self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(0, 2, 1, 3).reshape(b, c * k, r1)
-                                                      .transpose(0, 2, 1))
+        # laid out for the fast products: x_bᵀ · coefficients_bᵀ per block giving Z_b (K, C), so
+        # that lights ``(B, C, 3)`` fold into W_b with every operand contiguous; one (A, B·R) projection
+        self._coefficient_rows = np.ascontiguousarray(self.coefficients.reshape(b, k * c, r1).transpose(0, 2, 1))
         self._projection_columns = np.ascontiguousarray(
             self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
         self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
@@ -184,9 +183,8 @@ class BlockTransferModel:
         self._coordinates = np.empty(self.pose_basis.shape[1], np.float32)
         self._directions = np.empty(b * (r1 - 1), np.float32)  # u_b of every block
         self._pose = np.ones((b, 1, r1), np.float32)  # [1, u_b] per block
-        self._reduced = np.empty((b, 1, c * k), np.float32)
-        self._weight_rows = np.empty((b, 3, k), np.float32)  # W_bᵀ
-        self._weights = np.empty((b, k, 3), np.float32)
+        self._reduced = np.empty((b, 1, k * c), np.float32)
+        self._weights = np.empty((b, k, 3), np.float32)  # W_b
         self._block_radiance = np.empty((b, 3, slots), np.float32)
         self._block_transfer = None  # (B, W, C), made on the first evaluate
 
@@ -219,13 +217,12 @@ class BlockTransferModel:
         np.matmul(self._coordinates, self._projection_columns, out=self._directions)
         self._pose[:, 0, 1:] = self._directions.reshape(self._pose[:, 0, 1:].shape)
         np.matmul(self._pose, self._coefficient_rows, out=self._reduced)
-        b, k, c = self.coefficients.shape[:3]
-        return self._reduced.reshape(b, c, k)  # Z_bᵀ (B, C, K)
+        return self._reduced.reshape(self.coefficients.shape[:3])  # Z_b (B, K, C)
 
     def evaluate(self, features, out=None):
         """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``, each in
         its block's frame (``Character.transfer`` turns joint frames into the character's)."""
-        reduced = self._block_coordinates(features).transpose(0, 2, 1)  # Z_b (B, K, C)
+        reduced = self._block_coordinates(features)  # Z_b (B, K, C)
         if self._block_transfer is None:
             self._block_transfer = np.empty((self.block_count, self.basis.shape[1], reduced.shape[2]), np.float32)
         np.matmul(self.basis, reduced, out=self._block_transfer)
@@ -240,9 +237,7 @@ class BlockTransferModel:
         each block's in its own frame."""
         if lighting.ndim == 2 and self.frames is not None:
             raise ValueError("a model in joint frames takes one light per block (B, C, 3), turned into its frame")
-        light_rows = lighting.T if lighting.ndim == 2 else lighting.transpose(0, 2, 1)  # contiguous from JointLighting
-        np.matmul(light_rows, self._block_coordinates(features), out=self._weight_rows)
-        self._weights[...] = self._weight_rows.transpose(0, 2, 1)
+        np.matmul(self._block_coordinates(features), lighting, out=self._weights)
         return self.weights
 
     @property
@@ -254,7 +249,7 @@ class BlockTransferModel:
         """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work. Fastest when ``out`` is
         channel-planar (``out.T`` contiguous), as frames are."""
         self.lighting_weights(features, lighting)
-        np.matmul(self._weight_rows, self._basis_columns, out=self._block_radiance)
+        np.matmul(self._weights.transpose(0, 2, 1), self._basis_columns, out=self._block_radiance)
         np.take(self._block_radiance, self._radiance_index, out=out.T, mode="clip")
         return out
 

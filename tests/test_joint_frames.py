@@ -13,7 +13,7 @@ from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
 from artprt.exporter.blocks import joint_block_rows
 from artprt.exporter.frames import Frame, frame_pose
-from artprt.exporter.joint_frames import strongest_entries, to_joint_frames
+from artprt.exporter.joint_frames import frame_entries, strongest_entries, to_joint_frames
 from artprt.exporter.metrics import transfer_error
 from artprt.format import FormatError, read_asset, validate_asset, write_asset
 from artprt.runtime import Character, Lighting
@@ -52,11 +52,34 @@ def sample():
 
 @pytest.mark.parametrize("size", [64, 512])
 def test_joint_blocks_hold_one_joint_each(sample, size):
-    rows, frames = joint_block_rows(sample.mesh, size)
-    entries = strongest_entries(sample.mesh)
+    rows, frames = joint_block_rows(sample.rig, size)
+    entries = frame_entries(sample.rig)
     assert len(np.unique(rows)) == len(rows) and rows.max() < len(frames) * size
     np.testing.assert_array_equal(frames[rows // size], entries)  # each vertex in its own joint's block
     assert len(frames) == sum(-(-np.sum(entries == e) // size) for e in np.unique(entries))  # no block to spare
+
+
+def test_small_joints_lend_their_vertices_to_an_ancestor(sample):
+    """A joint that is the strongest influence of few vertices gives them its nearest
+    ancestor's frame, up to one that has enough (the sample's smallest joints have 129)."""
+    strongest = strongest_entries(sample.mesh)
+    np.testing.assert_array_equal(frame_entries(sample.rig, smallest=1), strongest)
+    merged = frame_entries(sample.rig, smallest=200)
+    counts = np.bincount(strongest, minlength=sample.mesh.palette_size)
+    assert len(np.unique(merged)) < len(np.unique(strongest))
+    nodes, parents = sample.mesh.palette_nodes, sample.skeleton.parents
+
+    def ancestors(node):
+        while node >= 0:
+            yield node
+            node = parents[node]
+
+    for entry in np.unique(strongest):
+        (frame,) = np.unique(merged[strongest == entry])  # a joint's vertices stay together
+        assert nodes[frame] in list(ancestors(nodes[entry]))
+        assert (frame == entry) == (counts[entry] >= 200 or not any(n in nodes for n in ancestors(parents[nodes[entry]])))
+        assert counts[frame] >= 200 or parents[nodes[frame]] < 0 or not any(
+            n in nodes for n in ancestors(parents[nodes[frame]]))
 
 
 def test_a_rigid_vertex_lobe_stands_still_in_its_joint_frame(sample):
@@ -86,7 +109,7 @@ def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample):
     joint = to_joint_frames(sample, frames, baked.copy())[0]
     assert transfer_error(joint, baked[0]) > 0.1  # the frames do turn the transfer
     world = Lighting.preset("sky", order=4).rotated_about_y(0.8).coefficients
-    lighting = JointLighting(strongest_entries(sample.mesh), 4)  # one "block" per vertex
+    lighting = JointLighting(strongest_entries(sample.mesh), 4, sample.mesh.palette_size)  # one "block" per vertex
     rig = sample.rig
     rig.pose(frame_pose(sample, frames[0], sample.skeleton.rest_pose()))
     character_frame = rig.character_frame(pose)
@@ -147,7 +170,7 @@ def test_joint_lighting_above_order_four_turns_the_light_exactly(sample):
     rig = sample.rig
     rig.pose(pose)
     frame_matrix = rig.character_frame(pose)
-    lighting = JointLighting(np.array([0, 3, 3, 1]), 5)
+    lighting = JointLighting(np.array([0, 3, 3, 1]), 5, rig.mesh.palette_size)
     world = np.random.default_rng(5).normal(size=(25, 3))
     in_character = np.empty((25, 3), np.float32)
     blocks = lighting.update(rig.joint_matrices, frame_matrix, world, in_character)
