@@ -54,7 +54,7 @@ class Character:
         self.rig, self.clips, self.features, self.model, self.metadata = rig, clips, features, model, metadata
         self.texcoords, self.material_index = texcoords, material_index
         self._features = None if features is None else np.empty(features.count)
-        self._rotation_lengths = np.empty(rig.skeleton.node_count)
+        self._squares, self._rotation_lengths = np.empty((rig.skeleton.node_count, 4)), np.empty(rig.skeleton.node_count)
         self.albedo = (np.ones((rig.mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.ascontiguousarray(albedo, dtype=np.float32))
         # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
@@ -141,7 +141,7 @@ class Character:
     def check_pose(self, pose):
         """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything.
 
-        Every frame checks its pose, so the common case costs five numpy calls: a sum
+        Every frame checks its pose, so the common case costs six numpy calls: a sum
         that is finite and quaternion lengths within 10⁻³ of one pass; anything else
         is looked at value by value."""
         n = self.skeleton.node_count
@@ -152,7 +152,8 @@ class Character:
             if getattr(values, "shape", None) != (n, width):
                 raise ValueError(f"pose.{path} must have shape ({n}, {width}) (one row per skeleton node), "
                                  f"got {getattr(values, 'shape', type(values).__name__)}")
-        lengths = np.einsum("ij,ij->i", pose.rotation, pose.rotation, out=self._rotation_lengths)
+        np.multiply(pose.rotation, pose.rotation, out=self._squares)
+        lengths = np.add.reduce(self._squares, axis=1, out=self._rotation_lengths)
         shortest, longest = lengths.min(), lengths.max()
         if not (isfinite(pose.translation.sum() + pose.scale.sum() + shortest + longest)
                 and 1.0 - UNIT_QUATERNION <= shortest and longest <= 1.0 + UNIT_QUATERNION):

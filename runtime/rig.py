@@ -3,6 +3,7 @@
 import numpy as np
 
 from .skinning import SkinningWork
+from .transforms import FrameRigidPart
 
 
 class Rig:
@@ -20,6 +21,7 @@ class Rig:
         self._global = np.empty((n, 4, 4))
         self._palette = np.empty((p, 4, 4))
         self._work = SkinningWork(mesh)
+        self._frame = FrameRigidPart()
 
     def clone(self):
         return Rig(self.skeleton, self.mesh)
@@ -34,12 +36,13 @@ class Rig:
 
     def pose(self, pose, out_positions=None, out_normals=None, out_frame=None):
         """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose;
-        ``out_frame`` (4×4), if given, receives the character frame from the same matrices."""
+        ``out_frame`` (4×4), if given, receives the character frame from the same matrices
+        (:class:`transforms.FrameRigidPart`: within 1e-14 of :meth:`character_frame`)."""
         out_positions = self.empty_vertices() if out_positions is None else out_positions
         out_normals = self.empty_vertices() if out_normals is None else out_normals
         globals_ = self.global_matrices(pose)
         if out_frame is not None:
-            self.skeleton.character_frame(globals_, out=out_frame)
+            self._frame.update(globals_[self.skeleton.root_joint], out_frame)
         palette = self.mesh.palette_matrices(globals_, out=self._palette)
         return self.mesh.skin(palette, out_positions, out_normals, self._work)
 

@@ -38,7 +38,8 @@ class Skeleton:
     """Nodes in parent-before-child order.
 
     ``parents[i] < i`` or ``-1`` for a scene root; ``joints`` are the indices of the
-    nodes used by a skin; ``node_ids`` the nodes' indices in the source file.
+    nodes used by a skin; ``node_ids`` the nodes' indices in the source file;
+    ``root_joint`` the skin joint whose frame is the character frame.
     """
 
     names: list
@@ -59,13 +60,13 @@ class Skeleton:
         self.depth = depth
         self.levels = [np.flatnonzero(depth == d) for d in range(1, depth.max(initial=0) + 1)]
         self._roots = np.flatnonzero(depth == 0)
+        self.root_joint = self._root_joint()
 
     @property
     def node_count(self):
         return len(self.parents)
 
-    @property
-    def root_joint(self):
+    def _root_joint(self):
         """The skin joint nearest the scene root, ties to the lowest source node index
         (the first scene root for a model without skins)."""
         if len(self.joints) == 0:

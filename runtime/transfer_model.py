@@ -175,17 +175,17 @@ class BlockTransferModel:
         self._projection_columns = np.ascontiguousarray(
             self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
         self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
-        # radiance is made block by block as (B, 3, W); vertex v's channel j sits at
-        # b·3W + j·W + s, gathered straight into a channel-planar frame
-        block, slot = np.divmod(self.rows, slots)
-        self._radiance_index = block * 3 * slots + np.arange(3)[:, None] * slots + slot  # (3, V)
+        # radiance is made block by block into channel planes (3, B, W): vertex v's channel
+        # j sits at rows[v] of plane j, gathered plane by plane into a channel-planar frame
+        # with one index (V,) that stays in cache for the three
+        self._planes = np.empty((3, b, slots), np.float32)
+        self._block_radiance = self._planes.transpose(1, 0, 2)  # (B, 3, W), what the product writes
         self._centred = np.empty(self.feature_count, np.float32)
         self._coordinates = np.empty(self.pose_basis.shape[1], np.float32)
         self._directions = np.empty(b * (r1 - 1), np.float32)  # u_b of every block
         self._pose = np.ones((b, 1, r1), np.float32)  # [1, u_b] per block
         self._reduced = np.empty((b, 1, k * c), np.float32)
         self._weights = np.empty((b, k, 3), np.float32)  # W_b
-        self._block_radiance = np.empty((b, 3, slots), np.float32)
         self._block_transfer = None  # (B, W, C), made on the first evaluate
 
     @property
@@ -250,7 +250,8 @@ class BlockTransferModel:
         channel-planar (``out.T`` contiguous), as frames are."""
         self.lighting_weights(features, lighting)
         np.matmul(self._weights.transpose(0, 2, 1), self._basis_columns, out=self._block_radiance)
-        np.take(self._block_radiance, self._radiance_index, out=out.T, mode="clip")
+        for plane, channel in zip(self._planes, out.T):
+            np.take(plane.reshape(-1), self.rows, out=channel, mode="clip")
         return out
 
     def evaluate_batch(self, features):

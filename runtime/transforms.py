@@ -85,9 +85,9 @@ def rigid_part(matrix, out=None):
     """The rotation and translation of an affine matrix, its scale and shear removed.
 
     The rotation is the polar factor of the 3×3 block (the closest rotation), so it is
-    well defined even under non-uniform scale inherited through a rotated parent. (A
-    cheaper path for orthogonal columns was measured at 20 µs a frame, but it moves
-    posed vertices by float32 rounding, and so every bake cache key.)
+    well defined even under non-uniform scale inherited through a rotated parent. It
+    is taken from the SVD, whose rounding the bake cache keys depend on (posed
+    vertices in the character frame); a runtime frame uses :class:`FrameRigidPart`.
     """
     out = np.empty((4, 4), dtype=np.float64) if out is None else out
     u, _, vt = np.linalg.svd(matrix[:3, :3])
@@ -99,3 +99,54 @@ def rigid_part(matrix, out=None):
     out[:3, 3] = matrix[:3, 3]
     out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
+
+
+def polar_rotation(block):
+    """The polar factor of a 3×3 ``block`` (nine floats, row by row) as nine floats, by
+    Newton's iteration X ← (γX + (γX)⁻ᵀ)/2 with γ = det(X)^(−1/3), in scalar
+    arithmetic (quadratic: two or three steps for a rotation times a scale); None
+    where det ≤ 0 (the nearest orthogonal matrix is a reflection) or it does not settle."""
+    a, b, c, d, e, f, g, h, i = block
+    for _ in range(POLAR_STEPS):
+        cofactors = (e * i - f * h, f * g - d * i, d * h - e * g,  # (X⁻ᵀ = cofactors / det)
+                     c * h - b * i, a * i - c * g, b * g - a * h,
+                     b * f - c * e, c * d - a * f, a * e - b * d)
+        det = a * cofactors[0] + b * cofactors[1] + c * cofactors[2]
+        if not det > 0.0:
+            return None
+        gamma = det ** (-1.0 / 3.0)
+        p, q = 0.5 * gamma, 0.5 / (gamma * det)
+        current = (a, b, c, d, e, f, g, h, i)
+        a, b, c, d, e, f, g, h, i = (p * x + q * y for x, y in zip(current, cofactors))
+        if max(abs(x - y * gamma) for x, y in zip((a, b, c, d, e, f, g, h, i), current)) < 1e-15:
+            return a, b, c, d, e, f, g, h, i
+    return None
+
+
+POLAR_STEPS = 20
+
+
+class FrameRigidPart:
+    """:func:`rigid_part` once a frame, within 1e-14 of it: the last result again when
+    the 3×3 block repeats (a root that never turns), :func:`polar_rotation` otherwise,
+    the SVD only where that gives up. Inside a frame, with its code out of cache,
+    ``np.linalg.svd`` of one 3×3 costs about 100 µs (15 µs on its own)."""
+
+    def __init__(self):
+        self._block = None
+        self._rotation = np.eye(3)
+
+    def update(self, matrix, out):
+        """``out`` (4×4) = ``rigid_part(matrix)``."""
+        block = matrix[:3, :3].tobytes()
+        if block != self._block:
+            rotation = polar_rotation(matrix[:3, :3].ravel().tolist())
+            if rotation is None:
+                self._rotation[...] = rigid_part(matrix)[:3, :3]
+            else:
+                self._rotation.flat[:] = rotation
+            self._block = block
+        out[:3, :3] = self._rotation
+        out[:3, 3] = matrix[:3, 3]
+        out[3] = (0.0, 0.0, 0.0, 1.0)
+        return out
