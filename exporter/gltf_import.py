@@ -7,7 +7,7 @@ their skins' joints and inverse bind matrices; meshes that are not skinned (rigi
 under joints, static props) are bound with weight 1 to their own node.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -102,7 +102,7 @@ def load_character(file):
     for node_id in sorted(int(n) for n in skeleton.node_ids):
         geometry.add_node(node_id)
     mesh, parts, texcoords, material_index = geometry.build()
-    skeleton.joints = np.array(sorted(geometry.joints), dtype=np.int64)
+    skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints), dtype=np.int64))  # its root joint too
     clips = _read_clips(doc, skeleton, warnings)
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
     return Character(Path(file), Rig(skeleton, mesh), clips, parts, materials,
