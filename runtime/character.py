@@ -18,6 +18,8 @@ from .skinning import SkinnedMesh
 from .transfer_model import model_from_tensors
 from .transforms import quat_normalize, quat_slerp
 
+UNIT_QUATERNION = 1e-3  # how far from 1 a pose's quaternion lengths may be
+
 
 @dataclass
 class Frame:
@@ -39,9 +41,6 @@ class Frame:
     character_frame: np.ndarray
     lighting: np.ndarray
     weights: np.ndarray = None
-
-
-UNIT_QUATERNION = 1e-3  # how far from 1 a pose's quaternion lengths may be
 
 
 class Character:

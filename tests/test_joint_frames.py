@@ -60,26 +60,26 @@ def test_joint_blocks_hold_one_joint_each(sample, size):
 
 
 def test_small_joints_lend_their_vertices_to_an_ancestor(sample):
-    """A joint that is the strongest influence of few vertices gives them its nearest
-    ancestor's frame, up to one that has enough (the sample's smallest joints have 129)."""
+    """A joint that is the strongest influence of few vertices gives them the frame of
+    its nearest ancestor entry that has enough (the sample's smallest joints have 129)."""
     strongest = strongest_entries(sample.mesh)
     np.testing.assert_array_equal(frame_entries(sample.rig, smallest=1), strongest)
     merged = frame_entries(sample.rig, smallest=200)
     counts = np.bincount(strongest, minlength=sample.mesh.palette_size)
-    assert len(np.unique(merged)) < len(np.unique(strongest))
-    nodes, parents = sample.mesh.palette_nodes, sample.skeleton.parents
+    nodes, parents = list(sample.mesh.palette_nodes), sample.skeleton.parents
 
-    def ancestors(node):
+    def ancestor_entries(entry):  # nearest first
+        node = parents[nodes[entry]]
         while node >= 0:
-            yield node
+            if node in nodes:
+                yield nodes.index(node)
             node = parents[node]
 
+    assert len(np.unique(merged)) < len(np.unique(strongest))
     for entry in np.unique(strongest):
         (frame,) = np.unique(merged[strongest == entry])  # a joint's vertices stay together
-        assert nodes[frame] in list(ancestors(nodes[entry]))
-        assert (frame == entry) == (counts[entry] >= 200 or not any(n in nodes for n in ancestors(parents[nodes[entry]])))
-        assert counts[frame] >= 200 or parents[nodes[frame]] < 0 or not any(
-            n in nodes for n in ancestors(parents[nodes[frame]]))
+        chain = [entry, *ancestor_entries(entry)]
+        assert frame == next((e for e in chain if counts[e] >= 200), chain[-1])  # or the topmost
 
 
 def test_a_rigid_vertex_lobe_stands_still_in_its_joint_frame(sample):
