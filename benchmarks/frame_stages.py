@@ -31,10 +31,10 @@ from artprt.exporter.speed import timings, turning_sky
 from artprt.runtime import Character
 
 
-def stage_steps(character):
-    """The frame's stages, each a function of the frame number."""
+def stage_steps(character, frames):
+    """The frame's stages, each a function of the frame number (0 … frames + 49)."""
     clip = max(character.clips.values(), key=lambda c: c.duration)
-    times = np.linspace(0.0, clip.duration, 1000)
+    times = np.linspace(0.0, clip.duration, frames + 50)
     lights = turning_sky(character.sh_order)
     pose, frame = character.rest_pose(), character.new_frame()
     positions, normals = character.rig.empty_vertices(), character.rig.empty_vertices()
@@ -74,12 +74,12 @@ def stage_steps(character):
 
 def measure(path, frames, rounds=10):
     character = Character.load(path)
-    steps = stage_steps(character)
+    steps = stage_steps(character, frames)
     run = max(frames // rounds, 1)
-    seconds = {name: [] for name in steps}
-    for first in range(0, run * rounds, run):
+    seconds = {name: [timings(step, run, warmup=50)] for name, step in steps.items()}
+    for first in range(45 + run, 45 + run * rounds, run):  # as exporter/speed.py's rounds
         for name, step in steps.items():
-            seconds[name].append(timings(step, run, warmup=50 if first == 0 else 5, first=first))
+            seconds[name].append(timings(step, run, warmup=5, first=first))
     medians = {name: 1e3 * float(np.median(np.concatenate(s))) for name, s in seconds.items()}
     names = list(medians)
     return {"name": "frame_stages", "asset": Path(path).name, "frames": run * rounds, "stages_ms": medians,

@@ -32,10 +32,11 @@ def turning_sky(order, count=64):
 def frame_timings(character, frames=500, rounds=10):
     """Median and 99th-percentile milliseconds of a frame and of skinning, and their ratio.
 
-    The three measurements take turns in ``rounds`` runs of frames/rounds each (after
-    one warm-up run of each), so that a machine whose speed drifts over seconds slows
-    them alike and the ratio holds; each run keeps its own cache behaviour, as a run of
-    frames in an engine would.
+    The three measurements take turns in ``rounds`` runs of frames/rounds each (50
+    warm-up frames before the first, 5 before each later one), so that a machine whose
+    speed drifts over seconds slows them alike and the ratio holds; each run keeps its
+    own cache behaviour, as a run of frames in an engine would. Together the runs
+    measure the clip times 50 … frames + 49 once each.
     """
     clip = max(character.clips.values(), key=lambda c: c.duration)
     times = np.linspace(0.0, clip.duration, frames + 50)
@@ -57,7 +58,7 @@ def frame_timings(character, frames=500, rounds=10):
     steps = (full, skinning, skin_only)
     run = max(frames // rounds, 1)
     seconds = [[timings(step, run, warmup=50)] for step in steps]
-    for first in range(run, run * rounds, run):  # warm-ups stay within the 50 spare times
+    for first in range(45 + run, 45 + run * rounds, run):  # each run warms up on the 5 times before it
         for step, measured in zip(steps, seconds):
             measured.append(timings(step, run, warmup=5, first=first))
     frame_s, skin_s, skin_only_s = (np.concatenate(measured) for measured in seconds)

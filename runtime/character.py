@@ -18,7 +18,7 @@ from .skinning import SkinnedMesh
 from .transfer_model import model_from_tensors
 from .transforms import quat_normalize, quat_slerp
 
-UNIT_QUATERNION = 1e-3  # how far from 1 a pose's quaternion lengths may be
+UNIT_QUATERNION = 1e-3  # how far from 1 the squared length of a pose's quaternion may be
 
 
 @dataclass
@@ -140,9 +140,9 @@ class Character:
     def check_pose(self, pose):
         """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything.
 
-        Every frame checks its pose, so the common case costs six numpy calls: a sum
-        that is finite and quaternion lengths within 10⁻³ of one pass; anything else
-        is looked at value by value."""
+        Every frame checks its pose, so the common case costs a few reductions: finite
+        bounds and quaternion lengths within 10⁻³ of one pass; anything else is looked
+        at value by value."""
         n = self.skeleton.node_count
         if not isinstance(pose, Pose):
             raise ValueError(f"pose must be a runtime Pose, got {type(pose).__name__}")
@@ -153,9 +153,10 @@ class Character:
                                  f"got {getattr(values, 'shape', type(values).__name__)}")
         np.multiply(pose.rotation, pose.rotation, out=self._squares)
         lengths = np.add.reduce(self._squares, axis=1, out=self._rotation_lengths)
-        shortest, longest = lengths.min(), lengths.max()
-        if not (isfinite(pose.translation.sum() + pose.scale.sum() + shortest + longest)
-                and 1.0 - UNIT_QUATERNION <= shortest and longest <= 1.0 + UNIT_QUATERNION):
+        shortest, longest = lengths.min(initial=1.0), lengths.max(initial=1.0)
+        bounds = (pose.translation.min(initial=0.0), pose.translation.max(initial=0.0),
+                  pose.scale.min(initial=0.0), pose.scale.max(initial=0.0), shortest, longest)
+        if not (all(map(isfinite, bounds)) and 1.0 - UNIT_QUATERNION <= shortest and longest <= 1.0 + UNIT_QUATERNION):
             self._check_pose_values(pose)
 
     def _check_pose_values(self, pose):
@@ -211,7 +212,7 @@ class Character:
         count = min(shape[0], len(self._world_lighting))
         self._world_lighting[:count] = coefficients[:count]
         self._world_lighting[count:] = 0.0
-        if not isfinite(self._world_lighting.sum()) and not np.isfinite(self._world_lighting).all():
+        if not (isfinite(self._world_lighting.min()) and isfinite(self._world_lighting.max())):
             raise ValueError("lighting has a coefficient that is not finite")
 
     def _check_frame(self, frame):

@@ -28,7 +28,7 @@ class FrameAxes:
 
     def __init__(self, count):
         self._square = np.empty((3, count))
-        self._dot, self._x_length, self._y_length, self._divisor = np.empty((4, count))
+        self._dot, self._product, self._x_length, self._y_length, self._divisor = np.empty((5, count))
 
     def compute(self, first, second, out):
         """``out`` ``(9, count)``: rows x, y, z (3 each) of the frame of columns c₀ =
@@ -44,9 +44,9 @@ class FrameAxes:
         for i in range(3):  # z = x × y
             j, k = (i + 1) % 3, (i + 2) % 3
             np.multiply(x[j], y[k], out=z[i])
-            np.multiply(x[k], y[j], out=self._dot)
-            z[i] -= self._dot
-        if x_length.min() < DEGENERATE or y_length.min() < DEGENERATE:  # a joint scaled to nothing: the scene's
+            np.multiply(x[k], y[j], out=self._product)
+            z[i] -= self._product
+        if min(x_length.min(initial=1.0), y_length.min(initial=1.0)) < DEGENERATE:  # scaled to nothing: the scene's
             out[:, (x_length < DEGENERATE) | (y_length < DEGENERATE)] = np.eye(3).reshape(9, 1)  # frame
         return out
 
@@ -103,6 +103,7 @@ class JointLighting:
         self._block_index = self._rotation.flat_index(coefficient, np.arange(3), block_entry[:, None, None])
         self._character_index = self._rotation.flat_index(coefficient, np.arange(3), count - 1)
         self._turned = np.empty(3 * size * count, np.float32)  # what blocks fold with: float32, as they are
+        self._character_rotation = self._rotation.entries[:, -1].reshape(3, 3)  # a view: Rᵀ of the character frame
         self.block_lighting = np.empty((len(block_entry), size, 3), np.float32)
 
     def update(self, joint_matrices, character_frame, world_lighting, character_lighting):
@@ -110,9 +111,8 @@ class JointLighting:
         (C-contiguous); ``character_lighting`` ``(n², 3)`` receives the light in the
         character frame."""
         np.take(joint_matrices.reshape(-1), self._columns_index, out=self._columns, mode="clip")
-        entries = self._rotation.entries
-        self._axes.compute(self._columns[:3], self._columns[3:], entries[:, :-1])
-        entries[:, -1] = character_frame[:3, :3].T.reshape(9)  # Rᵀ row by row: R's columns
+        self._axes.compute(self._columns[:3], self._columns[3:], self._rotation.entries[:, :-1])
+        self._character_rotation[...] = character_frame[:3, :3].T
         np.copyto(self._turned, self._rotation.turn(world_lighting).reshape(-1))
         np.take(self._turned, self._character_index, out=character_lighting, mode="clip")
         np.take(self._turned, self._block_index, out=self.block_lighting, mode="clip")

@@ -37,7 +37,7 @@ class Rig:
     def pose(self, pose, out_positions=None, out_normals=None, out_frame=None):
         """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose;
         ``out_frame`` (4×4), if given, receives the character frame from the same matrices
-        (:class:`transforms.FrameRigidPart`: within 1e-14 of :meth:`character_frame`)."""
+        (:class:`transforms.FrameRigidPart`: within about 1e-14 of :meth:`character_frame`)."""
         out_positions = self.empty_vertices() if out_positions is None else out_positions
         out_normals = self.empty_vertices() if out_normals is None else out_normals
         globals_ = self.global_matrices(pose)

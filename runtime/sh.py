@@ -271,6 +271,7 @@ class ShRotations:
         self._left, self._right = np.empty((count, size, size)), np.empty((count, size, size))
         self._matrices = np.empty((count, size, size))
         self.entries = np.empty((9, count))
+        self._rotations = np.empty((count, 3, 3))
         self._turned = np.empty((count, size, 3))
 
     def matrices(self, rotations):
@@ -293,7 +294,8 @@ class ShRotations:
     def turn(self, coefficients):
         """The lights ``coefficients`` ``(order², 3)`` turned by each rotation in
         :attr:`entries`, laid out as :meth:`flat_index` says (the buffer)."""
-        return self.rotate(coefficients, self.entries.T.reshape(-1, 3, 3), self._turned)
+        self._rotations.reshape(-1, 9)[...] = self.entries.T
+        return self.rotate(coefficients, self._rotations, self._turned)
 
     def flat_index(self, coefficient, channel, rotation):
         """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of the light
@@ -356,7 +358,9 @@ class PolynomialShRotations:
         return row * self.count + np.asarray(rotation)
 
     def rotate(self, coefficients, rotations, out):
-        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
+        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients
+        and ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates its index),
+        where a frame fills :attr:`entries` and gathers :meth:`turn` itself."""
         self.entries[...] = rotations.reshape(len(rotations), 9).T
         index = self.flat_index(np.arange(self.order ** 2)[:, None], np.arange(3), np.arange(len(rotations))[:, None, None])
         out[...] = self.turn(coefficients).reshape(-1)[index]

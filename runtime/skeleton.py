@@ -39,7 +39,8 @@ class Skeleton:
 
     ``parents[i] < i`` or ``-1`` for a scene root; ``joints`` are the indices of the
     nodes used by a skin; ``node_ids`` the nodes' indices in the source file;
-    ``root_joint`` the skin joint whose frame is the character frame.
+    ``root_joint`` the skin joint whose frame is the character frame, worked out at
+    construction (a skeleton with other joints is a new one: ``dataclasses.replace``).
     """
 
     names: list

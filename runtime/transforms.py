@@ -101,11 +101,15 @@ def rigid_part(matrix, out=None):
     return out
 
 
+POLAR_STEPS = 20
+
+
 def polar_rotation(block):
     """The polar factor of a 3×3 ``block`` (nine floats, row by row) as nine floats, by
     Newton's iteration X ← (γX + (γX)⁻ᵀ)/2 with γ = det(X)^(−1/3), in scalar
-    arithmetic (quadratic: two or three steps for a rotation times a scale); None
-    where det ≤ 0 (the nearest orthogonal matrix is a reflection) or it does not settle."""
+    arithmetic (quadratic: one step for a rotation times a scale, five to seven under
+    non-uniform scale or shear); None where det ≤ 0 (the nearest orthogonal matrix is a
+    reflection) or it does not settle."""
     a, b, c, d, e, f, g, h, i = block
     for _ in range(POLAR_STEPS):
         cofactors = (e * i - f * h, f * g - d * i, d * h - e * g,  # (X⁻ᵀ = cofactors / det)
@@ -123,11 +127,8 @@ def polar_rotation(block):
     return None
 
 
-POLAR_STEPS = 20
-
-
 class FrameRigidPart:
-    """:func:`rigid_part` once a frame, within 1e-14 of it: the last result again when
+    """:func:`rigid_part` once a frame, within about 1e-14 of it: the last result again when
     the 3×3 block repeats (a root that never turns), :func:`polar_rotation` otherwise,
     the SVD only where that gives up. Inside a frame, with its code out of cache,
     ``np.linalg.svd`` of one 3×3 costs about 100 µs (15 µs on its own)."""

@@ -19,6 +19,9 @@ def test_shared_characters_load_and_every_clip_poses(shared_character_path):
     c = load_character(shared_character_path)
     vertices, joints, clips = EXPECTED[shared_character_path.name]
     assert (c.mesh.vertex_count, c.joint_count(), len(c.clips)) == (vertices, joints, clips)
+    skeleton = c.skeleton  # the character frame's joint: a skin joint nearest the scene root
+    assert skeleton.root_joint in skeleton.joints
+    assert skeleton.depth[skeleton.root_joint] == skeleton.depth[skeleton.joints].min()
     positions, normals = c.rig.empty_vertices(), c.rig.empty_vertices()
     pose = c.skeleton.rest_pose()
     for clip in c.clips:

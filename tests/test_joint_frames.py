@@ -87,7 +87,8 @@ def test_a_rigid_vertex_lobe_stands_still_in_its_joint_frame(sample):
     only is the same in every pose once in its joint's frame, and not in the character
     frame (both sides sharing joint_rotations cannot hide a reversed convention here)."""
     rig = sample.rig
-    rigid = np.flatnonzero(sample.mesh.weights.max(axis=1) > 0.999)
+    own_frame = frame_entries(rig) == strongest_entries(sample.mesh)  # not lent to an ancestor
+    rigid = np.flatnonzero((sample.mesh.weights.max(axis=1) > 0.999) & own_frame)
     lobes, turned = [], []
     for clip, t in (("walk", 0.2), ("wave", 0.9)):
         pose = sample.clip(clip).sample(t)
@@ -109,7 +110,7 @@ def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample):
     joint = to_joint_frames(sample, frames, baked.copy())[0]
     assert transfer_error(joint, baked[0]) > 0.1  # the frames do turn the transfer
     world = Lighting.preset("sky", order=4).rotated_about_y(0.8).coefficients
-    lighting = JointLighting(strongest_entries(sample.mesh), 4, sample.mesh.palette_size)  # one "block" per vertex
+    lighting = JointLighting(frame_entries(sample.rig), 4, sample.mesh.palette_size)  # one "block" per vertex
     rig = sample.rig
     rig.pose(frame_pose(sample, frames[0], sample.skeleton.rest_pose()))
     character_frame = rig.character_frame(pose)

@@ -2,6 +2,7 @@
 character frame, independent of where the character stands, and the GPU agrees."""
 
 import tracemalloc
+import warnings
 
 import numpy as np
 import pytest
@@ -105,12 +106,16 @@ def test_poses_from_anywhere_and_blends(character):
 @pytest.mark.parametrize("change, message", [
     (lambda p: setattr(p, "rotation", p.rotation[:-1]), r"pose.rotation must have shape"),
     (lambda p: p.translation.__setitem__((0, 0), np.nan), r"pose.translation has a value that is not finite"),
+    (lambda p: p.scale.__setitem__((1, slice(0, 2)), (np.inf, -np.inf)), r"pose.scale has a value that is not finite"),
     (lambda p: p.rotation.__setitem__(3, [0, 0, 0, 2.0]), r"node 3 is not a unit quaternion"),
 ])
 def test_bad_poses_say_what_is_wrong(character, change, message):
+    """Each in one line, and without a numpy warning before it (the fast check of a
+    good pose takes bounds, which carry NaN and infinities without complaint)."""
     pose = character.rest_pose()
     change(pose)
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message), warnings.catch_warnings():
+        warnings.simplefilter("error")
         character.evaluate(pose, Lighting.preset("sky"))
 
 
@@ -118,6 +123,9 @@ def test_bad_lighting_frames_and_joint_names_say_what_is_wrong(character):
     pose = character.rest_pose()
     with pytest.raises(ValueError, match=r"lighting must be a Lighting or RGB SH coefficients of shape"):
         character.evaluate(pose, np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"lighting has a coefficient that is not finite"), warnings.catch_warnings():
+        warnings.simplefilter("error")
+        character.evaluate(pose, np.array([[np.inf, 0, 0], [-np.inf, 0, 0], [0, 0, 0], [0, 0, 0]]))
     frame = character.new_frame()
     frame.radiance = np.zeros((3, 3), np.float32)
     with pytest.raises(ValueError, match=r"frame.radiance must have shape"):
