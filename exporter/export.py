@@ -104,8 +104,9 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
 def augmented_poses(options, training_frames):
     """How many dynamic poses the training adds: one per clip frame unless told.
     Measured on RobotExpressive's default export (40 dynamic poses of seed 0, where the
-    full linear model has E 0.230): none, dynamic E 0.190 and held-out 0.085; 200, 0.158
-    and 0.092; one per frame (441), 0.148 and 0.096."""
+    full linear model has E 0.230): none, dynamic E 0.190 and held-out 0.084; one per
+    frame (441), 0.148 and 0.095; 200 (before small joints lent their vertices to their
+    ancestors), 0.158 and 0.092."""
     return training_frames if options.augment is None else options.augment
 
 
