@@ -27,9 +27,36 @@ def default_export(source, train, held_out, output, cache, jobs=2):
     return export(source, output, options, jobs=jobs, cache=cache)
 
 
+SPEED_CHARACTERS = ("RobotExpressive.glb", "BrainStem.glb")
+
+
+def speed_assets(folder, cache, budget_mb=None):
+    """The shared speed characters exported into ``folder`` with the default options (or
+    a model budget) through the bake cache, at a quick 64-ray, 10 fps training bake:
+    speed depends on the model's sizes, not on its accuracy. A character whose smallest
+    model is above the budget is left out, and says so."""
+    from artprt.exporter.export import ExportOptions, export
+
+    assets = []
+    for name in SPEED_CHARACTERS:
+        suffix = "" if budget_mb is None else f"_{budget_mb:g}MB"
+        output = Path(folder) / f"{Path(name).stem}{suffix}.prt"
+        try:
+            export(SHARED / name, output, ExportOptions(rays=64, fps=10.0, budget_mb=budget_mb), jobs=2, cache=cache)
+        except ValueError as error:
+            if budget_mb is None:
+                raise
+            print(f"{name}: {error}; left out", file=sys.stderr)
+            continue
+        assets.append(output)
+    return assets
+
+
 def context():
-    """The command, the commit and the machine of this run."""
-    return {"command": " ".join([Path(sys.executable).name] + sys.argv), "commit": _commit(),
+    """The command (absolute paths as their names: no machine's folders in the record),
+    the commit and the machine of this run."""
+    arguments = [Path(a).name if os.path.isabs(a) else a for a in sys.argv]
+    return {"command": " ".join([Path(sys.executable).name] + arguments), "commit": _commit(),
             "machine": _machine()}
 
 

@@ -1,6 +1,6 @@
 """Where a runtime frame's time goes beyond skinning: its stages, timed inside the frame.
 
-    python benchmarks/frame_stages.py ASSET.prt [...] [--frames 500]
+    python benchmarks/frame_stages.py [ASSET.prt ...] [--budget-mb 1 0.2] [--cache DIR] [--frames 500]
 
 Each stage is the frame cut short after one more step (so it pays the cache misses the
 step causes in the steps before it, as the whole frame does); the increments add up
@@ -15,18 +15,23 @@ character's internals, so this script changes with it:
 - ``radiance``: plus the basis product and the gather into the frame;
 - ``frame``: the whole ``evaluate`` (plus the weights copy and the albedo).
 
-Rounds alternate the stages, as ``exporter/speed.py`` does. Prints one JSON object per
-asset (milliseconds, medians) and writes benchmarks/results/frame_stages.json.
+With no assets, times the assets ``benchmarks/runtime.py`` does (RobotExpressive and
+BrainStem, default options) at each ``--budget-mb`` (1, the default budget, unless
+told): a smaller model shows what is left when the model's numbers shrink. Rounds
+alternate the stages, as ``exporter/speed.py`` does. Prints one JSON object per asset
+(milliseconds, medians) and writes benchmarks/results/frame_stages.json.
 """
 
 import argparse
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from common import context, write_results  # benchmarks/ is on sys.path
+from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
 
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.speed import timings, turning_sky
 from artprt.runtime import Character
 
@@ -89,14 +94,19 @@ def measure(path, frames, rounds=10):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("assets", nargs="+", type=Path)
+    parser.add_argument("assets", nargs="*", type=Path)
+    parser.add_argument("--budget-mb", type=float, nargs="+", default=[1.0])
+    parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
     parser.add_argument("--frames", type=int, default=500)
     args = parser.parse_args()
     results = []
-    for path in args.assets:
-        result = {**measure(path, args.frames), **context()}
-        print(json.dumps(result), flush=True)
-        results.append(result)
+    with tempfile.TemporaryDirectory() as folder:
+        cache = BakeCache(args.cache or default_cache_folder())
+        assets = args.assets or [path for budget in args.budget_mb for path in speed_assets(folder, cache, budget)]
+        for path in assets:
+            result = {**measure(path, args.frames), **context()}
+            print(json.dumps(result), flush=True)
+            results.append(result)
     write_results("frame_stages", results)
 
 

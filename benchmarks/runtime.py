@@ -24,25 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from common import SHARED, context, write_results  # benchmarks/ is on sys.path
+from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.export import ExportOptions, export
 from artprt.exporter.speed import frame_timings, timings, turning_sky
 from artprt.runtime import Character
 from artprt.runtime.render import Renderer, create_context
-
-SHARED_CHARACTERS = ("RobotExpressive.glb", "BrainStem.glb")
-
-
-def default_assets(folder, cache):
-    """The default-budget assets of the shared characters, exported into ``folder``."""
-    assets = []
-    for name in SHARED_CHARACTERS:
-        output = Path(folder) / (Path(name).stem + ".prt")
-        export(SHARED / name, output, ExportOptions(rays=64, fps=10.0), jobs=2, cache=cache)
-        assets.append(output)
-    return assets
 
 
 def measure(path, frames, gpu_frames, ctx):
@@ -82,7 +69,7 @@ def main():
     args = parser.parse_args()
     ctx = create_context()
     with tempfile.TemporaryDirectory() as folder:
-        assets = args.assets or default_assets(folder, BakeCache(args.cache or default_cache_folder()))
+        assets = args.assets or speed_assets(folder, BakeCache(args.cache or default_cache_folder()))
         results = []
         for path in assets:
             result = {**measure(path, args.frames, args.gpu_frames, ctx), **context()}
