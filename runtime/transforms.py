@@ -2,7 +2,9 @@
 
 Quaternions are glTF's: ``(x, y, z, w)``, last axis. Every function works on stacks
 (``(..., 4)``) and writes into ``out`` when given one, so the callers that run per frame
-can keep their buffers. The exporter checks these against ``scipy.spatial.transform``.
+can keep their buffers; :func:`polar_rotation` alone works on one 3×3 in scalar
+arithmetic, which is faster there than numpy's per-call cost. The exporter checks these
+against ``scipy.spatial.transform``.
 """
 
 import numpy as np
