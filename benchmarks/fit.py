@@ -21,10 +21,9 @@ from common import SHARED, STANDARD_SPLITS, context, write_results  # noqa: E402
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, choose_model, frame_features, search_layout,
-                                    training_sums)
+from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, augmented_poses, fitted_model, frame_features,
+                                    search_layout)
 from artprt.exporter.frames import dynamic_frames, parse_clip_list, select_frames
-from artprt.exporter.joint_frames import to_joint_frames
 from artprt.runtime.features import PoseFeatures
 
 MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
@@ -32,13 +31,11 @@ MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full lin
 
 def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
-    transfer = baked.transfer.copy() if options.joint_frames else baked.transfer
+    transfer = baked.transfer.copy() if options.joint_frames else baked.transfer  # turned in place
+    layout = search_layout(options.layout, character.rig)  # before the bake in an export: not fit time
     tracemalloc.start()
     start = time.perf_counter()
-    if options.joint_frames:
-        to_joint_frames(character, frames, transfer)
-    layout = search_layout(options.layout, character.rig)
-    model = choose_model(training_sums(frames, features, transfer, options), options, layout)
+    model = fitted_model(character, frames, features, transfer, options, layout)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -62,7 +59,7 @@ def main():
     args = parser.parse_args()
     character = load_character(args.file)
     frames = select_frames(character, parse_clip_list(args.train))
-    frames += dynamic_frames(character, frames, len(frames), AUGMENT_SEED)
+    frames += dynamic_frames(character, frames, augmented_poses(ExportOptions(), len(frames)), AUGMENT_SEED)
     features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
     baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
     run, results = context(), []

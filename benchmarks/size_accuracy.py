@@ -36,7 +36,7 @@ from artprt.exporter.baselines import Model
 from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, JOINT_BLOCKS, BlockSpectra, block_encodings,
                                     block_model, block_rows, joint_block_rows)
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.export import AUGMENT_SEED, frame_features
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, frame_features
 from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
 from artprt.exporter.frames import dynamic_frames
 from artprt.exporter.joint_frames import in_joint_frames, to_joint_frames
@@ -96,7 +96,8 @@ def block_sweep(run, truth, fits, grid, partition, choice):
 def joint_frame_fits(run):
     """The fits of the default design: the training clips and one dynamic pose per clip
     frame (seeded as the export does), in joint frames."""
-    augmented = dynamic_frames(run.character, run.train_frames, len(run.train_frames), AUGMENT_SEED)
+    count = augmented_poses(ExportOptions(), len(run.train_frames))
+    augmented = dynamic_frames(run.character, run.train_frames, count, AUGMENT_SEED)
     o = run.options
     extra = bake(run.character, augmented, run.train_settings, jobs=o.jobs, cache=o.cache, progress=o.progress)
     frames = run.train_frames + augmented

@@ -12,7 +12,7 @@ vertices are sorted by the joint that moves them most and cut into blocks of S s
 A vertex then costs K products per frame instead of the global basis's v′, and the
 bases fit the local structure. Stored as FORMAT.md §3.5 (``blocks/``), or, for a model
 fitted in joint frames (``joint_frames``), as §3.6 (``joint_blocks/``): there each
-joint's vertices start a block of their own, so that a block has one frame.
+frame's vertices start a block of their own, so that a block has one frame.
 
 Both truncations are measured in the metric of :func:`fit.vertex_spectrum` (E against
 the full fit's predictions on the training frames), and they add: the pose truncation
@@ -24,13 +24,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
+from .asset_content import index_dtype
 from .fit import ReducedModel, model_bytes
 from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights
 
 PROJECTED_POSE_GRID = (32, 48, 64)  # a′ of the fit the blocks reduce: the blocks pick their R within it
 BLOCK_SIZES = (256, 512)
-JOINT_BLOCK_SIZES = (128, 256, 512)  # one joint each; 64 measured no better than 128 on RobotExpressive, with 1.6× the blocks
+JOINT_BLOCK_SIZES = (128, 256, 512)  # one frame each; 64 measured no better than 128 on RobotExpressive, with 1.6× the blocks
 BLOCK_POSE_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 24)
 BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
 BLOCKS, JOINT_BLOCKS = BLOCK_GROUPS  # the asset's group: character frame (§3.5), joints' frames (§3.6)
@@ -53,8 +54,7 @@ def block_rows(mesh, block_size):
     vertices (bind pose), then cut into runs of ``block_size``. Spatial order within a
     joint measured 4 % lower in truncation error on RobotExpressive than glTF order."""
     order = _joint_order(mesh, mesh.palette_nodes[strongest_entries(mesh)])
-    slots = -(-mesh.vertex_count // block_size) * block_size
-    rows = np.empty(mesh.vertex_count, np.uint16 if slots <= 2**16 else np.uint32)
+    rows = np.empty(mesh.vertex_count, index_dtype(-(-mesh.vertex_count // block_size) * block_size))
     rows[order] = np.arange(mesh.vertex_count)
     return rows
 
@@ -67,15 +67,14 @@ def joint_block_rows(rig, block_size):
     entries = frame_entries(rig)
     order = _joint_order(mesh, entries)
     sorted_entries = entries[order]
-    first = np.flatnonzero(np.r_[True, sorted_entries[1:] != sorted_entries[:-1]])  # each joint's first vertex
+    first = np.flatnonzero(np.r_[True, sorted_entries[1:] != sorted_entries[:-1]])  # each frame's first vertex
     counts = np.diff(np.r_[first, len(order)])
     blocks = -(-counts // block_size)
     start_block = np.r_[0, np.cumsum(blocks)[:-1]]
-    rank = np.arange(len(order)) - np.repeat(first, counts)  # position within its joint
-    slots = int(blocks.sum()) * block_size
-    rows = np.empty(mesh.vertex_count, np.uint16 if slots <= 2**16 else np.uint32)
+    rank = np.arange(len(order)) - np.repeat(first, counts)  # position within its frame
+    rows = np.empty(mesh.vertex_count, index_dtype(int(blocks.sum()) * block_size))
     rows[order] = np.repeat(start_block * block_size, counts) + rank
-    return rows, np.repeat(sorted_entries[first], blocks)
+    return rows, np.repeat(sorted_entries[first], blocks).astype(index_dtype(mesh.palette_size))
 
 
 def _joint_order(mesh, joint_of):
@@ -96,7 +95,7 @@ class BlockSpectra:
     rows: np.ndarray
     block_size: int
     most_directions: int = max(BLOCK_POSE_GRID)  # the largest R asked for later
-    frames: np.ndarray = None  # the palette entry of each block, for a joint-frame model
+    frames: np.ndarray = None  # the palette entry of each block, for a joint-frame model (stored as it is)
 
     @property
     def group(self):
@@ -198,7 +197,7 @@ class BlockReduction:
                 pose_grid = [r for r in self.block_pose_grid if r <= a]
                 if not pose_grid:
                     continue
-                indices = spectra.rows.nbytes + (0 if spectra.frames is None else _frame_dtype(spectra).itemsize * b)
+                indices = spectra.rows.nbytes + (0 if spectra.frames is None else spectra.frames.nbytes)
                 for r, tails in spectra.tails(pose_grid, max(self.block_vertex_grid)).items():
                     for k in self.block_vertex_grid:
                         error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
@@ -254,12 +253,8 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
               f"{group}/projection": projection, f"{group}/coefficients": coefficients, f"{group}/basis": basis,
               f"{group}/rows": spectra.rows}
     if spectra.frames is not None:
-        arrays[f"{group}/frames"] = spectra.frames.astype(_frame_dtype(spectra))
+        arrays[f"{group}/frames"] = spectra.frames
     return arrays, float(np.sqrt(squared / fit.training_energy_))
-
-
-def _frame_dtype(spectra):
-    return np.dtype(np.uint16 if spectra.frames.max() < 2**16 else np.uint32)
 
 
 def block_quantization_error(model, spectra):

@@ -68,10 +68,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
     mean = None if held is None else baked.transfer.mean(axis=0, dtype=np.float64)  # baseline: character frame
     fit_start = time.perf_counter()
-    if options.joint_frames:
-        to_joint_frames(character, frames, baked.transfer)
-    sums = training_sums(frames, train_features, baked.transfer, options)
-    model = choose_model(sums, options, layout)
+    model = fitted_model(character, frames, train_features, baked.transfer, options, layout)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
     # cross-validated and training E are in the model's frames (E is the same in either; the
@@ -152,6 +149,14 @@ def components_needed(options):
     if options.pca is not None:
         return options.pca[0]
     return max(POSE_GRID if options.layout == "global" else PROJECTED_POSE_GRID)
+
+
+def fitted_model(character, frames, features, transfer, options, layout):
+    """The stored model of ``frames``' baked ``transfer`` (turned into joint frames, in
+    place, when the options ask): the export's fit, and what its fit time measures."""
+    if options.joint_frames:
+        to_joint_frames(character, frames, transfer)
+    return choose_model(training_sums(frames, features, transfer, options), options, layout)
 
 
 def choose_model(sums, options, layout):

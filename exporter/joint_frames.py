@@ -32,8 +32,9 @@ def frame_entries(rig, smallest=SMALL_JOINT):
 
     Every frame costs a light rotation and each joint at least one block, while small
     joints are stiff parts of their parent's surface. Measured on RobotExpressive (39
-    frames to 17, 81 blocks of 128 to 65): held-out E 0.0954 against 0.0956, dynamic
-    E 0.148 either way, 798 KB against 863 KB, a frame 1.04 ms against 1.08.
+    frames to 17, 81 blocks of 128 to 65): held-out E 0.095 against 0.096, dynamic E
+    0.148 either way, 798 KB against 863 KB (``artprt export`` and ``evaluate --dynamic
+    40`` on the standard split).
     """
     entries = strongest_entries(rig.mesh)
     nodes, parents = rig.mesh.palette_nodes, rig.skeleton.parents

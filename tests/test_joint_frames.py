@@ -51,11 +51,11 @@ def sample():
 
 
 @pytest.mark.parametrize("size", [64, 512])
-def test_joint_blocks_hold_one_joint_each(sample, size):
+def test_joint_blocks_hold_one_frame_each(sample, size):
     rows, frames = joint_block_rows(sample.rig, size)
     entries = frame_entries(sample.rig)
     assert len(np.unique(rows)) == len(rows) and rows.max() < len(frames) * size
-    np.testing.assert_array_equal(frames[rows // size], entries)  # each vertex in its own joint's block
+    np.testing.assert_array_equal(frames[rows // size], entries)  # each vertex in its own frame's block
     assert len(frames) == sum(-(-np.sum(entries == e) // size) for e in np.unique(entries))  # no block to spare
 
 
