@@ -1,12 +1,14 @@
 """Reading, writing and validating .prt assets.
 
 ``read_asset`` maps the file and returns zero-copy, read-only arrays after every
-container, schema and index check (it skips only the checksum and the value scans, for
-speed); ``validate_asset`` does everything and lists every problem; ``write_asset``
+container, schema and index check; ``read_asset(path, verify=True)`` adds the value
+scans and the checksum, so it refuses whatever ``validate_asset`` flags (the runtime
+loads so); ``validate_asset`` does everything and lists every problem; ``write_asset``
 runs the same checks on the tensors first, then writes atomically and deterministically.
 """
 
 import hashlib
+from itertools import chain
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,13 +66,18 @@ class Asset:
         return totals
 
 
-def read_asset(path):
+def read_asset(path, verify=False):
     """Load a .prt file memory-mapped; raises :class:`FormatError` naming the first
-    problem (container, version, metadata, dtype, shape or index)."""
+    problem (container, version, metadata, dtype, shape or index). ``verify`` also scans
+    the values and hashes the file, as ``validate_asset`` does: a loader that draws or
+    evaluates the asset must not take NaNs or a corrupt file (benchmarks/format_load.py
+    measures the cost)."""
     buffer = map_file(path)
     container = parse(buffer, path)
     doc = _document(container, path)
-    problems = _structure_problems(container.tensors, doc)
+    problems = _structure_problems(container.tensors, doc, validate=verify)
+    if verify:
+        problems = chain(problems, _checksum_problems(buffer, container))
     first = next(problems, None)
     if first:
         raise FormatError(path, *first)

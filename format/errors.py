@@ -1,4 +1,4 @@
-"""The one error type of the .prt format."""
+"""The one error type of the .prt format, and the escaping of text read from files."""
 
 
 class FormatError(ValueError):
@@ -11,5 +11,13 @@ class FormatError(ValueError):
 
     def __init__(self, file, field, message):
         self.file, self.field, self.message = str(file), field, message
-        text = f"{file}: {field}: {message}" if field else f"{file}: {message}"
-        super().__init__(text if text.isprintable() else text.encode("unicode_escape").decode("ascii"))
+        super().__init__(printable(f"{file}: {field}: {message}" if field else f"{file}: {message}"))
+
+
+def printable(text):
+    """``text`` with every unprintable character escaped (``\\n``, ``\\x1b``, ``\\u2028``):
+    names from a file then cannot forge a second line or drive the terminal."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)

@@ -22,6 +22,7 @@ REQUIRED_GROUPS = ("mesh", "skin", "skeleton")
 MODEL_DTYPES = ("F32", "F16", "I8")
 QUANT_SUFFIXES = (".scale", ".offset")
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+UNIT_QUATERNION = 1e-3  # how far from 1 a rotation's squared length may be: the runtime's pose tolerance
 CLIP_NAME = re.compile(r"clips/(0|[1-9][0-9]{0,8})/(translation|rotation|scale)/([a-z_]+)")
 
 
@@ -293,12 +294,16 @@ def _key_offsets(scope, tensors, dims):
 
 
 def check_values(tensors, dims):
-    """Scans only ``validate`` does: finite floats, sane weights and times, tangents
-    where a channel is cubic."""
+    """Scans of ``validate`` and of a verified read: finite floats, unit rotations, sane
+    weights and times, tangents where a channel is cubic."""
     for name in sorted(tensors):
         a = tensors[name]
-        if match(name) and a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        if match(name) and a.dtype.kind == "f" and not _finite(a):
             yield name, "holds NaN or infinite values"
+    yield from _unit_quaternions("skeleton/rest_rotation", tensors)
+    for scope in clip_scopes(tensors):
+        if scope.endswith("/rotation"):
+            yield from _unit_quaternions(f"{scope}/values", tensors)
     weights = tensors.get("skin/weights")
     if weights is not None and weights.size:
         total = weights.sum(axis=1, dtype=np.float64) / (65535.0 if weights.dtype == np.uint16 else 1.0)
@@ -311,6 +316,24 @@ def check_values(tensors, dims):
             yield f"{group}/rows", "two vertices share a block slot"
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
+
+
+def _finite(a):
+    """Whether every value is finite, from the bounds (NaN propagates): no mask of the
+    tensor's size."""
+    return a.size == 0 or bool(np.isfinite(a.min()) and np.isfinite(a.max()))
+
+
+def _unit_quaternions(name, tensors):
+    """Rotations must be unit quaternions, within the runtime's tolerance for a pose
+    (a clip's keys become poses; a NaN row is reported as not finite already)."""
+    q = tensors.get(name)
+    if q is None or q.size == 0 or q.ndim != 2:
+        return
+    lengths = np.square(q, dtype=np.float64).sum(axis=1)
+    worst = int(np.argmax(np.abs(lengths - 1.0)))
+    if abs(lengths[worst] - 1.0) > UNIT_QUATERNION:
+        yield name, f"row {worst} is not a unit quaternion (squared length {lengths[worst]:.6g})"
 
 
 def _clip_values(scope, tensors):

@@ -68,7 +68,7 @@ class Character:
 
     @classmethod
     def load(cls, path):
-        asset = read_asset(path)
+        asset = read_asset(path, verify=True)
         doc = asset.metadata
         skeleton = _skeleton(asset, doc["skeleton"]["names"])
         rig = Rig(skeleton, _mesh(asset))
