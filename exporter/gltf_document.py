@@ -6,15 +6,28 @@ file and the JSON path of the offending value (``accessors[12].count``). The JSO
 kept as plain dicts so that those paths are the file's own; pygltflib is used to *write*
 glTF (tests, the sample character, ``artprt pose``), not to read it, because its reader
 accepts malformed files that this one must refuse.
+
+A few hundred bytes of JSON can describe gigabytes (an accessor without a bufferView is
+``count`` zeros; thousands of nodes can instance one mesh; a compressed view names its
+decoded size), so every accessor read and every decoded view is claimed against a budget
+tied to the bytes the file actually holds, before anything is allocated. Files are read
+only when they are regular files, and external buffers only as far as ``byteLength``.
 """
 
 import base64
+import errno
+import io
 import json
+import os
+import stat
 import struct
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 import numpy as np
+
+from . import gltf_compression
+from .gltf_compression import MESHOPT
 
 COMPONENT_TYPES = {
     5120: np.dtype(np.int8),
@@ -29,6 +42,13 @@ TYPE_SHAPES = {
     "MAT2": (2, 2), "MAT3": (3, 3), "MAT4": (4, 4),
 }
 GLB_MAGIC, GLB_JSON, GLB_BIN = b"glTF", 0x4E4F534A, 0x004E4942
+IMAGE_MAGICS = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff")  # the two image formats of core glTF
+MEMORY_FLOOR = 2**24  # bytes of accessor data any file may describe ...
+MEMORY_PER_STORED_BYTE = 64  # ... and this many more per byte it and its buffers hold
+CLAIM_PER_COMPONENT = 8  # accessor data is claimed as float64, the importer's working type
+IMAGE_PIXELS = 2**26  # an image may have up to 8192 x 8192 pixels ...
+IMAGE_PIXELS_PER_FILE = 2**27  # ... and the images a file's textures read, this many in all
+IMAGE_FILE_BYTES = 2**28  # an external image file may hold this many bytes
 
 
 class GltfError(ValueError):
@@ -45,14 +65,20 @@ class Document:
     def __init__(self, file, gltf, buffers):
         self.file = Path(file)
         self.json = gltf
-        self.buffers = buffers
+        self.buffers = buffers  # bytes of each buffer; None for a meshopt fallback never read
+        self.stored_bytes = sum(len(b) for b in buffers if b is not None)
+        self.claimed = 0
+        self.image_pixels = 0
         self._accessor_cache = {}
+        self._decoded_views = {}  # buffer view -> its bytes, decoded (EXT_meshopt_compression)
+        self._decoded_accessors = {}  # accessor -> its values, decoded (KHR_draco_mesh_compression)
+        self._draco_primitives = set()  # paths of the primitives decoded so far
 
     @classmethod
     def load(cls, file):
         file = Path(file)
         try:
-            raw = file.read_bytes()
+            raw = _read_regular_file(file)
         except OSError as exc:
             raise GltfError(file, "", f"cannot read file: {exc.strerror or exc}") from None
         if raw[:4] == GLB_MAGIC:
@@ -61,6 +87,7 @@ class Document:
             gltf, blob = _parse_json(file, raw), None
         _check_asset(file, gltf)
         doc = cls(file, gltf, [])
+        doc.stored_bytes = len(raw)
         doc.buffers = [doc._load_buffer(i, blob) for i in range(len(doc.list("buffers")))]
         return doc
 
@@ -95,6 +122,33 @@ class Document:
             raise self.error(_join(path, key), f"must be an integer >= {minimum}, got {value!r}")
         return value
 
+    def name(self, obj, path, default):
+        """``obj``'s name, or ``default`` when it has none (or an empty one)."""
+        value = obj.get("name")
+        if value is not None and not isinstance(value, str):
+            raise self.error(_join(path, "name"), f"must be a string, got {type(value).__name__}")
+        return value or default
+
+    def extension(self, obj, name, path):
+        """``obj.extensions[name]`` (an object), or None when ``obj`` does not use it."""
+        extensions = obj.get("extensions", {})
+        if not isinstance(extensions, dict):
+            raise self.error(_join(path, "extensions"), "must be an object")
+        value = extensions.get(name)
+        if value is not None and not isinstance(value, dict):
+            raise self.error(_join(path, f"extensions.{name}"), "must be an object")
+        return value
+
+    def claim(self, nbytes, path):
+        """Count ``nbytes`` that reading ``path`` makes against the file's budget, before
+        they are allocated (see the module's docstring)."""
+        self.claimed += nbytes
+        limit = MEMORY_FLOOR + MEMORY_PER_STORED_BYTE * self.stored_bytes
+        if self.claimed > limit:
+            raise self.error(path, f"the file's data would take {_megabytes(self.claimed)} in all, more "
+                                   f"than {self.stored_bytes} stored bytes may describe "
+                                   f"({_megabytes(limit)})")
+
     def numbers(self, obj, key, path, length, default):
         value = obj.get(key)
         if value is None:
@@ -114,6 +168,8 @@ class Document:
         buffer = self.item("buffers", index, path)
         length = self.integer(buffer, "byteLength", path, minimum=1)
         uri = buffer.get("uri")
+        if self._unread_fallback(buffer, path, uri):
+            return None
         if uri is None:
             if index != 0 or blob is None:
                 raise self.error(_join(path, "uri"), "is required outside a GLB's first buffer")
@@ -121,15 +177,26 @@ class Document:
         elif not isinstance(uri, str):
             raise self.error(_join(path, "uri"), "must be a string")
         else:
-            data = self._read_uri(uri, _join(path, "uri"))
+            data = self._read_uri(uri, _join(path, "uri"), length)
         if len(data) < length:
             raise self.error(_join(path, "byteLength"),
                              f"is {length} but the buffer holds only {len(data)} bytes (truncated?)")
         return memoryview(data)[:length]
 
-    def _read_uri(self, uri, path):
-        """The bytes behind a buffer's or an image's ``uri``: a data: URI or a file beside this one."""
-        return self._decode_data_uri(uri, path) if uri.startswith("data:") else self._read_external(uri, path)
+    def _unread_fallback(self, buffer, path, uri):
+        """True for an EXT_meshopt_compression fallback buffer that need not be read: it
+        has no data, or the decoder is there to read the compressed views instead."""
+        extension = self.extension(buffer, MESHOPT, path)
+        if extension is None or extension.get("fallback") is not True:
+            return False
+        return uri is None or gltf_compression.decoder_installed(MESHOPT)
+
+    def _read_uri(self, uri, path, limit):
+        """Up to ``limit`` bytes behind a buffer's or an image's ``uri``: a data: URI or a
+        file beside this one."""
+        if uri.startswith("data:"):
+            return self._decode_data_uri(uri, path)
+        return self._read_external(uri, path, limit)
 
     def _decode_data_uri(self, uri, path):
         header, _, payload = uri.partition(",")
@@ -140,34 +207,70 @@ class Document:
         except ValueError:
             raise self.error(path, "data URI is not valid base64") from None
 
-    def _read_external(self, uri, path):
-        parts = urlsplit(uri)
-        if parts.scheme or parts.netloc:
-            raise self.error(path, f"URI scheme {parts.scheme or 'with host'!r} is refused; "
-                                   "only relative paths and data: URIs are read")
-        relative = unquote(parts.path)
-        if relative.startswith(("/", "\\")) or Path(relative).is_absolute():
-            raise self.error(path, f"absolute path {relative!r} is refused")
+    def _read_external(self, uri, path, limit):
+        relative = self._relative_path(uri, path)
         base = self.file.parent.resolve()
         target = (base / relative).resolve()
         if not target.is_relative_to(base):
             raise self.error(path, f"{relative!r} climbs out of the file's folder")
         try:
-            return target.read_bytes()
-        except OSError:
-            raise self.error(path, f"cannot read {relative!r} next to the file") from None
+            data = _read_regular_file(target, limit)
+        except OSError as exc:
+            raise self.error(path, f"cannot read {relative!r} next to the file: {exc.strerror or exc}") from None
+        self.stored_bytes += len(data)
+        return data
+
+    def _relative_path(self, uri, path):
+        """The file path a URI names, refused unless it is relative and plain text."""
+        parts = urlsplit(uri)
+        if parts.scheme or parts.netloc:
+            raise self.error(path, f"URI scheme {parts.scheme or 'with host'!r} is refused; "
+                                   "only relative paths and data: URIs are read")
+        relative = unquote(parts.path)
+        if any(ord(c) < 32 or ord(c) == 127 for c in relative):
+            raise self.error(path, f"{relative!r} holds a control character")
+        try:
+            relative.encode("utf-8")
+        except UnicodeEncodeError:
+            raise self.error(path, f"{relative!r} is not valid Unicode") from None
+        if relative.startswith(("/", "\\")) or Path(relative).is_absolute():
+            raise self.error(path, f"absolute path {relative!r} is refused")
+        return relative
 
     def image_bytes(self, index):
-        """The encoded bytes (PNG, JPEG, …) of ``images[index]``, from its buffer view or URI."""
+        """The encoded bytes (PNG or JPEG) of ``images[index]``, from its buffer view or URI,
+        refused when their header declares more pixels than this file may decode."""
         path = f"images[{index}]"
         image = self.item("images", index, path)
         if "bufferView" in image:
-            data, _ = self._view(self.integer(image, "bufferView", path), _join(path, "bufferView"))
-            return bytes(data)
-        uri = image.get("uri")
-        if not isinstance(uri, str):
-            raise self.error(path, "needs a bufferView or a uri")
-        return self._read_uri(uri, _join(path, "uri"))
+            data = bytes(self.view_bytes(self.integer(image, "bufferView", path), _join(path, "bufferView")))
+        else:
+            uri = image.get("uri")
+            if not isinstance(uri, str):
+                raise self.error(path, "needs a bufferView or a uri")
+            data = self._read_uri(uri, _join(path, "uri"), IMAGE_FILE_BYTES + 1)
+            if len(data) > IMAGE_FILE_BYTES:
+                raise self.error(_join(path, "uri"), f"the image file is larger than {_megabytes(IMAGE_FILE_BYTES)}")
+        self._claim_pixels(data, path)
+        return data
+
+    def _claim_pixels(self, data, path):
+        """Check an image's format and size from its header alone, since a few bytes of
+        PNG can declare gigapixels."""
+        if not data.startswith(IMAGE_MAGICS):
+            raise self.error(path, "is neither PNG nor JPEG")
+        from PIL import Image
+
+        try:
+            with Image.open(io.BytesIO(data)) as image:
+                width, height = image.size
+        except Exception as exc:  # Pillow's header parsers raise OSError, SyntaxError, ValueError, ...
+            raise self.error(path, f"does not decode as an image: {exc}") from None
+        if width * height > IMAGE_PIXELS:
+            raise self.error(path, f"is {width} x {height} pixels, more than the {IMAGE_PIXELS} read")
+        self.image_pixels += width * height
+        if self.image_pixels > IMAGE_PIXELS_PER_FILE:
+            raise self.error(path, f"the file's images hold more than {IMAGE_PIXELS_PER_FILE} pixels in all")
 
     # -- accessors --------------------------------------------------------------------
 
@@ -178,7 +281,8 @@ class Document:
         float32 by the spec's rules; floats are float32. The result is read-only and
         cached, since skins and clips often share accessors.
         """
-        self.item("accessors", index, path)
+        _, kind, count = self.accessor_info(index, path)
+        self.claim(count * int(np.prod(TYPE_SHAPES[kind])) * CLAIM_PER_COMPONENT, path)
         if index not in self._accessor_cache:
             data = self._read_accessor(index)
             data.flags.writeable = False
@@ -191,13 +295,13 @@ class Document:
         apath = f"accessors[{index}]"
         dtype = self._component_type(accessor, apath)
         kind = accessor.get("type")
-        if kind not in TYPE_SHAPES:
+        if not isinstance(kind, str) or kind not in TYPE_SHAPES:
             raise self.error(_join(apath, "type"), f"unknown type {kind!r}")
         return dtype, kind, self.integer(accessor, "count", apath, minimum=1)
 
     def _component_type(self, obj, path):
         code = obj.get("componentType")
-        if code not in COMPONENT_TYPES:
+        if type(code) is not int or code not in COMPONENT_TYPES:
             raise self.error(_join(path, "componentType"), f"unknown component type {code!r}")
         return COMPONENT_TYPES[code]
 
@@ -207,9 +311,13 @@ class Document:
         dtype, kind, count = self.accessor_info(index, path)
         shape = TYPE_SHAPES[kind]
         normalized = accessor.get("normalized", False)
+        if not isinstance(normalized, bool):
+            raise self.error(_join(path, "normalized"), f"must be true or false, got {normalized!r}")
         if normalized and dtype.kind == "f" or normalized and dtype == np.uint32:
             raise self.error(_join(path, "normalized"), f"is not allowed for {dtype}")
-        if "bufferView" in accessor:
+        if index in self._decoded_accessors:
+            data = self._decoded_accessors.pop(index)
+        elif "bufferView" in accessor:
             data = self._read_elements(accessor, path, dtype, shape, count)
         else:
             data = np.zeros((count,) + shape, dtype=dtype)
@@ -221,23 +329,51 @@ class Document:
             raise self.error(path, "holds NaN or infinite values")
         return data
 
+    def view_bytes(self, index, path):
+        """The bytes of buffer view ``index`` (referenced at ``path``)."""
+        return self._view(index, path)[0]
+
     def _view(self, index, path):
-        """``(bytes of buffer view, its byteStride or None)``, bounds-checked."""
+        """``(bytes of buffer view, its byteStride or None)``, bounds-checked; a view that
+        EXT_meshopt_compression encodes is decoded (once)."""
         view = self.item("bufferViews", index, path)
         vpath = f"bufferViews[{index}]"
-        buffer_index = self.integer(view, "buffer", vpath)
-        self.item("buffers", buffer_index, _join(vpath, "buffer"))
-        buffer = self.buffers[buffer_index]
-        offset = self.integer(view, "byteOffset", vpath, default=0)
-        length = self.integer(view, "byteLength", vpath, minimum=1)
-        if offset + length > len(buffer):
-            raise self.error(_join(vpath, "byteLength"),
-                             f"offset {offset} + length {length} runs past buffer {buffer_index} "
-                             f"({len(buffer)} bytes)")
         stride = view.get("byteStride")
         if stride is not None:
             stride = self.integer(view, "byteStride", vpath, minimum=1)
-        return buffer[offset:offset + length], stride
+        if self._reads_compressed(view, vpath):
+            if index not in self._decoded_views:
+                self._decoded_views[index] = gltf_compression.meshopt_view(self, view, vpath)
+            return self._decoded_views[index], stride
+        return self.buffer_range(view, vpath), stride
+
+    def _reads_compressed(self, view, path):
+        """Whether a view's bytes come from its EXT_meshopt_compression data: always when
+        the decoder is installed, else only when its own buffer holds no data."""
+        if self.extension(view, MESHOPT, path) is None:
+            return False
+        if gltf_compression.decoder_installed(MESHOPT):
+            return True
+        buffer_index = self.integer(view, "buffer", path)
+        self.item("buffers", buffer_index, _join(path, "buffer"))
+        return self.buffers[buffer_index] is None
+
+    def buffer_range(self, obj, path):
+        """The bytes that ``obj`` (a buffer view, or the compressed range of one) names
+        with its ``buffer``, ``byteOffset`` and ``byteLength``, bounds-checked."""
+        buffer_index = self.integer(obj, "buffer", path)
+        self.item("buffers", buffer_index, _join(path, "buffer"))
+        buffer = self.buffers[buffer_index]
+        if buffer is None:
+            raise self.error(_join(path, "buffer"), f"buffer {buffer_index} is a fallback of "
+                                                    f"{MESHOPT} and holds no data")
+        offset = self.integer(obj, "byteOffset", path, default=0)
+        length = self.integer(obj, "byteLength", path, minimum=1)
+        if offset + length > len(buffer):
+            raise self.error(_join(path, "byteLength"),
+                             f"offset {offset} + length {length} runs past buffer {buffer_index} "
+                             f"({len(buffer)} bytes)")
+        return buffer[offset:offset + length]
 
     def _read_elements(self, accessor, path, dtype, shape, count):
         view_index = self.integer(accessor, "bufferView", path)
@@ -258,6 +394,38 @@ class Document:
         array = np.ndarray((count,) + shape, dtype=dtype, buffer=data, offset=offset,
                            strides=(stride,) + element_strides)
         return array.copy()
+
+    def decode_draco(self, primitive, path):
+        """Make the accessors that a KHR_draco_mesh_compression primitive names read its
+        decoded Draco mesh (once per primitive); a primitive without it is left alone."""
+        if path in self._draco_primitives or self.extension(primitive, gltf_compression.DRACO, path) is None:
+            return
+        if not gltf_compression.decoder_installed(gltf_compression.DRACO) and self._has_fallback(primitive, path):
+            return
+        for index, values, vpath in gltf_compression.draco_attributes(self, primitive, path):
+            if index not in self._accessor_cache:
+                self._decoded_accessors[index] = self._as_accessor(values, index, vpath)
+        self._draco_primitives.add(path)
+
+    def _has_fallback(self, primitive, path):
+        """Whether every accessor of a Draco primitive also has uncompressed data to read."""
+        indices = list(primitive.get("attributes", {}).values()) + [primitive.get("indices")]
+        return all("bufferView" in self.item("accessors", i, path) for i in indices)
+
+    def _as_accessor(self, values, index, path):
+        """Decoded values in the layout and component type accessor ``index`` declares;
+        integers must fit the type exactly (no wrapping)."""
+        dtype, kind, count = self.accessor_info(index, path)
+        shape = TYPE_SHAPES[kind]
+        if values.shape != (count, int(np.prod(shape))):
+            raise self.error(path, f"the compressed mesh holds {values.shape[0]} x {values.shape[1]} values; "
+                                   f"accessors[{index}] declares {count} {kind}")
+        if dtype.kind != "f" and len(values):
+            info = np.iinfo(dtype)
+            if np.any(values != np.round(values)) or values.min() < info.min or values.max() > info.max:
+                raise self.error(path, f"the compressed mesh holds values that are not {dtype} "
+                                       f"(accessors[{index}].componentType)")
+        return values.astype(dtype).reshape((count,) + shape)
 
     def _apply_sparse(self, sparse, path, data, dtype, shape):
         if not isinstance(sparse, dict):
@@ -293,6 +461,21 @@ class Document:
 
 def _join(path, key):
     return f"{path}.{key}" if path else key
+
+
+def _megabytes(nbytes):
+    return f"{nbytes / 2**20:.1f} MiB"
+
+
+def _read_regular_file(path, limit=None):
+    """Up to ``limit`` bytes (all by default) of a regular file. Anything else (a FIFO,
+    a device, a folder) is refused before a byte is read: reading one can block forever
+    or never end. Opened without blocking, then checked, so nothing can swap it between."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    with os.fdopen(fd, "rb") as stream:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+        return stream.read() if limit is None else stream.read(limit)
 
 
 def _element_layout(dtype, shape):
@@ -343,6 +526,8 @@ def _parse_json(file, raw):
         gltf = json.loads(raw.decode("utf-8").rstrip(" \x00"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise GltfError(file, "", f"not valid glTF JSON: {exc}") from None
+    except RecursionError:
+        raise GltfError(file, "", "not valid glTF JSON: nested too deeply") from None
     if not isinstance(gltf, dict):
         raise GltfError(file, "", "glTF JSON must be an object")
     return gltf

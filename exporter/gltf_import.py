@@ -17,8 +17,10 @@ from ..runtime.clips import INTERPOLATIONS, Channel, Clip
 from ..runtime.rig import Rig
 from ..runtime.skeleton import Pose, Skeleton
 from ..runtime.skinning import SkinnedMesh
+from .gltf_compression import DRACO, MESHOPT, missing_decoder
 from .gltf_document import Document, GltfError
 
+SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
@@ -97,6 +99,7 @@ def load_character(file):
     """Read a ``.glb`` or ``.gltf`` file as one character (raises :class:`GltfError`)."""
     doc = Document.load(file)
     warnings = []
+    _check_extensions(doc, warnings)
     skeleton = _read_skeleton(doc, warnings)
     geometry = _Geometry(doc, skeleton, warnings)
     for node_id in sorted(int(n) for n in skeleton.node_ids):
@@ -107,6 +110,29 @@ def load_character(file):
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
     return Character(Path(file), Rig(skeleton, mesh), clips, parts, materials,
                      texcoords, material_index, warnings)
+
+
+def _check_extensions(doc, warnings):
+    """Refuse a file that requires an extension this importer cannot read (as glTF 2.0
+    asks of a loader); one that only uses it is read without it, with a warning."""
+    for i, name in enumerate(_extension_names(doc, "extensionsRequired")):
+        path = f"extensionsRequired[{i}]"
+        if name not in SUPPORTED_EXTENSIONS:
+            raise doc.error(path, f"{name!r} is required but not supported "
+                                  f"(supported: {', '.join(SUPPORTED_EXTENSIONS)})")
+        if name in (DRACO, MESHOPT) and missing_decoder(name):
+            raise doc.error(path, f"{name} is required and its decoder is not installed: {missing_decoder(name)}")
+    for i, name in enumerate(_extension_names(doc, "extensionsUsed")):
+        if name not in SUPPORTED_EXTENSIONS:
+            warnings.append(f"extensionsUsed[{i}]: {name!r} is not supported; ignored")
+
+
+def _extension_names(doc, key):
+    names = doc.list(key)
+    for i, name in enumerate(names):
+        if not isinstance(name, str):
+            raise doc.error(f"{key}[{i}]", f"must be a string, got {type(name).__name__}")
+    return names
 
 
 # -- the node hierarchy -----------------------------------------------------------------
@@ -140,13 +166,16 @@ def _read_skeleton(doc, warnings):
     trs = [_local_trs(doc, n, warnings) for n in order]
     rest = Pose(*(np.array([t[k] for t in trs], dtype=np.float64).reshape(len(order), -1)
                   for k in range(3)))
-    names = [nodes[n].get("name") or f"node_{n}" for n in order]
+    names = [doc.name(nodes[n], f"nodes[{n}]", f"node_{n}") for n in order]
     return Skeleton(names, parents, rest, np.zeros(0, np.int64), np.array(order, dtype=np.int64))
 
 
 def _scene_roots(doc, parent_of):
+    """The root nodes of the default scene (of every node, when there are no scenes)."""
     scenes = doc.list("scenes")
     if not scenes:
+        if not doc.list("nodes"):
+            raise doc.error("nodes", "the file has no nodes and no scenes: nothing to import")
         return [i for i in range(len(doc.list("nodes"))) if i not in parent_of]
     index = doc.json.get("scene", 0)
     scene = doc.item("scenes", index, "scene")
@@ -157,6 +186,8 @@ def _scene_roots(doc, parent_of):
         if n in parent_of:
             raise doc.error(path, f"node {n} is a child of node {parent_of[n]}, not a scene root")
         roots.append(n)
+    if not roots:
+        raise doc.error(f"scenes[{index}].nodes", "the scene is empty: nothing to import")
     return roots
 
 
@@ -169,23 +200,32 @@ def _local_trs(doc, index, warnings):
     r = doc.numbers(node, "rotation", path, 4, [0, 0, 0, 1])
     s = doc.numbers(node, "scale", path, 3, [1, 1, 1])
     norm = np.linalg.norm(r)
-    if norm == 0:
-        raise doc.error(f"{path}.rotation", "is a zero quaternion")
+    if not 0 < norm < np.inf:
+        raise doc.error(f"{path}.rotation", f"has length {norm}, which cannot be normalized")
     return t, r / norm, s
 
 
 def _decompose(m, path, warnings):
-    """TRS of a node matrix (glTF requires matrices to be decomposable)."""
+    """TRS of a node matrix (glTF requires matrices to be decomposable). A zero scale on
+    an axis is legal: the rotation is then the nearest one to the axes that remain."""
     a = m[:3, :3]
     scale = np.linalg.norm(a, axis=0)
     if np.linalg.det(a) < 0:
         scale[0] = -scale[0]
     safe = np.where(scale == 0, 1.0, scale)
-    rotation = Rotation.from_matrix(a / safe)
+    rotation = Rotation.from_matrix(_nearest_rotation(a / safe))
     rebuilt = rotation.as_matrix() * scale
     if np.abs(rebuilt - a).max() > 1e-4 * max(1.0, np.abs(a).max()):
         warnings.append(f"{path}.matrix has shear; posed as its closest TRS")
     return m[:3, 3].copy(), rotation.as_quat(), scale
+
+
+def _nearest_rotation(m):
+    """The rotation nearest to ``m`` (the polar factor), defined for singular ``m`` too."""
+    u, _, vt = np.linalg.svd(m)
+    if np.linalg.det(u @ vt) < 0:
+        u[:, -1] = -u[:, -1]
+    return u @ vt
 
 
 # -- geometry ---------------------------------------------------------------------------
@@ -221,10 +261,10 @@ class _Geometry:
         mpath = f"meshes[{node['mesh']}]"
         weights = _morph_weights(doc, node.get("weights"), f"{npath}.weights",
                                  mesh.get("weights"), f"{mpath}.weights")
+        name = doc.name(mesh, mpath, None) or doc.name(node, npath, f"mesh_{node['mesh']}")
         for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
             self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
-                                mesh.get("name") or node.get("name") or f"mesh_{node['mesh']}",
-                                skin, weights)
+                                name, skin, weights)
 
     def _skin(self, index, path):
         doc = self.doc
@@ -254,13 +294,14 @@ class _Geometry:
         doc = self.doc
         if not isinstance(primitive, dict):
             raise doc.error(path, "must be an object")
-        mode = primitive.get("mode", TRIANGLES)
+        mode = doc.integer(primitive, "mode", path, default=TRIANGLES)
         if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
             self.warnings.append(f"{path}: mode {MODE_NAMES.get(mode, mode)} skipped (not triangles)")
             return
         attributes = primitive.get("attributes")
         if not isinstance(attributes, dict) or "POSITION" not in attributes:
             raise doc.error(f"{path}.attributes.POSITION", "is required")
+        doc.decode_draco(primitive, path)
         apath = f"{path}.attributes"
         positions = self._attribute(attributes, "POSITION", apath, None, ("VEC3",)).astype(np.float64)
         count = len(positions)
@@ -335,6 +376,9 @@ class _Geometry:
         while f"JOINTS_{n}" in attributes:
             if f"WEIGHTS_{n}" not in attributes:
                 raise self.doc.error(f"{path}.WEIGHTS_{n}", f"is required with JOINTS_{n}")
+            dtype, _, _ = self.doc.accessor_info(attributes[f"JOINTS_{n}"], f"{path}.JOINTS_{n}")
+            if dtype not in (np.uint8, np.uint16):
+                raise self.doc.error(f"{path}.JOINTS_{n}", f"must be unsigned byte or unsigned short, got {dtype}")
             joints = self._attribute(attributes, f"JOINTS_{n}", path, count, ("VEC4",)).astype(np.int64)
             if joints.max() >= len(palette_nodes):
                 raise self.doc.error(f"{path}.JOINTS_{n}",
@@ -396,7 +440,10 @@ def _morph_weights(doc, node_weights, node_path, mesh_weights, mesh_path):
     if not isinstance(weights, list) or not all(
             isinstance(w, (int, float)) and not isinstance(w, bool) for w in weights):
         raise doc.error(path, "must be an array of numbers")
-    return np.array(weights, dtype=np.float64)
+    weights = np.array(weights, dtype=np.float64)
+    if not np.all(np.isfinite(weights)):
+        raise doc.error(path, "must be finite")
+    return weights
 
 
 def _pad(a, width):
@@ -438,7 +485,7 @@ def _read_clips(doc, skeleton, warnings):
     for a, animation in enumerate(doc.list("animations")):
         path = f"animations[{a}]"
         animation = doc.item("animations", a, path)
-        name = animation.get("name") or f"animation_{a}"
+        name = doc.name(animation, path, f"animation_{a}")
         if name in names:
             warnings.append(f"{path}: duplicate clip name {name!r}; renamed {name}_{a}")
             name = f"{name}_{a}"
@@ -463,6 +510,8 @@ def _read_channel(doc, animation, channel, path, position, warnings):
     if not isinstance(target, dict):
         raise doc.error(f"{path}.target", "is required")
     kind = target.get("path")
+    if not isinstance(kind, str):
+        raise doc.error(f"{path}.target.path", f"must be a string, got {kind!r}")
     if "node" not in target:
         return None  # targets defined by an extension
     node = target["node"]
@@ -483,7 +532,7 @@ def _read_channel(doc, animation, channel, path, position, warnings):
     if not isinstance(sampler, dict):
         raise doc.error(spath, "must be an object")
     interpolation = sampler.get("interpolation", "LINEAR")
-    if interpolation not in INTERPOLATIONS:
+    if not isinstance(interpolation, str) or interpolation not in INTERPOLATIONS:
         raise doc.error(f"{spath}.interpolation", f"unknown interpolation {interpolation!r}")
     times = _sampler_input(doc, sampler, spath)
     width = PATH_WIDTH[kind]
@@ -523,12 +572,25 @@ def _sampler_input(doc, sampler, path):
 
 
 def _material(doc, index):
-    material = doc.item("materials", index, f"materials[{index}]")
+    path = f"materials[{index}]"
+    material = doc.item("materials", index, path)
     pbr = material.get("pbrMetallicRoughness", {})
-    texture = pbr.get("baseColorTexture", {}) if isinstance(pbr, dict) else {}
+    if not isinstance(pbr, dict):
+        raise doc.error(f"{path}.pbrMetallicRoughness", "must be an object")
     return {
-        "name": material.get("name") or f"material_{index}",
-        "base_color_factor": doc.numbers(pbr if isinstance(pbr, dict) else {}, "baseColorFactor",
-                                         f"materials[{index}].pbrMetallicRoughness", 4, [1, 1, 1, 1]),
-        "base_color_texture": texture.get("index") if isinstance(texture, dict) else None,
+        "name": doc.name(material, path, f"material_{index}"),
+        "base_color_factor": doc.numbers(pbr, "baseColorFactor", f"{path}.pbrMetallicRoughness", 4, [1, 1, 1, 1]),
+        "base_color_texture": _base_color_texture(doc, pbr, f"{path}.pbrMetallicRoughness"),
     }
+
+
+def _base_color_texture(doc, pbr, path):
+    """The index of a material's base colour texture, checked, or None."""
+    info = pbr.get("baseColorTexture")
+    if info is None:
+        return None
+    if not isinstance(info, dict):
+        raise doc.error(f"{path}.baseColorTexture", "must be an object")
+    index = doc.integer(info, "index", f"{path}.baseColorTexture")
+    doc.item("textures", index, f"{path}.baseColorTexture.index")
+    return index
