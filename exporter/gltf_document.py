@@ -212,11 +212,11 @@ class Document:
         base = self.file.parent.resolve()
         target = (base / relative).resolve()
         if not target.is_relative_to(base):
-            raise self.error(path, f"{relative!r} climbs out of the file's folder")
+            raise self.error(path, f"{_shown(relative)} climbs out of the file's folder")
         try:
             data = _read_regular_file(target, limit)
         except OSError as exc:
-            raise self.error(path, f"cannot read {relative!r} next to the file: {exc.strerror or exc}") from None
+            raise self.error(path, f"cannot read {_shown(relative)} next to the file: {exc.strerror or exc}") from None
         self.stored_bytes += len(data)
         return data
 
@@ -228,13 +228,13 @@ class Document:
                                    "only relative paths and data: URIs are read")
         relative = unquote(parts.path)
         if any(ord(c) < 32 or ord(c) == 127 for c in relative):
-            raise self.error(path, f"{relative!r} holds a control character")
+            raise self.error(path, f"{_shown(relative)} holds a control character")
         try:
             relative.encode("utf-8")
         except UnicodeEncodeError:
-            raise self.error(path, f"{relative!r} is not valid Unicode") from None
+            raise self.error(path, f"{_shown(relative)} is not valid Unicode") from None
         if relative.startswith(("/", "\\")) or Path(relative).is_absolute():
-            raise self.error(path, f"absolute path {relative!r} is refused")
+            raise self.error(path, f"absolute path {_shown(relative)} is refused")
         return relative
 
     def image_bytes(self, index):
@@ -461,6 +461,11 @@ class Document:
 
 def _join(path, key):
     return f"{path}.{key}" if path else key
+
+
+def _shown(text, limit=120):
+    """``text`` quoted for an error line, cut short: a URI can be megabytes long."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
 
 
 def _megabytes(nbytes):

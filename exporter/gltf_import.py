@@ -22,6 +22,7 @@ from .gltf_document import Document, GltfError
 
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
+MAX_DEPTH = 1000  # levels of node hierarchy; real skeletons have tens
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
@@ -151,23 +152,19 @@ def _read_skeleton(doc, warnings):
                 raise doc.error(path, f"node {child} has more than one parent")
             parent_of[child] = i
     roots = _scene_roots(doc, parent_of)
-    order, depth, frontier = [], {}, sorted(roots)
-    level = 0
-    while frontier:
-        for n in frontier:
-            if n in depth:
-                raise doc.error(f"nodes[{n}]", "the node hierarchy has a cycle")
-            depth[n] = level
+    order, frontier = [], sorted(roots)
+    for level in range(MAX_DEPTH + 1):
         order.extend(frontier)
         frontier = sorted(c for n in frontier for c in nodes[n].get("children", []))
-        level += 1
+        if not frontier:
+            break
+    else:
+        raise doc.error(f"nodes[{frontier[0]}]", f"lies deeper than {MAX_DEPTH} levels of the node hierarchy")
     position = {n: k for k, n in enumerate(order)}
     parents = [position[parent_of[n]] if n in parent_of else -1 for n in order]
-    trs = [_local_trs(doc, n, warnings) for n in order]
-    rest = Pose(*(np.array([t[k] for t in trs], dtype=np.float64).reshape(len(order), -1)
-                  for k in range(3)))
     names = [doc.name(nodes[n], f"nodes[{n}]", f"node_{n}") for n in order]
-    return Skeleton(names, parents, rest, np.zeros(0, np.int64), np.array(order, dtype=np.int64))
+    return Skeleton(names, parents, _rest_pose(doc, order, warnings), np.zeros(0, np.int64),
+                    np.array(order, dtype=np.int64))
 
 
 def _scene_roots(doc, parent_of):
@@ -191,40 +188,55 @@ def _scene_roots(doc, parent_of):
     return roots
 
 
-def _local_trs(doc, index, warnings):
-    node, path = doc.json["nodes"][index], f"nodes[{index}]"
-    if "matrix" in node:
-        m = doc.numbers(node, "matrix", path, 16, np.eye(4).ravel()).reshape(4, 4).T
-        return _decompose(m, path, warnings)
-    t = doc.numbers(node, "translation", path, 3, [0, 0, 0])
-    r = doc.numbers(node, "rotation", path, 4, [0, 0, 0, 1])
-    s = doc.numbers(node, "scale", path, 3, [1, 1, 1])
-    norm = np.linalg.norm(r)
-    if not 0 < norm < np.inf:
-        raise doc.error(f"{path}.rotation", f"has length {norm}, which cannot be normalized")
-    return t, r / norm, s
+def _rest_pose(doc, order, warnings):
+    """The local TRS of the nodes ``order`` lists, in whole arrays: a file may hold 10⁵
+    nodes, where numpy per node would take seconds."""
+    count = len(order)
+    translation, scale = np.zeros((count, 3)), np.ones((count, 3))
+    rotation = np.tile([0.0, 0.0, 0.0, 1.0], (count, 1))
+    matrices, matrix_rows = [], []
+    for k, index in enumerate(order):
+        node, path = doc.json["nodes"][index], f"nodes[{index}]"
+        if node.get("matrix") is not None:
+            matrices.append(doc.numbers(node, "matrix", path, 16, None).reshape(4, 4).T)
+            matrix_rows.append(k)
+            continue
+        for key, values in (("translation", translation), ("rotation", rotation), ("scale", scale)):
+            if node.get(key) is not None:
+                values[k] = doc.numbers(node, key, path, values.shape[1], None)
+    norms = np.linalg.norm(rotation, axis=1)
+    bad = np.flatnonzero(~((norms > 0) & (norms < np.inf)))
+    if len(bad):
+        raise doc.error(f"nodes[{order[bad[0]]}].rotation", f"has length {norms[bad[0]]}, which cannot be normalized")
+    rotation /= norms[:, None]
+    if matrices:
+        rows = np.array(matrix_rows)
+        translation[rows], rotation[rows], scale[rows] = _decompose(
+            np.array(matrices), [f"nodes[{order[k]}]" for k in rows], warnings)
+    return Pose(translation, rotation, scale)
 
 
-def _decompose(m, path, warnings):
-    """TRS of a node matrix (glTF requires matrices to be decomposable). A zero scale on
-    an axis is legal: the rotation is then the nearest one to the axes that remain."""
-    a = m[:3, :3]
-    scale = np.linalg.norm(a, axis=0)
-    if np.linalg.det(a) < 0:
-        scale[0] = -scale[0]
+def _decompose(m, paths, warnings):
+    """TRS of node matrices ``(N, 4, 4)`` (glTF requires them to be decomposable). A zero
+    scale on an axis is legal: the rotation is then the nearest one to the axes left."""
+    a = m[:, :3, :3]
+    scale = np.linalg.norm(a, axis=1)
+    scale[np.linalg.det(a) < 0, 0] *= -1
     safe = np.where(scale == 0, 1.0, scale)
-    rotation = Rotation.from_matrix(_nearest_rotation(a / safe))
-    rebuilt = rotation.as_matrix() * scale
-    if np.abs(rebuilt - a).max() > 1e-4 * max(1.0, np.abs(a).max()):
-        warnings.append(f"{path}.matrix has shear; posed as its closest TRS")
-    return m[:3, 3].copy(), rotation.as_quat(), scale
+    rotation = _nearest_rotation(a / safe[:, None, :])
+    error = np.abs(rotation * scale[:, None, :] - a).max(axis=(1, 2))
+    sheared = np.flatnonzero(error > 1e-4 * np.maximum(1.0, np.abs(a).max(axis=(1, 2))))
+    if len(sheared):
+        others = f" and {len(sheared) - 1} other nodes' matrices have" if len(sheared) > 1 else " has"
+        warnings.append(f"{paths[sheared[0]]}.matrix{others} shear; posed as the closest TRS")
+    return m[:, :3, 3], Rotation.from_matrix(rotation).as_quat(), scale
 
 
 def _nearest_rotation(m):
-    """The rotation nearest to ``m`` (the polar factor), defined for singular ``m`` too."""
+    """The rotations nearest to ``m`` ``(N, 3, 3)`` (polar factors), defined where ``m``
+    is singular too."""
     u, _, vt = np.linalg.svd(m)
-    if np.linalg.det(u @ vt) < 0:
-        u[:, -1] = -u[:, -1]
+    u[np.linalg.det(u @ vt) < 0, :, -1] *= -1
     return u @ vt
 
 
