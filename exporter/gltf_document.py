@@ -227,8 +227,8 @@ class Document:
             raise self.error(path, f"URI scheme {parts.scheme or 'with host'!r} is refused; "
                                    "only relative paths and data: URIs are read")
         relative = unquote(parts.path)
-        if any(ord(c) < 32 or ord(c) == 127 for c in relative):
-            raise self.error(path, f"{_shown(relative)} holds a control character")
+        if any(ord(c) < 32 or ord(c) == 127 for c in uri + relative):  # urlsplit drops some
+            raise self.error(path, f"{_shown(uri)} holds a control character")
         try:
             relative.encode("utf-8")
         except UnicodeEncodeError:

@@ -204,7 +204,8 @@ def _rest_pose(doc, order, warnings):
         for key, values in (("translation", translation), ("rotation", rotation), ("scale", scale)):
             if node.get(key) is not None:
                 values[k] = doc.numbers(node, key, path, values.shape[1], None)
-    norms = np.linalg.norm(rotation, axis=1)
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(rotation, axis=1)
     bad = np.flatnonzero(~((norms > 0) & (norms < np.inf)))
     if len(bad):
         raise doc.error(f"nodes[{order[bad[0]]}].rotation", f"has length {norms[bad[0]]}, which cannot be normalized")
