@@ -1,25 +1,46 @@
 """The ``artprt`` command: thin sub-commands over public functions.
 
 Bad input ends with one line on stderr naming the file and what is wrong, and exit
-code 2; no traceback reaches the user.
+code 2; no traceback reaches the user. Text that comes from files (names, paths) is
+printed escaped, so it cannot forge a line. SIGTERM is handled as Ctrl-C is: writers
+remove their temporary files and nothing is left half-written.
 """
 
 import argparse
 import json
+import math
 import os
+import signal
 import sys
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__
+from .format.errors import printable
 
 BAD_INPUT = 2
 INVALID = 1
+INTERRUPTED = 130
+TERMINATED = 128 + signal.SIGTERM
 GLTF_SUFFIXES = (".glb", ".gltf")
+MAX_POSES = 100_000  # dynamic poses or timed frames an option may ask for (exporter.frames.MAX_FRAMES)
 
 
 class UsageError(Exception):
     """An input problem the CLI reports in one line."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt, so the same clean-up runs."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line like every other error."""
+
+    def error(self, message):
+        _say(f"{self.prog}: error: {message}", sys.stderr)
+        sys.exit(BAD_INPUT)
 
 
 def main(argv=None):
@@ -28,24 +49,81 @@ def main(argv=None):
     if not hasattr(args, "run"):
         parser.print_help()
         return BAD_INPUT
-    from .exporter import GltfError
-    from .format import FormatError
+    with _sigterm_as_interrupt():
+        return _run(args)
 
+
+def _run(args):
+    """The sub-command's exit code; whatever goes wrong with the input ends in one line."""
     try:
         return args.run(args) or 0
     except BrokenPipeError:  # the reader went away (``| head``): not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (UsageError, GltfError, FormatError, OSError) as exc:
-        print(f"artprt: error: {exc}", file=sys.stderr)
+    except _input_errors() as exc:
+        _say(f"artprt: error: {exc}", sys.stderr)
         return BAD_INPUT
+    except Terminated:
+        _say("artprt: terminated", sys.stderr)
+        return TERMINATED
     except KeyboardInterrupt:
-        print("artprt: interrupted", file=sys.stderr)
-        return 130
+        _say("artprt: interrupted", sys.stderr)
+        return INTERRUPTED
+
+
+def _input_errors():
+    """Every error class that means bad input (each names its file or option). Only
+    evaluated when something was raised, so a command imports no more than it uses."""
+    from .exporter import GltfError
+    from .exporter.evaluate import EvaluationError
+    from .exporter.frames import SpanError
+    from .exporter.light_sources import LightSourceError
+    from .format import FormatError
+    from .runtime.lighting import LightingError
+    from .samples.playback import PlaybackError
+
+    return (UsageError, GltfError, FormatError, SpanError, PlaybackError, EvaluationError, LightingError,
+            LightSourceError, OSError)
+
+
+@contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises :class:`Terminated` while the command runs (a second one is
+    ignored, so the clean-up finishes); the old handler comes back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Terminated
+
+
+def _say(text, stream=None):
+    """Print a line that may hold names from files, escaped (``printable``)."""
+    print(printable(text), file=stream or sys.stdout)
+
+
+def _finite(text):
+    """argparse type of a float option with no range of its own (a rate or a size
+    has one: ``_positive``, ``check_frame_options``): NaN and infinity are no time."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog="artprt", description=(
+    parser = _Parser(prog="artprt", description=(
         "Precomputed radiance transfer for skinned, animated glTF characters."))
     parser.add_argument("--version", action="version", version=f"artprt {__version__}")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND")
@@ -62,7 +140,7 @@ def _parser():
     pose = commands.add_parser("pose", help="write the skinned mesh of a clip at a time")
     pose.add_argument("file", type=Path, help="a .glb or .gltf file")
     pose.add_argument("--clip", help="clip name (default: the bind/rest pose)")
-    pose.add_argument("--time", type=float, default=0.0, help="seconds into the clip")
+    pose.add_argument("--time", type=_finite, default=0.0, help="seconds into the clip")
     pose.add_argument("-o", "--output", type=Path, required=True, help="OUT.ply, OUT.obj or OUT.glb")
     pose.set_defaults(run=run_pose)
 
@@ -214,20 +292,20 @@ def run_inspect(args):
     if args.json:
         print(json.dumps(summary, indent=2))
         return
-    print(f"{summary['file']}")
-    print(f"  {summary['vertices']} vertices, {summary['triangles']} triangles, "
-          f"{summary['joints']} joints ({summary['nodes']} nodes), root joint {summary['root_joint']!r}, "
-          f"up to {summary['influences']} influences per vertex")
-    print(f"  {len(summary['meshes'])} mesh primitives:")
+    _say(f"{summary['file']}")
+    _say(f"  {summary['vertices']} vertices, {summary['triangles']} triangles, "
+         f"{summary['joints']} joints ({summary['nodes']} nodes), root joint {summary['root_joint']!r}, "
+         f"up to {summary['influences']} influences per vertex")
+    _say(f"  {len(summary['meshes'])} mesh primitives:")
     for m in summary["meshes"]:
         kind = "skinned" if m["skinned"] else "rigid"
-        print(f"    node {m['node']:>3} {m['name']!r}[{m['primitive']}]: "
-              f"{m['vertices']} vertices, {m['triangles']} triangles, {kind}")
-    print(f"  {len(summary['clips'])} clips:")
+        _say(f"    node {m['node']:>3} {m['name']!r}[{m['primitive']}]: "
+             f"{m['vertices']} vertices, {m['triangles']} triangles, {kind}")
+    _say(f"  {len(summary['clips'])} clips:")
     for c in summary["clips"]:
-        print(f"    {c['name']}: {c['duration']:.3f} s")
+        _say(f"    {c['name']}: {c['duration']:.3f} s")
     for w in summary["warnings"]:
-        print(f"  warning: {w}")
+        _say(f"  warning: {w}")
 
 
 def run_pose(args):
@@ -236,18 +314,19 @@ def run_pose(args):
 
     if args.output.suffix.lower() not in FORMATS:
         raise UsageError(f"{args.output}: unknown mesh format (use {', '.join(FORMATS)})")
+    _check_not_an_input(args.output, args.file)
     character = load_character(args.file)
     pose = character.clip(args.clip).sample(args.time) if args.clip else character.skeleton.rest_pose()
     positions, normals = character.rig.pose(pose)
     write_mesh(args.output, positions, normals, character.mesh.triangles)
-    print(f"wrote {args.output} ({len(positions)} vertices)")
+    _say(f"wrote {args.output} ({len(positions)} vertices)")
 
 
 def run_sample(args):
     from .samples.sample_character import write_sample_character
 
     write_sample_character(args.output)
-    print(f"wrote {args.output}")
+    _say(f"wrote {args.output}")
 
 
 def run_bake(args):
@@ -255,6 +334,7 @@ def run_bake(args):
     from .exporter.bake import BakeSettings, bake
 
     _check_output(args.output, ".npz")
+    _check_not_an_input(args.output, args.file)
     jobs = _jobs(args)
     try:
         settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed,
@@ -267,9 +347,9 @@ def run_bake(args):
     with _executor(args.scheduler) as executor:
         result = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache)
     result.save(args.output)
-    print(f"baked {len(frames)} frames of {character.mesh.vertex_count} vertices at {settings.rays} rays "
-          f"({result.cached_frames} from the cache, {result.repeated_frames} repeated poses) in "
-          f"{result.seconds:.1f} s, {result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
+    _say(f"baked {len(frames)} frames of {character.mesh.vertex_count} vertices at {settings.rays} rays "
+         f"({result.cached_frames} from the cache, {result.repeated_frames} repeated poses) in "
+         f"{result.seconds:.1f} s, {result.rays_per_second / 1e6:.2f} Mrays/s; wrote {args.output}")
 
 
 def _check_output(path, suffix, option="-o"):
@@ -281,6 +361,18 @@ def _check_output(path, suffix, option="-o"):
     blocking = next((p for p in path.parents if p.exists() and not p.is_dir()), None)
     if blocking is not None:
         raise UsageError(f"{option} {path}: {blocking} is a file, not a folder")
+
+
+def _check_not_an_input(path, *inputs, option="-o"):
+    """Refuse to write over an input, whatever path names it (symlinks, ``./``, hard
+    links): ``pose X.glb -o X.glb`` would replace the character with an unskinned mesh."""
+    for source in inputs:
+        try:
+            same = os.path.samefile(path, source)
+        except OSError:  # one of them does not exist (yet): not the same file
+            same = False
+        if same:
+            raise UsageError(f"{option} {path}: is the input {source}; write to another file")
 
 
 def _jobs(args):
@@ -362,7 +454,7 @@ def is_prt(path):
     suffix = path.suffix.lower()
     if suffix == ".prt":
         return True
-    if suffix in GLTF_SUFFIXES:
+    if suffix in GLTF_SUFFIXES or not path.is_file():  # a FIFO would block the sniffing read
         return False
     try:
         with open(path, "rb") as handle:
@@ -379,19 +471,19 @@ def inspect_prt(path, as_json):
     if as_json:
         print(json.dumps(summary, indent=2))
         return
-    print(f"{summary['file']}: artprt asset, schema version {summary['schema_version']}, "
-          f"{summary['bytes']} bytes (header {summary['header_bytes']})")
-    print("  bytes by group: " + ", ".join(f"{g} {b}" for g, b in summary["groups"].items() if b))
-    print(f"  {len(summary['tensors'])} tensors:")
+    _say(f"{summary['file']}: artprt asset, schema version {summary['schema_version']}, "
+         f"{summary['bytes']} bytes (header {summary['header_bytes']})")
+    _say("  bytes by group: " + ", ".join(f"{g} {b}" for g, b in summary["groups"].items() if b))
+    _say(f"  {len(summary['tensors'])} tensors:")
     for t in summary["tensors"]:
         note = "" if t["known"] else "  (unknown, ignored)"
-        print(f"    {t['name']:<40} {t['dtype']:<4} {str(t['shape']):<18} {t['bytes']:>10}{note}")
-    print("  metadata:")
+        _say(f"    {t['name']:<40} {t['dtype']:<4} {str(t['shape']):<18} {t['bytes']:>10}{note}")
+    _say("  metadata:")
     for key, value in summary["metadata"].items():
         if key not in ("errors", "skeleton"):
-            print(f"    {key}: {json.dumps(value)[:160]}")
+            _say(f"    {key}: {json.dumps(value)[:160]}")
     errors = summary["metadata"].get("errors")
-    print(f"  error summary: {json.dumps(errors) if errors else 'none recorded'}")
+    _say(f"  error summary: {json.dumps(errors) if errors else 'none recorded'}")
 
 
 def run_validate(args):
@@ -401,10 +493,10 @@ def run_validate(args):
         raise UsageError(f"{args.file}: validate checks .prt assets; glTF files are checked by inspect")
     problems = validate_asset(args.file)
     for problem in problems:
-        print(problem)
+        _say(problem)
     if problems:
         return INVALID
-    print(f"{args.file}: ok")
+    _say(f"{args.file}: ok")
 
 
 def run_export(args):
@@ -416,8 +508,10 @@ def run_export(args):
     from .format.atomic import write_atomic
 
     _check_output(args.output, ".prt")
+    _check_not_an_input(args.output, args.file)
     if args.report:
         _check_output(args.report, ".json", "--report")
+        _check_not_an_input(args.report, args.file, option="--report")
     jobs = _jobs(args)
     try:
         BakeSettings(order=args.order, rays=args.rays)
@@ -431,7 +525,7 @@ def run_export(args):
         pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
         target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
         features=args.features, folds=args.folds, store_clips=not args.no_clips,
-        augment=None if args.augment is None else _at_least_zero("--augment", args.augment), layout=args.layout)
+        augment=None if args.augment is None else _count("--augment", args.augment), layout=args.layout)
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:
@@ -446,54 +540,39 @@ def run_export(args):
 
 
 def run_play(args):
-    from .exporter.light_sources import LightSourceError
-    from .runtime.lighting import LightingError
-    from .samples.playback import PlaybackError, PlaybackOptions, play
+    from .samples.playback import PlaybackOptions, play
 
+    _check_not_an_input(args.output, args.file, args.asset)
     if args.compare:
         _check_rays("--truth-rays", args.truth_rays)
     options = PlaybackOptions(clip=args.clip, light=args.light, rotate_light=args.rotate_light, orbit=args.orbit,
                               size=_size(args.size), fps=_positive("--fps", args.fps), compare=args.compare,
                               truth_rays=args.truth_rays, frames=_at_least_one("--max-frames", args.max_frames),
                               jobs=_jobs(args), cache=_cache(args) if args.compare else None)
-    try:
-        summary = play(args.file, args.asset, args.output, options)
-    except (PlaybackError, LightingError, LightSourceError) as exc:
-        raise UsageError(str(exc)) from None
+    summary = play(args.file, args.asset, args.output, options)
     extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
-    print(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
-          f"wrote {args.output}")
+    _say(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
+         f"wrote {args.output}")
 
 
 def run_view(args):
-    from .exporter.light_sources import LightSourceError
-    from .runtime.lighting import LightingError
-    from .samples.playback import PlaybackError
     from .samples.viewer import view
 
-    try:
-        view(args.file, args.asset, args.clip, args.light)
-    except (PlaybackError, LightingError, LightSourceError) as exc:
-        raise UsageError(str(exc)) from None
+    view(args.file, args.asset, args.clip, args.light)
 
 
 def run_evaluate(args):
-    from .exporter.evaluate import EvaluateOptions, EvaluationError, evaluate
-    from .exporter.frames import SpanError
+    from .exporter.evaluate import EvaluateOptions, evaluate
 
     _check_rays("--gt-rays", args.gt_rays)
-    try:
-        options = EvaluateOptions(
-            held_out=_spans("--clips", args.clips), train=_spans("--train", args.train),
-            dynamic=_at_least_zero("--dynamic", args.dynamic),
-            gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
-            train_frames=_at_least_one("--train-frames", args.train_frames),
-            max_frames=_at_least_one("--max-frames", args.max_frames), seed=args.seed,
-            speed_frames=_at_least_zero("--speed-frames", args.speed_frames), images=not args.no_images,
-            jobs=_jobs(args), cache=_cache(args))
-        report = evaluate(args.file, args.asset, args.output, options)
-    except (EvaluationError, SpanError) as exc:
-        raise UsageError(str(exc)) from None
+    options = EvaluateOptions(
+        held_out=_spans("--clips", args.clips), train=_spans("--train", args.train),
+        dynamic=_count("--dynamic", args.dynamic), gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
+        train_frames=_at_least_one("--train-frames", args.train_frames),
+        max_frames=_at_least_one("--max-frames", args.max_frames), seed=_at_least_zero("--seed", args.seed),
+        speed_frames=_count("--speed-frames", args.speed_frames), images=not args.no_images,
+        jobs=_jobs(args), cache=_cache(args))
+    report = evaluate(args.file, args.asset, args.output, options)
     _print_evaluation(report, args.output)
 
 
@@ -520,25 +599,22 @@ def _baselines(text):
 
 def _print_evaluation(report, folder):
     sets = [name for name in ("training", "held_out", "dynamic") if report["frames"][name]]
-    print(f"wrote {Path(folder) / 'report.html'} and report.json")
+    _say(f"wrote {Path(folder) / 'report.html'} and report.json")
     width = max(len(row["label"]) for row in report["methods"].values())
-    print(f"  {'method':<{width}}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
+    _say(f"  {'method':<{width}}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")
     for row in report["methods"].values():
-        print(f"  {row['label']:<{width}}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets)
-              + f"{row['model_bytes']:>14,}")
+        _say(f"  {row['label']:<{width}}" + "".join(f"{row[s]['error']:>14.4f}" for s in sets)
+             + f"{row['model_bytes']:>14,}")
     if report["noise"]:
-        print(f"  baker noise at {report['noise']['rays']} rays: E {report['noise']['error']:.4f}")
+        _say(f"  baker noise at {report['noise']['rays']} rays: E {report['noise']['error']:.4f}")
 
 
 def run_demo(args):
     from .samples.demo import demo
-    from .samples.playback import PlaybackError
 
-    try:
-        summary = demo(args.output, jobs=_jobs(args))
-    except PlaybackError as exc:
-        raise UsageError(str(exc)) from None
-    print("\n".join(f"{name:>8}: {path}" for name, path in summary["files"].items()))
+    summary = demo(args.output, jobs=_jobs(args))
+    for name, path in summary["files"].items():
+        _say(f"{name:>8}: {path}")
 
 
 def _size(text):
@@ -560,6 +636,14 @@ def _at_least_one(option, value):
 def _at_least_zero(option, value):
     if value < 0:
         raise UsageError(f"{option} must be at least 0, got {value}")
+    return value
+
+
+def _count(option, value):
+    """A number of poses or frames to make: at least 0, and not so many that they
+    exhaust memory or never finish."""
+    if not 0 <= value <= MAX_POSES:
+        raise UsageError(f"{option} must be from 0 to {MAX_POSES:,}, got {value}")
     return value
 
 
@@ -625,6 +709,6 @@ def _print_export(report):
     rows += [("model bytes", f"{report['model_bytes']:,}"), ("total bytes", f"{report['total_bytes']:,}"),
              ("bake / fit seconds", f"{report['bake_seconds']:.1f} / {report['fit_seconds']:.1f}")]
     width = max(len(name) for name, _ in rows)
-    print(f"wrote {report['output']}")
+    _say(f"wrote {report['output']}")
     for name, value in rows:
-        print(f"  {name:<{width}}  {value}")
+        _say(f"  {name:<{width}}  {value}")

@@ -146,3 +146,30 @@ def open_exported(source, asset, error=ValueError):
         raise error(f"{source}: is not the file {Path(asset).name} was exported from "
                     f"({character.metadata['source'].get('file')}, sha256 differs)")
     return character
+
+
+def check_exported_from(runtime, character, source, asset, error=ValueError):
+    """Raise ``error`` unless the glTF ``source``'s imported ``character`` has the
+    skeleton and mesh of the asset's ``runtime`` character: what tells a wrong pair of
+    files apart when the asset records no SHA-256 of its source."""
+    problem = skeleton_and_mesh_difference(runtime, character)
+    if problem:
+        raise error(f"{source}: is not the file {Path(asset).name} was exported from ({problem})")
+
+
+def skeleton_and_mesh_difference(runtime, character):
+    """The first difference between two characters' skeletons and meshes, or None."""
+    for what, ours, theirs in (("skeleton nodes", runtime.skeleton.node_count, character.skeleton.node_count),
+                               ("skin joints", len(runtime.skeleton.joints), len(character.skeleton.joints)),
+                               ("vertices", runtime.mesh.vertex_count, character.mesh.vertex_count),
+                               ("triangles", len(runtime.mesh.triangles), len(character.mesh.triangles))):
+        if ours != theirs:
+            return f"the asset has {ours} {what}, the glTF {theirs}"
+    for index, (ours, theirs) in enumerate(zip(runtime.skeleton.names, character.skeleton.names)):
+        if ours != theirs:
+            return f"skeleton node {index} is {ours!r} in the asset, {theirs!r} in the glTF"
+    if not np.array_equal(runtime.skeleton.joints, character.skeleton.joints):
+        return "the skin joints are other nodes"
+    if not np.array_equal(runtime.mesh.triangles, character.mesh.triangles):
+        return "the triangles join other vertices"
+    return None

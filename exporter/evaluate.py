@@ -15,7 +15,7 @@ import numpy as np
 
 from ..format import read_asset
 from ..runtime.features import PoseFeatures
-from .asset_content import open_exported
+from .asset_content import check_exported_from, open_exported
 from .bake import BakeSettings, bake, posed_frames
 from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Asset, Sample, fitted_baselines
 from .export import frame_features
@@ -108,9 +108,7 @@ class Evaluation:
         self.source, self.asset_path, self.options = Path(source), Path(asset), options
         self.runtime = open_exported(source, asset, EvaluationError)
         self.character = load_character(source)
-        if self.character.skeleton.node_count != self.runtime.skeleton.node_count:
-            raise EvaluationError(f"{asset}: its skeleton has {self.runtime.skeleton.node_count} nodes, "
-                                  f"{source} has {self.character.skeleton.node_count}")
+        check_exported_from(self.runtime, self.character, source, asset, EvaluationError)
         doc = self.runtime.metadata
         self.order = self.runtime.sh_order
         bake_doc = doc.get("bake", {})

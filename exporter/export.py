@@ -12,7 +12,7 @@ from .asset_content import write_character_asset
 from .bake import BakeSettings, bake
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
-from .frames import dynamic_frames, frame_pose, select_frames
+from .frames import ClipSpan, dynamic_frames, frame_pose, select_frames
 from .gltf_import import load_character
 from .joint_frames import to_joint_frames
 from .metrics import transfer_error, weighted_squares
@@ -116,7 +116,7 @@ def model_metadata(character, options, features, settings, model, report, augmen
                 "vertex_components": model.vertex_components, **({"blocks": model.blocks} if model.blocks else {}),
                 "encodings": dict(model.encodings)},
         "bake": {**settings.as_dict(), "fps": options.fps, "augment": augment, "augment_seed": AUGMENT_SEED},
-        "training_clips": [str(s) for s in options.train] if options.train else [c.name for c in character.clips],
+        "training_clips": [str(s) for s in options.train or [ClipSpan(c.name) for c in character.clips]],
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
                                           "validation_error") if k in report},

@@ -1,14 +1,21 @@
 """Which frames of which clips a command works on.
 
 A clip is named as ``NAME`` (the whole clip), ``NAME@START:END`` (seconds) or
-``NAME@START%:END%`` (percent of the clip); a list is comma-separated. A clip of
-duration d is sampled at t = k / fps for k = 0 … ⌊fps·d⌋ and a span keeps the frames
-with START ≤ t < END, where an END at the clip's end keeps t = d (EVALUATION.md).
-Comparisons allow a relative 10⁻⁶, because glTF stores times as float32: a 100-frame
-clip lasts 3.33333325 s, and its frame 100 must still count.
+``NAME@START%:END%`` (percent of the clip); a list is comma-separated. In a name, a
+backslash makes the ``@``, ``,`` or ``\\`` after it part of the name (``Run\\@Fast``,
+``Hit\\,Heavy@0:1``); any other backslash is kept as it is, and the span starts at
+the last ``@`` that is not escaped, so ``a@b@0:1`` still names the clip ``a@b``.
+
+A clip of duration d is sampled at t = k / fps for k = 0 … ⌊fps·d⌋ and a span keeps
+the frames with START ≤ t < END, where an END at the clip's end keeps t = d
+(EVALUATION.md). Comparisons allow a relative 10⁻⁶, because glTF stores times as
+float32: a 100-frame clip lasts 3.33333325 s, and its frame 100 must still count.
+Frames are counted before any is made, so a clip with a key at 10⁷ s costs nothing
+under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused.
 """
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +25,8 @@ from ..runtime.transforms import quat_slerp
 
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
+MAX_FRAMES = 100_000  # frames one selection may hold: 55 minutes of clips at 30 fps
+ESCAPE = re.compile(r"\\([\\@,])")  # in a clip name: \@ \, and \\ stand for @ , and \
 
 
 class SpanError(ValueError):
@@ -34,11 +43,13 @@ class ClipSpan:
     percent: bool = False
 
     def __str__(self):
+        """As the user would write it, escaped so that it parses back to this span."""
+        name = self.name.replace("\\", "\\\\").replace(",", "\\,")
         if self.start == 0.0 and self.end is None:
-            return self.name
+            return name.replace("@", "\\@")
         unit = "%" if self.percent else ""
         end = "" if self.end is None else f"{self.end:g}{unit}"
-        return f"{self.name}@{self.start:g}{unit}:{end}"
+        return f"{name}@{self.start:g}{unit}:{end}"
 
     def bounds(self, duration):
         """(start, end) in seconds for a clip of ``duration`` seconds."""
@@ -46,31 +57,50 @@ class ClipSpan:
         end = duration if self.end is None else self.end * scale
         return self.start * scale, end
 
-    def times(self, duration, fps):
-        """The sample times of the span, in seconds; an error if it holds no frame."""
+    def frame_range(self, duration, fps):
+        """``range`` of the frame numbers k (t = k / fps) the span keeps, counted, not
+        listed; an error if it holds no frame."""
+        if not 0 <= fps * duration < 2**53:  # frame numbers stay exact in float64 (and NaN fails)
+            raise SpanError(f"clip {str(self)!r} lasts {duration:g} s: too many frames to count at {fps:g} fps")
         eps = _TOLERANCE * max(1.0, duration)
-        last = math.floor(fps * (duration + eps))
-        times = np.arange(last + 1) / fps
         start, end = self.bounds(duration)
         if end > duration + eps:
             raise SpanError(f"clip {str(self)!r}: END {end:g} s is past the clip's end "
                             f"({duration:g} s); leave END out to mean the end")
-        keep = times >= start - eps
-        keep &= (times < end - eps) | (end >= duration - eps)
-        if not keep.any():
+        last = math.floor(fps * (duration + eps))
+        first = _first_at_or_after(start - eps, fps)
+        stop = last + 1 if end >= duration - eps else min(last + 1, _first_at_or_after(end - eps, fps))
+        if stop <= first:
             raise SpanError(f"clip {str(self)!r} holds no frame at {fps:g} fps "
                             f"(the clip is {duration:g} s long)")
-        return times[keep]
+        return range(first, stop)
+
+    def times(self, duration, fps):
+        """The sample times of the span, in seconds; an error if it holds no frame."""
+        return np.array(self.frame_range(duration, fps)) / fps
+
+
+def _first_at_or_after(t, fps):
+    """The first frame number k ≥ 0 with k / fps ≥ t, as the frame times compare."""
+    k = max(0, math.ceil(t * fps))
+    while k > 0 and (k - 1) / fps >= t:
+        k -= 1
+    while k / fps < t:
+        k += 1
+    return k
 
 
 def parse_clip_span(text):
     """``NAME``, ``NAME@START:END`` or ``NAME@START%:END%`` as a :class:`ClipSpan`."""
-    name, at, span = text.strip().rpartition("@")
-    if not at:
-        return ClipSpan(text.strip())
+    text = text.strip()
+    ats = _unescaped(text, "@")
+    if not ats:
+        return ClipSpan(_unescape(text))
+    name, span = _unescape(text[:ats[-1]].strip()), text[ats[-1] + 1:]
     start_text, colon, end_text = span.partition(":")
     if not name or not colon:
-        raise SpanError(f"clip {text!r}: write NAME, NAME@START:END or NAME@START%:END%")
+        raise SpanError(f"clip {text!r}: write NAME, NAME@START:END or NAME@START%:END% "
+                        "(a \\ before @ or , makes it part of NAME)")
     percent = {s.strip().endswith("%") for s in (start_text, end_text) if s.strip()}
     if len(percent) > 1:
         raise SpanError(f"clip {text!r}: START and END must both be seconds or both percent")
@@ -82,6 +112,16 @@ def parse_clip_span(text):
     if percent and (start >= 100 or (end or 0) > 100):
         raise SpanError(f"clip {text!r}: percentages must have START < 100% and END <= 100%")
     return ClipSpan(name, start, end, percent)
+
+
+def _unescaped(text, separator):
+    """Where ``separator`` (``@`` or ``,``) stands in ``text`` without a backslash before it."""
+    found = re.finditer(rf"{ESCAPE.pattern}|{separator}", text)
+    return [m.start() for m in found if m.group() == separator]
+
+
+def _unescape(text):
+    return ESCAPE.sub(r"\1", text)
 
 
 def _number(text, whole, default):
@@ -99,7 +139,9 @@ def _number(text, whole, default):
 
 def parse_clip_list(text):
     """A comma-separated list of clip spans."""
-    spans = [parse_clip_span(part) for part in text.split(",") if part.strip()]
+    cuts = _unescaped(text, ",")
+    parts = [text[a + 1:b] for a, b in zip([-1] + cuts, cuts + [len(text)])]
+    spans = [parse_clip_span(part) for part in parts if part.strip()]
     if not spans:
         raise SpanError("no clips given")
     return spans
@@ -132,16 +174,30 @@ def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
 
     ``stride`` keeps every stride-th frame of each span, counted from its first, so a
     clip's frames do not depend on the clips before it; ``max_frames`` then keeps that
-    many, evenly spread over the list. An unknown clip raises the importer's error,
-    which lists the clips there are.
+    many, evenly spread over the list. Only the frames kept are made; more than
+    ``MAX_FRAMES`` of them is a :class:`SpanError`. An unknown clip raises the
+    importer's error, which lists the clips there are.
     """
     check_frame_options(fps, stride, max_frames)
     spans = [ClipSpan(c.name) for c in character.clips] if spans is None else spans
-    frames = []
-    for span in spans:
-        clip = character.clip(span.name)
-        frames += [Frame(clip.name, float(t)) for t in span.times(clip.duration, fps)[::stride]]
-    return [frames[i] for i in evenly_spread(len(frames), max_frames)]
+    clips = [character.clip(span.name) for span in spans]
+    grids = [span.frame_range(clip.duration, fps)[::stride] for span, clip in zip(spans, clips)]
+    counts = [len(grid) for grid in grids]
+    _check_frame_count(spans, counts, fps, max_frames)
+    starts = np.cumsum([0] + counts)
+    kept = evenly_spread(int(starts[-1]), max_frames)
+    which = np.searchsorted(starts, kept, side="right") - 1
+    return [Frame(clips[c].name, grids[c][i - starts[c]] / fps) for c, i in zip(which.tolist(), kept.tolist())]
+
+
+def _check_frame_count(spans, counts, fps, max_frames):
+    """Refuse a selection of more than MAX_FRAMES frames before any is made."""
+    total = sum(counts)
+    if min(total, max_frames or total) > MAX_FRAMES:
+        longest = max(range(len(counts)), key=counts.__getitem__)
+        raise SpanError(f"the clips give {total:,} frames at {fps:g} fps, more than the {MAX_FRAMES:,} one run "
+                        f"takes (clip {str(spans[longest])!r}: {counts[longest]:,}); choose fewer with a span "
+                        "NAME@START:END, a lower fps, --stride or --max-frames")
 
 
 def evenly_spread(count, most):

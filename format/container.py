@@ -12,6 +12,7 @@ import json
 import math
 import mmap
 import os
+import stat
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,14 +44,21 @@ class Container:
 
 
 def map_file(path):
-    """The file's bytes, memory-mapped read-only (an empty file gives ``b""``)."""
+    """The file's bytes, memory-mapped read-only (an empty file gives ``b""``). Opened
+    without blocking, so a FIFO or a device is refused instead of waited on."""
     try:
-        with open(path, "rb") as handle:
-            if os.fstat(handle.fileno()).st_size == 0:
-                return b""
-            return mmap.mmap(handle.fileno(), 0, access=mmap.ACCESS_READ)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
         raise FormatError(path, "", f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise FormatError(path, "", "is not a regular file")
+        return b"" if info.st_size == 0 else mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
+    except OSError as exc:
+        raise FormatError(path, "", f"cannot read file: {exc.strerror or exc}") from None
+    finally:
+        os.close(fd)
 
 
 def parse(buffer, file):

@@ -106,17 +106,32 @@ def check_output(output):
 
 
 def clip_times(duration, fps, limit=None):
-    """Frame times over ``[0, duration)`` at ``fps`` (one frame for a still clip)."""
-    times = np.arange(0.0, max(duration, 1e-9), 1.0 / fps)
-    if limit is not None and len(times) > limit:
-        times = times[np.round(np.linspace(0, len(times) - 1, limit)).astype(int)]
-    return times
+    """Frame times k / fps over ``[0, duration)`` (one frame for a still clip), at most
+    ``limit`` of them evenly spread. Frames are counted before any is made, so a clip
+    with a key at 10⁷ s costs nothing under a limit; more than MAX_FRAMES are refused."""
+    from math import ceil
+
+    from ..exporter.frames import MAX_FRAMES, evenly_spread
+
+    count = max(1, ceil(duration * fps))
+    if min(count, limit or count) > MAX_FRAMES:
+        raise PlaybackError(f"the clip lasts {duration:g} s: {count:,} frames at {fps:g} fps are more than "
+                            f"{MAX_FRAMES:,}; give --max-frames or a lower --fps")
+    if count >= 2**53:  # frame numbers would no longer be exact
+        raise PlaybackError(f"the clip lasts {duration:g} s: too many frames to count at {fps:g} fps")
+    return evenly_spread(count, limit) / fps
 
 
 def open_clip(source, asset, clip):
     """The asset's character and clip ``clip``, checked against the glTF ``source`` it
-    was exported from (whose textures a renderer takes)."""
+    was exported from (whose textures a renderer takes): by the SHA-256 the asset
+    records, or else by the skeleton and mesh."""
+    from ..exporter import load_character
+    from ..exporter.asset_content import check_exported_from
+
     character = open_exported(source, asset, PlaybackError)
+    if not character.metadata.get("source", {}).get("sha256"):
+        check_exported_from(character, load_character(source), source, asset, PlaybackError)
     if clip not in character.clips:
         raise PlaybackError(f"{asset}: no clip {clip!r} (clips: {', '.join(character.clips) or 'none'})")
     return character, character.clips[clip]
@@ -271,11 +286,23 @@ class FrameWriter:
     or, for any other path, a folder of ``frame_NNNN.png``. A file is written beside its target and renamed at the end, so
     an interrupted run leaves the old file as it was."""
 
+    MIN_FPS = 100 / 65535  # a frame per 655.35 s, GIF's longest delay (imageio turns MP4 rates below 5e-7 into 0)
+    MAX_GIF_FPS = 100.0  # GIF delays are whole centiseconds
+
     def __init__(self, output, fps):
         self.output, self.fps = Path(output), fps
         self.folder = self.output.suffix.lower() not in OUTPUT_SUFFIXES
+        self._check_rate()
         self._writer, self._count = None, 0
         self._temporary = self.output.with_name(f".{self.output.stem}.partial{self.output.suffix}")
+
+    def _check_rate(self):
+        """Refuse a rate the file cannot hold, before anything is written."""
+        suffix = self.output.suffix.lower()
+        high = self.MAX_GIF_FPS if suffix == ".gif" else MAX_FPS
+        if suffix in (".gif", ".mp4") and not self.MIN_FPS <= self.fps <= high:
+            raise PlaybackError(f"-o {self.output}: a {suffix} file plays {self.MIN_FPS:.4g} to {high:g} frames "
+                                f"per second, not --fps {self.fps:g}")
 
     def __enter__(self):
         if self.folder:
