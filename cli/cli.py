@@ -277,7 +277,8 @@ def _add_cache_options(command, what):
 
 def _add_frame_options(command):
     command.add_argument("--clips", help="comma-separated NAME, NAME@START:END (seconds) or "
-                                         "NAME@START%%:END%% (default: every clip)")
+                                         "NAME@START%%:END%% (default: every clip); in a NAME, \\@ \\, and "
+                                         "\\\\ stand for @ , and \\")
     command.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     command.add_argument("--stride", type=int, default=1, help="keep every N-th frame")
     command.add_argument("--max-frames", type=int, help="keep at most N frames, evenly spread")

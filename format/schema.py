@@ -319,9 +319,14 @@ def check_values(tensors, dims):
 
 
 def _finite(a):
-    """Whether every value is finite, from the bounds (NaN propagates): no mask of the
-    tensor's size."""
-    return a.size == 0 or bool(np.isfinite(a.min()) and np.isfinite(a.max()))
+    """Whether every value is finite, without a mask of the tensor's size: from the
+    bounds (NaN propagates), or for float16, whose bounds numpy finds 100× slower, from
+    the exponent bits (all ones: infinity or NaN)."""
+    if a.size == 0:
+        return True
+    if a.dtype == np.float16:
+        return int(np.bitwise_and(a.view(np.uint16), 0x7C00).max()) < 0x7C00
+    return bool(np.isfinite(a.min()) and np.isfinite(a.max()))
 
 
 def _unit_quaternions(name, tensors):

@@ -28,6 +28,8 @@ def with_value(name, row, value):
     ("clips/0/rotation/values", 3, [0, 0, 0, 0], "row 3 is not a unit quaternion (squared length 0)"),
     ("skeleton/rest_translation", 0, [np.inf, 0, 0], "holds NaN or infinite values"),
     ("skin/inverse_binds", 0, np.full((4, 4), np.nan), "holds NaN or infinite values"),
+    ("model/coefficients", (1, 2, 0), np.inf, "holds NaN or infinite values"),  # float16: checked by its bits
+    ("model/coefficients", (2, 0, 1), -np.nan, "holds NaN or infinite values"),
 ])
 def test_a_verified_read_refuses_bad_values_the_fast_read_lets_through(tmp_path, name, row, value, message):
     path = written(tmp_path / "bad.prt", with_value(name, row, value))
