@@ -132,8 +132,9 @@ def draco_attributes(doc, primitive, path):
         values = np.asarray(attribute["data"])
         found.append((primitive["attributes"][semantic], values.reshape(len(values), -1),
                       f"{path}.attributes.{semantic}"))
-    faces = np.asarray(mesh.faces)
-    found.append((primitive["indices"], faces.reshape(-1, 1), f"{path}.indices"))
+    found.append((primitive["indices"], np.asarray(mesh.faces).reshape(-1, 1), f"{path}.indices"))
+    for accessor, _, apath in found:
+        doc.item("accessors", accessor, apath)
     return found
 
 

@@ -150,13 +150,20 @@ class Document:
                                    f"({_megabytes(limit)})")
 
     def numbers(self, obj, key, path, length, default):
+        """``obj[key]``, an array of ``length`` finite numbers, or ``default`` when absent."""
+        array = self.number_list(obj, key, path, length)
+        return np.array(default, dtype=np.float64) if array is None else array
+
+    def number_list(self, obj, key, path, length=None):
+        """``obj[key]``, an array of finite numbers (``length`` of them, if given), or None
+        when absent."""
         value = obj.get(key)
         if value is None:
-            return np.array(default, dtype=np.float64)
-        if (not isinstance(value, list) or len(value) != length
+            return None
+        if (not isinstance(value, list) or length is not None and len(value) != length
                 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
-            raise self.error(_join(path, key), f"must be an array of {length} numbers")
-        array = np.array(value, dtype=np.float64)
+            raise self.error(_join(path, key), f"must be an array of {'' if length is None else f'{length} '}numbers")
+        array = np.array([_as_float(x) for x in value], dtype=np.float64)
         if not np.all(np.isfinite(array)):
             raise self.error(_join(path, key), "must be finite")
         return array
@@ -461,6 +468,14 @@ class Document:
 
 def _join(path, key):
     return f"{path}.{key}" if path else key
+
+
+def _as_float(number):
+    """A JSON number as a float; an integer beyond float range is infinite, not an error."""
+    try:
+        return float(number)
+    except OverflowError:
+        return np.inf
 
 
 def _shown(text, limit=120):

@@ -272,8 +272,7 @@ class _Geometry:
         mesh = doc.item("meshes", node["mesh"], f"{npath}.mesh")
         skin = self._skin(node["skin"], f"{npath}.skin") if "skin" in node else None
         mpath = f"meshes[{node['mesh']}]"
-        weights = _morph_weights(doc, node.get("weights"), f"{npath}.weights",
-                                 mesh.get("weights"), f"{mpath}.weights")
+        weights = _morph_weights(doc, node, npath, mesh, mpath)
         name = doc.name(mesh, mpath, None) or doc.name(node, npath, f"mesh_{node['mesh']}")
         for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
             self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
@@ -445,18 +444,10 @@ class _Geometry:
         return mesh, self.parts, texcoords, np.concatenate(c["material"])
 
 
-def _morph_weights(doc, node_weights, node_path, mesh_weights, mesh_path):
+def _morph_weights(doc, node, node_path, mesh, mesh_path):
     """The default morph weights: the node's, else the mesh's, else none."""
-    weights, path = (node_weights, node_path) if node_weights is not None else (mesh_weights, mesh_path)
-    if weights is None:
-        return None
-    if not isinstance(weights, list) or not all(
-            isinstance(w, (int, float)) and not isinstance(w, bool) for w in weights):
-        raise doc.error(path, "must be an array of numbers")
-    weights = np.array(weights, dtype=np.float64)
-    if not np.all(np.isfinite(weights)):
-        raise doc.error(path, "must be finite")
-    return weights
+    weights = doc.number_list(node, "weights", node_path)
+    return weights if weights is not None else doc.number_list(mesh, "weights", mesh_path)
 
 
 def _pad(a, width):
