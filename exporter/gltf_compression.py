@@ -4,8 +4,8 @@ The decoding itself is the maintained libraries' (DracoPy, and meshoptimizer's P
 package); this module checks the extensions' JSON against what it points into, asks the
 document to bound the decoded size before anything is allocated, and hands back plain
 arrays or bytes, so that accessors read compressed data as they read any other. It knows
-the document only by its checked-access methods (``integer``, ``extension``, ``error``,
-``claim``, ``buffer_range``, ``view_bytes``).
+the document only by its checked-access methods (``integer``, ``item``, ``extension``,
+``error``, ``shown``, ``claim``, ``buffer_range``, ``view_bytes``).
 """
 
 import importlib.util
@@ -103,7 +103,7 @@ def _check_meshopt_layout(doc, path, mode, filter_name, count, stride):
 def _choice(doc, obj, key, path, choices, default=None):
     value = obj.get(key, default)
     if not isinstance(value, str) or value not in choices:
-        raise doc.error(f"{path}.{key}", f"must be one of {', '.join(choices)}, got {value!r}")
+        raise doc.error(f"{path}.{key}", f"must be one of {', '.join(choices)}, got {doc.shown(value)}")
     return value
 
 
@@ -118,7 +118,7 @@ def draco_attributes(doc, primitive, path):
     extension = doc.extension(primitive, DRACO, path)
     mode = primitive.get("mode", TRIANGLES)
     if mode != TRIANGLES:
-        raise doc.error(f"{path}.mode", f"must be TRIANGLES (4) with {DRACO}, got {mode!r}")
+        raise doc.error(f"{path}.mode", f"must be TRIANGLES (4) with {DRACO}, got {doc.shown(mode)}")
     if "indices" not in primitive:
         raise doc.error(f"{path}.indices", f"is required with {DRACO}")
     semantics = _draco_semantics(doc, extension, primitive, epath)

@@ -19,6 +19,7 @@ import errno
 import io
 import json
 import os
+import reprlib
 import stat
 import struct
 from pathlib import Path
@@ -51,6 +52,16 @@ IMAGE_PIXELS_PER_FILE = 2**27  # ... and the images a file's textures read, this
 IMAGE_FILE_BYTES = 2**28  # an external image file may hold this many bytes
 
 
+def shown(value):
+    """A JSON value quoted for a one-line error, cut short and shallow: a value from a
+    file can be megabytes long or nested a thousand deep."""
+    return _SHORT_REPR.repr(value)
+
+
+_SHORT_REPR = reprlib.Repr()
+_SHORT_REPR.maxlevel, _SHORT_REPR.maxstring, _SHORT_REPR.maxlong, _SHORT_REPR.maxother = 3, 100, 40, 100
+
+
 class GltfError(ValueError):
     """A glTF file that cannot be read as it is; the message names file and JSON path."""
 
@@ -61,6 +72,8 @@ class GltfError(ValueError):
 
 class Document:
     """The JSON of a glTF file and its buffers' bytes, with checked access."""
+
+    shown = staticmethod(shown)
 
     def __init__(self, file, gltf, buffers):
         self.file = Path(file)
@@ -108,7 +121,7 @@ class Document:
         """``json[key][index]`` after checking that ``index`` (found at ``path``) is valid."""
         items = self.list(key)
         if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(items):
-            raise self.error(path, f"{index!r} is not a valid index into {key} ({len(items)} entries)")
+            raise self.error(path, f"{shown(index)} is not a valid index into {key} ({len(items)} entries)")
         entry = items[index]
         if not isinstance(entry, dict):
             raise self.error(f"{key}[{index}]", "must be an object")
@@ -119,7 +132,7 @@ class Document:
         if value is None:
             raise self.error(_join(path, key), "is required")
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise self.error(_join(path, key), f"must be an integer >= {minimum}, got {value!r}")
+            raise self.error(_join(path, key), f"must be an integer >= {minimum}, got {shown(value)}")
         return value
 
     def name(self, obj, path, default):
@@ -219,11 +232,11 @@ class Document:
         base = self.file.parent.resolve()
         target = (base / relative).resolve()
         if not target.is_relative_to(base):
-            raise self.error(path, f"{_shown(relative)} climbs out of the file's folder")
+            raise self.error(path, f"{shown(relative)} climbs out of the file's folder")
         try:
             data = _read_regular_file(target, limit)
         except OSError as exc:
-            raise self.error(path, f"cannot read {_shown(relative)} next to the file: {exc.strerror or exc}") from None
+            raise self.error(path, f"cannot read {shown(relative)} next to the file: {exc.strerror or exc}") from None
         self.stored_bytes += len(data)
         return data
 
@@ -235,13 +248,13 @@ class Document:
                                    "only relative paths and data: URIs are read")
         relative = unquote(parts.path)
         if any(ord(c) < 32 or ord(c) == 127 for c in uri + relative):  # urlsplit drops some
-            raise self.error(path, f"{_shown(uri)} holds a control character")
+            raise self.error(path, f"{shown(uri)} holds a control character")
         try:
             relative.encode("utf-8")
         except UnicodeEncodeError:
-            raise self.error(path, f"{_shown(relative)} is not valid Unicode") from None
+            raise self.error(path, f"{shown(relative)} is not valid Unicode") from None
         if relative.startswith(("/", "\\")) or Path(relative).is_absolute():
-            raise self.error(path, f"absolute path {_shown(relative)} is refused")
+            raise self.error(path, f"absolute path {shown(relative)} is refused")
         return relative
 
     def image_bytes(self, index):
@@ -303,13 +316,13 @@ class Document:
         dtype = self._component_type(accessor, apath)
         kind = accessor.get("type")
         if not isinstance(kind, str) or kind not in TYPE_SHAPES:
-            raise self.error(_join(apath, "type"), f"unknown type {kind!r}")
+            raise self.error(_join(apath, "type"), f"unknown type {shown(kind)}")
         return dtype, kind, self.integer(accessor, "count", apath, minimum=1)
 
     def _component_type(self, obj, path):
         code = obj.get("componentType")
         if type(code) is not int or code not in COMPONENT_TYPES:
-            raise self.error(_join(path, "componentType"), f"unknown component type {code!r}")
+            raise self.error(_join(path, "componentType"), f"unknown component type {shown(code)}")
         return COMPONENT_TYPES[code]
 
     def _read_accessor(self, index):
@@ -319,7 +332,7 @@ class Document:
         shape = TYPE_SHAPES[kind]
         normalized = accessor.get("normalized", False)
         if not isinstance(normalized, bool):
-            raise self.error(_join(path, "normalized"), f"must be true or false, got {normalized!r}")
+            raise self.error(_join(path, "normalized"), f"must be true or false, got {shown(normalized)}")
         if normalized and dtype.kind == "f" or normalized and dtype == np.uint32:
             raise self.error(_join(path, "normalized"), f"is not allowed for {dtype}")
         if index in self._decoded_accessors:
@@ -478,13 +491,8 @@ def _as_float(number):
         return np.inf
 
 
-def _shown(text, limit=120):
-    """``text`` quoted for an error line, cut short: a URI can be megabytes long."""
-    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
-
-
 def _megabytes(nbytes):
-    return f"{nbytes / 2**20:.1f} MiB"
+    return f"{nbytes / 2**20:.1f} MiB" if nbytes < 2**100 else f"{shown(nbytes)} bytes"
 
 
 def _read_regular_file(path, limit=None):

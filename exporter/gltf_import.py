@@ -18,7 +18,7 @@ from ..runtime.rig import Rig
 from ..runtime.skeleton import Pose, Skeleton
 from ..runtime.skinning import SkinnedMesh
 from .gltf_compression import DRACO, MESHOPT, missing_decoder
-from .gltf_document import Document, GltfError
+from .gltf_document import Document, GltfError, shown
 
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
@@ -119,13 +119,13 @@ def _check_extensions(doc, warnings):
     for i, name in enumerate(_extension_names(doc, "extensionsRequired")):
         path = f"extensionsRequired[{i}]"
         if name not in SUPPORTED_EXTENSIONS:
-            raise doc.error(path, f"{name!r} is required but not supported "
+            raise doc.error(path, f"{shown(name)} is required but not supported "
                                   f"(supported: {', '.join(SUPPORTED_EXTENSIONS)})")
         if name in (DRACO, MESHOPT) and missing_decoder(name):
             raise doc.error(path, f"{name} is required and its decoder is not installed: {missing_decoder(name)}")
     for i, name in enumerate(_extension_names(doc, "extensionsUsed")):
         if name not in SUPPORTED_EXTENSIONS:
-            warnings.append(f"extensionsUsed[{i}]: {name!r} is not supported; ignored")
+            warnings.append(f"extensionsUsed[{i}]: {shown(name)} is not supported; ignored")
 
 
 def _extension_names(doc, key):
@@ -515,7 +515,7 @@ def _read_channel(doc, animation, channel, path, position, warnings):
         raise doc.error(f"{path}.target", "is required")
     kind = target.get("path")
     if not isinstance(kind, str):
-        raise doc.error(f"{path}.target.path", f"must be a string, got {kind!r}")
+        raise doc.error(f"{path}.target.path", f"must be a string, got {shown(kind)}")
     if "node" not in target:
         return None  # targets defined by an extension
     node = target["node"]
@@ -523,21 +523,21 @@ def _read_channel(doc, animation, channel, path, position, warnings):
     if kind == "weights":
         return node
     if kind not in PATH_WIDTH:
-        raise doc.error(f"{path}.target.path", f"unknown path {kind!r}")
+        raise doc.error(f"{path}.target.path", f"unknown path {shown(kind)}")
     if node not in position:
         warnings.append(f"{path}: targets node {node}, which is not in the scene; ignored")
         return None
     samplers = doc.list("samplers", animation, path.rsplit(".", 1)[0])
     s = channel.get("sampler")
     if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < len(samplers):
-        raise doc.error(f"{path}.sampler", f"{s!r} is not a valid sampler index")
+        raise doc.error(f"{path}.sampler", f"{shown(s)} is not a valid sampler index")
     spath = f"{path.rsplit('.', 1)[0]}.samplers[{s}]"
     sampler = samplers[s]
     if not isinstance(sampler, dict):
         raise doc.error(spath, "must be an object")
     interpolation = sampler.get("interpolation", "LINEAR")
     if not isinstance(interpolation, str) or interpolation not in INTERPOLATIONS:
-        raise doc.error(f"{spath}.interpolation", f"unknown interpolation {interpolation!r}")
+        raise doc.error(f"{spath}.interpolation", f"unknown interpolation {shown(interpolation)}")
     times = _sampler_input(doc, sampler, spath)
     width = PATH_WIDTH[kind]
     keys = 3 if interpolation == "CUBICSPLINE" else 1

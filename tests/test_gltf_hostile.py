@@ -67,11 +67,11 @@ def refused(path, pattern):
 # -- sizes the JSON implies ---------------------------------------------------------------
 
 
-@pytest.mark.parametrize("count", [2**24, 2**26, 2**40])
+@pytest.mark.parametrize("count", [2**24, 2**26, 2**40, 10**400])
 def test_an_accessor_of_zeros_is_bounded_by_the_file(tmp_path, count):
     gltf = triangle_gltf()
     gltf["accessors"][0] = {"componentType": 5126, "count": count, "type": "VEC3"}
-    refused(save(tmp_path, gltf), r"attributes\.POSITION: the file's data would take .* MiB in all, more than "
+    refused(save(tmp_path, gltf), r"attributes\.POSITION: the file's data would take .* (MiB|bytes) in all, more than "
                                   r"\d+ stored bytes may describe")
 
 
@@ -136,7 +136,8 @@ def _error_of(path):
     ("a\x00b.bin", r"'a\\x00b.bin' holds a control character"),
     ("line\nbreak.bin", r"'line\\nbreak.bin' holds a control character"),
     ("a\ud800.bin", r"'a\\ud800.bin' is not valid Unicode"),
-    ("x" * 5000, r"cannot read 'x{120}'\.\.\. \(5000 characters\) next to the file"),
+    ("x" * 5000, r"cannot read 'x{40,60}\.\.\.x{40,60}' next to the file"),
+    ("[" * 990 + "]" * 990, r"cannot read '\[{40,60}\.\.\.\]{40,60}' next to the file"),
 ])
 def test_uris_that_name_no_regular_file_are_refused(tmp_path, uri, message):
     gltf = triangle_gltf()
@@ -145,6 +146,13 @@ def test_uris_that_name_no_regular_file_are_refused(tmp_path, uri, message):
 
 
 # -- wrong JSON types, anywhere -----------------------------------------------------------
+
+
+def _nested(depth):
+    value = []
+    for _ in range(depth):
+        value = [value]
+    return value
 
 
 def _animated(gltf):
@@ -179,6 +187,8 @@ WRONG_TYPES = [
     (lambda g: g.update(extensionsUsed=[["KHR_x"]]), r"extensionsUsed\[0\]: must be a string, got list"),
     (lambda g: g["buffers"][0].update(extensions=[1]), r"buffers\[0\]\.extensions: must be an object"),
     (lambda g: g["nodes"][0].update(matrix=[[1]] * 16), r"nodes\[0\]\.matrix: must be an array of 16 numbers"),
+    (lambda g: g["accessors"][0].update(type=_nested(700)), r"accessors\[0\]\.type: unknown type \[\[\[\[\.\.\.\]\]\]\]$"),
+    (lambda g: g["accessors"][0].update(count=[3] * 1000), r"accessors\[0\]\.count: must be an integer >= 1, got \[3, 3, 3, 3, 3, 3, \.\.\.\]$"),
 ]
 
 
