@@ -65,23 +65,24 @@ def meshopt_view(doc, view, path):
     doc.claim(count * stride, epath)
     meshopt = _decoder(doc, MESHOPT, epath)
     try:
-        if mode == "ATTRIBUTES":
-            decoded = meshopt.decode_vertex_buffer(count, stride, source).view(np.uint8).reshape(-1)
-            if filter_name != "NONE":
-                decoded = _MESHOPT_FILTERS[filter_name](meshopt)(decoded, count, stride)
-        else:
-            decode = meshopt.decode_index_buffer if mode == "TRIANGLES" else meshopt.decode_index_sequence
-            decoded = decode(count, stride, source).view(np.uint8)[:count * stride]
+        return memoryview(_decode_meshopt(meshopt, mode, filter_name, source, count, stride))
     except (RuntimeError, ValueError) as exc:
         raise doc.error(epath, f"does not decode: {exc}") from None
-    return memoryview(np.ascontiguousarray(decoded))
 
 
-_MESHOPT_FILTERS = {
-    "OCTAHEDRAL": lambda meshopt: meshopt.decode_filter_oct,
-    "QUATERNION": lambda meshopt: meshopt.decode_filter_quat,
-    "EXPONENTIAL": lambda meshopt: meshopt.decode_filter_exp,
-}
+MESHOPT_FILTER_DECODERS = {"OCTAHEDRAL": "decode_filter_oct", "QUATERNION": "decode_filter_quat",
+                           "EXPONENTIAL": "decode_filter_exp"}
+
+
+def _decode_meshopt(meshopt, mode, filter_name, source, count, stride):
+    """``count × stride`` decoded bytes (uint8) of one compressed view."""
+    if mode == "ATTRIBUTES":
+        decoded = meshopt.decode_vertex_buffer(count, stride, source).view(np.uint8).reshape(-1)
+        if filter_name != "NONE":
+            decoded = getattr(meshopt, MESHOPT_FILTER_DECODERS[filter_name])(decoded, count, stride)
+        return decoded
+    decode = meshopt.decode_index_buffer if mode == "TRIANGLES" else meshopt.decode_index_sequence
+    return np.ascontiguousarray(decode(count, stride, source).view(np.uint8)[:count * stride])
 
 
 def _check_meshopt_layout(doc, path, mode, filter_name, count, stride):

@@ -153,7 +153,7 @@ def _read_skeleton(doc, warnings):
             parent_of[child] = i
     roots = _scene_roots(doc, parent_of)
     order, frontier = [], sorted(roots)
-    for level in range(MAX_DEPTH + 1):
+    for _ in range(MAX_DEPTH + 1):
         order.extend(frontier)
         frontier = sorted(c for n in frontier for c in nodes[n].get("children", []))
         if not frontier:
