@@ -17,7 +17,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__
-from .format.errors import printable
 
 BAD_INPUT = 2
 INVALID = 1
@@ -107,6 +106,8 @@ def _terminate(signum, frame):
 
 def _say(text, stream=None):
     """Print a line that may hold names from files, escaped (``printable``)."""
+    from .format.errors import printable
+
     print(printable(text), file=stream or sys.stdout)
 
 
