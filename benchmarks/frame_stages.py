@@ -1,25 +1,27 @@
-"""Where a runtime frame's time goes beyond skinning: its stages, timed inside the frame.
+"""Where a runtime frame's time goes beyond skinning: its public stages, timed inside the frame.
 
-    python benchmarks/frame_stages.py [ASSET.prt ...] [--budget-mb 1 0.2] [--cache DIR] [--frames 500]
+    python benchmarks/frame_stages.py [ASSET.prt ...] [--budget-mb 1 0.2] [--instances 1] [--cache DIR] [--frames 500]
 
-Each stage is the frame cut short after one more step (so it pays the cache misses the
-step causes in the steps before it, as the whole frame does); the increments add up
-to ``Character.evaluate``. The stages follow ``evaluate`` step by step, through the
-character's internals, so this script changes with it:
+Each stage is the frame cut short after one more public stage of ``Character`` (so it
+pays the cache misses the stage causes in the ones before it, as the whole frame
+does); the increments add up to ``Character.evaluate``:
 
-- ``skinning``: sample the pose and skin (the ratio's denominator);
-- ``checks``: plus the pose, frame and light checks and the character frame;
+- ``skinning``: sample the poses, joint matrices and skin (the ratio's denominator);
+- ``sample``: the poses alone;
+- ``checks``: plus the checks of the instances and poses;
+- ``joint_matrices``: plus the global matrices, palette and character frames;
 - ``features``: plus the pose features;
-- ``lights``: plus the light turned into the model's frames;
-- ``weights``: plus pose and light folded into the block weights;
-- ``radiance``: plus the basis product and the gather into the frame;
-- ``frame``: the whole ``evaluate`` (plus the weights copy and the albedo).
+- ``lights``: plus the lights turned into the model's frames;
+- ``weights``: plus pose and light folded into the block weights (``evaluate_weights``:
+  all the GPU path does on the CPU);
+- ``skin``: plus skinning;
+- ``frame``: plus shading, the whole ``evaluate``.
 
 With no assets, times the assets ``benchmarks/runtime.py`` does (RobotExpressive and
 BrainStem, default options) at each ``--budget-mb`` (1, the default budget, unless
 told): a smaller model shows what is left when the model's numbers shrink. Rounds
-alternate the stages, as ``exporter/speed.py`` does. Prints one JSON object per asset
-(milliseconds, medians) and writes benchmarks/results/frame_stages.json.
+alternate the stages (``exporter/speed.py``). Prints one JSON object per asset
+(milliseconds per frame, medians) and writes benchmarks/results/frame_stages.json.
 """
 
 import argparse
@@ -32,62 +34,54 @@ import numpy as np
 from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.speed import timings, turning_sky
+from artprt.exporter.speed import alternating_timings, turning_sky
 from artprt.runtime import Character
 
 
-def stage_steps(character, frames):
-    """The frame's stages, each a function of the frame number (0 … frames + 49)."""
-    clip = max(character.clips.values(), key=lambda c: c.duration)
-    times = np.linspace(0.0, clip.duration, frames + 50)
-    lights = turning_sky(character.sh_order)
-    pose, frame = character.rest_pose(), character.new_frame()
-    positions, normals = character.rig.empty_vertices(), character.rig.empty_vertices()
-    model = character.model
+def stage_steps(character, frames, count=1):
+    """The frame's stages on ``count`` instances, each a function of the frame number (0 … frames + 49)."""
+    clips = sorted(character.clips.values(), key=lambda c: -c.duration)
+    chosen = [clips[i % len(clips)] for i in range(count)]
+    phases = np.linspace(0.0, 1.0, count, endpoint=False)
+    times = np.linspace(0.0, 1.0, frames + 50)
+    turning = np.stack([light.coefficients for light in turning_sky(character.sh_order)])
+    lights = turning[(np.arange(len(turning))[:, None] + np.arange(count)) % len(turning)]  # [k]: every instance's
+    shaded, skinned = character.new_instances(count), character.new_instances(count)
+    durations = np.array([clip.duration for clip in chosen])
+
+    def sample(k, instances=shaded):
+        character.sample(instances, chosen, (times[k] + phases) % 1.0 * durations)
 
     def skinning(k):
-        clip.sample(times[k], out=pose)
-        character.rig.pose(pose, positions, normals)
+        sample(k, skinned)
+        character.joint_matrices(skinned)
+        character.skin(skinned)
 
-    def checks(k):
-        clip.sample(times[k], out=pose)
-        character._check_frame(frame)
-        character.check_pose(pose)
-        character._set_world_lighting(lights[k % len(lights)])
-        character.rig.pose(pose, frame.positions, frame.normals, out_frame=frame.character_frame)
+    steps = [("sample", sample),
+             ("checks", lambda k: (shaded.check(character), character.check_pose(shaded.poses))),
+             ("joint_matrices", lambda k: character.joint_matrices(shaded)),
+             ("features", lambda k: character.pose_features(shaded)),
+             ("lights", lambda k: character.light(shaded, lights[k % len(lights)])),
+             ("weights", lambda k: character.block_weights(shaded)),
+             ("skin", lambda k: character.skin(shaded)),
+             ("frame", lambda k: character.shade(shaded))]
 
-    def features(k):
-        checks(k)
-        return character.pose_features(pose)
+    def cut_after(last):
+        def run(k):
+            for _, step in steps[:last + 1]:
+                step(k)
+        return run
 
-    def lights_(k):
-        return features(k), character._lighting(frame)
-
-    def weights(k):
-        model.lighting_weights(*lights_(k))
-
-    def radiance(k):
-        model.irradiance(*lights_(k), out=frame.radiance)
-
-    def full(k):
-        clip.sample(times[k], out=pose)
-        character.evaluate(pose, lights[k % len(lights)], out=frame)
-
-    return {"skinning": skinning, "checks": checks, "features": features, "lights": lights_, "weights": weights,
-            "radiance": radiance, "frame": full}
+    return {"skinning": skinning, **{name: cut_after(i) for i, (name, _) in enumerate(steps)}}
 
 
-def measure(path, frames, rounds=10):
+def measure(path, frames, count=1, rounds=10):
     character = Character.load(path)
-    steps = stage_steps(character, frames)
-    run = max(frames // rounds, 1)
-    seconds = {name: [timings(step, run, warmup=50)] for name, step in steps.items()}
-    for first in range(45 + run, 45 + run * rounds, run):  # as exporter/speed.py's rounds
-        for name, step in steps.items():
-            seconds[name].append(timings(step, run, warmup=5, first=first))
-    medians = {name: 1e3 * float(np.median(np.concatenate(s))) for name, s in seconds.items()}
-    names = list(medians)
-    return {"name": "frame_stages", "asset": Path(path).name, "frames": run * rounds, "stages_ms": medians,
+    seconds = alternating_timings(stage_steps(character, frames, count), frames, rounds)
+    medians = {name: 1e3 * float(np.median(s)) for name, s in seconds.items()}
+    names = list(medians)[1:]  # the cumulative stages, after skinning
+    return {"name": "frame_stages", "asset": Path(path).name, "instances": count, "frames": len(seconds["frame"]),
+            "stages_ms": medians,
             "increments_ms": {b: medians[b] - medians[a] for a, b in zip(names, names[1:])},
             "ratio": medians["frame"] / medians["skinning"]}
 
@@ -98,13 +92,14 @@ def main():
     parser.add_argument("--budget-mb", type=float, nargs="+", default=[1.0])
     parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
     parser.add_argument("--frames", type=int, default=500)
+    parser.add_argument("--instances", type=int, default=1, help="evaluate this many instances per frame")
     args = parser.parse_args()
     results = []
     with tempfile.TemporaryDirectory() as folder:
         cache = BakeCache(args.cache or default_cache_folder())
         assets = args.assets or [path for budget in args.budget_mb for path in speed_assets(folder, cache, budget)]
         for path in assets:
-            result = {**measure(path, args.frames), **context()}
+            result = {**measure(path, args.frames, args.instances), **context()}
             print(json.dumps(result), flush=True)
             results.append(result)
     write_results("frame_stages", results)

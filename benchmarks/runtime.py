@@ -10,7 +10,8 @@ frames of its longest clip under the turning ``sky`` preset:
 - ``frame``: sample the pose, skin, evaluate transfer and shade (``Character.evaluate``);
 - ``skinning``: sample the pose and skin (what a renderer does without artprt), and
   ``skin_only`` without the sampling;
-- ``gpu``: sample, evaluate, upload palette and weights, draw 640×480 and read it back.
+- ``gpu``: the GPU path: sample, ``evaluate_weights`` (no vertex work on the CPU),
+  upload palette and weights, draw 640×480 and read it back.
 
 ``ratio`` is frame ÷ skinning (medians). BLAS and numpy use the machine's cores, as an
 engine's frame would. Prints one JSON object per asset and writes
@@ -38,14 +39,13 @@ def measure(path, frames, gpu_frames, ctx):
     clip = character.clips[result["clip"]]
     times = np.linspace(0.0, clip.duration, gpu_frames + 5)
     lights = turning_sky(character.sh_order)
-    pose, frame = character.rest_pose(), character.new_frame()
+    instance = character.new_instances()
     renderer = Renderer(character, (640, 480), ctx=ctx)
 
     def gpu(k):
-        clip.sample(times[k], out=pose)
-        character.evaluate(pose, lights[k % len(lights)], out=frame)
-        renderer.set_pose(pose)
-        renderer.set_weights(frame.weights)
+        clip.sample(times[k], out=instance.poses[0])
+        character.evaluate_weights(instance, lights[k % len(lights)])
+        renderer.show(instance)
         renderer.render(np.eye(4))
 
     gpu_s = timings(gpu, gpu_frames, warmup=5)

@@ -68,5 +68,5 @@ def in_joint_frames(character, frames, transfers):
     entries = frame_entries(character.rig)
     pose = character.skeleton.rest_pose()
     for frame, transfer in zip(frames, transfers):
-        to_joint = character_to_joint(character.rig, frame_pose(character, frame, pose))
+        to_joint = character_to_joint(character.skeleton, character.mesh, frame_pose(character, frame, pose))
         yield rotate_sh(transfer, to_joint[entries], int(np.sqrt(transfer.shape[-1])))

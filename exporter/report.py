@@ -157,17 +157,18 @@ def frame_images(run, truths):
     frame = run.frame_sets[set_name][index]
     truth = truths[set_name][index]
     character = run.runtime
-    pose = frame_pose(run.character, frame, character.rest_pose())
-    shaded = character.evaluate(pose, Lighting.preset("sky", order=run.order))
+    shaded = character.new_instances()
+    frame_pose(run.character, frame, shaded.poses[0])
+    character.evaluate(shaded, Lighting.preset("sky", order=run.order))
     sample = run.set_samples(set_name)[index]
 
     def radiance(transfer):
-        return character.albedo_over_pi * (transfer @ shaded.lighting)
+        return character.albedo_over_pi * (transfer @ shaded.character_lights[0])
 
     renderer = Renderer(character, IMAGE_SIZE, textures=base_color_images(run.source))
     try:
-        view = Camera.around(character, [pose], IMAGE_SIZE).view_projection(0.0)
-        renderer.set_pose(pose)
+        view = Camera.around(shaded.positions, IMAGE_SIZE).view_projection(0.0)
+        renderer.set_palette(shaded.palette)
         reference = radiance(truth)
         scale = float(np.mean(luminance(reference))) + 1e-12
 

@@ -2,8 +2,8 @@
 
 Shared by ``benchmarks/runtime.py`` and ``artprt evaluate``, so that both report the
 same figure: a frame (sample the pose, skin, evaluate transfer, shade:
-``Character.evaluate``) over the frames of the character's longest clip under a turning
-sky, and skinning (sample and skin) in the same run.
+``Character.evaluate`` on one instance) over the frames of the character's longest clip
+under a turning sky, and skinning (sample, joint matrices and skin) in the same run.
 """
 
 import time
@@ -29,39 +29,43 @@ def turning_sky(order, count=64):
     return [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, count, endpoint=False)]
 
 
-def frame_timings(character, frames=500, rounds=10):
-    """Median and 99th-percentile milliseconds of a frame and of skinning, and their ratio.
+def alternating_timings(steps, frames, rounds=10, warmup=50):
+    """Seconds ``{name: (frames,)}`` of each ``steps[name](k)``, the steps taking turns in
+    ``rounds`` runs of frames/rounds each (``warmup`` frames before the first run, 5
+    before each later one), so that a machine whose speed drifts over seconds slows them
+    alike and their ratios hold; each run keeps its own cache behaviour, as a run of
+    frames in an engine would. Together the runs measure k = warmup … warmup + frames − 1
+    once each, so ``steps`` must accept k up to that."""
+    run = max(frames // rounds, 1)
+    seconds = {name: [timings(step, run, warmup=warmup)] for name, step in steps.items()}
+    for first in range(warmup - 5 + run, warmup - 5 + run * rounds, run):  # each warms up on the 5 before it
+        for name, step in steps.items():
+            seconds[name].append(timings(step, run, warmup=5, first=first))
+    return {name: np.concatenate(measured) for name, measured in seconds.items()}
 
-    The three measurements take turns in ``rounds`` runs of frames/rounds each (50
-    warm-up frames before the first, 5 before each later one), so that a machine whose
-    speed drifts over seconds slows them alike and the ratio holds; each run keeps its
-    own cache behaviour, as a run of frames in an engine would. Together the runs
-    measure the clip times 50 … frames + 49 once each.
-    """
+
+def frame_timings(character, frames=500, rounds=10):
+    """Median and 99th-percentile milliseconds of a frame and of skinning on one
+    instance, and their ratio, taking turns (:func:`alternating_timings`)."""
     clip = max(character.clips.values(), key=lambda c: c.duration)
     times = np.linspace(0.0, clip.duration, frames + 50)
     lights = turning_sky(character.sh_order)
-    pose, frame = character.rest_pose(), character.new_frame()
-    positions, normals = character.rig.empty_vertices(), character.rig.empty_vertices()
+    shaded, skinned = character.new_instances(), character.new_instances()
 
     def full(k):
-        clip.sample(times[k], out=pose)
-        character.evaluate(pose, lights[k % len(lights)], out=frame)
+        clip.sample(times[k], out=shaded.poses[0])
+        character.evaluate(shaded, lights[k % len(lights)])
 
     def skinning(k):
-        clip.sample(times[k], out=pose)
-        character.rig.pose(pose, positions, normals)
+        clip.sample(times[k], out=skinned.poses[0])
+        skin_only(k)
 
     def skin_only(k):
-        character.rig.pose(pose, positions, normals)
+        character.joint_matrices(skinned)
+        character.skin(skinned)
 
-    steps = (full, skinning, skin_only)
-    run = max(frames // rounds, 1)
-    seconds = [[timings(step, run, warmup=50)] for step in steps]
-    for first in range(45 + run, 45 + run * rounds, run):  # each run warms up on the 5 times before it
-        for step, measured in zip(steps, seconds):
-            measured.append(timings(step, run, warmup=5, first=first))
-    frame_s, skin_s, skin_only_s = (np.concatenate(measured) for measured in seconds)
+    seconds = alternating_timings({"frame": full, "skinning": skinning, "skin_only": skin_only}, frames, rounds)
+    frame_s, skin_s, skin_only_s = seconds["frame"], seconds["skinning"], seconds["skin_only"]
     return {
         "clip": clip.name, "frames": len(frame_s),
         "frame_ms_median": 1e3 * float(np.median(frame_s)), "frame_ms_p99": 1e3 * float(np.percentile(frame_s, 99)),

@@ -1,7 +1,7 @@
 """A character loaded from a .prt asset: skeleton, skinned mesh, clips and transfer model,
-with no glTF in sight; ``evaluate`` turns a pose and a light into a shaded frame."""
+with no glTF in sight; its frame stages turn the poses and lights of any number of
+instances into palettes, block weights and shaded vertices."""
 
-from dataclasses import dataclass
 from math import isfinite, isqrt, pi
 
 import numpy as np
@@ -10,10 +10,10 @@ from ..format import read_asset
 from ..format.quantize import skin_weights
 from .clips import CUBICSPLINE, PATHS, Channel, Clip
 from .features import PoseFeatures
+from .instances import Instances
 from .joint_frames import JointLighting, character_to_joint
-from .rig import Rig
 from .skeleton import Pose, Skeleton
-from .sh import ShRotation, rotate_sh
+from .sh import rotate_sh
 from .skinning import SkinnedMesh
 from .transfer_model import model_from_tensors
 from .transforms import quat_normalize, quat_slerp
@@ -21,71 +21,49 @@ from .transforms import quat_normalize, quat_slerp
 UNIT_QUATERNION = 1e-3  # how far from 1 the squared length of a pose's quaternion may be
 
 
-@dataclass
-class Frame:
-    """What :meth:`Character.evaluate` fills, owned by the caller and reused every frame.
+class Character:
+    """A character's immutable data, loaded once and shared by threads and instances:
+    ``skeleton``, ``mesh``, ``clips`` (name → :class:`Clip`), the pose ``features``, the
+    transfer ``model`` and the asset's ``metadata``; ``albedo`` ``(V, 3)``, and
+    ``texcoords`` ``(V, 2)`` and ``material_index`` ``(V,)`` for renderers (None when
+    the asset has none).
 
-    ``positions``, ``normals`` ``(V, 3)`` float32, scene space; ``radiance`` ``(V, 3)``
-    float32, outgoing RGB radiance albedo/π · T·L with albedo the material's base colour
-    factor (a renderer multiplies in the base colour texture per pixel), stored
-    channel-planar (``radiance.T`` is contiguous) because that is the fast product;
-    ``character_frame`` ``(4, 4)`` character → scene; ``lighting`` ``(C, 3)`` float32,
-    the light turned into the character frame; ``weights`` ``(K, 3)`` float32, pose and
-    lighting folded per vertex component (``(B·K, 3)``, K per block, for a model of
-    vertex blocks): what a GPU needs, beside the vertex basis.
+    Everything that changes per frame lives in :class:`Instances`
+    (``new_instances(count)``). A frame is a sequence of stages, each reading some of
+    the instances' arrays and writing others, for every instance in the same numpy
+    calls:
+
+    ``sample`` (poses) → ``joint_matrices`` (global matrices, palette, character
+    frames) → ``pose_features`` → ``light`` (each block's light in its frame) →
+    ``block_weights`` → on the CPU only: ``skin`` (positions, normals) → ``shade``
+    (radiance). :meth:`evaluate` runs them all after checking their inputs;
+    :meth:`evaluate_weights` stops at the block weights, which with the palette are all
+    that a vertex shader needs. ``transfer(pose)`` gives the per-vertex SH transfer
+    itself, for analysis.
     """
 
-    positions: np.ndarray
-    normals: np.ndarray
-    radiance: np.ndarray
-    character_frame: np.ndarray
-    lighting: np.ndarray
-    weights: np.ndarray = None
-
-
-class Character:
-    """``Character.load(path)``; ``clips[name].sample(t)`` gives a pose, ``evaluate(pose,
-    lighting, out=frame)`` its skinned, shaded :class:`Frame` and ``transfer(pose)`` its
-    per-vertex SH transfer in the character frame. ``texcoords`` ``(V, 2)`` and
-    ``material_index`` ``(V,)`` are there for renderers (None when the asset has none)."""
-
-    def __init__(self, rig, clips, features, model, metadata, albedo=None, texcoords=None, material_index=None):
-        self.rig, self.clips, self.features, self.model, self.metadata = rig, clips, features, model, metadata
-        self.texcoords, self.material_index = texcoords, material_index
-        self._features = None if features is None else np.empty(features.count)
-        self._squares, self._rotation_lengths = np.empty((rig.skeleton.node_count, 4)), np.empty(rig.skeleton.node_count)
-        self.albedo = (np.ones((rig.mesh.vertex_count, 3), np.float32) if albedo is None
+    def __init__(self, skeleton, mesh, clips, features, model, metadata, albedo=None, texcoords=None,
+                 material_index=None):
+        self.skeleton, self.mesh, self.clips, self.features, self.model = skeleton, mesh, clips, features, model
+        self.metadata, self.texcoords, self.material_index = metadata, texcoords, material_index
+        self.albedo = (np.ones((mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.ascontiguousarray(albedo, dtype=np.float32))
-        # albedo / π, what transfer · light is multiplied by; channel-planar, as frames are
+        # albedo / π, what transfer · light is multiplied by, as channel rows (3, V): radiance's layout
         self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
-        self._rotation = ShRotation(self.sh_order)
-        frames = None if model is None else model.frames
-        self._joint_lighting = None if frames is None else JointLighting(frames, self.sh_order, rig.mesh.palette_size)
-        self._world_lighting = np.zeros((self.sh_order ** 2, 3))
-        v, c = rig.mesh.vertex_count, self.sh_order ** 2
-        self.frame_shapes = {"positions": (v, 3), "normals": (v, 3), "radiance": (v, 3), "character_frame": (4, 4),
-                             "lighting": (c, 3), "weights": None if model is None else model.weight_shape}
+        self.joint_lighting = None if model is None else JointLighting(model.frames, self.sh_order,
+                                                                       mesh.palette_size)
 
     @classmethod
     def load(cls, path):
         asset = read_asset(path, verify=True)
         doc = asset.metadata
         skeleton = _skeleton(asset, doc["skeleton"]["names"])
-        rig = Rig(skeleton, _mesh(asset))
         clips = {clip.name: clip for clip in clips_from_asset(asset, skeleton.rest)}
         model = model_from_tensors(asset.tensors)
         features = None if model is None else PoseFeatures(skeleton, doc["pose_features"]["kind"])
         optional = {name: asset[f"mesh/{name}"] if f"mesh/{name}" in asset else None
                     for name in ("texcoords", "material_index")}
-        return cls(rig, clips, features, model, doc, vertex_albedo(asset), **optional)
-
-    @property
-    def skeleton(self):
-        return self.rig.skeleton
-
-    @property
-    def mesh(self):
-        return self.rig.mesh
+        return cls(skeleton, _mesh(asset), clips, features, model, doc, vertex_albedo(asset), **optional)
 
     @property
     def sh_order(self):
@@ -95,6 +73,10 @@ class Character:
     @property
     def name(self):
         return self.metadata.get("source", {}).get("file", "this asset")
+
+    def new_instances(self, count=1):
+        """The per-instance state of ``count`` instances (allocate once, reuse every frame)."""
+        return Instances(self, count)
 
     def rest_pose(self):
         return self.skeleton.rest_pose()
@@ -138,21 +120,22 @@ class Character:
         raise ValueError(f"{self.name}: no skeleton node {key!r} (nodes: {len(names)})")
 
     def check_pose(self, pose):
-        """A ValueError saying what is wrong with ``pose`` for this skeleton, if anything.
+        """A ValueError saying what is wrong with ``pose`` (one, or stacked ``(I, N, ·)``)
+        for this skeleton, if anything.
 
-        Every frame checks its pose, so the common case costs a few reductions: finite
+        Every frame checks its poses, so the common case costs a few reductions: finite
         bounds and quaternion lengths within 10⁻³ of one pass; anything else is looked
         at value by value."""
         n = self.skeleton.node_count
         if not isinstance(pose, Pose):
             raise ValueError(f"pose must be a runtime Pose, got {type(pose).__name__}")
+        stack = getattr(pose.rotation, "shape", (None,))[:-2]
         for path, width in (("translation", 3), ("rotation", 4), ("scale", 3)):
             values = getattr(pose, path)
-            if getattr(values, "shape", None) != (n, width):
-                raise ValueError(f"pose.{path} must have shape ({n}, {width}) (one row per skeleton node), "
+            if getattr(values, "shape", None) != stack + (n, width):
+                raise ValueError(f"pose.{path} must have shape {stack + (n, width)} (one row per skeleton node), "
                                  f"got {getattr(values, 'shape', type(values).__name__)}")
-        np.multiply(pose.rotation, pose.rotation, out=self._squares)
-        lengths = np.add.reduce(self._squares, axis=1, out=self._rotation_lengths)
+        lengths = np.einsum("...i,...i->...", pose.rotation, pose.rotation)
         shortest, longest = lengths.min(initial=1.0), lengths.max(initial=1.0)
         bounds = (pose.translation.min(initial=0.0), pose.translation.max(initial=0.0),
                   pose.scale.min(initial=0.0), pose.scale.max(initial=0.0), shortest, longest)
@@ -163,81 +146,139 @@ class Character:
         for path in ("translation", "rotation", "scale"):
             if not np.isfinite(getattr(pose, path)).all():
                 raise ValueError(f"pose.{path} has a value that is not finite")
-        length = np.einsum("ij,ij->i", pose.rotation, pose.rotation)
-        if np.abs(length - 1.0).max(initial=0.0) > UNIT_QUATERNION:
-            raise ValueError(f"pose.rotation of node {int(np.abs(length - 1.0).argmax())} is not a unit quaternion")
+        length = np.abs(np.einsum("...i,...i->...", pose.rotation, pose.rotation) - 1.0)
+        if length.max(initial=0.0) > UNIT_QUATERNION:
+            *instance, node = np.unravel_index(int(length.argmax()), length.shape)
+            where = f" of instance {int(instance[0])}" if instance else ""
+            raise ValueError(f"pose.rotation of node {int(node)}{where} is not a unit quaternion")
 
-    def new_frame(self):
-        """A :class:`Frame` for :meth:`evaluate` (allocate once, reuse every frame)."""
-        arrays = {name: None if shape is None else np.zeros(shape, np.float32)
-                  for name, shape in self.frame_shapes.items()}
-        arrays["character_frame"] = np.eye(4)
-        arrays["radiance"] = np.zeros(self.frame_shapes["radiance"][::-1], np.float32).T  # channel-planar
-        return Frame(**arrays)
+    # the frame's stages --------------------------------------------------------------
 
-    def evaluate(self, pose, lighting, out=None):
-        """Skin ``pose`` and shade it under world-frame RGB SH ``lighting`` (a Lighting or
-        an ``(n², 3)`` array; other orders are truncated or zero-padded) into ``out``.
+    def sample(self, instances, clips, times):
+        """Stage 1, poses: ``instances.poses[i]`` = ``clips[i]`` at ``times[i]`` seconds.
+        ``clips``: a clip or clip name for every instance, or one per instance; ``times``:
+        one time or one per instance. The instances of one clip are sampled together."""
+        chosen = self._clips_for(clips, instances.count)
+        times = np.broadcast_to(np.asarray(times, dtype=np.float64), (instances.count,))
+        if not np.isfinite(times).all():
+            raise ValueError("clip times must be finite")
+        for clip in {id(clip): clip for clip in chosen}.values():
+            members = np.flatnonzero([c is clip for c in chosen])
+            clip.sample_instances(times[members], instances.poses, members)
+        return instances.poses
 
-        The light is turned into the character frame, then folded with the pose into
-        one RGB weight per vertex component before it is expanded over the vertices.
-        """
+    def _clips_for(self, clips, count):
+        chosen = [clips] * count if isinstance(clips, (str, Clip)) else list(clips)
+        if len(chosen) != count:
+            raise ValueError(f"give one clip for every instance or one per instance ({count}), got {len(chosen)}")
+        for k, clip in enumerate(chosen):
+            if isinstance(clip, str):
+                if clip not in self.clips:
+                    raise ValueError(f"{self.name}: no clip {clip!r} (clips: {', '.join(self.clips) or 'none'})")
+                chosen[k] = self.clips[clip]
+        return chosen
+
+    def joint_matrices(self, instances):
+        """Stage 2: ``poses`` and ``placements`` → ``global_matrices``, ``palette`` (joint
+        matrices) and ``character_frames`` (the root joint's rotation and translation)."""
+        self.skeleton.global_matrices(instances.poses, out=instances.global_matrices,
+                                      scratch=instances.local_matrices, placements=instances.placements)
+        self.mesh.palette_matrices(instances.global_matrices, out=instances.palette)
+        root = instances.global_matrices[:, self.skeleton.root_joint]
+        for part, matrix, frame in zip(instances.rigid_parts, root, instances.character_frames):
+            part.update(matrix, frame)
+        return instances.palette
+
+    def pose_features(self, instances):
+        """Stage 3: ``poses`` → ``features``, what the transfer model is a linear function of."""
         self._require_model()
-        frame = self.new_frame() if out is None else out
-        self._check_frame(frame)
-        self.check_pose(pose)
-        self._set_world_lighting(lighting)
-        self.rig.pose(pose, frame.positions, frame.normals, out_frame=frame.character_frame)
-        features = self.pose_features(pose)
-        self.model.irradiance(features, self._lighting(frame), out=frame.radiance)
-        frame.weights[...] = self.model.weights
-        np.multiply(frame.radiance, self.albedo_over_pi, out=frame.radiance)
-        return frame
+        return self.features.compute(instances.poses, out=instances.features, work=instances.feature_work)
 
-    def _lighting(self, frame):
-        """The light the model takes: in the character frame (which ``frame.lighting``
-        receives either way), or in each block's joint frame."""
-        if self._joint_lighting is None:
-            # L_char(ω) = L_world(Rω): the world light turned by Rᵀ
-            return self._rotation.rotate(self._world_lighting, frame.character_frame[:3, :3].T, out=frame.lighting)
-        return self._joint_lighting.update(self.rig.joint_matrices, frame.character_frame, self._world_lighting,
-                                           frame.lighting)
+    def light(self, instances, lighting):
+        """Stage 4: world-frame RGB SH ``lighting`` (a Lighting or ``(n², 3)`` array for
+        every instance, or ``(I, n², 3)`` / a list of Lightings, one per instance; other
+        orders are truncated or zero-padded) into ``world_lights``, then with ``palette``
+        and ``character_frames`` → ``block_lights``, each block's light in its joint's
+        frame (or the character frame), and ``character_lights``."""
+        self._require_model()
+        self._set_world_lights(instances, lighting)
+        return self.joint_lighting.update(instances.palette, instances.character_frames, instances.world_lights,
+                                          instances.block_lights, instances.character_lights,
+                                          instances.lighting_work)
 
-    def _set_world_lighting(self, lighting):
-        coefficients = getattr(lighting, "coefficients", lighting)
+    def block_weights(self, instances):
+        """Stage 5: ``features`` and ``block_lights`` → ``weights``, pose and light folded
+        into K RGB weights per block."""
+        self._require_model()
+        return self.model.fold(instances.features, instances.block_lights, instances.weights, instances.model_work)
+
+    def skin(self, instances):
+        """Stage 6 (CPU path): ``palette`` → ``positions`` and ``normals`` in scene space."""
+        return self.mesh.skin(instances.palette, instances.positions, instances.normals, instances.skinning)
+
+    def shade(self, instances):
+        """Stage 7 (CPU path): ``weights`` → ``radiance`` = albedo/π · Σ_k B[v, k] W[b_v, k]."""
+        self._require_model()
+        planes = instances.radiance.transpose(0, 2, 1)  # (I, 3, V), contiguous
+        self.model.radiance(instances.weights, planes, instances.model_work)
+        np.multiply(planes, self.albedo_over_pi.T, out=planes)
+        return instances.radiance
+
+    def evaluate_weights(self, instances, lighting):
+        """Check the inputs, then stages 2–5: the palette and the block weights of every
+        instance, what the GPU path uploads (no vertex work on the CPU)."""
+        self._require_model()
+        instances.check(self)
+        self.check_pose(instances.poses)
+        self.joint_matrices(instances)
+        self.pose_features(instances)
+        self.light(instances, lighting)
+        return self.block_weights(instances)
+
+    def evaluate(self, instances, lighting):
+        """Check the inputs, then stages 2–7: every instance skinned and shaded under its
+        light (``instances.positions``, ``normals``, ``radiance``)."""
+        self.evaluate_weights(instances, lighting)
+        self.skin(instances)
+        self.shade(instances)
+        return instances
+
+    def _set_world_lights(self, instances, lighting):
+        coefficients = _coefficients(lighting)
         shape = getattr(coefficients, "shape", None)
-        if (shape is None or len(shape) != 2 or shape[1] != 3 or shape[0] < 1
-                or isqrt(shape[0]) ** 2 != shape[0]):
-            raise ValueError(f"lighting must be a Lighting or RGB SH coefficients of shape (n², 3), got {shape}")
-        count = min(shape[0], len(self._world_lighting))
-        self._world_lighting[:count] = coefficients[:count]
-        self._world_lighting[count:] = 0.0
-        if not (isfinite(self._world_lighting.min()) and isfinite(self._world_lighting.max())):
+        if (shape is None or len(shape) not in (2, 3) or shape[-1] != 3 or shape[-2] < 1
+                or isqrt(shape[-2]) ** 2 != shape[-2] or (len(shape) == 3 and shape[0] != instances.count)):
+            raise ValueError(f"lighting must be a Lighting or RGB SH coefficients of shape (n², 3), or "
+                             f"({instances.count}, n², 3) for one per instance, got {shape}")
+        world = instances.world_lights
+        count = min(shape[-2], world.shape[1])
+        world[:, :count] = coefficients[..., :count, :]
+        world[:, count:] = 0.0
+        if not (isfinite(world.min()) and isfinite(world.max())):
             raise ValueError("lighting has a coefficient that is not finite")
-
-    def _check_frame(self, frame):
-        for name, shape in self.frame_shapes.items():
-            got = getattr(getattr(frame, name, None), "shape", None)
-            if got != shape:
-                raise ValueError(f"frame.{name} must have shape {shape} for {self.name}, got {got} "
-                                 "(make frames with character.new_frame())")
 
     def _require_model(self):
         if self.model is None:
             raise ValueError(f"{self.name} has no transfer model")
 
-    def pose_features(self, pose):
-        return self.features.compute(pose, out=self._features)
-
     def transfer(self, pose, out=None):
-        """Transfer ``(V, n²)`` float32 of ``pose``, in the character frame and vertex order."""
+        """Transfer ``(V, n²)`` float32 of ``pose``, in the character frame and vertex
+        order (an analysis call: it allocates)."""
         self._require_model()
-        transfer = self.model.evaluate(self.pose_features(pose), out=out)
+        self.check_pose(pose)
+        transfer = self.model.evaluate(self.features.compute(pose), out=out)
         if self.model.frames is None:
             return transfer
-        to_character = character_to_joint(self.rig, pose).transpose(0, 2, 1)[self.model.vertex_frames()]
-        transfer[...] = rotate_sh(transfer, to_character, self.sh_order)  # vertex by vertex: not a per-frame path
+        to_character = character_to_joint(self.skeleton, self.mesh, pose).transpose(0, 2, 1)
+        transfer[...] = rotate_sh(transfer, to_character[self.model.vertex_frames()], self.sh_order)
         return transfer
+
+
+def _coefficients(lighting):
+    """The SH array of a Lighting, an array, or a list of Lightings (stacked)."""
+    if isinstance(lighting, (list, tuple)) and lighting and hasattr(lighting[0], "coefficients"):
+        return np.stack([light.coefficients for light in lighting])
+    return getattr(lighting, "coefficients", lighting)
 
 
 def blend_poses(a, b, weight, out=None):

@@ -64,35 +64,33 @@ class ChannelGroup:
         self.is_cubic = self.interpolation == CUBICSPLINE
         self.any_cubic = bool(self.is_cubic.any())
 
-    def sample(self, t):
-        """Values ``(C, D)`` of every channel at time ``t``."""
-        local_t = np.clip(t, self.start_time, self.end_time)
+    def sample(self, times):
+        """Values ``(M, C, D)`` of every channel at each of ``times`` ``(M,)``."""
+        local_t = np.clip(times[:, None], self.start_time, self.end_time)  # (M, C)
         k0 = np.searchsorted(self.shifted_times, local_t + self.shift, side="right") - 1
         k0 = np.clip(k0, self.first, np.maximum(self.last - 1, self.first))
         k1 = np.minimum(k0 + 1, self.last)
         t0, t1 = self.times[k0], self.times[k1]
         dt = t1 - t0
         alpha = np.divide(local_t - t0, dt, out=np.zeros_like(dt), where=dt > 0)
-        alpha[self.is_step] = np.floor(alpha[self.is_step])
+        alpha[:, self.is_step] = np.floor(alpha[:, self.is_step])
         v0, v1 = self.values[k0], self.values[k1]
         if self.path == "rotation":
             result = quat_slerp(v0, v1, alpha)
         else:
-            result = v0 + (v1 - v0) * alpha[:, None]
+            result = v0 + (v1 - v0) * alpha[..., None]
         if self.any_cubic:
             cubic = self.is_cubic
-            result[cubic] = _hermite(
-                v0[cubic], self.out_tangents[k0[cubic]] * dt[cubic, None],
-                v1[cubic], self.in_tangents[k1[cubic]] * dt[cubic, None],
-                alpha[cubic],
-            )
+            span = dt[:, cubic, None]
+            result[:, cubic] = _hermite(v0[:, cubic], self.out_tangents[k0[:, cubic]] * span,
+                                        v1[:, cubic], self.in_tangents[k1[:, cubic]] * span, alpha[:, cubic])
             if self.path == "rotation":
-                result[cubic] = quat_normalize(result[cubic])
+                result[:, cubic] = quat_normalize(result[:, cubic])
         return result
 
 
 def _hermite(p0, m0, p1, m1, s):
-    s = s[:, None]
+    s = s[..., None]
     s2, s3 = s * s, s * s * s
     return (
         (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0
@@ -121,9 +119,19 @@ class Clip:
         """The pose at time ``t`` seconds (clamped to the clip)."""
         out = self.rest.copy() if out is None else out
         out.assign(self.rest)
+        times = np.array([float(t)])
         for group in self.groups:
-            getattr(out, group.path)[group.nodes] = group.sample(float(t))
+            getattr(out, group.path)[group.nodes] = group.sample(times)[0]
         return out
+
+    def sample_instances(self, times, poses, instances):
+        """Stacked ``poses[instances[m]]`` = the pose at ``times[m]``, for every m at once
+        (a crowd's instances that play this clip)."""
+        for path in PATHS:
+            getattr(poses, path)[instances] = getattr(self.rest, path)
+        rows = instances[:, None]
+        for group in self.groups:
+            getattr(poses, group.path)[rows, group.nodes] = group.sample(times)
 
     def __repr__(self):
         return f"Clip({self.name!r}, duration={self.duration:.3f}s)"

@@ -16,6 +16,8 @@ products q qᵀ times one fixed ``(16, 9)`` matrix per joint: a handful of numpy
 per frame instead of quaternion algebra, and no sign fix, since q and −q agree.
 """
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..format.metadata import POSE_FEATURE_KINDS as FEATURE_KINDS
@@ -25,7 +27,8 @@ _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
 
 
 class PoseFeatures:
-    """The feature map of one skeleton: ``compute(pose, out)`` gives ``(count,)`` float64."""
+    """The feature map of one skeleton, immutable: ``compute(pose, out, work)`` gives
+    ``(count,)`` float64, or ``(I, count)`` for ``I`` stacked poses."""
 
     def __init__(self, skeleton, kind=FEATURE_KINDS[0]):
         if kind not in FEATURE_KINDS:
@@ -35,12 +38,7 @@ class PoseFeatures:
         self.joints = np.array([j for j in skeleton.joints if j != root], dtype=np.int64)
         self.rest_inverse = skeleton.rest.rotation[self.joints] * (-1.0, -1.0, -1.0, 1.0)
         self.count = _WIDTH[kind] * len(self.joints)
-        if kind == "matrix":
-            count = len(self.joints)
-            self._forms = self._matrix_forms()
-            self._quats = np.empty((count, 4))
-            self._outer = np.empty((count, 4, 4))
-            self._result = np.empty((count, 1, 9))
+        self._forms = self._matrix_forms() if kind == "matrix" else None
 
     def _matrix_forms(self):
         """M_j ``(J, 16, 9)`` with vec(R(r_j⁻¹·q) − I) = vec(q qᵀ)·M_j, by polarization
@@ -57,25 +55,45 @@ class PoseFeatures:
         return forms.reshape(-1, 16, 9)
 
     def relative_rotations(self, pose):
-        """Quaternions R_rest⁻¹·R ``(J, 4)`` with w ≥ 0."""
-        q = quat_multiply(self.rest_inverse, pose.rotation[self.joints])
-        q *= np.where(q[:, 3:] < 0.0, -1.0, 1.0)
+        """Quaternions R_rest⁻¹·R ``(…, J, 4)`` with w ≥ 0."""
+        q = quat_multiply(self.rest_inverse, pose.rotation[..., self.joints, :])
+        q *= np.where(q[..., 3:] < 0.0, -1.0, 1.0)
         return q
 
-    def compute(self, pose, out=None):
-        out = np.empty(self.count) if out is None else out
+    def new_work(self, count=None):
+        """Scratch for :meth:`compute` on one pose (``count`` None) or ``count`` stacked ones."""
+        if self.kind != "matrix":
+            return None
+        shape = (len(self.joints),) if count is None else (count, len(self.joints))
+        return FeatureWork(np.empty(shape + (4,)), np.empty(shape + (4, 4)), np.empty(shape + (1, 9)))
+
+    def compute(self, pose, out=None, work=None):
+        """The features ``(…, count)`` of a pose or stacked poses; with ``work`` from
+        :meth:`new_work`, the matrix kind allocates nothing."""
+        stack = pose.rotation.shape[:-2]
+        out = np.empty(stack + (self.count,)) if out is None else out
         if self.kind == "matrix":
-            np.take(pose.rotation, self.joints, axis=0, out=self._quats)
-            np.multiply(self._quats[:, :, None], self._quats[:, None, :], out=self._outer)
-            np.matmul(self._outer.reshape(-1, 1, 16), self._forms, out=self._result)
-            out[:] = self._result.reshape(-1)
+            work = self.new_work(*stack) if work is None else work
+            np.take(pose.rotation, self.joints, axis=-2, out=work.quaternions)
+            np.multiply(work.quaternions[..., :, None], work.quaternions[..., None, :], out=work.outer)
+            np.matmul(work.outer.reshape(stack + (-1, 1, 16)), self._forms, out=work.result)
+            out[...] = work.result.reshape(out.shape)
             return out
         q = self.relative_rotations(pose)
         if self.kind == "quaternion":
-            out[:] = q[:, :3].ravel()
+            out[...] = q[..., :3].reshape(out.shape)
         else:
-            out[:] = euler_xyz(quat_to_matrix(q)).ravel()
+            out[...] = euler_xyz(quat_to_matrix(q)).reshape(out.shape)
         return out
+
+
+@dataclass
+class FeatureWork:
+    """The matrix kind's buffers: each joint's quaternion, its outer product, its features."""
+
+    quaternions: np.ndarray
+    outer: np.ndarray
+    result: np.ndarray
 
 
 def euler_xyz(matrices):

@@ -22,17 +22,19 @@ DEGENERATE = 1e-12  # a column shorter than this has no direction
 
 
 class FrameAxes:
-    """Gram–Schmidt frames of ``count`` joint matrices at once, as columns: every
-    operand is a contiguous row of ``count`` values (small numpy calls on strided
-    views cost several times more), in buffers reused from frame to frame."""
+    """Gram–Schmidt frames of many joint matrices at once (``shape`` of them: a count,
+    or instances × joints), as columns: every operand is a row of those values (small
+    numpy calls on strided views cost several times more), in buffers reused from
+    frame to frame."""
 
-    def __init__(self, count):
-        self._square = np.empty((3, count))
-        self._dot, self._product, self._x_length, self._y_length, self._divisor = np.empty((5, count))
+    def __init__(self, shape):
+        shape = np.atleast_1d(shape).tolist()
+        self._square = np.empty((3, *shape))
+        self._dot, self._product, self._x_length, self._y_length, self._divisor = np.empty((5, *shape))
 
     def compute(self, first, second, out):
-        """``out`` ``(9, count)``: rows x, y, z (3 each) of the frame of columns c₀ =
-        ``first``, c₁ = ``second`` ``(3, count)``; the identity where there is none."""
+        """``out`` ``(9, *shape)``: rows x, y, z (3 each) of the frame of columns c₀ =
+        ``first``, c₁ = ``second`` ``(3, *shape)``; the identity where there is none."""
         x, y, z = out[0:3], out[3:6], out[6:9]
         np.copyto(x, first)
         x_length = self._normalize(x, self._x_length)
@@ -68,52 +70,81 @@ def joint_rotations(matrices, out):
     return out
 
 
-def character_to_joint(rig, pose):
+def character_to_joint(skeleton, mesh, pose):
     """M_j = R_jᵀ · R_c ``(P, 3, 3)`` for every palette entry in ``pose``: ``rotate_sh(T,
     M_j)`` turns a character-frame transfer into entry j's frame, ``rotate_sh(T, M_jᵀ)``
-    back. Leaves ``rig.joint_matrices``, the latest frame's, alone."""
-    matrices = rig.global_matrices(pose)
-    joints = rig.mesh.palette_matrices(matrices)
+    back (an analysis call: it allocates)."""
+    matrices = skeleton.global_matrices(pose)
+    joints = mesh.palette_matrices(matrices)
     axes = joint_rotations(joints, np.empty((len(joints), 3, 3)))  # rows: R_jᵀ
-    return axes @ rig.skeleton.character_frame(matrices)[:3, :3]
+    return axes @ skeleton.character_frame(matrices)[:3, :3]
 
 
 class JointLighting:
-    """The light of every block in its joint's frame, for a model of joint-frame blocks.
+    """The light of every block in its frame, for a crowd's instances at once.
 
-    ``frames`` ``(B,)``: the palette entry of each block; ``palette_size``: P. ``update``
-    takes the first two columns of each entry's joint matrix, makes its frame
-    (:class:`FrameAxes`), turns the world light into every frame and the character
-    frame (which a frame reports too) in one batched rotation, then gathers it per
-    block: all on rotations as columns, in its own buffers.
+    ``frames`` ``(B,)``: the palette entry of each block (None: every block lives in
+    the character frame); ``palette_size``: P. Immutable; the buffers are a crowd's
+    :class:`LightingWork`. :meth:`update` takes the first two columns of each
+    entry's joint matrix, makes its frame (:class:`FrameAxes`), turns each
+    instance's world light into its frames and its character frame (which a frame
+    reports too) in one batched rotation, then gathers it per block: all on
+    rotations as columns.
     """
 
     def __init__(self, frames, order, palette_size):
-        entries, block_entry = np.unique(np.asarray(frames, dtype=np.intp), return_inverse=True)
-        if len(entries) and not 0 <= entries[0] <= entries[-1] < palette_size:
+        frames = np.zeros(0, np.intp) if frames is None else np.asarray(frames, dtype=np.intp)
+        self.entries, block_entry = np.unique(frames, return_inverse=True)
+        if len(self.entries) and not 0 <= self.entries[0] <= self.entries[-1] < palette_size:
             raise ValueError(f"block frames must be palette entries below {palette_size}")
-        count, size = len(entries) + 1, order * order
-        self._rotation = light_rotations(order, count)
-        # flat positions in the (P, 4, 4) joint matrices of c₀, c₁: rows (column, component)
-        column, component = np.divmod(np.arange(6), 3)
-        self._columns_index = entries[None, :] * 16 + (component * 4 + column)[:, None]
-        self._columns = np.empty((6, len(entries)))
-        self._axes = FrameAxes(len(entries))
-        coefficient = np.arange(size)[:, None]
-        self._block_index = self._rotation.flat_index(coefficient, np.arange(3), block_entry[:, None, None])
-        self._character_index = self._rotation.flat_index(coefficient, np.arange(3), count - 1)
-        self._turned = np.empty(3 * size * count, np.float32)  # what blocks fold with: float32, as they are
-        self._character_rotation = self._rotation.entries[:, -1].reshape(3, 3)  # a view: Rᵀ of the character frame
-        self.block_lighting = np.empty((len(block_entry), size, 3), np.float32)
+        # the rotation each block's light takes: its entry's frame, or (after them) the character frame's
+        self._block_turn = block_entry.reshape(-1) if len(frames) else np.array([len(self.entries)])
+        self.order, self.palette_size = order, palette_size
 
-    def update(self, joint_matrices, character_frame, world_lighting, character_lighting):
-        """Block lights ``(B, n², 3)`` float32 (the buffer) for joint matrices ``(P, 4, 4)``
-        (C-contiguous); ``character_lighting`` ``(n², 3)`` receives the light in the
-        character frame."""
-        np.take(joint_matrices.reshape(-1), self._columns_index, out=self._columns, mode="clip")
-        self._axes.compute(self._columns[:3], self._columns[3:], self._rotation.entries[:, :-1])
-        self._character_rotation[...] = character_frame[:3, :3].T
-        np.copyto(self._turned, self._rotation.turn(world_lighting).reshape(-1))
-        np.take(self._turned, self._character_index, out=character_lighting, mode="clip")
-        np.take(self._turned, self._block_index, out=self.block_lighting, mode="clip")
-        return self.block_lighting
+    @property
+    def block_lights_shape(self):
+        """(B, 3, n²) per instance: one light per block (1 in the character frame), channel rows."""
+        return (len(self._block_turn), 3, self.order ** 2)
+
+    def new_work(self, count):
+        """The buffers of :meth:`update` for ``count`` instances."""
+        return LightingWork(self, count)
+
+    def update(self, joint_matrices, character_frames, world_lights, out_blocks, out_character, work):
+        """``out_blocks`` ``(B, I, 3, n²)`` float32: each instance's light in each block's
+        frame, for joint matrices ``(I, P, 4, 4)`` (C-contiguous), character frames
+        ``(I, 4, 4)`` and world lights ``(I, n², 3)``; ``out_character`` ``(I, n², 3)``
+        receives the lights in the character frames."""
+        turns = len(self.entries)
+        entries = work.rotation.entries.reshape(3, 3, work.count, turns + 1)
+        if turns:
+            np.take(joint_matrices.reshape(-1), work.columns_index, out=work.columns, mode="clip")
+            work.axes.compute(work.columns[:3], work.columns[3:], entries.reshape(9, work.count, -1)[:, :, :turns])
+        entries[:, :, :, turns] = character_frames[:, :3, :3].transpose(2, 1, 0)  # Rᵀ: scene → character
+        np.copyto(work.turned, work.rotation.turn(world_lights).reshape(-1))
+        np.take(work.turned, work.character_index, out=out_character, mode="clip")
+        np.take(work.turned, work.block_index, out=out_blocks, mode="clip")
+        return out_blocks
+
+
+class LightingWork:
+    """One crowd's buffers for :meth:`JointLighting.update`: the batched rotation, where
+    each joint frame's first two columns lie in the joint matrices, the frames' axes,
+    and the turned lights (float32, as blocks fold with them) with their gathers."""
+
+    def __init__(self, lighting, count):
+        turns, size = len(lighting.entries), lighting.order ** 2
+        self.count = count
+        self.rotation = light_rotations(lighting.order, turns + 1, count)
+        # flat positions in the (I, P, 4, 4) joint matrices of c₀, c₁: rows (column, component)
+        column, component = np.divmod(np.arange(6), 3)
+        instance = np.arange(count)[:, None] * (lighting.palette_size * 16)
+        self.columns_index = (instance + lighting.entries * 16)[None] + (component * 4 + column)[:, None, None]
+        self.columns = np.empty((6, count, turns))
+        self.axes = FrameAxes((count, turns))
+        coefficient, channel = np.arange(size), np.arange(3)[:, None]
+        instances = np.arange(count)[:, None, None]
+        self.block_index = self.rotation.flat_index(coefficient, channel, lighting._block_turn[:, None, None, None],
+                                                    instances)
+        self.character_index = self.rotation.flat_index(coefficient[:, None], np.arange(3), turns, instances)
+        self.turned = np.empty(3 * size * (turns + 1) * count, np.float32)

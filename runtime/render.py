@@ -1,16 +1,19 @@
-"""The GPU path: skinning and PRT shading in a moderngl vertex shader.
+"""The GPU path: skinning and PRT shading in a moderngl vertex shader, for a crowd.
 
-Per frame the CPU uploads two small buffers: the joint palette (P mat4) and the folded
-pose-and-lighting weights W (K RGB per block, see ``TransferModel.lighting_weights``),
-which the shader reads as ``light[]`` (``weights[]`` there are the skin weights). Each
-vertex blends its palette matrices, turns its normal by the cofactor, and sums its row
-of the vertex basis against its block's W: radiance = albedo/π · Σ_k B[v, k] W[b_v, k],
-exactly the CPU ``Character.evaluate`` (a global basis is one block). The fragment
-shader multiplies in the base colour texture.
+Per frame the CPU computes and uploads only what the vertex shader needs, for every
+instance: its joint palette (P matrices) and its block weights W (pose and light folded
+into K RGB weights per block, ``Character.evaluate_weights``), both straight from an
+:class:`~artprt.runtime.Instances` without reordering. One instanced draw per material
+renders every instance: each vertex blends its instance's palette matrices, turns its
+normal by the cofactor and sums its row of the vertex basis against its block's
+weights, radiance = albedo/π · Σ_k B[v, k] W[b_v, i, k], exactly the CPU
+``Character.shade`` (a global basis is one block). The fragment shader multiplies in
+the base colour texture.
 
-The same program also draws an uploaded per-vertex radiance (``"vertex"``): ground
-truth, unshadowed or an error map for comparisons, and the full model's shading, which
-has no vertex basis to sum.
+The same program can shade the skinned normal under each instance's world light without
+shadows (``"unshadowed"``, the draw PRT is measured against), or draw an uploaded
+per-vertex radiance (``"vertex"``): ground truth, an error map for comparisons, and the
+full model's shading, which has no vertex basis to sum.
 
 moderngl is imported here only; on a machine without a GPU, Mesa's llvmpipe runs it
 headless through EGL.
@@ -18,7 +21,10 @@ headless through EGL.
 
 import numpy as np
 
-PRT, VERTEX = "prt", "vertex"
+from .sh import clamped_cosine_factors
+
+PRT, UNSHADOWED, VERTEX = "prt", "unshadowed", "vertex"
+SOURCES = (PRT, VERTEX, UNSHADOWED)
 
 _VERTEX_SHADER = """
 #version 430
@@ -26,45 +32,89 @@ in vec3 in_position;
 in vec3 in_normal;
 in vec2 in_texcoord;
 in vec3 in_albedo;  // base colour factor / pi
-layout(std430, binding = 0) readonly buffer Palette { mat4 palette[]; };
+layout(std430, row_major, binding = 0) readonly buffer Palette { mat4 palette[]; };  // (I, P)
 layout(std430, binding = 1) readonly buffer Joints { uint joints[]; };
-layout(std430, binding = 2) readonly buffer Weights { float weights[]; };
+layout(std430, binding = 2) readonly buffer Weights { float weights[]; };  // skin weights
 layout(std430, binding = 3) readonly buffer Basis { float basis[]; };
-layout(std430, binding = 4) readonly buffer Light { vec4 light[]; };
+layout(std430, binding = 4) readonly buffer Light { float light[]; };  // block weights (B, I, 3, K), or (I, 3, V)
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
-uniform int source;  // 0: basis x light (PRT), 1: light[vertex] is the radiance
+layout(std430, binding = 6) readonly buffer Sky { float sky[]; };  // world lights (I, n², 3)
+uniform int source;  // 0: basis x block weights (PRT), 1: light holds per-vertex values, 2: unshadowed
+uniform bool times_albedo;  // per-vertex values are irradiance / pi (the full model), not radiance
 uniform mat4 view_projection;
 out vec3 v_position;
 out vec3 v_normal;
 out vec3 v_radiance;
 out vec2 v_texcoord;
 
+const float LOBE[ORDER * ORDER] = float[](LOBE_VALUES);  // [l * ORDER + m]: K_l^m (sqrt 2 for m > 0) A_l
+
+vec3 sky_light(int k) {
+    int at = (gl_InstanceID * ORDER * ORDER + k) * 3;
+    return vec3(sky[at], sky[at + 1], sky[at + 2]);
+}
+
+vec3 unshadowed(vec3 n) {  // sum_k A_l Y_k(n) L_k by sh.py's recurrence: polynomials in x, y, z
+    vec3 sum = vec3(0.0);
+    float cos_m = 1.0, sin_m = 0.0, diagonal = 1.0;
+    for (int m = 0; m < ORDER; ++m) {
+        if (m > 0) {
+            float c = n.x * cos_m - n.y * sin_m;
+            sin_m = n.x * sin_m + n.y * cos_m;
+            cos_m = c;
+            diagonal *= float(2 * m - 1);
+        }
+        float previous = 0.0, q = diagonal;
+        for (int l = m; l < ORDER; ++l) {
+            if (l == m + 1) {
+                previous = q;
+                q = float(2 * m + 1) * n.z * q;
+            } else if (l > m + 1) {
+                float next = (float(2 * l - 1) * n.z * q - float(l + m - 1) * previous) / float(l - m);
+                previous = q;
+                q = next;
+            }
+            float w = LOBE[l * ORDER + m] * q;
+            int k = l * l + l;
+            sum += m == 0 ? w * sky_light(k) : w * (cos_m * sky_light(k + m) + sin_m * sky_light(k - m));
+        }
+    }
+    return sum;
+}
+
 void main() {
     mat4 m = mat4(0.0);
+    int first = gl_InstanceID * PALETTE;
     for (int i = 0; i < INFLUENCES; ++i) {
         int k = gl_VertexID * INFLUENCES + i;
-        m += weights[k] * palette[joints[k]];
+        m += weights[k] * palette[first + int(joints[k])];
     }
     vec4 position = m * vec4(in_position, 1.0);
     mat3 a = mat3(m);
     mat3 cofactor = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
     float handedness = dot(a[0], cross(a[1], a[2])) < 0.0 ? -1.0 : 1.0;
     v_normal = normalize(handedness * (cofactor * in_normal));
-    vec3 irradiance = vec3(0.0);
     if (source == 0) {
         int row = gl_VertexID * COMPONENTS;
-        int weights_row = int(blocks[gl_VertexID]) * COMPONENTS;  // its block's K weights
-        for (int k = 0; k < COMPONENTS; ++k) irradiance += basis[row + k] * light[weights_row + k].rgb;
+        int at = ((int(blocks[gl_VertexID]) * INSTANCES + gl_InstanceID) * 3) * COMPONENTS;  // W[b, i, 0, 0]
+        vec3 irradiance = vec3(0.0);
+        for (int k = 0; k < COMPONENTS; ++k) {
+            float b = basis[row + k];
+            irradiance += b * vec3(light[at + k], light[at + COMPONENTS + k], light[at + 2 * COMPONENTS + k]);
+        }
         v_radiance = in_albedo * irradiance;
+    } else if (source == 1) {
+        int at = gl_InstanceID * 3 * VERTICES + gl_VertexID;
+        v_radiance = vec3(light[at], light[at + VERTICES], light[at + 2 * VERTICES]);
+        if (times_albedo) v_radiance *= in_albedo;
     } else {
-        v_radiance = light[gl_VertexID].rgb;
+        v_radiance = in_albedo * unshadowed(v_normal);
     }
     v_position = position.xyz;
     v_texcoord = in_texcoord;
     gl_Position = view_projection * position;
 }
 """
-
 _FRAGMENT_SHADER = """
 #version 430
 in vec3 v_position;
@@ -102,54 +152,63 @@ def create_context():
 
 
 class Renderer:
-    """Draws one :class:`~artprt.runtime.Character` with its transfer model on the GPU.
+    """Draws ``instances`` instances of one :class:`~artprt.runtime.Character` with its
+    transfer model on the GPU, one instanced draw per material.
 
     ``textures`` maps a material index to its base colour image ``(H, W, 3|4)`` uint8
-    (sRGB, glTF orientation: first row at the top). Call :meth:`set_pose` and
-    :meth:`set_weights` (or :meth:`set_vertex_radiance`) each frame, then
-    :meth:`render` or :meth:`capture`.
+    (sRGB, glTF orientation: first row at the top). Each frame: :meth:`show` the
+    instances (or :meth:`set_palette` and one of :meth:`set_weights`,
+    :meth:`set_unshadowed`, :meth:`set_vertex_radiance`), then :meth:`render`,
+    :meth:`draw` or :meth:`capture`.
     """
 
-    def __init__(self, character, size=(640, 480), ctx=None, textures=None, samples=4):
+    def __init__(self, character, size=(640, 480), ctx=None, textures=None, samples=4, instances=1):
         import moderngl
 
-        self.character, self.size = character, tuple(size)
+        self.character, self.size, self.instances = character, tuple(size), int(instances)
         self._own_context = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         mesh, model = character.mesh, character.model
         self.vertex_count, self.influences = mesh.vertex_count, mesh.joints.shape[1]
         rows = None if model is None else model.vertex_rows()
         self.components = 0 if rows is None else rows[0].shape[1]
-        defines = f"#define INFLUENCES {self.influences}\n#define COMPONENTS {max(self.components, 1)}\n"
-        vertex_shader = _VERTEX_SHADER.replace("#version 430\n", "#version 430\n" + defines)
+        self.order = character.sh_order
+        vertex_shader = _VERTEX_SHADER.replace("#version 430\n", "#version 430\n" + self._defines(mesh))
         self.program = self.ctx.program(vertex_shader=vertex_shader, fragment_shader=_FRAGMENT_SHADER)
         self.capture_program = self.ctx.program(vertex_shader=vertex_shader,
                                                 varyings=["v_position", "v_normal", "v_radiance"])
-        # the light buffer's rows: the weights, or a radiance per vertex
-        light_rows = max(self.vertex_count, 0 if rows is None else model.weight_shape[0])
-        self._light = np.zeros((light_rows, 4), np.float32)
-        self._storage = self._storage_buffers(character, rows)
-        self._palette = np.empty((mesh.palette_size, 4, 4), np.float32)
+        weight_count = 0 if model is None else model.block_count * 3 * model.vertex_components
+        self._light = np.zeros(self.instances * max(3 * self.vertex_count, weight_count), np.float32)
+        self._palette = np.empty((self.instances, mesh.palette_size, 4, 4), np.float32)
+        self._sky = np.zeros((self.instances, self.order ** 2, 3), np.float32)
+        self._storage = self._storage_buffers(mesh, rows)
         self._vertices = self._vertex_buffer(character)
         self._draws = self._material_draws(character, textures or {})
-        self.source = PRT
-        self._capture = self.ctx.buffer(reserve=self.vertex_count * 9 * 4)
+        self.source, self._times_albedo = PRT, False
+        self._capture = self.ctx.buffer(reserve=self.instances * self.vertex_count * 9 * 4)
         self._capture_vao = self.ctx.vertex_array(self.capture_program, self._attributes(self.capture_program))
         self._framebuffers(samples)
         self.exposure = 1.0
         self.view_projection = np.eye(4)
         self._moderngl = moderngl
 
-    def _storage_buffers(self, character, rows):
-        mesh = character.mesh
+    def _defines(self, mesh):
+        lobe = ", ".join(f"{value:.9e}" for value in clamped_cosine_factors(self.order).ravel())
+        return "".join(f"#define {name} {value}\n" for name, value in (
+            ("INFLUENCES", self.influences), ("COMPONENTS", max(self.components, 1)), ("ORDER", self.order),
+            ("PALETTE", mesh.palette_size), ("INSTANCES", self.instances), ("VERTICES", self.vertex_count),
+            ("LOBE_VALUES", lobe)))
+
+    def _storage_buffers(self, mesh, rows):
         basis, blocks = ((np.zeros(1, np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
         return {
-            0: self.ctx.buffer(reserve=mesh.palette_size * 64),
+            0: self.ctx.buffer(reserve=self._palette.nbytes),
             1: self.ctx.buffer(np.ascontiguousarray(mesh.joints, dtype=np.uint32).tobytes()),
             2: self.ctx.buffer(np.ascontiguousarray(mesh.weights, dtype=np.float32).tobytes()),
             3: self.ctx.buffer(np.ascontiguousarray(basis, dtype=np.float32).tobytes()),
             4: self.ctx.buffer(reserve=self._light.nbytes),
             5: self.ctx.buffer(np.ascontiguousarray(blocks, dtype=np.uint32).tobytes()),
+            6: self.ctx.buffer(reserve=self._sky.nbytes),
         }
 
     def _vertex_buffer(self, character):
@@ -203,37 +262,53 @@ class Renderer:
 
     # per frame -------------------------------------------------------------------------
 
-    def set_pose(self, pose):
-        """Upload the joint palette of ``pose``."""
-        self._palette[...] = self.character.rig.palette(pose).transpose(0, 2, 1)  # column-major mat4
+    def show(self, instances):
+        """Upload the palette and block weights of :class:`Instances` (after
+        ``Character.evaluate_weights``): PRT shading of every instance."""
+        self.set_palette(instances.palette)
+        self.set_weights(instances.weights)
+
+    def set_palette(self, palette):
+        """Upload the joint matrices ``(I, P, 4, 4)`` of every instance (``instances.palette``)."""
+        np.copyto(self._palette, palette)
         self._storage[0].write(self._palette)
 
     def set_weights(self, weights):
-        """PRT shading from the folded weights ``(K, 3)`` or ``(B·K, 3)`` of a frame
-        (``frame.weights``); the full model's weights are per vertex already."""
-        if self.components == 0:  # albedo / π folded in place, into the upload buffer
-            np.multiply(weights, self.character.albedo_over_pi, out=self._light[:len(weights), :3])
-            self._send(len(weights), VERTEX)
-        else:
-            self._upload_light(weights, PRT)
+        """PRT shading from the block weights ``(B, I, 3, K)`` (``instances.weights``),
+        uploaded as they are; the full model's are per vertex already."""
+        self._check_instances(weights.shape[1], "weights")
+        self._storage[4].write(np.ascontiguousarray(weights, dtype=np.float32))
+        self.source, self._times_albedo = (VERTEX, True) if self.components == 0 else (PRT, False)
+
+    def set_unshadowed(self, world_lights):
+        """Shade each instance's skinned normal under its world light ``(I, n², 3)``
+        (``instances.world_lights``), unshadowed: the draw that PRT replaces."""
+        self._check_instances(len(world_lights), "world lights")
+        count = min(world_lights.shape[1], self._sky.shape[1])
+        self._sky[:, :count] = world_lights[:, :count]
+        self._sky[:, count:] = 0.0
+        self._storage[6].write(self._sky)
+        self.source = UNSHADOWED
 
     def set_vertex_radiance(self, radiance):
-        """Draw this per-vertex radiance ``(V, 3)`` instead (ground truth, unshadowed, a map)."""
-        self._upload_light(radiance, VERTEX)
+        """Draw this per-vertex radiance ``(V, 3)`` (every instance) or ``(I, V, 3)``
+        instead (ground truth, unshadowed, a map)."""
+        radiance = np.asarray(radiance)
+        planes = self._light[:3 * self.instances * self.vertex_count].reshape(self.instances, 3, self.vertex_count)
+        planes[...] = np.swapaxes(radiance, -1, -2)
+        self._storage[4].write(planes)
+        self.source, self._times_albedo = VERTEX, False
 
-    def _upload_light(self, values, source):
-        values = np.asarray(values)
-        self._light[:len(values), :3] = values
-        self._send(len(values), source)
-
-    def _send(self, count, source):
-        self._storage[4].write(self._light[:count])
-        self.source = source
+    def _check_instances(self, count, what):
+        if count != self.instances:
+            raise ValueError(f"the renderer draws {self.instances} instances, got {what} for {count}")
 
     def _bind(self, program):
         for binding, buffer in self._storage.items():
             buffer.bind_to_storage_buffer(binding)
-        program["source"] = 0 if self.source == PRT else 1
+        program["source"] = SOURCES.index(self.source)
+        if "times_albedo" in program:
+            program["times_albedo"] = self._times_albedo
         program["view_projection"].write(self.view_projection.T.astype(np.float32).tobytes())
 
     def render(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
@@ -244,7 +319,8 @@ class Renderer:
         return pixels.reshape(self.size[1], self.size[0], 3)[::-1]
 
     def draw(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
-        """Draw the frame into :attr:`framebuffer`, read nothing back (a window blits it)."""
+        """Draw every instance into :attr:`framebuffer`, one instanced draw per
+        material; read nothing back (a window blits it)."""
         self.view_projection = np.asarray(view_projection, dtype=np.float64)
         self._msaa.use()
         self.ctx.enable(self._moderngl.DEPTH_TEST)
@@ -256,18 +332,20 @@ class Renderer:
             if textured and texture is not None:
                 texture.use(0)
                 self.program["base_color"] = 0
-            self.vao.render(self._moderngl.TRIANGLES, vertices=count, first=first)
+            self.vao.render(self._moderngl.TRIANGLES, vertices=count, first=first, instances=self.instances)
         if self._msaa is not self.framebuffer:
             self.ctx.copy_framebuffer(self.framebuffer, self._msaa)
 
     def capture(self):
-        """Per-vertex ``(positions, normals, radiance)`` ``(V, 3)`` float32 as the vertex
-        shader computes them (transform feedback): what tests compare with the CPU."""
+        """Every instance's per-vertex ``(positions, normals, radiance)`` ``(I, V, 3)``
+        float32 as the vertex shader computes them (transform feedback): what tests
+        compare with the CPU."""
         self.framebuffer.use()  # a draw needs a complete framebuffer, even with nothing drawn
         self._bind(self.capture_program)
-        self._capture_vao.transform(self._capture, self._moderngl.POINTS, vertices=self.vertex_count)
-        data = np.frombuffer(self._capture.read(), np.float32).reshape(self.vertex_count, 3, 3)
-        return data[:, 0].copy(), data[:, 1].copy(), data[:, 2].copy()
+        self._capture_vao.transform(self._capture, self._moderngl.POINTS, vertices=self.vertex_count,
+                                    instances=self.instances)
+        data = np.frombuffer(self._capture.read(), np.float32).reshape(self.instances, self.vertex_count, 3, 3)
+        return data[:, :, 0].copy(), data[:, :, 1].copy(), data[:, :, 2].copy()
 
     def release(self):
         """Free the GL objects (and the context, when the renderer made it)."""

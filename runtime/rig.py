@@ -1,13 +1,14 @@
-"""A skeleton and the mesh it moves, with the buffers to pose it frame after frame."""
+"""A skeleton and the mesh it moves, with the buffers to pose it one pose at a time: the
+exporter's and the tools' way to skin (a runtime frame keeps its buffers in
+:class:`~artprt.runtime.instances.Instances`)."""
 
 import numpy as np
 
 from .skinning import SkinningWork
-from .transforms import FrameRigidPart
 
 
 class Rig:
-    """Poses a :class:`SkinnedMesh` with a :class:`Skeleton`.
+    """Poses a :class:`SkinnedMesh` with a :class:`Skeleton`, one pose per call.
 
     Holds its own scratch, so one rig serves one thread; :meth:`clone` shares the
     immutable data and gives fresh scratch for another.
@@ -17,11 +18,10 @@ class Rig:
         self.skeleton = skeleton
         self.mesh = mesh
         n, p = skeleton.node_count, mesh.palette_size
-        self._local = np.empty((n, 4, 4))
-        self._global = np.empty((n, 4, 4))
-        self._palette = np.empty((p, 4, 4))
+        self._local = np.empty((1, n, 4, 4))
+        self._global = np.empty((1, n, 4, 4))
+        self._palette = np.empty((1, p, 4, 4))
         self._work = SkinningWork(mesh)
-        self._frame = FrameRigidPart()
 
     def clone(self):
         return Rig(self.skeleton, self.mesh)
@@ -31,29 +31,26 @@ class Rig:
         return np.empty((self.mesh.vertex_count, 3), dtype=np.float32)
 
     def global_matrices(self, pose):
-        """Scene-space node matrices of a pose (the rig's buffer: copy to keep)."""
-        return self.skeleton.global_matrices(pose, out=self._global, scratch=self._local)
+        """Scene-space node matrices ``(N, 4, 4)`` of a pose (the rig's buffer: copy to keep)."""
+        return self.skeleton.global_matrices(pose[None], out=self._global, scratch=self._local)[0]
 
-    def pose(self, pose, out_positions=None, out_normals=None, out_frame=None):
-        """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose;
-        ``out_frame`` (4×4), if given, receives the character frame from the same matrices
-        (:class:`transforms.FrameRigidPart`: within about 1e-14 of :meth:`character_frame`)."""
+    def pose(self, pose, out_positions=None, out_normals=None):
+        """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose."""
         out_positions = self.empty_vertices() if out_positions is None else out_positions
         out_normals = self.empty_vertices() if out_normals is None else out_normals
-        globals_ = self.global_matrices(pose)
-        if out_frame is not None:
-            self._frame.update(globals_[self.skeleton.root_joint], out_frame)
-        palette = self.mesh.palette_matrices(globals_, out=self._palette)
-        return self.mesh.skin(palette, out_positions, out_normals, self._work)
+        self.palette(pose)
+        self.mesh.skin(self._palette, out_positions[None], out_normals[None], self._work)
+        return out_positions, out_normals
 
     @property
     def joint_matrices(self):
         """The joint matrices ``(P, 4, 4)`` of the latest :meth:`pose` or :meth:`palette` (the buffer)."""
-        return self._palette
+        return self._palette[0]
 
     def palette(self, pose):
         """Joint matrices ``(P, 4, 4)`` of a pose (the rig's buffer), what a GPU skins with."""
-        return self.mesh.palette_matrices(self.global_matrices(pose), out=self._palette)
+        self.mesh.palette_matrices(self.global_matrices(pose)[None], out=self._palette)
+        return self._palette[0]
 
     def character_frame(self, pose, out=None):
         """The character frame (character → scene, 4×4) of a pose."""

@@ -92,6 +92,17 @@ def clamped_cosine_bands(order):
     return bands
 
 
+def clamped_cosine_factors(order):
+    """``(order, order)``: [l, m] = A_l · K_l^m (·√2 for m > 0), 0 above the diagonal: the
+    factors of the basis polynomials in a normal that give its unshadowed transfer
+    (what the GPU's unshadowed shading sums)."""
+    norm, bands = _normalization(order), clamped_cosine_bands(order)
+    factors = np.zeros((order, order))
+    for (l, m), value in norm.items():
+        factors[l, m] = value * bands[l]
+    return factors
+
+
 def clamped_cosine(normals, order):
     """The unshadowed transfer of unit ``normals`` ``(..., 3)``: A_l Y_lm(n)."""
     y = sh_basis(normals, order)
@@ -253,29 +264,31 @@ class ShRotation:
 
 
 class ShRotations:
-    """:class:`ShRotation` for ``count`` turns at once, in its own buffers: exact at any
-    order, from vectorized Z-Y-Z angles and batched products. :class:`PolynomialShRotations`
-    is the faster one up to order 4.
+    """:class:`ShRotation` for ``count`` turns of each of ``lights`` lights at once, in
+    its own buffers: exact at any order, from vectorized Z-Y-Z angles and batched
+    products. :class:`PolynomialShRotations` is the faster one up to order 4.
 
     Both take rotations as columns too: write R's entries into ``entries`` ``(9,
-    count)`` (row 3a + i holds R[a, i]), call :meth:`turn`, and read the result at
-    :meth:`flat_index`: the layout a runtime fills and gathers without transposing.
+    lights·count)`` (row 3a + i holds R[a, i]; light p's turns are columns p·count …
+    p·count + count − 1), call :meth:`turn`, and read the result at :meth:`flat_index`:
+    the layout a runtime fills and gathers without transposing.
     """
 
-    def __init__(self, order, count):
+    def __init__(self, order, count, lights=1):
         self.order = check_order(order)
-        size = self.order * self.order
+        self.count, self.lights = count, lights
+        size, total = self.order * self.order, lights * count
         self._quarter, self._quarter_t, self._rows, self._cols, self._m, self._phase = _turn_tables(self.order)
-        self._entries = np.empty((count, len(self._m)))
-        self._turns = np.broadcast_to(np.eye(size), (3, count, size, size)).copy()  # Z(α), Z(β), Z(γ)
-        self._left, self._right = np.empty((count, size, size)), np.empty((count, size, size))
-        self._matrices = np.empty((count, size, size))
-        self.entries = np.empty((9, count))
-        self._rotations = np.empty((count, 3, 3))
-        self._turned = np.empty((count, size, 3))
+        self._entries = np.empty((total, len(self._m)))
+        self._turns = np.broadcast_to(np.eye(size), (3, total, size, size)).copy()  # Z(α), Z(β), Z(γ)
+        self._left, self._right = np.empty((total, size, size)), np.empty((total, size, size))
+        self._matrices = np.empty((total, size, size))
+        self.entries = np.empty((9, total))
+        self._rotations = np.empty((total, 3, 3))
+        self._turned = np.empty((lights, count, size, 3))
 
     def matrices(self, rotations):
-        """D ``(count, order², order²)`` of proper rotations ``(count, 3, 3)`` (the buffer)."""
+        """D ``(lights·count, order², order²)`` of proper rotations ``(lights·count, 3, 3)`` (the buffer)."""
         for turn, angle in zip(self._turns, zyz_angles(rotations)):
             np.multiply(angle[:, None], self._m, out=self._entries)
             self._entries -= self._phase
@@ -287,84 +300,99 @@ class ShRotations:
         np.matmul(self._right, self._quarter, out=self._left)
         return np.matmul(self._left, gamma, out=self._matrices)
 
-    def rotate(self, coefficients, rotations, out):
-        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients."""
-        return np.matmul(self.matrices(rotations), coefficients, out=out)
-
     def turn(self, coefficients):
-        """The lights ``coefficients`` ``(order², 3)`` turned by each rotation in
-        :attr:`entries`, laid out as :meth:`flat_index` says (the buffer)."""
+        """Each light ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
+        turned by each of its rotations in :attr:`entries`, laid out as
+        :meth:`flat_index` says (the buffer)."""
         self._rotations.reshape(-1, 9)[...] = self.entries.T
-        return self.rotate(coefficients, self._rotations, self._turned)
+        matrices = self.matrices(self._rotations).reshape(self._turned.shape[:2] + self._matrices.shape[1:])
+        lights = np.asarray(coefficients).reshape(-1, 1, *self._turned.shape[2:])
+        return np.matmul(matrices, lights, out=self._turned)
 
-    def flat_index(self, coefficient, channel, rotation):
-        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of the light
-        turned by rotation u lies (arrays broadcast)."""
-        return (np.asarray(rotation) * self.order ** 2 + coefficient) * 3 + channel
+    def flat_index(self, coefficient, channel, rotation, light=0):
+        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of light p
+        turned by its rotation u lies (arrays broadcast)."""
+        return ((np.asarray(light) * self.count + rotation) * self.order ** 2 + coefficient) * 3 + channel
+
+    def rotate(self, coefficients, rotations, out):
+        """``out[u] = D(rotations[u]) · coefficients`` for one light ``(order², 3)`` and
+        ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates), where a frame
+        fills :attr:`entries` and gathers :meth:`turn` itself."""
+        return _rotate_by_turning(self, coefficients, rotations, out)
 
 
 class PolynomialShRotations:
     """Band l of D(R) is a polynomial of degree l in the nine entries of R (it is a
-    piece of R's l-th symmetric power), so the lights that ``count`` rotations turn are
-    a few products of R's monomials with matrices folded from the light once per call:
-    about a dozen numpy calls for all rotations together, no trigonometry. Rotations
-    are columns (:class:`ShRotations` says how), so every operand is a contiguous row
-    of ``count`` values, which small numpy calls need to be fast. The polynomials are
-    fitted, exactly, to :class:`ShRotations` on seeded rotations; order ≤ 4 (165 cubic
-    monomials; degree l has C(l + 8, 8))."""
+    piece of R's l-th symmetric power), so the lights that rotations turn are a few
+    products of R's monomials with matrices folded from each light once per call:
+    about a dozen numpy calls for all lights and rotations together, no trigonometry.
+    Rotations are columns (:class:`ShRotations` says how), so every operand is a
+    contiguous row of ``lights·count`` values, which small numpy calls need to be
+    fast. The polynomials are fitted, exactly, to :class:`ShRotations` on seeded
+    rotations; order ≤ 4 (165 cubic monomials; degree l has C(l + 8, 8))."""
 
     MAX_ORDER = 4
 
-    def __init__(self, order, count):
+    def __init__(self, order, count, lights=1):
         self.order = check_order(order)
         if self.order > self.MAX_ORDER:
             raise ValueError(f"polynomial SH rotation goes to order {self.MAX_ORDER}, got {order}")
-        self.count = count
-        self.entries = np.empty((9, count))
-        # band l: (2l+1, (2l+1)·m_l) with [j, i·m_l + m] = P_l[m, i, j], so that the light's
+        self.count, self.lights = count, lights
+        total = lights * count
+        self.entries = np.empty((9, total))
+        # band l: (2l+1, (2l+1)·m_l) with [j, i·m_l + m] = P_l[m, i, j], so that a light's
         # band folds into rows (channel, i) against the monomials m in one product
         self._polynomials = [None] + [np.ascontiguousarray(p.reshape(-1, 2 * l + 1, 2 * l + 1).transpose(2, 1, 0)
                                                            .reshape(2 * l + 1, -1))
                                       for l, p in enumerate(_rotation_polynomials(self.order)[1:], start=1)]
         self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
-        self._monomials = [None, self.entries] + [np.empty((len(first), count)) for first, _ in self._products]
-        self._gathered = [np.empty((len(first), count)) for first, _ in self._products]
-        self._folded = [None] + [np.empty((3 * (2 * l + 1), p.shape[1] // (2 * l + 1)))
+        self._monomials = [None, self.entries] + [np.empty((len(first), total)) for first, _ in self._products]
+        self._gathered = [np.empty((len(first), total)) for first, _ in self._products]
+        self._folded = [None] + [np.empty((lights, 3 * (2 * l + 1), p.shape[1] // (2 * l + 1)))
                                  for l, p in enumerate(self._polynomials[1:], start=1)]
-        self._turned = np.empty((3 * self.order ** 2, count))  # band l: rows 3l² + c·(2l+1) + i
+        self._turned = np.empty((lights, 3 * self.order ** 2, count))  # band l: rows 3l² + c·(2l+1) + i
 
     def turn(self, coefficients):
-        """The lights ``coefficients`` ``(order², 3)`` turned by each rotation in
-        :attr:`entries`, laid out as :meth:`flat_index` says (the buffer)."""
+        """Each light ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
+        turned by each of its rotations in :attr:`entries`, laid out as
+        :meth:`flat_index` says (the buffer)."""
         monomials = self._monomials
         for degree, (lower, entry) in enumerate(self._products, start=2):
             np.take(monomials[degree - 1], lower, axis=0, out=monomials[degree], mode="clip")
             np.take(self.entries, entry, axis=0, out=self._gathered[degree - 2], mode="clip")
             monomials[degree] *= self._gathered[degree - 2]
-        self._turned[:3] = coefficients[0][:, None]
+        lights = np.asarray(coefficients).reshape(self.lights, -1, 3)
+        self._turned[:, :3] = lights[:, 0, :, None]
         for l in range(1, self.order):
             rows = slice(3 * l * l, 3 * (l + 1) ** 2)
             folded = self._folded[l]
-            np.matmul(coefficients[l * l:(l + 1) ** 2].T, self._polynomials[l], out=folded.reshape(3, -1))
-            np.matmul(folded, monomials[l], out=self._turned[rows])
+            np.matmul(lights[:, l * l:(l + 1) ** 2].transpose(0, 2, 1), self._polynomials[l],
+                      out=folded.reshape(self.lights, 3, -1))
+            per_light = monomials[l].reshape(len(monomials[l]), self.lights, self.count).transpose(1, 0, 2)
+            np.matmul(folded, per_light, out=self._turned[:, rows])
         return self._turned
 
-    def flat_index(self, coefficient, channel, rotation):
-        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of the light
-        turned by rotation u lies (arrays broadcast)."""
+    def flat_index(self, coefficient, channel, rotation, light=0):
+        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of light p
+        turned by its rotation u lies (arrays broadcast)."""
         coefficient = np.asarray(coefficient)
         band = np.floor(np.sqrt(coefficient)).astype(np.intp)
         row = 3 * band * band + channel * (2 * band + 1) + coefficient - band * band
-        return row * self.count + np.asarray(rotation)
+        return (np.asarray(light) * 3 * self.order ** 2 + row) * self.count + np.asarray(rotation)
 
     def rotate(self, coefficients, rotations, out):
-        """``out[u] = D(rotations[u]) · coefficients`` for ``(order², 3)`` coefficients
-        and ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates its index),
-        where a frame fills :attr:`entries` and gathers :meth:`turn` itself."""
-        self.entries[...] = rotations.reshape(len(rotations), 9).T
-        index = self.flat_index(np.arange(self.order ** 2)[:, None], np.arange(3), np.arange(len(rotations))[:, None, None])
-        out[...] = self.turn(coefficients).reshape(-1)[index]
-        return out
+        """``out[u] = D(rotations[u]) · coefficients`` for one light ``(order², 3)`` and
+        ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates), where a frame
+        fills :attr:`entries` and gathers :meth:`turn` itself."""
+        return _rotate_by_turning(self, coefficients, rotations, out)
+
+
+def _rotate_by_turning(rotation, coefficients, rotations, out):
+    rotation.entries[:, :len(rotations)] = rotations.reshape(len(rotations), 9).T
+    index = rotation.flat_index(np.arange(rotation.order ** 2)[:, None], np.arange(3),
+                                np.arange(len(rotations))[:, None, None])
+    out[...] = rotation.turn(coefficients).reshape(-1)[index]
+    return out
 
 
 def _monomial_indices():
@@ -398,7 +426,8 @@ def _rotation_polynomials(order):
     return polynomials
 
 
-def light_rotations(order, count):
-    """The fastest exact batched rotation for ``order``: polynomial up to order 4."""
+def light_rotations(order, count, lights=1):
+    """The fastest exact batched rotation for ``order`` (``count`` turns of each of
+    ``lights`` lights): polynomial up to order 4."""
     cls = PolynomialShRotations if check_order(order) <= PolynomialShRotations.MAX_ORDER else ShRotations
-    return cls(order, count)
+    return cls(order, count, lights)

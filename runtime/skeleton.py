@@ -3,8 +3,8 @@
 A skeleton holds every node of the scene that can move a vertex (joints, their
 non-joint ancestors such as an armature with a scale, and the nodes of rigid meshes),
 in parent-before-child order. A pose is the local translation, rotation and scale of
-each of those nodes; local-to-global runs one batched matrix product per depth level,
-never a Python loop per node.
+each of those nodes, for one instance or stacked for many; local-to-global runs one
+batched matrix product per depth level for all of them, never a Python loop per node.
 """
 
 from dataclasses import dataclass, field
@@ -17,7 +17,8 @@ from .transforms import rigid_part, trs_to_matrix
 @dataclass
 class Pose:
     """Local TRS of every skeleton node: ``translation (N, 3)``, ``rotation (N, 4)``
-    (x, y, z, w), ``scale (N, 3)``, float64."""
+    (x, y, z, w), ``scale (N, 3)``, float64; the poses of many instances stack them
+    along a leading axis (``(I, N, 3)`` …), and ``poses[i]`` is instance i's, a view."""
 
     translation: np.ndarray
     rotation: np.ndarray
@@ -25,6 +26,14 @@ class Pose:
 
     def copy(self):
         return Pose(self.translation.copy(), self.rotation.copy(), self.scale.copy())
+
+    def stacked(self, count):
+        """``count`` copies of this pose, stacked (the poses of a crowd)."""
+        return Pose(*(np.repeat(values[None], count, axis=0) for values in
+                      (self.translation, self.rotation, self.scale)))
+
+    def __getitem__(self, index):
+        return Pose(self.translation[index], self.rotation[index], self.scale[index])
 
     def assign(self, other):
         """Overwrite this pose with ``other`` without allocating."""
@@ -82,20 +91,22 @@ class Skeleton:
         """Local 4×4 matrices ``(N, 4, 4)`` of a pose."""
         return trs_to_matrix(pose.translation, pose.rotation, pose.scale, out=out)
 
-    def global_matrices(self, pose, out=None, scratch=None):
-        """Global (scene-space) 4×4 matrices ``(N, 4, 4)`` of a pose.
+    def global_matrices(self, pose, out=None, scratch=None, placements=None):
+        """Global (scene-space) 4×4 matrices ``(…, N, 4, 4)`` of a pose or stacked poses.
 
-        ``scratch`` is an ``(N, 4, 4)`` buffer for the local matrices; with ``out`` and
-        ``scratch`` given nothing the size of the skeleton is allocated.
+        ``placements`` ``(…, 4, 4)``, if given, put each instance in the scene (its
+        matrix premultiplies the scene roots). ``scratch`` is a buffer like ``out`` for
+        the local matrices; with both given nothing the size of the skeleton is allocated.
         """
         local = self.local_matrices(pose, out=scratch)
         out = np.empty_like(local) if out is None else out
-        out[self._roots] = local[self._roots]
+        roots = local[..., self._roots, :, :]
+        out[..., self._roots, :, :] = roots if placements is None else np.matmul(placements[..., None, :, :], roots)
         for level in self.levels:
-            out[level] = np.matmul(out[self.parents[level]], local[level])
+            out[..., level, :, :] = np.matmul(out[..., self.parents[level], :, :], local[..., level, :, :])
         return out
 
     def character_frame(self, global_matrices, out=None):
-        """The character frame of a posed skeleton: the root joint's global rotation and
+        """The character frame of one posed skeleton: the root joint's global rotation and
         translation, scale removed, as a 4×4 matrix (character → scene)."""
         return rigid_part(global_matrices[self.root_joint], out=out)

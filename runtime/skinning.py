@@ -12,6 +12,8 @@ are one broadcast fill per palette entry; only vertices with more than one influ
 add a sparse gather and their own cofactor. A per-vertex gather of every influence, the
 obvious way, costs about four times as much. Positions and normals are then row-wise
 multiply-adds, and one gather per output column restores the character's vertex order.
+A crowd skins every instance in the same calls (each row gains a leading instance
+axis), so numpy's per-call cost is paid once per frame, not once per instance.
 Scratch lives in a :class:`SkinningWork` the caller keeps.
 """
 
@@ -57,28 +59,29 @@ class SkinnedMesh:
         return len(self.palette_nodes)
 
     def palette_matrices(self, global_matrices, out=None):
-        """Joint matrices ``(P, 4, 4)`` float64: global transform × inverse bind."""
-        return np.matmul(global_matrices[self.palette_nodes], self.inverse_binds, out=out)
+        """Joint matrices ``(…, P, 4, 4)`` float64: global transform × inverse bind."""
+        return np.matmul(global_matrices[..., self.palette_nodes, :, :], self.inverse_binds, out=out)
 
     def skin(self, palette, out_positions, out_normals, work=None):
-        """Write skinned positions and unit normals ``(V, 3)`` for joint matrices
-        ``palette (P, 4, 4)``; ``work`` is a :class:`SkinningWork` reused across frames."""
+        """Write skinned positions and unit normals ``(I, V, 3)`` of ``I`` instances for
+        their joint matrices ``palette (I, P, 4, 4)``; ``work`` is a
+        :class:`SkinningWork` for I instances, reused across frames."""
         plan = self._plan
-        work = SkinningWork(self) if work is None else work
+        work = SkinningWork(self, len(palette)) if work is None else work
         rows, blend = work.palette_rows, work.blend
-        rows[:12] = palette[:, :3, :].reshape(-1, 12).T
+        rows[:12] = palette[:, :, :3, :].reshape(len(palette), -1, 12).transpose(2, 0, 1)
         _cofactor_rows(rows[:12], rows[12:])
         for joint, start, end in plan.segments:
-            blend[:, start:end] = rows[:, joint, None]
+            blend[:, :, start:end] = rows[:, :, joint, None]
         if plan.first_weights is not None:
             blend[:12] *= plan.first_weights
         for vertices, joints, weights in plan.extra:
-            blend[:12, vertices] += rows[:12, joints] * weights
+            blend[:12, :, vertices] += rows[:12, :, joints] * weights
         if plan.blended is not None:
             # Vertices with several influences need the cofactor of their own blend.
-            np.take(blend[:12], plan.blended, axis=1, out=work.blended)
+            np.take(blend[:12], plan.blended, axis=2, out=work.blended)
             _cofactor_rows(work.blended, work.blended_cofactor)
-            blend[12:, plan.blended] = work.blended_cofactor
+            blend[12:, :, plan.blended] = work.blended_cofactor
         _affine_rows(blend, plan.positions, work.result, work.row)
         _unsort_rows(work.result, plan.unsort, out_positions)
         _transform_normals(blend[12:], plan.normals, work.result, work)
@@ -117,23 +120,23 @@ class _SkinningPlan:
 
 
 class SkinningWork:
-    """Scratch buffers for :meth:`SkinnedMesh.skin`, sized for one mesh."""
+    """Scratch buffers for :meth:`SkinnedMesh.skin`, sized for one mesh and ``count`` instances."""
 
-    def __init__(self, mesh):
-        v = mesh.vertex_count
+    def __init__(self, mesh, count=1):
+        v = (count, mesh.vertex_count)
         # Rows 0-11: the 3×4 joint matrix; rows 12-20: its sign-corrected cofactor.
-        self.palette_rows = np.empty((21, mesh.palette_size), dtype=np.float32)
-        self.blend = np.empty((21, v), dtype=np.float32)
-        self.result = np.empty((3, v), dtype=np.float32)
+        self.palette_rows = np.empty((21, count, mesh.palette_size), dtype=np.float32)
+        self.blend = np.empty((21, *v), dtype=np.float32)
+        self.result = np.empty((3, *v), dtype=np.float32)
         self.row = np.empty(v, dtype=np.float32)
         self.norm = np.empty(v, dtype=np.float32)
         blended = 0 if mesh._plan.blended is None else len(mesh._plan.blended)
-        self.blended = np.empty((12, blended), dtype=np.float32)
-        self.blended_cofactor = np.empty((9, blended), dtype=np.float32)
+        self.blended = np.empty((12, count, blended), dtype=np.float32)
+        self.blended_cofactor = np.empty((9, count, blended), dtype=np.float32)
 
 
 def _affine_rows(m, p, out, tmp):
-    """out[r] = m[4r:4r+3] · p + m[4r+3], for r = 0, 1, 2 (all rows of length V)."""
+    """out[r] = m[4r:4r+3] · p + m[4r+3], for r = 0, 1, 2 (rows of (I, V) against p's of V)."""
     for r in range(3):
         np.multiply(m[4 * r], p[0], out=out[r])
         out[r] += m[4 * r + 3]
@@ -143,9 +146,9 @@ def _affine_rows(m, p, out, tmp):
 
 
 def _unsort_rows(rows, unsort, out):
-    """out[:, r] = rows[r] in the character's vertex order."""
+    """out[:, :, r] = rows[r] ``(I, V)`` in the character's vertex order."""
     for r in range(3):
-        np.take(rows[r], unsort, out=out[:, r])
+        np.take(rows[r], unsort, axis=1, out=out[:, :, r])
 
 
 def _cofactor_rows(m, out):
@@ -166,7 +169,7 @@ def _cofactor_rows(m, out):
 
 
 def _transform_normals(cofactor, n, out, work):
-    """out = normalize(C · n) for per-vertex cofactor rows ``C (9, V)``."""
+    """out = normalize(C · n) for per-vertex cofactor rows ``C (9, I, V)``."""
     tmp, norm = work.row, work.norm
     for i in range(3):
         np.multiply(cofactor[i], n[0], out=out[i])

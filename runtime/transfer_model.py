@@ -1,7 +1,21 @@
 """The transfer model of an asset: every vertex's SH transfer as a linear function of
 the pose features, evaluated exactly as the exporter fitted it: one vertex basis for the
 whole mesh (FORMAT.md §3.4), one per vertex block (§3.5), or one per vertex block in
-the frame of its joint (§3.6)."""
+the frame of its joint (§3.6).
+
+A model is immutable and shared. The frame's two stages run for ``I`` instances at once,
+in the caller's :class:`ModelWork`:
+
+- :meth:`fold`: pose features ``(I, F)`` and block lights ``(B | 1, I, 3, C)`` into the
+  block weights ``(B, I, 3, K)`` float32, Wᵀ_b = L_bᵀ · Z_b with Z_b ``(C, K)`` the
+  block's transfer coefficients at the pose: what a GPU needs, beside the vertex basis;
+- :meth:`radiance`: the weights expanded over the vertices, Σ_k B[v, k] W[b_v, k], into
+  channel-planar ``(I, 3, V)`` float32. For a crowd both are large matrix products.
+
+A global basis is one block (B = 1) whose slots are the vertices.
+"""
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -38,24 +52,22 @@ class TransferModel:
     """
 
     frames = None  # transfer in the character frame
+    block_count = 1
 
     def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)
-        components = self.coefficients.shape[2] - 1
+        k, c, a1 = self.coefficients.shape
         self.pose_basis = None if pose_basis is None else np.asarray(pose_basis, dtype=np.float32)
-        features = components if self.pose_basis is None else self.pose_basis.shape[0]
+        features = a1 - 1 if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
                              else np.asarray(feature_mean, dtype=np.float32))
-        # kept as (K, V) rows: a frame's radiance is then one (3, K)·(K, V) product
+        # laid out for the fast products: [1, a] · rows gives Z (C, K); a frame's radiance is
+        # then one (3I, K)·(K, V) product against the basis as rows
+        self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(2, 1, 0).reshape(a1, c * k))
         self._basis_rows = None if vertex_basis is None else np.ascontiguousarray(
             np.asarray(vertex_basis, dtype=np.float32).T)
         self.vertex_basis = None if vertex_basis is None else self._basis_rows.T
         self.feature_count = features
-        self._pose = np.empty(components + 1, dtype=np.float32)
-        self._pose[0] = 1.0
-        self._centred = np.empty(features, dtype=np.float32)
-        self._reduced = np.empty(self.coefficients.shape[:2], dtype=np.float32)
-        self._weight_rows = np.empty((3, self.coefficients.shape[0]), dtype=np.float32)  # Wᵀ
 
     @property
     def vertex_components(self):
@@ -68,9 +80,9 @@ class TransferModel:
         return self.coefficients.shape[2] - 1
 
     @property
-    def weight_shape(self):
-        """Shape of :attr:`weights`: an RGB weight per vertex component."""
-        return (self.vertex_components, 3)
+    def sh_size(self):
+        """C = n²: the SH coefficients of each vertex's transfer."""
+        return self.coefficients.shape[1]
 
     def vertex_rows(self):
         """The vertex basis ``(V, K)`` and every vertex's block ``(V,)`` (all 0: one
@@ -80,60 +92,49 @@ class TransferModel:
         return self.vertex_basis, np.zeros(len(self.vertex_basis), np.uint32)
 
     def pose_coordinates(self, features):
-        """[1, a] with a = pose_basisᵀ (f − feature_mean): what the coefficients multiply
-        (the model's own buffer)."""
-        features = np.asarray(features)
-        if features.shape != (self.feature_count,):
-            raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
-        np.subtract(features, self.feature_mean, out=self._centred)
+        """[1, a] ``(…, A+1)`` with a = pose_basisᵀ (f − feature_mean): what the
+        coefficients multiply (an analysis call: it allocates)."""
+        features = np.asarray(features, dtype=np.float32)
+        centred = features - self.feature_mean
+        coordinates = centred if self.pose_basis is None else centred @ self.pose_basis
+        return np.concatenate([np.ones(coordinates.shape[:-1] + (1,), np.float32), coordinates], axis=-1)
+
+    def new_work(self, count):
+        """The buffers of :meth:`fold` and :meth:`radiance` for ``count`` instances."""
+        k, c, a1 = self.coefficients.shape
+        return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((count, a1), np.float32),
+                         np.empty((count, c * k), np.float32))
+
+    def fold(self, features, lights, out, work):
+        """Block weights ``out`` ``(1, I, 3, K)`` for features ``(I, F)`` and character-frame
+        lights ``(1, I, 3, C)`` float32 (see the module)."""
+        np.subtract(features, self.feature_mean, out=work.centred)
         if self.pose_basis is None:
-            self._pose[1:] = self._centred
+            work.pose[:, 1:] = work.centred
         else:
-            np.matmul(self._centred, self.pose_basis, out=self._pose[1:])
-        return self._pose
+            np.matmul(work.centred, self.pose_basis, out=work.pose[:, 1:])
+        np.matmul(work.pose, self._coefficient_rows, out=work.reduced)
+        k, c, _ = self.coefficients.shape
+        np.matmul(lights[0], work.reduced.reshape(len(work.reduced), c, k), out=out[0])
+        return out
+
+    def radiance(self, weights, out, work):
+        """Σ_k B[v, k] W_k per vertex into channel-planar ``out`` ``(I, 3, V)``: V × K work."""
+        rows = weights.reshape(-1, weights.shape[-1])  # (3I, K)
+        if self._basis_rows is None:
+            out.reshape(rows.shape)[...] = rows
+        else:
+            np.matmul(rows, self._basis_rows, out=out.reshape(len(rows), -1))
+        return out
 
     def evaluate(self, features, out=None):
-        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``; with
-        ``out`` nothing the size of the mesh is allocated."""
-        pose = self.pose_coordinates(features)
-        if self.vertex_basis is None:
-            return np.matmul(self.coefficients, pose, out=out)
-        np.matmul(self.coefficients, pose, out=self._reduced)
-        return np.matmul(self.vertex_basis, self._reduced, out=out)
-
-    def lighting_weights(self, features, lighting):
-        """W ``(K, 3)`` = (coefficients · [1, a]) · L for character-frame RGB lighting
-        ``L (C, 3)`` float32: pose and lighting folded into one small vector per vertex
-        component, so a frame's radiance is ``vertex_basis · W`` (the model's buffer)."""
-        pose = self.pose_coordinates(features)
-        np.matmul(self.coefficients, pose, out=self._reduced)
-        np.matmul(lighting.T, self._reduced.T, out=self._weight_rows)
-        return self._weight_rows.T
-
-    @property
-    def weights(self):
-        """W ``(K, 3)`` of the last :meth:`lighting_weights` or :meth:`irradiance` call."""
-        return self._weight_rows.T
-
-    def irradiance(self, features, lighting, out):
-        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work, never V × C × A.
-        Fastest when ``out`` is channel-planar (``out.T`` contiguous), as frames are."""
-        weights = self.lighting_weights(features, lighting)
-        if self.vertex_basis is None:
-            out[...] = weights
-        elif out.T.flags.c_contiguous:
-            np.matmul(self._weight_rows, self._basis_rows, out=out.T)
-        else:
-            np.matmul(self.vertex_basis, weights, out=out)
-        return out
+        """Transfer ``(V, C)`` float32 of every vertex for pose features ``f`` (analysis)."""
+        return _written(out, self.evaluate_batch(features)[0])
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, as matrix products
-        (for tools that evaluate many poses; a frame uses :meth:`evaluate`)."""
-        features = np.atleast_2d(np.asarray(features, dtype=np.float32))
-        centred = features - self.feature_mean
-        coords = centred if self.pose_basis is None else centred @ self.pose_basis
-        pose = np.concatenate([np.ones((len(coords), 1), np.float32), coords], axis=1)  # (N, A+1)
+        (for tools that evaluate many poses)."""
+        pose = self.pose_coordinates(np.atleast_2d(features))  # (N, A+1)
         k, c, _ = self.coefficients.shape
         reduced = (self.coefficients.reshape(k * c, -1) @ pose.T).reshape(k, c, -1)
         if self.vertex_basis is not None:
@@ -147,7 +148,7 @@ class BlockTransferModel:
 
     a = pose_basisᵀ (f − feature_mean); for block b, x_b = [1, projection[b]ᵀ a],
     Z_b = coefficients[b] · x_b ``(K, C)``, and vertex v, in slot ``rows[v]`` = b·W + s,
-    has T_v = basis[b, s] · Z_b. All float32 once decoded; frames' buffers are float32.
+    has T_v = basis[b, s] · Z_b. All float32 once decoded.
 
     ``frames`` ``(B,)`` (§3.6): the palette entry in whose frame each block's transfer
     lives (None: the character frame). Lighting is then one light per block, turned
@@ -169,24 +170,12 @@ class BlockTransferModel:
         slots = self.basis.shape[1]
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
             raise ValueError(f"block rows must be slots below B·W = {b * slots}")
-        # laid out for the fast products: x_bᵀ · coefficients_bᵀ per block giving Z_b (K, C), so
-        # that lights ``(B, C, 3)`` fold into W_b with every operand contiguous; one (A, B·R) projection
-        self._coefficient_rows = np.ascontiguousarray(self.coefficients.reshape(b, k * c, r1).transpose(0, 2, 1))
+        # laid out for the fast products: x_b · rows_b gives Z_b (C, K) for every instance
+        # of a block at once, one (A, B·R) projection, the basis as (K, W) columns
+        self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(0, 3, 2, 1).reshape(b, r1, c * k))
         self._projection_columns = np.ascontiguousarray(
             self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
-        self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, S)
-        # radiance is made block by block into channel planes (3, B, W): vertex v's channel
-        # j sits at rows[v] of plane j, gathered plane by plane into a channel-planar frame
-        # with one index (V,) that stays in cache for the three
-        self._planes = np.empty((3, b, slots), np.float32)
-        self._block_radiance = self._planes.transpose(1, 0, 2)  # (B, 3, W), what the product writes
-        self._centred = np.empty(self.feature_count, np.float32)
-        self._coordinates = np.empty(self.pose_basis.shape[1], np.float32)
-        self._directions = np.empty(b * (r1 - 1), np.float32)  # u_b of every block
-        self._pose = np.ones((b, 1, r1), np.float32)  # [1, u_b] per block
-        self._reduced = np.empty((b, 1, k * c), np.float32)
-        self._weights = np.empty((b, k, 3), np.float32)  # W_b
-        self._block_transfer = None  # (B, W, C), made on the first evaluate
+        self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, W)
 
     @property
     def pose_components(self):
@@ -194,13 +183,13 @@ class BlockTransferModel:
         return self.pose_basis.shape[1]
 
     @property
-    def weight_shape(self):
-        """Shape of :attr:`weights`: K RGB weights per block."""
-        return (self.block_count * self.vertex_components, 3)
+    def sh_size(self):
+        """C = n²: the SH coefficients of each vertex's transfer."""
+        return self.coefficients.shape[2]
 
     def vertex_rows(self):
         """Each vertex's row of its block's basis ``(V, K)`` and its block ``(V,)``: what
-        a shader sums against ``weights[block·K + k]``."""
+        a shader sums against its block's K weights."""
         block, slot = np.divmod(self.rows, self.basis.shape[1])
         return self.basis[block, slot], block.astype(np.uint32)
 
@@ -208,51 +197,41 @@ class BlockTransferModel:
         """The palette entry of each vertex's frame ``(V,)`` (None: the character frame)."""
         return None if self.frames is None else self.frames[self.rows // self.basis.shape[1]]
 
-    def _block_coordinates(self, features):
-        features = np.asarray(features)
-        if features.shape != (self.feature_count,):
-            raise ValueError(f"pose features must have shape ({self.feature_count},), got {features.shape}")
-        np.subtract(features, self.feature_mean, out=self._centred)
-        np.matmul(self._centred, self.pose_basis, out=self._coordinates)
-        np.matmul(self._coordinates, self._projection_columns, out=self._directions)
-        self._pose[:, 0, 1:] = self._directions.reshape(self._pose[:, 0, 1:].shape)
-        np.matmul(self._pose, self._coefficient_rows, out=self._reduced)
-        return self._reduced.reshape(self.coefficients.shape[:3])  # Z_b (B, K, C)
+    def new_work(self, count):
+        """The buffers of :meth:`fold` and :meth:`radiance` for ``count`` instances."""
+        b, k, c, r1 = self.coefficients.shape
+        # radiance is made block by block into channel planes (3I, B, W): instance i's channel
+        # j sits at rows[v] of plane 3i + j, gathered into the frame with one index (V,)
+        planes = np.empty((3 * count, b, self.basis.shape[1]), np.float32)
+        return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((b, count, r1), np.float32),
+                         np.empty((b, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
+                         np.empty((count, b * (r1 - 1)), np.float32), planes)
+
+    def fold(self, features, lights, out, work):
+        """Block weights ``out`` ``(B, I, 3, K)`` for features ``(I, F)`` and block lights
+        ``(B, I, 3, C)`` (each in its block's frame), or ``(1, I, 3, C)`` in the
+        character frame for a model without joint frames (see the module)."""
+        np.subtract(features, self.feature_mean, out=work.centred)
+        np.matmul(work.centred, self.pose_basis, out=work.coordinates)
+        np.matmul(work.coordinates, self._projection_columns, out=work.directions)
+        count, (b, k, c, r1) = len(features), self.coefficients.shape
+        work.pose[:, :, 1:] = work.directions.reshape(count, b, r1 - 1).transpose(1, 0, 2)
+        np.matmul(work.pose, self._coefficient_rows, out=work.reduced)  # Z_b of every instance
+        np.matmul(lights, work.reduced.reshape(b, count, c, k), out=out)
+        return out
+
+    def radiance(self, weights, out, work):
+        """Σ_k B[v, k] W[b_v, k] per vertex into channel-planar ``out`` ``(I, 3, V)``: V × K work."""
+        b, count = weights.shape[:2]
+        planes = work.planes
+        np.matmul(weights.reshape(b, 3 * count, -1), self._basis_columns, out=planes.transpose(1, 0, 2))
+        np.take(planes.reshape(3 * count, -1), self.rows, axis=1, out=out.reshape(3 * count, -1), mode="clip")
+        return out
 
     def evaluate(self, features, out=None):
         """Transfer ``(V, C)`` float32 of every vertex for pose features ``f``, each in
         its block's frame (``Character.transfer`` turns joint frames into the character's)."""
-        reduced = self._block_coordinates(features)  # Z_b (B, K, C)
-        if self._block_transfer is None:
-            self._block_transfer = np.empty((self.block_count, self.basis.shape[1], reduced.shape[2]), np.float32)
-        np.matmul(self.basis, reduced, out=self._block_transfer)
-        flat = self._block_transfer.reshape(-1, reduced.shape[2])
-        if out is None:
-            return flat[self.rows]
-        return np.take(flat, self.rows, axis=0, out=out, mode="clip")  # rows < B·W: checked above
-
-    def lighting_weights(self, features, lighting):
-        """W ``(B·K, 3)``: pose and lighting folded per block and vertex component (the
-        model's buffer). ``lighting``: ``(C, 3)`` in the character frame, or ``(B, C, 3)``,
-        each block's in its own frame."""
-        if lighting.ndim == 2 and self.frames is not None:
-            raise ValueError("a model in joint frames takes one light per block (B, C, 3), turned into its frame")
-        np.matmul(self._block_coordinates(features), lighting, out=self._weights)
-        return self.weights
-
-    @property
-    def weights(self):
-        """W ``(B·K, 3)`` of the last :meth:`lighting_weights` or :meth:`irradiance` call."""
-        return self._weights.reshape(self.weight_shape)
-
-    def irradiance(self, features, lighting, out):
-        """Σ_k T_k L_k ``(V, 3)`` float32 per vertex: V × K work. Fastest when ``out`` is
-        channel-planar (``out.T`` contiguous), as frames are."""
-        self.lighting_weights(features, lighting)
-        np.matmul(self._weights.transpose(0, 2, 1), self._basis_columns, out=self._block_radiance)
-        for plane, channel in zip(self._planes, out.T):
-            np.take(plane.reshape(-1), self.rows, out=channel, mode="clip")
-        return out
+        return _written(out, self.evaluate_batch(features)[0])
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, in the blocks' frames."""
@@ -263,3 +242,25 @@ class BlockTransferModel:
         reduced = np.einsum("bkcr,nbr->nbkc", self.coefficients, pose)
         transfer = np.einsum("bsk,nbkc->nbsc", self.basis, reduced)
         return np.ascontiguousarray(transfer.reshape(len(features), -1, transfer.shape[3])[:, self.rows])
+
+
+@dataclass
+class ModelWork:
+    """One crowd's buffers for a model's :meth:`fold` and :meth:`radiance`: centred
+    features, pose coordinates ([1, x] per instance, or per block and instance), the
+    coefficients at the pose (Z), and for blocks the principal coordinates, every
+    block's directions and the radiance planes."""
+
+    centred: np.ndarray
+    pose: np.ndarray
+    reduced: np.ndarray
+    coordinates: np.ndarray = None
+    directions: np.ndarray = None
+    planes: np.ndarray = None
+
+
+def _written(out, values):
+    if out is None:
+        return values
+    out[...] = values
+    return out

@@ -18,6 +18,7 @@ from ..exporter.asset_content import open_exported
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer, look_at, perspective
+from ..runtime.sh import clamped_cosine
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
 MAX_FPS = 240.0
@@ -43,6 +44,7 @@ class PlaybackOptions:
     jobs: int = 1
     cache: object = None  # a BakeCache for the ground truth
     progress: bool = True
+    crowd: int = 0  # this many instances on a grid instead of one, each on its own clip and phase
 
 
 def play(source, asset, output, options):
@@ -52,40 +54,50 @@ def play(source, asset, output, options):
     check_output(output)
     if not (0 < options.fps <= MAX_FPS):
         raise PlaybackError(f"--fps must be in (0, {MAX_FPS:g}], got {options.fps}")
+    if options.crowd and options.compare:
+        raise PlaybackError("--crowd and --compare do not go together: compare one instance")
     character, clip = open_clip(source, asset, options.clip)
     lighting = load_lighting(options.light, order=character.sh_order)
     times = (np.asarray(options.times, dtype=np.float64) if options.times is not None
              else clip_times(clip.duration, options.fps, options.frames))
     if Path(output).suffix.lower() == ".png":
         times = times[:1]  # a still: render (and bake) one frame only
-    camera = Camera.framing(character, clip, times, options.size)
+    layout = (crowd_layout(character, options.crowd, _starting_with(character, clip)) if options.crowd
+              else CrowdLayout.single(clip))
+    camera = Camera.framing(character, layout, times, options.size)
     truth = _ground_truth(source, clip.name, times, character, options) if options.compare else None
-    renderer = Renderer(character, options.size, textures=base_color_images(source))
+    renderer = Renderer(character, options.size, textures=base_color_images(source), instances=len(layout.clips))
     try:
-        errors = _render(character, clip, lighting, times, camera, truth, renderer, output, options)
+        errors = _render(character, layout, lighting, times, camera, truth, renderer, output, options)
     finally:
         renderer.release()
     summary = {"output": str(output), "clip": clip.name, "frames": len(times), "fps": options.fps,
-               "size": list(options.size), "light": options.light}
+               "size": list(options.size), "light": options.light, "instances": len(layout.clips)}
     if errors:
         summary["shaded_error"] = float(np.sqrt(np.mean(np.square(errors))))
     return summary
 
 
-def _render(character, clip, lighting, times, camera, truth, renderer, output, options):
+def _starting_with(character, clip):
+    """The asset's clips, ``clip`` first: what a crowd's instances play in turn."""
+    return [clip] + [other for other in character.clips.values() if other is not clip]
+
+
+def _render(character, layout, lighting, times, camera, truth, renderer, output, options):
     """Write every frame; returns the per-frame shaded errors of a comparison."""
     shading, errors = Shading(character, renderer), []
-    frame, pose = character.new_frame(), character.rest_pose()
+    instances = layout.new_instances(character)
     with FrameWriter(output, options.fps) as writer:
         for i, t in enumerate(tqdm(times, unit="frame", desc="play", disable=not options.progress)):
-            clip.sample(t, out=pose)
+            character.sample(instances, layout.clips, layout.clip_times(t))
             light = lighting.rotated_about_y(2 * pi * i / len(times)) if options.rotate_light else lighting
-            character.evaluate(pose, light, out=frame)
             view = camera.view_projection(2 * pi * i / len(times) if options.orbit else 0.0)
             if truth is None:
-                writer.write(shading.artprt(pose, frame, view))
+                character.evaluate_weights(instances, light)  # the GPU path: no vertex work here
+                writer.write(shading.artprt(instances, view))
             else:
-                panels, error = shading.compare(pose, frame, light, truth[i], view)
+                character.evaluate(instances, light)
+                panels, error = shading.compare(instances, truth[i], view)
                 errors.append(error)
                 writer.write(panels)
     return errors
@@ -150,6 +162,56 @@ def _ground_truth(source, clip, times, character, options):
 
 
 @dataclass
+class CrowdLayout:
+    """Where a crowd's instances stand and what they play: ``placements`` ``(N, 4, 4)``,
+    each instance's clip, and how many seconds it runs ahead of the crowd's clock."""
+
+    placements: np.ndarray
+    clips: list
+    offsets: np.ndarray
+
+    @classmethod
+    def single(cls, clip):
+        """One instance where the file puts it, playing ``clip``."""
+        return cls(np.eye(4)[None], [clip], np.zeros(1))
+
+    def clip_times(self, t):
+        """Each instance's clip time ``(N,)`` at crowd time ``t`` seconds, every clip
+        looping once past its end."""
+        durations = np.array([clip.duration for clip in self.clips])
+        ahead = t + self.offsets
+        return np.where(ahead > durations, np.mod(ahead, np.maximum(durations, 1e-9)), ahead)
+
+    def new_instances(self, character):
+        """The crowd's instances, placed."""
+        instances = character.new_instances(len(self.clips))
+        instances.placements[...] = self.placements
+        return instances
+
+
+def crowd_layout(character, count, clips=None):
+    """``count`` instances on a square grid in the ground plane, a little more than one
+    character apart, each on ``clips`` (default: all the asset's) in turn at its own
+    phase: the crowd of ``artprt play --crowd`` and ``benchmarks/crowd.py``."""
+    clips = list(character.clips.values()) if clips is None else list(clips)
+    if not clips:
+        raise PlaybackError(f"{character.name}: has no clips for a crowd to play")
+    rest = character.new_instances()
+    character.joint_matrices(rest)
+    character.skin(rest)
+    extent = np.ptp(rest.positions[0], axis=0)
+    spacing = 1.3 * max(extent[0], extent[2], 1e-3)
+    columns = int(np.ceil(np.sqrt(count)))
+    row, column = np.divmod(np.arange(count), columns)
+    placements = np.repeat(np.eye(4)[None], count, axis=0)
+    placements[:, 0, 3] = (column - (columns - 1) / 2) * spacing
+    placements[:, 2, 3] = (row - (row.max() / 2)) * spacing
+    chosen = [clips[i % len(clips)] for i in range(count)]
+    phases = np.mod(np.arange(count) * 0.6180339887, 1.0)  # golden-ratio steps: no two in step
+    return CrowdLayout(placements, chosen, phases * np.array([clip.duration for clip in chosen]))
+
+
+@dataclass
 class Camera:
     """A perspective camera that keeps the whole clip in view, orbiting about +y."""
 
@@ -159,16 +221,19 @@ class Camera:
     projection: np.ndarray
 
     @classmethod
-    def framing(cls, character, clip, times, size, fov_y=np.radians(35.0)):
-        pose = character.rest_pose()
-        poses = [clip.sample(t, out=pose).copy()
-                 for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]]
-        return cls.around(character, poses, size, fov_y)
+    def framing(cls, character, layout, times, size, fov_y=np.radians(35.0)):
+        """A camera that keeps a :class:`CrowdLayout` in view at up to 16 of ``times``."""
+        instances, points = layout.new_instances(character), []
+        for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]:
+            character.sample(instances, layout.clips, layout.clip_times(t))
+            character.joint_matrices(instances)
+            points.append(character.skin(instances)[0].reshape(-1, 3).copy())
+        return cls.around(np.concatenate(points), size, fov_y)
 
     @classmethod
-    def around(cls, character, poses, size, fov_y=np.radians(35.0)):
-        """A camera that keeps every one of ``poses`` in view."""
-        points = np.vstack([character.rig.pose(pose)[0] for pose in poses])
+    def around(cls, points, size, fov_y=np.radians(35.0)):
+        """A camera that keeps every one of the scene-space ``points`` ``(…, 3)`` in view."""
+        points = np.asarray(points).reshape(-1, 3)
         low, high = points.min(axis=0), points.max(axis=0)
         target, radius = (low + high) / 2, max(np.linalg.norm(high - low) / 2, 1e-6)
         across = max(np.hypot(high[0] - low[0], high[2] - low[2]) / 2, 1e-6)  # any turn about +y
@@ -192,35 +257,38 @@ class Shading:
         self.character, self.renderer = character, renderer
         self.exposure = None
 
-    def artprt(self, pose, frame, view):
-        self.renderer.set_pose(pose)
-        self.renderer.set_weights(frame.weights)
-        self._expose(frame.radiance)
+    def artprt(self, instance, view):
+        """artprt's image of one instance after ``evaluate_weights``."""
+        self.renderer.show(instance)
+        if self.exposure is None:  # once, from the first frame's radiance shaded on the CPU
+            self._expose(self.character.shade(instance)[0])
         return self.renderer.render(view)
 
-    def compare(self, pose, frame, world_light, truth, view):
-        """Top row: ground truth, artprt, unshadowed; bottom row: their error maps.
-        Returns the image and artprt's relative RMS radiance error on this frame."""
-        truth_radiance = self.character.albedo_over_pi * (truth @ frame.lighting)
-        unshadowed = unshadowed_radiance(self.character, frame, world_light)
+    def compare(self, instance, truth, view):
+        """Top row: ground truth, artprt, unshadowed; bottom row: their error maps, for
+        one evaluated instance. Returns the image and artprt's relative RMS radiance
+        error on this frame."""
+        radiance = instance.radiance[0]
+        truth_radiance = self.character.albedo_over_pi * (truth @ instance.character_lights[0])
+        unshadowed = unshadowed_radiance(self.character, instance)
         self._expose(truth_radiance)
-        self.renderer.set_pose(pose)
+        self.renderer.set_palette(instance.palette)
         truth_luminance = luminance(truth_radiance)
         scale = np.mean(truth_luminance) + 1e-12
         top, bottom = [], []
-        for radiance in (truth_radiance, frame.radiance, unshadowed):
+        for shown in (truth_radiance, radiance, unshadowed):
             self.renderer.exposure = self.exposure
-            self.renderer.set_vertex_radiance(radiance)
+            self.renderer.set_vertex_radiance(shown)
             top.append(self.renderer.render(view))
-            if radiance is truth_radiance:
+            if shown is truth_radiance:
                 bottom.append(colour_bar(top[0].shape))  # truth has no error: the scale goes here
                 continue
             self.renderer.exposure = 1.0
-            relative = np.abs(luminance(radiance) - truth_luminance) / scale
+            relative = np.abs(luminance(shown) - truth_luminance) / scale
             self.renderer.set_vertex_radiance(error_colours(relative))
             bottom.append(self.renderer.render(view, textured=False))
         self.renderer.exposure = self.exposure
-        error = np.sqrt(np.sum((frame.radiance - truth_radiance) ** 2) / np.sum(truth_radiance ** 2))
+        error = np.sqrt(np.sum((radiance - truth_radiance) ** 2) / np.sum(truth_radiance ** 2))
         return label_grid([top, bottom], [["ground truth", "artprt", "unshadowed"],
                                           ["|error| / mean: 0 ... 0.5", f"artprt error {error:.3f}", "unshadowed error"]]), error
 
@@ -236,10 +304,11 @@ def exposure_for(radiance):
     return 0.85 / max(float(np.percentile(luminance(radiance), 99)), 1e-6)
 
 
-def unshadowed_radiance(character, frame, light):
-    """albedo/π · E(n) of the frame's skinned normals: shading with no shadows at all,
-    under the light truncated to the asset's order as artprt sees it."""
-    return character.albedo_over_pi * light.with_order(character.sh_order).irradiance(frame.normals)
+def unshadowed_radiance(character, instances, index=0):
+    """albedo/π · E(n) of an evaluated instance's skinned normals under its world light
+    (truncated to the asset's order, as artprt sees it): shading with no shadows at all."""
+    lobes = clamped_cosine(instances.normals[index].astype(np.float64), character.sh_order)
+    return character.albedo_over_pi * (lobes @ instances.world_lights[index])
 
 
 def luminance(rgb):

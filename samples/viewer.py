@@ -16,7 +16,7 @@ from ..exporter.baselines import ambient_occlusion
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
-from .playback import Camera, PlaybackError, clip_times, exposure_for, open_clip, unshadowed_radiance
+from .playback import Camera, CrowdLayout, PlaybackError, clip_times, exposure_for, open_clip, unshadowed_radiance
 
 MODES = ("artprt", "unshadowed", "static AO")
 
@@ -41,12 +41,13 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
     window = pyglet.window.Window(*size, caption=f"artprt: {character.name} — {clip.name}", config=config)
     ctx = moderngl.create_context()
     renderer = Renderer(character, size, ctx=ctx, textures=base_color_images(source))
-    camera = Camera.framing(character, clip, clip_times(clip.duration, 30.0), size)
+    camera = Camera.framing(character, CrowdLayout.single(clip), clip_times(clip.duration, 30.0), size)
     occlusion = _rest_occlusion(character)
     state = {"mode": 0, "light": 0.0, "orbit": 0.0, "paused": False, "time": 0.0, "last": time.perf_counter()}
-    frame, pose = character.new_frame(), character.rest_pose()
-    character.evaluate(clip.sample(0.0, out=pose), lighting, out=frame)
-    renderer.exposure = exposure_for(frame.radiance)  # fixed on the first frame, then held
+    instance = character.new_instances()
+    clip.sample(0.0, out=instance.poses[0])
+    character.evaluate(instance, lighting)
+    renderer.exposure = exposure_for(instance.radiance[0])  # fixed on the first frame, then held
 
     @window.event
     def on_key_press(symbol, _modifiers):
@@ -68,15 +69,16 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
         if not state["paused"]:
             state["time"] = (state["time"] + now - state["last"]) % max(clip.duration, 1e-6)
         state["last"] = now
-        clip.sample(state["time"], out=pose)
-        light = lighting.rotated_about_y(state["light"])
-        character.evaluate(pose, light, out=frame)
-        renderer.set_pose(pose)
+        clip.sample(state["time"], out=instance.poses[0])
+        character.evaluate_weights(instance, lighting.rotated_about_y(state["light"]))
+        renderer.set_palette(instance.palette)
         if state["mode"] == 0:
-            renderer.set_weights(frame.weights)
+            renderer.set_weights(instance.weights)
+        elif state["mode"] == 1:
+            renderer.set_unshadowed(instance.world_lights)
         else:
-            unshadowed = unshadowed_radiance(character, frame, light)
-            renderer.set_vertex_radiance(unshadowed * (occlusion if state["mode"] == 2 else 1.0))
+            character.skin(instance)
+            renderer.set_vertex_radiance(unshadowed_radiance(character, instance) * occlusion)
         renderer.draw(camera.view_projection(state["orbit"]))
         ctx.copy_framebuffer(ctx.screen, renderer.framebuffer)
 

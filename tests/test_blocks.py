@@ -97,19 +97,20 @@ def test_the_search_keeps_its_budget_and_measures_quantization(fitted):
 
 
 def test_block_runtime_paths_agree(fitted):
-    """evaluate, evaluate_batch, irradiance and the folded weights the GPU reads."""
+    """evaluate, evaluate_batch, and a crowd's folded weights (what the GPU reads) and radiance."""
     _, features, _, spectra = fitted
     model = block_model(spectra, 4, 8, {"blocks/basis": "I8"}).runtime_model()
-    light = np.random.default_rng(1).normal(size=(16, 3)).astype(np.float32)
+    lights = np.random.default_rng(1).normal(size=(3, 16, 3)).astype(np.float32)
     batch = model.evaluate_batch(features[:3])
-    out = np.zeros((3, len(model.rows)), np.float32).T  # channel-planar, as frames are
+    work, weights = model.new_work(3), np.empty((model.block_count, 3, 3, model.vertex_components), np.float32)
+    model.fold(features[:3], lights.transpose(0, 2, 1)[None], weights, work)
+    planes = model.radiance(weights, np.empty((3, 3, len(model.rows)), np.float32), work)
     basis, blocks = model.vertex_rows()
-    for f, transfer in zip(features[:3], batch):
+    for i, (f, transfer) in enumerate(zip(features[:3], batch)):
         np.testing.assert_allclose(model.evaluate(f), transfer, rtol=1e-4, atol=1e-5)
-        model.irradiance(f, light, out)
-        np.testing.assert_allclose(out, transfer @ light, rtol=1e-3, atol=1e-4)
-        weights = model.weights.reshape(model.block_count, -1, 3)
-        np.testing.assert_allclose(np.einsum("vk,vkc->vc", basis, weights[blocks]), out, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(planes[i].T, transfer @ lights[i], rtol=1e-3, atol=1e-4)
+        per_vertex = weights[blocks, i]  # (V, 3, K)
+        np.testing.assert_allclose(np.einsum("vk,vck->vc", basis, per_vertex), planes[i].T, rtol=1e-3, atol=1e-4)
 
 
 def test_a_block_model_refuses_rows_beyond_its_slots(fitted):
@@ -124,20 +125,20 @@ def test_a_block_model_refuses_rows_beyond_its_slots(fitted):
 def test_default_export_holds_joint_blocks_and_the_gpu_shades_them_as_the_cpu(sample_blocks_asset):
     character = Character.load(sample_blocks_asset)
     assert character.model.frames is not None and character.model.block_count > 1
-    renderer = Renderer(character, size=(64, 48))
+    crowd = character.new_instances(2)
+    character.sample(crowd, ["wave", "crouch"], [0.7, 1.2])
+    character.evaluate(crowd, Lighting.preset("sky", order=4))
+    renderer = Renderer(character, size=(64, 48), instances=2)
     try:
-        for clip, t in (("wave", 0.7), ("crouch", 1.2)):
-            pose = character.clips[clip].sample(t)
-            frame = character.evaluate(pose, Lighting.preset("sky", order=4))
-            np.testing.assert_allclose(frame.radiance, character.transfer(pose) @ frame.lighting
-                                       * character.albedo_over_pi, rtol=1e-3, atol=1e-5)
-            renderer.set_pose(pose)
-            renderer.set_weights(frame.weights)
-            radiance = renderer.capture()[2]
-            relative = np.abs(radiance - frame.radiance) / np.maximum(np.abs(frame.radiance), 1e-3)
-            assert relative.max() <= 1e-3
+        renderer.show(crowd)
+        radiance = renderer.capture()[2]
     finally:
         renderer.release()
+    for i in range(2):
+        np.testing.assert_allclose(crowd.radiance[i], character.transfer(crowd.poses[i]) @ crowd.character_lights[i]
+                                   * character.albedo_over_pi, rtol=1e-3, atol=1e-5)
+    relative = np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-3)
+    assert relative.max() <= 1e-3
 
 
 def test_character_frame_blocks_are_still_exported_on_request(sample_asset, tmp_path):

@@ -114,10 +114,18 @@ def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample):
     rig = sample.rig
     rig.pose(frame_pose(sample, frames[0], sample.skeleton.rest_pose()))
     character_frame = rig.character_frame(pose)
-    in_character = np.empty((16, 3), np.float32)
-    per_vertex = lighting.update(rig.joint_matrices, character_frame, world, in_character)
+    per_vertex, in_character = turned_lights(lighting, rig.joint_matrices, character_frame, world)
     np.testing.assert_allclose(in_character, rotate_sh(world.T, character_frame[:3, :3].T, 4).T, atol=1e-5)
-    np.testing.assert_allclose(np.einsum("vc,vcj->vj", joint, per_vertex), baked[0] @ in_character, atol=1e-4)
+    np.testing.assert_allclose(np.einsum("vc,vjc->vj", joint, per_vertex), baked[0] @ in_character, atol=1e-4)
+
+
+def turned_lights(lighting, joint_matrices, character_frame, world):
+    """One instance's block lights ``(B, 3, n²)`` and character-frame light ``(n², 3)``."""
+    blocks, _, size = lighting.block_lights_shape
+    out_blocks, out_character = np.empty((blocks, 1, 3, size), np.float32), np.empty((1, size, 3), np.float32)
+    lighting.update(joint_matrices[None].copy(), character_frame[None], world[None], out_blocks, out_character,
+                    lighting.new_work(1))
+    return out_blocks[:, 0], out_character[0]
 
 
 def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame(sample_blocks_asset, sample_asset):
@@ -125,13 +133,10 @@ def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame
     assert character.model.frames is not None and character.metadata["fit"]["blocks"]["joint_frames"]
     frame = Frame("wave", 0.5)
     pose = character.clips["wave"].sample(0.5)
-    with pytest.raises(ValueError, match="one light per block"):  # a character-frame light would shade wrongly
-        character.model.irradiance(character.pose_features(pose), np.ones((16, 3), np.float32),
-                                   np.empty((character.mesh.vertex_count, 3), np.float32))
     baked = bake(load_character(SAMPLE_PATH), [frame], BakeSettings(rays=32), cache=BakeCache(sample_asset[1]),
                  progress=False).transfer[0]
     turned = transfer_error(character.transfer(pose), baked)
-    as_stored = transfer_error(character.model.evaluate(character.pose_features(pose)), baked)
+    as_stored = transfer_error(character.model.evaluate(character.features.compute(pose)), baked)
     assert turned < 0.15 and turned < as_stored / 2, (turned, as_stored)
 
 
@@ -173,11 +178,10 @@ def test_joint_lighting_above_order_four_turns_the_light_exactly(sample):
     frame_matrix = rig.character_frame(pose)
     lighting = JointLighting(np.array([0, 3, 3, 1]), 5, rig.mesh.palette_size)
     world = np.random.default_rng(5).normal(size=(25, 3))
-    in_character = np.empty((25, 3), np.float32)
-    blocks = lighting.update(rig.joint_matrices, frame_matrix, world, in_character)
+    blocks, in_character = turned_lights(lighting, rig.joint_matrices, frame_matrix, world)
     axes = joint_rotations(rig.joint_matrices[[0, 3, 3, 1]], np.empty((4, 3, 3)))
     for block, rotation in enumerate(axes):
-        np.testing.assert_allclose(blocks[block], rotate_sh(world.T, rotation, 5).T, atol=1e-4)
+        np.testing.assert_allclose(blocks[block].T, rotate_sh(world.T, rotation, 5).T, atol=1e-4)
     np.testing.assert_allclose(in_character, rotate_sh(world.T, frame_matrix[:3, :3].T, 5).T, atol=1e-4)
 
 

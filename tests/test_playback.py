@@ -37,16 +37,15 @@ def held_out(sample_asset):
 
 
 def shaded_error(character, poses, truth, lights):
-    """Relative RMS error of evaluate's irradiance against truth under ``lights``."""
-    frame, squared, energy = character.new_frame(), 0.0, 0.0
-    for light in lights:
-        for pose, transfer in zip(poses, truth):
-            character.evaluate(pose, light, out=frame)
-            irradiance = frame.radiance / (character.albedo / np.pi)
-            expected = transfer @ frame.lighting
-            squared += np.sum((irradiance - expected) ** 2)
-            energy += np.sum(expected ** 2)
-    return np.sqrt(squared / energy)
+    """Relative RMS error of evaluate's irradiance against truth under ``lights``: every
+    pose under every light, one crowd."""
+    crowd = character.new_instances(len(lights) * len(poses))
+    for i in range(crowd.count):
+        crowd.poses[i].assign(poses[i % len(poses)])
+    character.evaluate(crowd, np.repeat([light.coefficients for light in lights], len(poses), axis=0))
+    irradiance = crowd.radiance / (character.albedo / np.pi)
+    expected = np.tile(truth, (len(lights), 1, 1)) @ crowd.character_lights
+    return np.sqrt(np.sum((irradiance - expected) ** 2) / np.sum(expected ** 2))
 
 
 def test_shaded_radiance_has_the_error_of_the_asset(held_out):

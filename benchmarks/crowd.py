@@ -1,0 +1,156 @@
+"""Crowds: N instances of one character per frame, on the CPU path and the GPU path.
+
+    python benchmarks/crowd.py [ASSET.prt ...] [--counts 1 8 32 128] [--frames 200] [--cache DIR]
+
+With no assets, exports RobotExpressive and BrainStem as ``benchmarks/runtime.py`` does
+(the default 1 MB model). For each asset and each instance count N, every instance on its
+own clip (the asset's clips in turn) at its own phase, under its own turn of the ``sky``
+preset, placed on a grid (``samples.playback.crowd_layout``):
+
+- CPU path: ``frame`` (sample the poses, ``Character.evaluate``: skin and shade every
+  instance) against ``skinning`` (sample, joint matrices, skin), medians over frames
+  taken in alternating rounds (``exporter/speed.py``), and their ratio;
+- GPU path: ``gpu_cpu`` (sample, ``evaluate_weights`` and the upload of palettes and
+  block weights: all the CPU does per frame) in ms and per instance, and frames per
+  second at 1280×720 of the whole frame (CPU work, one instanced draw per material,
+  and ``glFinish``, no read-back), with the GL renderer's name;
+- draw: the same instanced draw with PRT shading against unshadowed SH shading of the
+  skinned normal (the shader without transfer), each ended by ``glFinish``, in
+  alternating rounds, and their ratio.
+
+Fewer frames are timed for large N (at least 20), so a run takes minutes. Prints one
+JSON object per asset and count and writes benchmarks/results/crowd.json.
+"""
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
+
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.speed import alternating_timings, turning_sky
+from artprt.runtime import Character
+from artprt.runtime.render import Renderer, create_context
+from artprt.samples.playback import Camera, crowd_layout
+
+SIZE = (1280, 720)
+
+
+class Crowd:
+    """N instances of a character on the crowd layout, with a clip time and a light per frame."""
+
+    def __init__(self, character, count, frames):
+        self.character, self.count = character, count
+        self.layout = crowd_layout(character, count)
+        self.times = np.arange(frames + 50) / 30.0  # the crowd's clock, at 30 fps
+        turning = np.stack([light.coefficients for light in turning_sky(character.sh_order)])
+        self.lights = turning[(np.arange(len(turning))[:, None] + np.arange(count)) % len(turning)]
+
+    def new_instances(self):
+        return self.layout.new_instances(self.character)
+
+    def sample(self, instances, k):
+        self.character.sample(instances, self.layout.clips, self.layout.clip_times(self.times[k]))
+
+    def light(self, k):
+        return self.lights[k % len(self.lights)]
+
+
+def cpu_path(crowd, frames):
+    character = crowd.character
+    shaded, skinned = crowd.new_instances(), crowd.new_instances()
+
+    def frame(k):
+        crowd.sample(shaded, k)
+        character.evaluate(shaded, crowd.light(k))
+
+    def skinning(k):
+        crowd.sample(skinned, k)
+        character.joint_matrices(skinned)
+        character.skin(skinned)
+
+    seconds = alternating_timings({"frame": frame, "skinning": skinning}, frames)
+    medians = {name: 1e3 * float(np.median(s)) for name, s in seconds.items()}
+    return {"cpu_frame_ms": medians["frame"], "cpu_skinning_ms": medians["skinning"],
+            "cpu_ratio": medians["frame"] / medians["skinning"]}
+
+
+def gpu_path(crowd, frames, ctx):
+    character = crowd.character
+    instances = crowd.new_instances()
+    renderer = Renderer(character, SIZE, ctx=ctx, instances=crowd.count)
+    crowd.sample(instances, 0)
+    character.joint_matrices(instances)
+    character.skin(instances)
+    view = Camera.around(instances.positions, SIZE).view_projection(0.0)
+
+    def cpu(k):
+        crowd.sample(instances, k)
+        character.evaluate_weights(instances, crowd.light(k))
+        renderer.show(instances)
+
+    def whole(k):
+        cpu(k)
+        renderer.draw(view)
+        ctx.finish()
+
+    def draw_prt(k):
+        renderer.set_weights(instances.weights)
+        renderer.draw(view)
+        ctx.finish()
+
+    def draw_unshadowed(k):
+        renderer.set_unshadowed(instances.world_lights)
+        renderer.draw(view)
+        ctx.finish()
+
+    try:
+        seconds = alternating_timings({"cpu": cpu, "whole": whole}, frames, warmup=10)
+        cpu(0)
+        draws = alternating_timings({"prt": draw_prt, "unshadowed": draw_unshadowed}, frames, warmup=5)
+    finally:
+        renderer.release()
+    cpu_ms = 1e3 * float(np.median(seconds["cpu"]))
+    prt_ms, unshadowed_ms = (1e3 * float(np.median(draws[name])) for name in ("prt", "unshadowed"))
+    return {"gpu_cpu_ms": cpu_ms, "gpu_cpu_ms_per_instance": cpu_ms / crowd.count,
+            "gpu_fps": float(1.0 / np.median(seconds["whole"])), "draw_prt_ms": prt_ms,
+            "draw_unshadowed_ms": unshadowed_ms, "draw_ratio": prt_ms / unshadowed_ms,
+            "gpu_renderer": ctx.info["GL_RENDERER"], "gpu_size": list(SIZE)}
+
+
+def measure(path, count, frames, ctx):
+    character = Character.load(path)
+    frames = max(20, frames // max(1, count // 8))
+    crowd = Crowd(character, count, frames)
+    model = character.model
+    return {"name": "crowd", "asset": Path(path).name, "instances": count, "frames": frames,
+            "vertices": character.mesh.vertex_count, "blocks": model.block_count,
+            "vertex_components": model.vertex_components,
+            **cpu_path(crowd, frames), **gpu_path(crowd, frames, ctx)}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("assets", nargs="*", type=Path)
+    parser.add_argument("--counts", type=int, nargs="+", default=[1, 8, 32, 128])
+    parser.add_argument("--frames", type=int, default=200, help="frames timed at N ≤ 8 (fewer above)")
+    parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
+    args = parser.parse_args()
+    ctx = create_context()
+    results = []
+    with tempfile.TemporaryDirectory() as folder:
+        assets = args.assets or speed_assets(folder, BakeCache(args.cache or default_cache_folder()))
+        for path in assets:
+            for count in args.counts:
+                result = {**measure(path, count, args.frames, ctx), **context()}
+                print(json.dumps(result), flush=True)
+                results.append(result)
+    write_results("crowd", results)
+
+
+if __name__ == "__main__":
+    main()
