@@ -13,8 +13,8 @@ frames of its longest clip under the turning ``sky`` preset:
 - ``gpu``: the GPU path: sample, ``evaluate_weights`` (no vertex work on the CPU),
   upload palette and weights, draw 640×480 and read it back.
 
-``ratio`` is frame ÷ skinning (medians). BLAS and numpy use the machine's cores, as an
-engine's frame would. Prints one JSON object per asset and writes
+``ratio`` is frame ÷ skinning (medians). BLAS runs on one thread (``exporter/speed.py``
+says why). Prints one JSON object per asset and writes
 benchmarks/results/runtime.json.
 """
 

@@ -9,17 +9,24 @@ under a turning sky, and skinning (sample, joint matrices and skin) in the same 
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..runtime.lighting import Lighting
 
 
 def timings(step, count, warmup=50, first=0):
-    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``, k counting from ``first``."""
+    """Seconds of ``step(k)`` for ``count`` frames after ``warmup``, k counting from ``first``,
+    with BLAS on one thread, as a runtime frame should run: its matrix products are small
+    (a crowd's largest is tens of MFLOP), a second BLAS thread costs more to wake than it
+    saves, and on a busy machine each product waits for it to be scheduled (a 32 × 378 ×
+    64 product took 48 ms with two threads under a load of 7 on 2 cores, 0.04 ms with
+    one). An engine spreads frames over its own job threads instead."""
     seconds = []
-    for k in range(first, first + warmup + count):
-        start = time.perf_counter()
-        step(k)
-        seconds.append(time.perf_counter() - start)
+    with threadpool_limits(limits=1, user_api="blas"):
+        for k in range(first, first + warmup + count):
+            start = time.perf_counter()
+            step(k)
+            seconds.append(time.perf_counter() - start)
     return np.array(seconds[warmup:])
 
 

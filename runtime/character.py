@@ -8,7 +8,7 @@ import numpy as np
 
 from ..format import read_asset
 from ..format.quantize import skin_weights
-from .clips import CUBICSPLINE, PATHS, Channel, Clip
+from .clips import CUBICSPLINE, PATHS, Channel, Clip, ClipSet
 from .features import PoseFeatures
 from .instances import Instances
 from .joint_frames import JointLighting, character_to_joint
@@ -48,8 +48,8 @@ class Character:
         self.metadata, self.texcoords, self.material_index = metadata, texcoords, material_index
         self.albedo = (np.ones((mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.ascontiguousarray(albedo, dtype=np.float32))
-        # albedo / π, what transfer · light is multiplied by, as channel rows (3, V): radiance's layout
-        self.albedo_over_pi = np.ascontiguousarray((self.albedo / np.float32(pi)).T).T
+        self.albedo_over_pi = self.albedo / np.float32(pi)  # what transfer · light is multiplied by
+        self.clip_set = ClipSet(clips.values(), skeleton.rest)
         self.joint_lighting = None if model is None else JointLighting(model.frames, self.sh_order,
                                                                        mesh.palette_size)
 
@@ -156,27 +156,34 @@ class Character:
 
     def sample(self, instances, clips, times):
         """Stage 1, poses: ``instances.poses[i]`` = ``clips[i]`` at ``times[i]`` seconds.
-        ``clips``: a clip or clip name for every instance, or one per instance; ``times``:
-        one time or one per instance. The instances of one clip are sampled together."""
-        chosen = self._clips_for(clips, instances.count)
+        ``clips``: a clip or clip name for every instance, or one per instance (names,
+        clips, or indices into ``clips``); ``times``: one time or one per instance. Every
+        clip is sampled in the same numpy calls (:class:`~artprt.runtime.clips.ClipSet`)."""
+        ids = self._clip_ids(clips, instances.count)
         times = np.broadcast_to(np.asarray(times, dtype=np.float64), (instances.count,))
         if not np.isfinite(times).all():
             raise ValueError("clip times must be finite")
-        for clip in {id(clip): clip for clip in chosen}.values():
-            members = np.flatnonzero([c is clip for c in chosen])
-            clip.sample_instances(times[members], instances.poses, members)
-        return instances.poses
+        if instances.clip_ids is None or not np.array_equal(ids, instances.clip_ids):
+            instances.clip_ids, instances.clip_plan = ids, self.clip_set.plan(ids)
+        return self.clip_set.sample(instances.clip_plan, times, instances.poses)
 
-    def _clips_for(self, clips, count):
+    def _clip_ids(self, clips, count):
+        if isinstance(clips, np.ndarray) and clips.dtype.kind in "iu":
+            ids = np.broadcast_to(clips, (count,)).astype(np.intp)
+            if len(ids) and not 0 <= ids.min() <= ids.max() < len(self.clip_set.clips):
+                raise ValueError(f"clip indices must be below {len(self.clip_set.clips)}")
+            return ids
         chosen = [clips] * count if isinstance(clips, (str, Clip)) else list(clips)
         if len(chosen) != count:
             raise ValueError(f"give one clip for every instance or one per instance ({count}), got {len(chosen)}")
-        for k, clip in enumerate(chosen):
-            if isinstance(clip, str):
-                if clip not in self.clips:
-                    raise ValueError(f"{self.name}: no clip {clip!r} (clips: {', '.join(self.clips) or 'none'})")
-                chosen[k] = self.clips[clip]
-        return chosen
+        return np.array([self.clip_set.clip_index(self._clip(clip)) for clip in chosen], dtype=np.intp)
+
+    def _clip(self, clip):
+        if isinstance(clip, str):
+            if clip not in self.clips:
+                raise ValueError(f"{self.name}: no clip {clip!r} (clips: {', '.join(self.clips) or 'none'})")
+            return self.clips[clip]
+        return clip
 
     def joint_matrices(self, instances):
         """Stage 2: ``poses`` and ``placements`` → ``global_matrices``, ``palette`` (joint
@@ -219,9 +226,10 @@ class Character:
     def shade(self, instances):
         """Stage 7 (CPU path): ``weights`` → ``radiance`` = albedo/π · Σ_k B[v, k] W[b_v, k]."""
         self._require_model()
-        planes = instances.radiance.transpose(0, 2, 1)  # (I, 3, V), contiguous
-        self.model.radiance(instances.weights, planes, instances.model_work)
-        np.multiply(planes, self.albedo_over_pi.T, out=planes)
+        rows = instances.radiance.transpose(1, 0, 2)  # (V, I, 3), contiguous
+        self.model.radiance(instances.weights, rows, instances.model_work)
+        flat = rows.reshape(len(rows), -1)
+        np.multiply(flat, instances.albedo_rows, out=flat)
         return instances.radiance
 
     def evaluate_weights(self, instances, lighting):

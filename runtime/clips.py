@@ -64,28 +64,37 @@ class ChannelGroup:
         self.is_cubic = self.interpolation == CUBICSPLINE
         self.any_cubic = bool(self.is_cubic.any())
 
+        self._all = np.arange(len(channels))
+
     def sample(self, times):
         """Values ``(M, C, D)`` of every channel at each of ``times`` ``(M,)``."""
-        local_t = np.clip(times[:, None], self.start_time, self.end_time)  # (M, C)
-        k0 = np.searchsorted(self.shifted_times, local_t + self.shift, side="right") - 1
-        k0 = np.clip(k0, self.first, np.maximum(self.last - 1, self.first))
-        k1 = np.minimum(k0 + 1, self.last)
+        count = len(self._all)
+        return self.sample_at(np.repeat(times, count), np.tile(self._all, len(times))).reshape(len(times), count, -1)
+
+    def sample_at(self, times, channels):
+        """Values ``(M, D)`` of channel ``channels[m]`` at ``times[m]``, for any pairs."""
+        first, last = self.first[channels], self.last[channels]
+        local_t = np.clip(times, self.start_time[channels], self.end_time[channels])
+        k0 = np.searchsorted(self.shifted_times, local_t + self.shift[channels], side="right") - 1
+        k0 = np.clip(k0, first, np.maximum(last - 1, first))
+        k1 = np.minimum(k0 + 1, last)
         t0, t1 = self.times[k0], self.times[k1]
         dt = t1 - t0
         alpha = np.divide(local_t - t0, dt, out=np.zeros_like(dt), where=dt > 0)
-        alpha[:, self.is_step] = np.floor(alpha[:, self.is_step])
+        step = self.is_step[channels]
+        alpha[step] = np.floor(alpha[step])
         v0, v1 = self.values[k0], self.values[k1]
         if self.path == "rotation":
             result = quat_slerp(v0, v1, alpha)
         else:
             result = v0 + (v1 - v0) * alpha[..., None]
         if self.any_cubic:
-            cubic = self.is_cubic
-            span = dt[:, cubic, None]
-            result[:, cubic] = _hermite(v0[:, cubic], self.out_tangents[k0[:, cubic]] * span,
-                                        v1[:, cubic], self.in_tangents[k1[:, cubic]] * span, alpha[:, cubic])
+            cubic = self.is_cubic[channels]
+            span = dt[cubic, None]
+            result[cubic] = _hermite(v0[cubic], self.out_tangents[k0[cubic]] * span,
+                                     v1[cubic], self.in_tangents[k1[cubic]] * span, alpha[cubic])
             if self.path == "rotation":
-                result[:, cubic] = quat_normalize(result[:, cubic])
+                result[cubic] = quat_normalize(result[cubic])
         return result
 
 
@@ -108,6 +117,7 @@ class Clip:
     def __init__(self, name, channels, rest):
         self.name = name
         self.rest = rest
+        self.channels = list(channels)
         self.groups = []
         for path in PATHS:
             chosen = [c for c in channels if c.path == path]
@@ -124,14 +134,54 @@ class Clip:
             getattr(out, group.path)[group.nodes] = group.sample(times)[0]
         return out
 
-    def sample_instances(self, times, poses, instances):
-        """Stacked ``poses[instances[m]]`` = the pose at ``times[m]``, for every m at once
-        (a crowd's instances that play this clip)."""
-        for path in PATHS:
-            getattr(poses, path)[instances] = getattr(self.rest, path)
-        rows = instances[:, None]
-        for group in self.groups:
-            getattr(poses, group.path)[rows, group.nodes] = group.sample(times)
-
     def __repr__(self):
         return f"Clip({self.name!r}, duration={self.duration:.3f}s)"
+
+
+class ClipSet:
+    """A character's clips, sampled together: each path's channels of every clip in one
+    :class:`ChannelGroup`, so that a crowd whose instances play different clips at
+    different times costs the same few numpy calls per frame whatever the clips."""
+
+    def __init__(self, clips, rest):
+        self.clips, self.rest = list(clips), rest
+        self._index = {id(clip): i for i, clip in enumerate(self.clips)}
+        self.groups, self._first, self._counts = [], [], []
+        for path in PATHS:
+            per_clip = [[c for c in clip.channels if c.path == path] for clip in self.clips]
+            counts = np.array([len(channels) for channels in per_clip], dtype=np.intp)
+            flat = [c for channels in per_clip for c in channels]
+            self.groups.append(ChannelGroup(path, flat) if flat else None)
+            self._counts.append(counts)
+            self._first.append(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp))
+
+    def clip_index(self, clip):
+        """The index of one of these clips (a ValueError for any other)."""
+        index = self._index.get(id(clip))
+        if index is None:
+            raise ValueError(f"clip {getattr(clip, 'name', clip)!r} is not one of this character's clips")
+        return index
+
+    def plan(self, clip_ids):
+        """Per path, the (instance, channel, node) rows that instances playing clips
+        ``clip_ids`` ``(N,)`` sample: worked out once for a crowd's clips, reused every frame."""
+        plans = []
+        for group, first, counts in zip(self.groups, self._first, self._counts):
+            taken = counts[clip_ids]
+            instances = np.repeat(np.arange(len(clip_ids)), taken)
+            starts = np.concatenate([[0], np.cumsum(taken)[:-1]]).astype(np.intp)
+            channels = first[clip_ids][instances] + np.arange(len(instances)) - starts[instances]
+            plans.append(None if group is None or not len(instances) else
+                         (instances, channels, group.nodes[channels]))
+        return plans
+
+    def sample(self, plan, times, poses):
+        """Stacked ``poses`` of the instances of ``plan`` at their ``times`` ``(N,)``;
+        nodes no channel of an instance's clip targets keep their rest transform."""
+        for path in PATHS:
+            getattr(poses, path)[...] = getattr(self.rest, path)
+        for path, group, rows in zip(PATHS, self.groups, plan):
+            if rows is not None:
+                instances, channels, nodes = rows
+                getattr(poses, path)[instances, nodes] = group.sample_at(times[instances], channels)
+        return poses

@@ -32,8 +32,9 @@ class Instances:
     ``character_lights`` ``(I, n², 3)`` float32, ``weights`` ``(B, I, 3, K)`` float32 (pose and
     light folded per block and vertex component: with the palette, all a vertex shader
     needs), ``positions`` and ``normals`` ``(I, V, 3)`` float32 in scene space, and
-    ``radiance`` ``(I, V, 3)`` float32, albedo/π · T·L, channel-planar
-    (``radiance[i].T`` is contiguous, the layout of the fast product).
+    ``radiance`` ``(I, V, 3)`` float32, albedo/π · T·L, laid out vertex-major (a view of
+    ``(V, I, 3)``, the layout of the fast product and gather: ``radiance[i]`` is a view
+    with a row stride of I·3, contiguous for one instance).
     """
 
     def __init__(self, character, count=1):
@@ -49,10 +50,12 @@ class Instances:
         self.palette = np.empty((count, p, 4, 4))
         self.character_frames = np.repeat(np.eye(4)[None], count, axis=0)
         self.positions, self.normals = np.zeros((2, count, v, 3), np.float32)
-        self.radiance = np.zeros((count, 3, v), np.float32).transpose(0, 2, 1)  # channel-planar
+        self.radiance = np.zeros((v, count, 3), np.float32).transpose(1, 0, 2)  # vertex-major, see the class
+        self.albedo_rows = np.tile(character.albedo_over_pi, (1, count))  # (V, I·3): radiance's layout
         self.character_lights = np.zeros((count, c, 3), np.float32)
         self.skinning = SkinningWork(mesh, count)
         self.rigid_parts = [FrameRigidPart() for _ in range(count)]
+        self.clip_ids = self.clip_plan = None  # the clips sampled last, and their plan (Character.sample)
         self.features = self.block_lights = self.weights = None
         if model is not None:
             self._model_buffers(character, model, count)
@@ -77,10 +80,10 @@ class Instances:
             got = getattr(array, "shape", None)
             if got != shape:
                 raise ValueError(f"instances.{name} must have shape {shape}, got {got}")
-            laid_out = array.transpose(0, 2, 1) if name == "radiance" else array
+            laid_out = array.transpose(1, 0, 2) if name == "radiance" else array
             if not laid_out.flags.c_contiguous:
                 raise ValueError(f"instances.{name} must be the buffer it was made with (C-contiguous"
-                                 f"{', channel-planar' if name == 'radiance' else ''})")
+                                 f"{', vertex-major' if name == 'radiance' else ''})")
 
 
 ARRAYS = ("placements", "world_lights", "global_matrices", "local_matrices", "palette", "character_frames",

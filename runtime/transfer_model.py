@@ -10,7 +10,8 @@ in the caller's :class:`ModelWork`:
   block weights ``(B, I, 3, K)`` float32, Wᵀ_b = L_bᵀ · Z_b with Z_b ``(C, K)`` the
   block's transfer coefficients at the pose: what a GPU needs, beside the vertex basis;
 - :meth:`radiance`: the weights expanded over the vertices, Σ_k B[v, k] W[b_v, k], into
-  channel-planar ``(I, 3, V)`` float32. For a crowd both are large matrix products.
+  ``(V, I, 3)`` float32. For a crowd both are large matrix products, and the radiance
+  is gathered into vertex order a whole row (every instance's RGB) at a time.
 
 A global basis is one block (B = 1) whose slots are the vertices.
 """
@@ -61,12 +62,9 @@ class TransferModel:
         features = a1 - 1 if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
                              else np.asarray(feature_mean, dtype=np.float32))
-        # laid out for the fast products: [1, a] · rows gives Z (C, K); a frame's radiance is
-        # then one (3I, K)·(K, V) product against the basis as rows
+        # laid out for the fast products: [1, a] · rows gives Z (C, K)
         self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(2, 1, 0).reshape(a1, c * k))
-        self._basis_rows = None if vertex_basis is None else np.ascontiguousarray(
-            np.asarray(vertex_basis, dtype=np.float32).T)
-        self.vertex_basis = None if vertex_basis is None else self._basis_rows.T
+        self.vertex_basis = None if vertex_basis is None else np.ascontiguousarray(vertex_basis, dtype=np.float32)
         self.feature_count = features
 
     @property
@@ -119,12 +117,13 @@ class TransferModel:
         return out
 
     def radiance(self, weights, out, work):
-        """Σ_k B[v, k] W_k per vertex into channel-planar ``out`` ``(I, 3, V)``: V × K work."""
-        rows = weights.reshape(-1, weights.shape[-1])  # (3I, K)
-        if self._basis_rows is None:
-            out.reshape(rows.shape)[...] = rows
-        else:
-            np.matmul(rows, self._basis_rows, out=out.reshape(len(rows), -1))
+        """Σ_k B[v, k] W_k per vertex into ``out`` ``(V, I, 3)``: V × K work per instance,
+        one product for the crowd."""
+        if self.vertex_basis is None:  # the weights are per vertex already
+            out[...] = weights[0].transpose(2, 0, 1)
+            return out
+        rows = weights[0].reshape(-1, weights.shape[-1])  # (3I, K)
+        np.matmul(self.vertex_basis, rows.T, out=out.reshape(len(out), -1))
         return out
 
     def evaluate(self, features, out=None):
@@ -171,11 +170,10 @@ class BlockTransferModel:
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
             raise ValueError(f"block rows must be slots below B·W = {b * slots}")
         # laid out for the fast products: x_b · rows_b gives Z_b (C, K) for every instance
-        # of a block at once, one (A, B·R) projection, the basis as (K, W) columns
+        # of a block at once, and one (A, B·R) projection
         self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(0, 3, 2, 1).reshape(b, r1, c * k))
         self._projection_columns = np.ascontiguousarray(
             self.projection.transpose(1, 0, 2).reshape(self.projection.shape[1], -1))
-        self._basis_columns = np.ascontiguousarray(self.basis.transpose(0, 2, 1))  # (B, K, W)
 
     @property
     def pose_components(self):
@@ -200,9 +198,9 @@ class BlockTransferModel:
     def new_work(self, count):
         """The buffers of :meth:`fold` and :meth:`radiance` for ``count`` instances."""
         b, k, c, r1 = self.coefficients.shape
-        # radiance is made block by block into channel planes (3I, B, W): instance i's channel
-        # j sits at rows[v] of plane 3i + j, gathered into the frame with one index (V,)
-        planes = np.empty((3 * count, b, self.basis.shape[1]), np.float32)
+        # radiance is made block by block into slot rows (B, W, I·3): vertex v's row, every
+        # instance's RGB, is slot rows[v], gathered into vertex order row by row
+        planes = np.empty((b, self.basis.shape[1], 3 * count), np.float32)
         return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((b, count, r1), np.float32),
                          np.empty((b, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
                          np.empty((count, b * (r1 - 1)), np.float32), planes)
@@ -221,11 +219,11 @@ class BlockTransferModel:
         return out
 
     def radiance(self, weights, out, work):
-        """Σ_k B[v, k] W[b_v, k] per vertex into channel-planar ``out`` ``(I, 3, V)``: V × K work."""
+        """Σ_k B[v, k] W[b_v, k] per vertex into ``out`` ``(V, I, 3)``: V × K work per
+        instance, one batched product for the crowd, then one row gather."""
         b, count = weights.shape[:2]
-        planes = work.planes
-        np.matmul(weights.reshape(b, 3 * count, -1), self._basis_columns, out=planes.transpose(1, 0, 2))
-        np.take(planes.reshape(3 * count, -1), self.rows, axis=1, out=out.reshape(3 * count, -1), mode="clip")
+        np.matmul(self.basis, weights.reshape(b, 3 * count, -1).transpose(0, 2, 1), out=work.planes)
+        np.take(work.planes.reshape(-1, 3 * count), self.rows, axis=0, out=out.reshape(len(out), -1), mode="clip")
         return out
 
     def evaluate(self, features, out=None):

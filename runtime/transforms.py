@@ -76,7 +76,10 @@ def trs_to_matrix(translation, rotation, scale, out=None):
     shape = translation.shape[:-1]
     out = np.empty(shape + (4, 4), dtype=translation.dtype) if out is None else out
     quat_to_matrix(rotation, out=out[..., :3, :3])
-    out[..., :3, :3] *= scale[..., None, :]
+    for column in range(3):  # entry by entry: long strided loops, where a broadcast 3×3 runs short ones
+        factor = scale[..., column]
+        for row in range(3):
+            out[..., row, column] *= factor
     out[..., :3, 3] = translation
     out[..., 3, :3] = 0.0
     out[..., 3, 3] = 1.0

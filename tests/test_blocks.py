@@ -104,13 +104,13 @@ def test_block_runtime_paths_agree(fitted):
     batch = model.evaluate_batch(features[:3])
     work, weights = model.new_work(3), np.empty((model.block_count, 3, 3, model.vertex_components), np.float32)
     model.fold(features[:3], lights.transpose(0, 2, 1)[None], weights, work)
-    planes = model.radiance(weights, np.empty((3, 3, len(model.rows)), np.float32), work)
+    radiance = model.radiance(weights, np.empty((len(model.rows), 3, 3), np.float32), work)
     basis, blocks = model.vertex_rows()
     for i, (f, transfer) in enumerate(zip(features[:3], batch)):
         np.testing.assert_allclose(model.evaluate(f), transfer, rtol=1e-4, atol=1e-5)
-        np.testing.assert_allclose(planes[i].T, transfer @ lights[i], rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(radiance[:, i], transfer @ lights[i], rtol=1e-3, atol=1e-4)
         per_vertex = weights[blocks, i]  # (V, 3, K)
-        np.testing.assert_allclose(np.einsum("vk,vck->vc", basis, per_vertex), planes[i].T, rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(np.einsum("vk,vck->vc", basis, per_vertex), radiance[:, i], rtol=1e-3, atol=1e-4)
 
 
 def test_a_block_model_refuses_rows_beyond_its_slots(fitted):
