@@ -7,6 +7,7 @@ their skins' joints and inverse bind matrices; meshes that are not skinned (rigi
 under joints, static props) are bound with weight 1 to their own node.
 """
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -20,7 +21,8 @@ from ..runtime.skinning import SkinnedMesh
 from .gltf_compression import DRACO, MESHOPT, missing_decoder
 from .gltf_document import Document, GltfError, shown
 
-SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT)
+TEXTURE_TRANSFORM = "KHR_texture_transform"
+SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 MAX_DEPTH = 1000  # levels of node hierarchy; real skeletons have tens
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
@@ -46,7 +48,9 @@ class MeshPart:
 @dataclass
 class Character:
     """An imported character: ``rig`` (skeleton + skinned mesh), ``clips`` and the
-    per-vertex extras a renderer needs (``texcoords`` or None, ``material_index``)."""
+    per-vertex extras a renderer needs (``texcoords`` or None, ``material_index``).
+    ``texcoords`` are what each vertex's base colour texture samples with: the set its
+    material names, with KHR_texture_transform applied (see :func:`base_color_sampling`)."""
 
     source: Path
     rig: Rig
@@ -256,6 +260,7 @@ class _Geometry:
         self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
                                         "triangles", "texcoords", "material")}
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
+        self.samplings = {}  # material index -> base_color_sampling, as primitives share materials
 
     def palette_entry(self, node, inverse_bind):
         key = (node, inverse_bind.tobytes())
@@ -333,13 +338,10 @@ class _Geometry:
         else:
             joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4)))
             weights = np.ones((count, 1))
-        texcoords = None
-        if "TEXCOORD_0" in attributes:
-            texcoords = self._attribute(attributes, "TEXCOORD_0", apath, count, ("VEC2",))
-            self.has_texcoords = True
         material = primitive.get("material", -1)
         if material != -1:
             doc.item("materials", material, f"{path}.material")
+        texcoords = self._texcoords(attributes, apath, count, material)
         self._append(positions, normals, joints, weights, triangles, texcoords, material)
         self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
                                    self.triangle_count, len(triangles), material, skinned))
@@ -354,6 +356,24 @@ class _Geometry:
         if count is not None and n != count:
             raise self.doc.error(apath, f"has {n} elements but POSITION has {count}")
         return self.doc.accessor(attributes[key], apath)
+
+    def _texcoords(self, attributes, path, count, material):
+        """The coordinates the primitive's base colour texture samples with, or None when
+        it has no such set (a textured material then warns: its vertices get zeros)."""
+        if material not in self.samplings:
+            self.samplings[material] = base_color_sampling(self.doc, material)
+        sampling = self.samplings[material]
+        key = f"TEXCOORD_{sampling.texcoord}"
+        if key not in attributes:
+            if sampling.path is not None:
+                self.warnings.append(f"{path}: no {key}, which {sampling.path} samples with; "
+                                     "its texture coordinates are zero")
+            return None
+        texcoords = self._attribute(attributes, key, path, count, ("VEC2",))
+        self.has_texcoords = True
+        if sampling.matrix is None:
+            return texcoords
+        return _transformed(self.doc, texcoords, sampling, f"{path}.{key}")
 
     def _triangles(self, primitive, path, mode, count):
         if "indices" in primitive:
@@ -598,3 +618,85 @@ def _base_color_texture(doc, pbr, path):
     index = doc.integer(info, "index", f"{path}.baseColorTexture")
     doc.item("textures", index, f"{path}.baseColorTexture.index")
     return index
+
+
+# -- base colour texture coordinates ------------------------------------------------------
+
+
+@dataclass
+class TextureSampling:
+    """How a material's base colour texture samples: the ``TEXCOORD_<texcoord>`` set,
+    mapped by ``matrix`` (2 × 3 on ``(u, v, 1)``, None for none); ``path`` names the
+    texture info (None when the material has no base colour texture)."""
+
+    texcoord: int = 0
+    matrix: np.ndarray = None
+    path: str = None
+
+
+def base_color_sampling(doc, material):
+    """The texture coordinates a material's base colour texture samples with: the set
+    its ``texCoord`` names (KHR_texture_transform's own ``texCoord`` overrides it), through
+    the extension's transform. Applied at import, since a vertex has one material and
+    the transform is affine, so the renderer needs one set and no transform. A vertex
+    without a base colour texture keeps ``TEXCOORD_0`` as stored."""
+    if material == -1:
+        return TextureSampling()
+    path = f"materials[{material}].pbrMetallicRoughness"
+    pbr = doc.item("materials", material, f"materials[{material}]").get("pbrMetallicRoughness", {})
+    if not isinstance(pbr, dict):
+        raise doc.error(path, "must be an object")
+    info = pbr.get("baseColorTexture")
+    if info is None:
+        return TextureSampling()
+    path = f"{path}.baseColorTexture"
+    if not isinstance(info, dict):
+        raise doc.error(path, "must be an object")
+    texcoord = doc.integer(info, "texCoord", path, default=0)
+    transform = doc.extension(info, TEXTURE_TRANSFORM, path)
+    if transform is None:
+        return TextureSampling(texcoord, None, path)
+    path = f"{path}.extensions.{TEXTURE_TRANSFORM}"
+    texcoord = doc.integer(transform, "texCoord", path, default=texcoord)
+    matrix = texture_transform_matrix(doc.numbers(transform, "offset", path, 2, [0.0, 0.0]),
+                                      _finite_number(doc, transform, "rotation", path, 0.0),
+                                      doc.numbers(transform, "scale", path, 2, [1.0, 1.0]))
+    return TextureSampling(texcoord, matrix, path)
+
+
+def texture_transform_matrix(offset, rotation, scale):
+    """KHR_texture_transform's ``translation · rotation · scale`` as a 2 × 3 matrix on
+    ``(u, v, 1)``. ``rotation`` turns UVs counter-clockwise in glTF's UV space, whose
+    origin is the image's top left with v down: u' = cos·u + sin·v, v' = −sin·u + cos·v,
+    as the extension's prose and its example (offset (0, 1), rotation π/2, scale 0.5:
+    the lower-left quadrant, turned clockwise) define it and the Khronos sample viewer
+    renders it. The GLSL listing in its README, read column-major, turns the other way
+    (KhronosGroup/glTF#1563)."""
+    c, s = math.cos(rotation), math.sin(rotation)
+    turn = np.array([[c, s], [-s, c]])
+    return np.hstack([turn * np.asarray(scale, dtype=np.float64), np.reshape(offset, (2, 1))])
+
+
+def _transformed(doc, texcoords, sampling, path):
+    """``texcoords`` mapped by the sampling's matrix, as float32; refused where a huge
+    scale or offset would make them infinite."""
+    matrix = sampling.matrix
+    with np.errstate(over="ignore", invalid="ignore"):
+        result = (np.asarray(texcoords, dtype=np.float64) @ matrix[:, :2].T + matrix[:, 2]).astype(np.float32)
+    if not np.all(np.isfinite(result)):
+        raise doc.error(sampling.path, f"maps {path} past float32 range")
+    return result
+
+
+def _finite_number(doc, obj, key, path, default):
+    """``obj[key]``, one finite JSON number, or ``default`` when absent."""
+    value = obj.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise doc.error(f"{path}.{key}", f"must be a number, got {shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer past float range
+        number = math.inf
+    if not math.isfinite(number):
+        raise doc.error(f"{path}.{key}", "must be finite")
+    return number
