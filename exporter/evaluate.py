@@ -91,10 +91,24 @@ class Scores:
         return np.sqrt(self.squared[name][lit] / self.energy[lit])
 
 
-def recorded_spans(character, key):
-    """The clip spans the asset records under ``key`` (training_clips or validation_clips)."""
-    spans = character.metadata.get(key) or []
-    return parse_clip_list(",".join(spans)) if spans else None
+def recorded_spans(character, key, asset):
+    """The clip spans the asset records under ``key`` (training_clips or validation_clips),
+    or None when it records none. A garbled record is an EvaluationError naming the asset
+    and the key: no option the user gave is at fault, so the span alone would not say
+    where to look."""
+    spans = character.metadata.get(key)
+    if not spans:
+        return None
+    where = f"{asset}: metadata.{key}"
+    if not isinstance(spans, list):
+        raise EvaluationError(f"{where}: must be a list of clip spans, got {type(spans).__name__}")
+    for index, span in enumerate(spans):
+        if not isinstance(span, str):
+            raise EvaluationError(f"{where}[{index}]: must be a clip span (a string), got {type(span).__name__}")
+    try:
+        return parse_clip_list(",".join(spans))
+    except ValueError as exc:  # frames.SpanError
+        raise EvaluationError(f"{where}: {exc}") from None
 
 
 class Evaluation:
@@ -120,8 +134,8 @@ class Evaluation:
         if options.dynamic and self.augmented and bake_doc.get("augment_seed") == options.seed:
             raise EvaluationError(f"{asset}: was trained on the dynamic poses of seed {options.seed}; "
                                   "give --seed another value")
-        train_spans = options.train or recorded_spans(self.runtime, "training_clips")
-        held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips")
+        train_spans = options.train or recorded_spans(self.runtime, "training_clips", asset)
+        held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips", asset)
         self.train_frames = select_frames(self.character, train_spans, self.fps)
         if len(self.train_frames) < 2:
             raise EvaluationError(f"{asset}: the training clips give {len(self.train_frames)} frame(s) at "
