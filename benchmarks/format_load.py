@@ -1,11 +1,16 @@
-"""Median time to load a RobotExpressive-sized .prt, memory-mapped, with every check
-the reader does (all but the checksum and the value scans, which ``validate`` adds).
+"""Median time to load a RobotExpressive-sized .prt, memory-mapped: with the structural
+checks the reader always does (``read_asset``), and with the value scans and the
+checksum too (``read_asset(verify=True)``, as ``Character.load`` reads an asset for
+playback and evaluation, and as ``validate`` checks it).
 
     python benchmarks/format_load.py [--loads 1000] [FILE.glb]
 
 Until the fit exists the model is a placeholder of realistic shape: F = 126 pose
 features, A = 15 pose components, K = 500 vertex components, SH order 4, the vertex
-basis int8 and the coefficients float16. Prints one JSON object and writes it to
+basis int8 and the coefficients float16. The two loads take turns in ten rounds, so
+that drift in the machine's speed touches both alike. ``median_ms`` and ``p99_ms`` are
+the plain load's (as before the verified load was timed), ``verified_median_ms`` and
+``verified_p99_ms`` the verified one's. Prints one JSON object and writes it to
 benchmarks/results/format_load.json.
 """
 
@@ -29,6 +34,23 @@ from artprt.exporter.asset_content import character_metadata, write_character_as
 from artprt.format import read_asset, validate_asset  # noqa: E402
 
 SIZES = {"F": 126, "A": 15, "K": 500, "order": 4}
+ROUNDS = 10
+
+
+def timed_loads(path, loads, rounds=ROUNDS):
+    """Seconds of ``loads`` plain and ``loads`` verified reads of ``path``, after a warm-up,
+    the two taking turns in ``rounds`` rounds."""
+    for verify in (False, True):
+        for _ in range(20):
+            read_asset(path, verify=verify)
+    times = {False: [], True: []}
+    for _ in range(rounds):
+        for verify in (False, True):
+            for _ in range(max(1, loads // rounds)):
+                start = time.perf_counter()
+                read_asset(path, verify=verify)
+                times[verify].append(time.perf_counter() - start)
+    return times[False], times[True]
 
 
 def measure(glb, loads, folder):
@@ -39,13 +61,7 @@ def measure(glb, loads, folder):
     path = Path(folder) / "robot.prt"
     write_character_asset(character, path, model, {"sh": character_metadata(character, SIZES["order"])["sh"],
                                                    "pose_features": {"kind": "matrix", "count": SIZES["F"]}})
-    for _ in range(20):
-        read_asset(path)
-    times = []
-    for _ in range(loads):
-        start = time.perf_counter()
-        read_asset(path)
-        times.append(time.perf_counter() - start)
+    plain, verified = timed_loads(path, loads)
     start = time.perf_counter()
     problems = validate_asset(path)
     validate_s = time.perf_counter() - start
@@ -59,8 +75,10 @@ def measure(glb, loads, folder):
         "bytes": asset.size,
         "model_bytes": asset.model_bytes,
         "loads": loads,
-        "median_ms": 1e3 * float(np.median(times)),
-        "p99_ms": 1e3 * float(np.percentile(times, 99)),
+        "median_ms": 1e3 * float(np.median(plain)),
+        "p99_ms": 1e3 * float(np.percentile(plain, 99)),
+        "verified_median_ms": 1e3 * float(np.median(verified)),
+        "verified_p99_ms": 1e3 * float(np.percentile(verified, 99)),
         "validate_ms": 1e3 * validate_s,
         "valid": not problems,
     }
