@@ -18,7 +18,7 @@ preset, placed on a grid (``samples.playback.crowd_layout``):
   skinned normal (the shader without transfer), each ended by ``glFinish``, in
   alternating rounds, and their ratio.
 
-Fewer frames are timed for large N (at least 20), so a run takes minutes. Prints one
+Fewer frames are drawn for large N (at least 10), so a run takes minutes. Prints one
 JSON object per asset and count and writes benchmarks/results/crowd.json.
 """
 
@@ -108,8 +108,9 @@ def gpu_path(crowd, frames, ctx):
         renderer.draw(view)
         ctx.finish()
 
-    try:
-        seconds = alternating_timings({"cpu": cpu, "whole": whole}, frames, warmup=10)
+    try:  # the CPU's share alone: beside llvmpipe's drawing, which runs on the same cores, it would pay for its cache
+        seconds = {**alternating_timings({"cpu": cpu}, frames, warmup=10),
+                   **alternating_timings({"whole": whole}, frames, warmup=3)}
         cpu(0)
         draws = alternating_timings({"prt": draw_prt, "unshadowed": draw_unshadowed}, frames, warmup=5)
     finally:
@@ -124,20 +125,20 @@ def gpu_path(crowd, frames, ctx):
 
 def measure(path, count, frames, ctx):
     character = Character.load(path)
-    frames = max(20, frames // max(1, count // 8))
+    gpu_frames = max(10, frames // max(1, count // 4))  # llvmpipe takes seconds to draw a large crowd
     crowd = Crowd(character, count, frames)
     model = character.model
     return {"name": "crowd", "asset": Path(path).name, "instances": count, "frames": frames,
-            "vertices": character.mesh.vertex_count, "blocks": model.block_count,
+            "gpu_frames": gpu_frames, "vertices": character.mesh.vertex_count, "blocks": model.block_count,
             "vertex_components": model.vertex_components,
-            **cpu_path(crowd, frames), **gpu_path(crowd, frames, ctx)}
+            **cpu_path(crowd, frames), **gpu_path(crowd, gpu_frames, ctx)}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("assets", nargs="*", type=Path)
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 8, 32, 128])
-    parser.add_argument("--frames", type=int, default=200, help="frames timed at N ≤ 8 (fewer above)")
+    parser.add_argument("--frames", type=int, default=100, help="frames timed on the CPU path (fewer drawn above N = 4)")
     parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
     args = parser.parse_args()
     ctx = create_context()

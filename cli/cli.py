@@ -24,6 +24,7 @@ INTERRUPTED = 130
 TERMINATED = 128 + signal.SIGTERM
 GLTF_SUFFIXES = (".glb", ".gltf")
 MAX_POSES = 100_000  # dynamic poses or timed frames an option may ask for (exporter.frames.MAX_FRAMES)
+MAX_CROWD = 1024  # instances of play --crowd: their buffers are instances × vertices
 
 
 class UsageError(Exception):
@@ -200,6 +201,9 @@ def _parser():
                       help="ray-traced ground truth, artprt and unshadowed side by side, error maps below")
     play.add_argument("--truth-rays", type=int, default=256, help="rays of the ground truth (default 256)")
     play.add_argument("--max-frames", type=int, help="render at most N frames, evenly spread")
+    play.add_argument("--crowd", type=int, metavar="N",
+                      help=f"render N instances (at most {MAX_CROWD}) on a grid, each on its own clip (the "
+                           "asset's clips in turn, --clip first) and phase, in one instanced draw")
     _add_local_bake_options(play, "bake cache folder for the ground truth")
     play.add_argument("-o", "--output", type=Path, required=True, help="OUT.mp4, OUT.gif, OUT.png (a still) or a folder")
     play.set_defaults(run=run_play)
@@ -550,11 +554,21 @@ def run_play(args):
     options = PlaybackOptions(clip=args.clip, light=args.light, rotate_light=args.rotate_light, orbit=args.orbit,
                               size=_size(args.size), fps=_positive("--fps", args.fps), compare=args.compare,
                               truth_rays=args.truth_rays, frames=_at_least_one("--max-frames", args.max_frames),
-                              jobs=_jobs(args), cache=_cache(args) if args.compare else None)
+                              jobs=_jobs(args), cache=_cache(args) if args.compare else None,
+                              crowd=_crowd(args.crowd))
     summary = play(args.file, args.asset, args.output, options)
     extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
-    _say(f"played {summary['frames']} frames of {summary['clip']} under {summary['light']}{extra}; "
+    crowd = f" ({summary['instances']} instances)" if args.crowd else ""
+    _say(f"played {summary['frames']} frames of {summary['clip']}{crowd} under {summary['light']}{extra}; "
          f"wrote {args.output}")
+
+
+def _crowd(count):
+    if count is None:
+        return 0
+    if not 1 <= count <= MAX_CROWD:
+        raise UsageError(f"--crowd must be from 1 to {MAX_CROWD}, got {count}")
+    return count
 
 
 def run_view(args):

@@ -222,17 +222,19 @@ class Camera:
 
     @classmethod
     def framing(cls, character, layout, times, size, fov_y=np.radians(35.0)):
-        """A camera that keeps a :class:`CrowdLayout` in view at up to 16 of ``times``."""
+        """A camera that keeps a :class:`CrowdLayout` in view at up to 16 of ``times``
+        (looking down on a crowd of more than one)."""
         instances, points = layout.new_instances(character), []
         for t in times[np.linspace(0, len(times) - 1, min(len(times), 16)).astype(int)]:
             character.sample(instances, layout.clips, layout.clip_times(t))
             character.joint_matrices(instances)
             points.append(character.skin(instances)[0].reshape(-1, 3).copy())
-        return cls.around(np.concatenate(points), size, fov_y)
+        return cls.around(np.concatenate(points), size, fov_y, np.radians(25.0) if len(layout.clips) > 1 else None)
 
     @classmethod
-    def around(cls, points, size, fov_y=np.radians(35.0)):
-        """A camera that keeps every one of the scene-space ``points`` ``(…, 3)`` in view."""
+    def around(cls, points, size, fov_y=np.radians(35.0), elevation=None):
+        """A camera that keeps every one of the scene-space ``points`` ``(…, 3)`` in view,
+        from a little above them, or looking down by ``elevation`` (radians) on a crowd."""
         points = np.asarray(points).reshape(-1, 3)
         low, high = points.min(axis=0), points.max(axis=0)
         target, radius = (low + high) / 2, max(np.linalg.norm(high - low) / 2, 1e-6)
@@ -240,9 +242,15 @@ class Camera:
         up = max((high[1] - low[1]) / 2, 1e-6)
         aspect = size[0] / size[1]
         tan_y = np.tan(fov_y / 2)
-        distance = across + 1.1 * max(across / (tan_y * aspect), up / tan_y)
-        return cls(target, distance, 0.15 * radius,
-                   perspective(fov_y, aspect, distance / 100, distance + 4 * radius))
+        if elevation is None:  # in view at any turn about +y
+            distance = across + 1.1 * max(across / (tan_y * aspect), up / tan_y)
+            height = 0.15 * radius
+        else:  # from the front, the ground's depth seen foreshortened
+            width, depth = (high[0] - low[0]) / 2, (high[2] - low[2]) / 2
+            seen_up = up * np.cos(elevation) + depth * np.sin(elevation)
+            distance = depth + 1.1 * max(width / (tan_y * aspect), seen_up / tan_y)
+            height = distance * np.tan(elevation)
+        return cls(target, distance, height, perspective(fov_y, aspect, distance / 100, distance + 4 * radius))
 
     def view_projection(self, angle):
         """Looking at the clip from +z (the glTF front) turned by ``angle`` about +y."""

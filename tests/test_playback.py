@@ -9,6 +9,7 @@ import sys
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from scipy.ndimage import label
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
@@ -17,6 +18,7 @@ from artprt.exporter.frames import Frame
 from artprt.exporter.metrics import transfer_error
 from artprt.runtime import Character
 from artprt.runtime.lighting import PRESETS, Lighting
+from artprt.samples.playback import crowd_layout
 from artprt.samples.sample_character import SAMPLE_PATH
 from conftest import shared_asset
 from test_cli import artprt
@@ -99,7 +101,26 @@ def test_play_writes_an_mp4(sample_asset, tmp_path):
     assert iio.imread(video, index=None).shape[1:] == (48, 64, 3)
 
 
+def test_play_crowd_draws_each_instance_apart_on_its_own_clip(sample_asset, tmp_path):
+    """Two instances side by side: two separate figures in the still, in different poses."""
+    still = tmp_path / "crowd.png"
+    result = artprt("play", SAMPLE_PATH, sample_asset[0], "--clip", "wave", "--crowd", "2", "--size", "160x80",
+                    "--max-frames", "1", "-o", still)
+    assert result.returncode == 0, result.stderr
+    assert "(2 instances)" in result.stdout
+    figures, count = label(iio.imread(still).max(axis=2) > 40)
+    assert count >= 2
+    areas = np.sort(np.bincount(figures.ravel())[1:])[::-1]
+    assert areas[1] > 0.3 * areas[0] > 50  # two figures of a size, not one and some noise
+    character = Character.load(sample_asset[0])
+    layout = crowd_layout(character, 5, [character.clips["wave"]])
+    assert len({tuple(p[:3, 3]) for p in layout.placements}) == 5  # five places
+    assert len(set(np.round(layout.clip_times(0.0), 6))) == 5  # five phases
+
+
 @pytest.mark.parametrize("args, message", [
+    (["--clip", "walk", "--crowd", "0"], "--crowd must be from 1 to 1024, got 0"),
+    (["--clip", "walk", "--crowd", "2", "--compare"], "--crowd and --compare do not go together"),
     (["--clip", "jump"], "no clip 'jump' (clips: walk, wave, crouch)"),
     (["--clip", "walk", "--size", "33x20"], "--size 33x20: width and height must be even"),
     (["--clip", "walk", "--light", "dusk"], "dusk"),
