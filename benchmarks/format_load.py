@@ -10,12 +10,14 @@ features, A = 15 pose components, K = 500 vertex components, SH order 4, the ver
 basis int8 and the coefficients float16. The two loads take turns in ten rounds, so
 that drift in the machine's speed touches both alike. ``median_ms`` and ``p99_ms`` are
 the plain load's (as before the verified load was timed), ``verified_median_ms`` and
-``verified_p99_ms`` the verified one's. Prints one JSON object and writes it to
-benchmarks/results/format_load.json.
+``verified_p99_ms`` the verified one's; ``load_average`` is the machine's one-minute
+load when the run began (above its core count, every figure is slower). Prints one
+JSON object and writes it to benchmarks/results/format_load.json.
 """
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -54,6 +56,7 @@ def timed_loads(path, loads, rounds=ROUNDS):
 
 
 def measure(glb, loads, folder):
+    load_average = os.getloadavg()[0]
     character = load_character(glb)
     v, c = character.mesh.vertex_count, SIZES["order"] ** 2
     model = model_arrays(np.random.default_rng(0), v, SIZES["F"], SIZES["A"], SIZES["K"], c,
@@ -81,6 +84,7 @@ def measure(glb, loads, folder):
         "verified_p99_ms": 1e3 * float(np.percentile(verified, 99)),
         "validate_ms": 1e3 * validate_s,
         "valid": not problems,
+        "load_average": round(load_average, 2),
     }
 
 
