@@ -35,8 +35,9 @@ in vec3 in_albedo;  // base colour factor / pi
 layout(std430, row_major, binding = 0) readonly buffer Palette { mat4 palette[]; };  // (I, P)
 layout(std430, binding = 1) readonly buffer Joints { uint joints[]; };
 layout(std430, binding = 2) readonly buffer Weights { float weights[]; };  // skin weights
-layout(std430, binding = 3) readonly buffer Basis { float basis[]; };
-layout(std430, binding = 4) readonly buffer Light { float light[]; };  // block weights (B, I, 3, K), or (I, 3, V)
+layout(std430, binding = 3) readonly buffer Basis { vec4 basis[]; };  // (V, K/4): K padded to fours
+layout(std430, binding = 4) readonly buffer Light { vec4 light[]; };  // block weights (B, I, 3, K/4)
+layout(std430, binding = 8) readonly buffer Values { float values[]; };  // per-vertex values (I, 3, V)
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 layout(std430, binding = 6) readonly buffer Sky { float sky[]; };  // world lights (I, n², 3)
 uniform int source;  // 0: basis x block weights (PRT), 1: light holds per-vertex values, 2: unshadowed
@@ -94,18 +95,18 @@ void main() {
     mat3 cofactor = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
     float handedness = dot(a[0], cross(a[1], a[2])) < 0.0 ? -1.0 : 1.0;
     v_normal = normalize(handedness * (cofactor * in_normal));
-    if (source == 0) {
-        int row = gl_VertexID * COMPONENTS;
-        int at = ((int(blocks[gl_VertexID]) * INSTANCES + gl_InstanceID) * 3) * COMPONENTS;  // W[b, i, 0, 0]
+    if (source == 0) {  // four components at a time
+        int row = gl_VertexID * GROUPS;
+        int at = ((int(blocks[gl_VertexID]) * INSTANCES + gl_InstanceID) * 3) * GROUPS;  // W[b, i, 0, 0]
         vec3 irradiance = vec3(0.0);
-        for (int k = 0; k < COMPONENTS; ++k) {
-            float b = basis[row + k];
-            irradiance += b * vec3(light[at + k], light[at + COMPONENTS + k], light[at + 2 * COMPONENTS + k]);
+        for (int g = 0; g < GROUPS; ++g) {
+            vec4 b = basis[row + g];
+            irradiance += vec3(dot(b, light[at + g]), dot(b, light[at + GROUPS + g]), dot(b, light[at + 2 * GROUPS + g]));
         }
         v_radiance = in_albedo * irradiance;
     } else if (source == 1) {
         int at = gl_InstanceID * 3 * VERTICES + gl_VertexID;
-        v_radiance = vec3(light[at], light[at + VERTICES], light[at + 2 * VERTICES]);
+        v_radiance = vec3(values[at], values[at + VERTICES], values[at + 2 * VERTICES]);
         if (times_albedo) v_radiance *= in_albedo;
     } else {
         v_radiance = in_albedo * unshadowed(v_normal);
@@ -172,13 +173,15 @@ class Renderer:
         self.vertex_count, self.influences = mesh.vertex_count, mesh.joints.shape[1]
         rows = None if model is None else model.vertex_rows()
         self.components = 0 if rows is None else rows[0].shape[1]
+        self.groups = -(-self.components // 4)  # K in fours: the shader sums vec4s, K padded with zeros
         self.order = character.sh_order
         vertex_shader = _VERTEX_SHADER.replace("#version 430\n", "#version 430\n" + self._defines(mesh))
         self.program = self.ctx.program(vertex_shader=vertex_shader, fragment_shader=_FRAGMENT_SHADER)
         self.capture_program = self.ctx.program(vertex_shader=vertex_shader,
                                                 varyings=["v_position", "v_normal", "v_radiance"])
-        weight_count = 0 if model is None else model.block_count * 3 * model.vertex_components
-        self._light = np.zeros(self.instances * max(3 * self.vertex_count, weight_count), np.float32)
+        blocks = 0 if rows is None else model.block_count
+        self._weights = np.zeros((blocks, self.instances, 3, 4 * self.groups), np.float32)  # the padded upload
+        self._values = np.zeros((self.instances, 3, self.vertex_count), np.float32)
         self._palette = np.empty((self.instances, mesh.palette_size, 4, 4), np.float32)
         self._sky = np.zeros((self.instances, self.order ** 2, 3), np.float32)
         self._storage = self._storage_buffers(mesh, rows)
@@ -195,20 +198,23 @@ class Renderer:
     def _defines(self, mesh):
         lobe = ", ".join(f"{value:.9e}" for value in clamped_cosine_factors(self.order).ravel())
         return "".join(f"#define {name} {value}\n" for name, value in (
-            ("INFLUENCES", self.influences), ("COMPONENTS", max(self.components, 1)), ("ORDER", self.order),
+            ("INFLUENCES", self.influences), ("GROUPS", max(self.groups, 1)), ("ORDER", self.order),
             ("PALETTE", mesh.palette_size), ("INSTANCES", self.instances), ("VERTICES", self.vertex_count),
             ("LOBE_VALUES", lobe)))
 
     def _storage_buffers(self, mesh, rows):
-        basis, blocks = ((np.zeros(1, np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
+        basis, blocks = ((np.zeros((1, 4), np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
+        padded = np.zeros((len(basis), 4 * max(self.groups, 1)), np.float32)
+        padded[:, :basis.shape[1]] = basis
         return {
             0: self.ctx.buffer(reserve=self._palette.nbytes),
             1: self.ctx.buffer(np.ascontiguousarray(mesh.joints, dtype=np.uint32).tobytes()),
             2: self.ctx.buffer(np.ascontiguousarray(mesh.weights, dtype=np.float32).tobytes()),
-            3: self.ctx.buffer(np.ascontiguousarray(basis, dtype=np.float32).tobytes()),
-            4: self.ctx.buffer(reserve=self._light.nbytes),
+            3: self.ctx.buffer(padded.tobytes()),
+            4: self.ctx.buffer(reserve=max(self._weights.nbytes, 16)),
             5: self.ctx.buffer(np.ascontiguousarray(blocks, dtype=np.uint32).tobytes()),
             6: self.ctx.buffer(reserve=self._sky.nbytes),
+            8: self.ctx.buffer(reserve=self._values.nbytes),
         }
 
     def _vertex_buffer(self, character):
@@ -277,8 +283,16 @@ class Renderer:
         """PRT shading from the block weights ``(B, I, 3, K)`` (``instances.weights``),
         uploaded as they are; the full model's are per vertex already."""
         self._check_instances(weights.shape[1], "weights")
-        self._storage[4].write(np.ascontiguousarray(weights, dtype=np.float32))
-        self.source, self._times_albedo = (VERTEX, True) if self.components == 0 else (PRT, False)
+        if self.components == 0:  # the full model: per-vertex irradiance / π, (1, I, 3, V)
+            self._write_values(weights[0])
+            self.source, self._times_albedo = VERTEX, True
+            return
+        if self.components == self._weights.shape[3]:  # K in whole fours: as they lie in memory
+            self._storage[4].write(np.ascontiguousarray(weights, dtype=np.float32))
+        else:
+            self._weights[..., :self.components] = weights
+            self._storage[4].write(self._weights)
+        self.source, self._times_albedo = PRT, False
 
     def set_unshadowed(self, world_lights):
         """Shade each instance's skinned normal under its world light ``(I, n², 3)``
@@ -293,11 +307,13 @@ class Renderer:
     def set_vertex_radiance(self, radiance):
         """Draw this per-vertex radiance ``(V, 3)`` (every instance) or ``(I, V, 3)``
         instead (ground truth, unshadowed, a map)."""
-        radiance = np.asarray(radiance)
-        planes = self._light[:3 * self.instances * self.vertex_count].reshape(self.instances, 3, self.vertex_count)
-        planes[...] = np.swapaxes(radiance, -1, -2)
-        self._storage[4].write(planes)
+        self._write_values(np.swapaxes(np.asarray(radiance), -1, -2))
         self.source, self._times_albedo = VERTEX, False
+
+    def _write_values(self, planes):
+        """Per-vertex values as channel planes ``(I | 1, 3, V)`` into their buffer."""
+        self._values[...] = planes
+        self._storage[8].write(self._values)
 
     def _check_instances(self, count, what):
         if count != self.instances:
