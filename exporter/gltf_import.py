@@ -258,7 +258,7 @@ class _Geometry:
         self.inverse_binds = []
         self.joints = set()
         self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
-                                        "triangles", "texcoords", "material")}
+                                        "triangles", "texcoords", "material", "flat_triangles")}
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
         self.samplings = {}  # material index -> base_color_sampling, as primitives share materials
 
@@ -327,6 +327,7 @@ class _Geometry:
             normals = self._attribute(attributes, "NORMAL", apath, count, ("VEC3",)).astype(np.float64)
         triangles = self._triangles(primitive, path, mode, count)
         positions, normals = self._morph(primitive, path, morph_weights, positions, normals)
+        flat = normals is None and corners_are_unshared(triangles, count)
         if normals is None:
             normals = vertex_normals(positions, triangles)
         normals = _unit(normals)
@@ -343,6 +344,8 @@ class _Geometry:
             doc.item("materials", material, f"{path}.material")
         texcoords = self._texcoords(attributes, apath, count, material)
         self._append(positions, normals, joints, weights, triangles, texcoords, material)
+        if flat:  # posed face normals, written by SkinnedMesh.skin
+            self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(triangles)))
         self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
                                    self.triangle_count, len(triangles), material, skinned))
         self.vertex_count += count
@@ -456,6 +459,7 @@ class _Geometry:
             triangles=np.vstack(c["triangles"]), joints=joints, weights=weights,
             palette_nodes=np.array([node for node, _ in self.palette], dtype=np.int64),
             inverse_binds=np.array(self.inverse_binds),
+            flat_triangles=np.concatenate(c["flat_triangles"]) if c["flat_triangles"] else None,
         )
         texcoords = None
         if self.has_texcoords:
@@ -485,14 +489,28 @@ def _assemble(indices, mode):
 
 
 def vertex_normals(positions, triangles):
-    """Area-weighted vertex normals; for an unindexed mesh these are its flat normals,
-    which is what the glTF spec asks of a missing NORMAL."""
+    """Area-weighted vertex normals: the rest normals of a primitive without NORMAL.
+
+    An indexed primitive keeps them and skins them per vertex (posed area-weighted
+    normals gain nothing measurable and cost 1.2× skinning). A primitive whose every
+    vertex is the corner of exactly one triangle (unindexed, such as Fox) gets its flat
+    normals here, but its triangles are also listed as ``SkinnedMesh.flat_triangles``,
+    whose corners get the posed triangle's normal in every pose, as the glTF spec asks:
+    the skin blend reshapes triangles that span joints, so skinned flat rest normals
+    bias a bake (benchmarks/missing_normals.py: E ≈ 0.14 on Fox)."""
     a, b, c = (positions[triangles[:, k]] for k in range(3))
     face = np.cross(b - a, c - a)
     normals = np.zeros_like(positions)
     for k in range(3):
         np.add.at(normals, triangles[:, k], face)
     return normals
+
+
+def corners_are_unshared(triangles, vertex_count):
+    """Whether every vertex is the corner of exactly one triangle, so each triangle can
+    have a normal of its own: the glTF spec's flat normals."""
+    uses = np.bincount(triangles.ravel(), minlength=vertex_count)
+    return len(triangles) > 0 and bool(np.all(uses == 1))
 
 
 def _unit(v):

@@ -29,7 +29,10 @@ class SkinnedMesh:
     ``positions``/``normals`` ``(V, 3)`` float32 in bind space; ``joints`` ``(V, K)``
     palette indices and ``weights`` ``(V, K)`` float32 summing to 1; the palette is
     ``palette_nodes (P,)`` skeleton indices with ``inverse_binds (P, 4, 4)``;
-    ``triangles (F, 3)`` int32 vertex indices.
+    ``triangles (F, 3)`` int32 vertex indices. ``flat_triangles (L,)`` int32 (optional,
+    empty when None) lists triangles whose corners belong to no other triangle: they
+    get the posed triangle's normal instead of skinned ``normals`` (a glTF primitive
+    without NORMAL whose vertices are each in one triangle, see ``vertex_normals``).
     """
 
     positions: np.ndarray
@@ -39,6 +42,7 @@ class SkinnedMesh:
     weights: np.ndarray
     palette_nodes: np.ndarray
     inverse_binds: np.ndarray
+    flat_triangles: np.ndarray = None
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float32)
@@ -48,6 +52,8 @@ class SkinnedMesh:
         self.weights = np.ascontiguousarray(self.weights, dtype=np.float32)
         self.palette_nodes = np.ascontiguousarray(self.palette_nodes, dtype=np.int64)
         self.inverse_binds = np.ascontiguousarray(self.inverse_binds, dtype=np.float64)
+        flat = () if self.flat_triangles is None else self.flat_triangles
+        self.flat_triangles = np.ascontiguousarray(flat, dtype=np.int32).reshape(-1)
         self._plan = _SkinningPlan(self.positions, self.normals, self.joints, self.weights)
 
     @property
