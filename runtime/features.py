@@ -11,8 +11,8 @@ R_rest⁻¹·R, written one of three ways:
 Root translation and rotation are not features: transfer lives in the character frame.
 
 ``matrix`` features are a quadratic form in each joint's quaternion q (R(q) − I is
-quadratic in q, and R_rest⁻¹·R is linear in R), so they are computed as the outer
-products q qᵀ times one fixed ``(16, 9)`` matrix per joint: a handful of numpy calls
+quadratic in q, and R_rest⁻¹·R is linear in R), so they are computed as the ten
+products q_a q_b times one fixed ``(10, 9)`` matrix per joint: a handful of numpy calls
 per frame instead of quaternion algebra, and no sign fix, since q and −q agree.
 """
 
@@ -24,6 +24,8 @@ from ..format.metadata import POSE_FEATURE_KINDS as FEATURE_KINDS
 from .transforms import quat_multiply, quat_to_matrix
 
 _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
+_FIRST, _SECOND = np.triu_indices(4)  # the ten distinct products q_a q_b of a quaternion's components
+_FACTORS = np.concatenate([_FIRST, _SECOND])
 
 
 class PoseFeatures:
@@ -41,18 +43,17 @@ class PoseFeatures:
         self._forms = self._matrix_forms() if kind == "matrix" else None
 
     def _matrix_forms(self):
-        """M_j ``(J, 16, 9)`` with vec(R(r_j⁻¹·q) − I) = vec(q qᵀ)·M_j, by polarization
-        of the quadratic map on the basis quaternions."""
+        """M_j ``(J, 10, 9)`` with vec(R(r_j⁻¹·q) − I) = (q_a q_b for a ≤ b)·M_j, by
+        polarization of the quadratic map on the basis quaternions."""
         def relative(q):
             return (quat_to_matrix(quat_multiply(self.rest_inverse, np.broadcast_to(q, self.rest_inverse.shape)))
                     - np.eye(3)).reshape(-1, 9)
 
         basis = np.eye(4)
-        forms = np.empty((len(self.joints), 4, 4, 9))
-        for a in range(4):
-            for b in range(4):
-                forms[:, a, b] = (relative(basis[a] + basis[b]) - relative(basis[a] - basis[b])) / 4.0
-        return forms.reshape(-1, 16, 9)
+        forms = np.empty((len(self.joints), len(_FIRST), 9))
+        for k, (a, b) in enumerate(zip(_FIRST, _SECOND)):  # q_a q_b and q_b q_a share a row
+            forms[:, k] = (relative(basis[a] + basis[b]) - relative(basis[a] - basis[b])) / (4.0 if a == b else 2.0)
+        return forms
 
     def relative_rotations(self, pose):
         """Quaternions R_rest⁻¹·R ``(…, J, 4)`` with w ≥ 0."""
@@ -60,12 +61,13 @@ class PoseFeatures:
         q *= np.where(q[..., 3:] < 0.0, -1.0, 1.0)
         return q
 
-    def new_work(self, count=None):
-        """Scratch for :meth:`compute` on one pose (``count`` None) or ``count`` stacked ones."""
+    def new_work(self, count=1):
+        """Scratch for :meth:`compute` on ``count`` stacked poses (1 for one pose)."""
         if self.kind != "matrix":
             return None
-        shape = (len(self.joints),) if count is None else (count, len(self.joints))
-        return FeatureWork(np.empty(shape + (4,)), np.empty(shape + (4, 4)), np.empty(shape + (1, 9)))
+        joints = len(self.joints)
+        return FeatureWork(np.empty((joints, count, 4)), np.empty((joints, count, 2 * len(_FIRST))),
+                           np.empty((joints, count, len(_FIRST))))
 
     def compute(self, pose, out=None, work=None):
         """The features ``(…, count)`` of a pose or stacked poses; with ``work`` from
@@ -73,11 +75,15 @@ class PoseFeatures:
         stack = pose.rotation.shape[:-2]
         out = np.empty(stack + (self.count,)) if out is None else out
         if self.kind == "matrix":
-            work = self.new_work(*stack) if work is None else work
-            np.take(pose.rotation, self.joints, axis=-2, out=work.quaternions)
-            np.multiply(work.quaternions[..., :, None], work.quaternions[..., None, :], out=work.outer)
-            np.matmul(work.outer.reshape(stack + (-1, 1, 16)), self._forms, out=work.result)
-            out[...] = work.result.reshape(out.shape)
+            poses, joints = int(np.prod(stack, dtype=int)), len(self.joints)
+            work = self.new_work(poses) if work is None else work
+            by_node = pose.rotation.reshape(poses, -1, 4).transpose(1, 0, 2)
+            np.take(by_node, self.joints, axis=0, out=work.quaternions)  # joint-major (J, I, 4)
+            np.take(work.quaternions, _FACTORS, axis=2, out=work.factors)
+            half = len(_FIRST)  # the ten products q_a q_b, a ≤ b
+            np.multiply(work.factors[..., :half], work.factors[..., half:], out=work.products)
+            # one (I, 10)·(10, 9) product per joint, written straight into the features
+            np.matmul(work.products, self._forms, out=out.reshape(poses, joints, 9).transpose(1, 0, 2))
             return out
         q = self.relative_rotations(pose)
         if self.kind == "quaternion":
@@ -89,11 +95,12 @@ class PoseFeatures:
 
 @dataclass
 class FeatureWork:
-    """The matrix kind's buffers: each joint's quaternion, its outer product, its features."""
+    """The matrix kind's buffers, joint-major: each joint's quaternion, the factors of
+    the ten products of its components, and the products."""
 
     quaternions: np.ndarray
-    outer: np.ndarray
-    result: np.ndarray
+    factors: np.ndarray
+    products: np.ndarray
 
 
 def euler_xyz(matrices):

@@ -121,21 +121,21 @@ class JointLighting:
             np.take(joint_matrices.reshape(-1), work.columns_index, out=work.columns, mode="clip")
             work.axes.compute(work.columns[:3], work.columns[3:], entries.reshape(9, work.count, -1)[:, :, :turns])
         entries[:, :, :, turns] = character_frames[:, :3, :3].transpose(2, 1, 0)  # Rᵀ: scene → character
-        np.copyto(work.turned, work.rotation.turn(world_lights).reshape(-1))
-        np.take(work.turned, work.character_index, out=out_character, mode="clip")
-        np.take(work.turned, work.block_index, out=out_blocks, mode="clip")
+        turned = work.rotation.turn(world_lights).reshape(-1)
+        np.take(turned, work.character_index, out=out_character, mode="clip")
+        np.take(turned, work.block_index, out=out_blocks, mode="clip")
         return out_blocks
 
 
 class LightingWork:
-    """One crowd's buffers for :meth:`JointLighting.update`: the batched rotation, where
-    each joint frame's first two columns lie in the joint matrices, the frames' axes,
-    and the turned lights (float32, as blocks fold with them) with their gathers."""
+    """One crowd's buffers for :meth:`JointLighting.update`: the batched rotation (in
+    float32, as blocks fold with it), where each joint frame's first two columns lie in
+    the joint matrices, the frames' axes, and the gathers of the turned lights."""
 
     def __init__(self, lighting, count):
         turns, size = len(lighting.entries), lighting.order ** 2
         self.count = count
-        self.rotation = light_rotations(lighting.order, turns + 1, count)
+        self.rotation = light_rotations(lighting.order, turns + 1, count, np.float32)
         # flat positions in the (I, P, 4, 4) joint matrices of c₀, c₁: rows (column, component)
         column, component = np.divmod(np.arange(6), 3)
         instance = np.arange(count)[:, None] * (lighting.palette_size * 16)
@@ -147,4 +147,3 @@ class LightingWork:
         self.block_index = self.rotation.flat_index(coefficient, channel, lighting._block_turn[:, None, None, None],
                                                     instances)
         self.character_index = self.rotation.flat_index(coefficient[:, None], np.arange(3), turns, instances)
-        self.turned = np.empty(3 * size * (turns + 1) * count, np.float32)

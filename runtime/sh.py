@@ -333,24 +333,25 @@ class PolynomialShRotations:
 
     MAX_ORDER = 4
 
-    def __init__(self, order, count, lights=1):
+    def __init__(self, order, count, lights=1, dtype=np.float64):
         self.order = check_order(order)
         if self.order > self.MAX_ORDER:
             raise ValueError(f"polynomial SH rotation goes to order {self.MAX_ORDER}, got {order}")
         self.count, self.lights = count, lights
         total = lights * count
-        self.entries = np.empty((9, total))
+        self.entries = np.empty((9, total), dtype)
         # band l: (2l+1, (2l+1)·m_l) with [j, i·m_l + m] = P_l[m, i, j], so that a light's
         # band folds into rows (channel, i) against the monomials m in one product
         self._polynomials = [None] + [np.ascontiguousarray(p.reshape(-1, 2 * l + 1, 2 * l + 1).transpose(2, 1, 0)
-                                                           .reshape(2 * l + 1, -1))
+                                                           .reshape(2 * l + 1, -1), dtype=dtype)
                                       for l, p in enumerate(_rotation_polynomials(self.order)[1:], start=1)]
         self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
-        self._monomials = [None, self.entries] + [np.empty((len(first), total)) for first, _ in self._products]
-        self._gathered = [np.empty((len(first), total)) for first, _ in self._products]
-        self._folded = [None] + [np.empty((lights, 3 * (2 * l + 1), p.shape[1] // (2 * l + 1)))
+        self._monomials = [None, self.entries] + [np.empty((len(first), total), dtype) for first, _ in self._products]
+        self._gathered = [np.empty((len(first), total), dtype) for first, _ in self._products]
+        self._folded = [None] + [np.empty((lights, 3 * (2 * l + 1), p.shape[1] // (2 * l + 1)), dtype)
                                  for l, p in enumerate(self._polynomials[1:], start=1)]
-        self._turned = np.empty((lights, 3 * self.order ** 2, count))  # band l: rows 3l² + c·(2l+1) + i
+        self._turned = np.empty((lights, 3 * self.order ** 2, count), dtype)  # band l: rows 3l² + c·(2l+1) + i
+        self._lights = np.empty((lights, self.order ** 2, 3), dtype)
 
     def turn(self, coefficients):
         """Each light ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
@@ -361,7 +362,8 @@ class PolynomialShRotations:
             np.take(monomials[degree - 1], lower, axis=0, out=monomials[degree], mode="clip")
             np.take(self.entries, entry, axis=0, out=self._gathered[degree - 2], mode="clip")
             monomials[degree] *= self._gathered[degree - 2]
-        lights = np.asarray(coefficients).reshape(self.lights, -1, 3)
+        lights = self._lights
+        np.copyto(lights, np.asarray(coefficients).reshape(lights.shape))  # in the rotation's dtype
         self._turned[:, :3] = lights[:, 0, :, None]
         for l in range(1, self.order):
             rows = slice(3 * l * l, 3 * (l + 1) ** 2)
@@ -426,8 +428,10 @@ def _rotation_polynomials(order):
     return polynomials
 
 
-def light_rotations(order, count, lights=1):
+def light_rotations(order, count, lights=1, dtype=np.float64):
     """The fastest exact batched rotation for ``order`` (``count`` turns of each of
-    ``lights`` lights): polynomial up to order 4."""
-    cls = PolynomialShRotations if check_order(order) <= PolynomialShRotations.MAX_ORDER else ShRotations
-    return cls(order, count, lights)
+    ``lights`` lights): polynomial up to order 4, evaluated in ``dtype`` (above, the
+    Z-Y-Z products always run in float64)."""
+    if check_order(order) <= PolynomialShRotations.MAX_ORDER:
+        return PolynomialShRotations(order, count, lights, dtype)
+    return ShRotations(order, count, lights)
