@@ -35,6 +35,16 @@ Results (one JSON object each, also in benchmarks/results/missing_normals.json):
 - ``missing_normals_runtime``: CPU cost per frame of posed normals from the skinned
   positions, against skinning alone, in alternating rounds (one core, one instance and
   a crowd), and the cost of the normal transform that they would replace.
+
+Since this measurement, a primitive without NORMAL whose vertices are each in one
+triangle (Fox) lists them as ``SkinnedMesh.flat_triangles``, and ``SkinnedMesh.skin``
+gives their corners the posed face normal. The tables above still compare the two
+choices: "skinned rest" is Fox skinned without its flat triangles
+(``without_flat_triangles``). ``--flat-cost-only`` runs one more table on its own,
+written to benchmarks/results/flat_normals.json:
+
+- ``flat_normals_skin_cost``: ``SkinnedMesh.skin`` with Fox's flat triangles against
+  the same mesh without them, alternating per frame (one core, one instance and a crowd).
 """
 
 import argparse
@@ -42,8 +52,9 @@ import json
 import os
 import tempfile
 import time
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -63,6 +74,7 @@ from artprt.exporter.frames import dynamic_frames, frame_pose, parse_clip_list, 
 from artprt.exporter.gltf_import import vertex_normals  # noqa: E402
 from artprt.exporter.metrics import coefficient_weights, transfer_error  # noqa: E402
 from artprt.runtime import Character  # noqa: E402
+from artprt.runtime.rig import Rig  # noqa: E402
 from artprt.runtime.sh import clamped_cosine  # noqa: E402
 from artprt.runtime.skinning import SkinningWork, _transform_normals  # noqa: E402
 from artprt.samples.sample_character import SAMPLE_PATH  # noqa: E402
@@ -92,6 +104,13 @@ def strip_normals(source, folder):
     out = Path(folder) / f"{Path(source).stem}_no_normal.glb"
     gltf.save_binary(str(out))
     return out
+
+
+def without_flat_triangles(character):
+    """The character with its rest normals skinned everywhere: today's choice before
+    flat triangles, which the tables below compare against posed normals."""
+    mesh = replace(character.mesh, flat_triangles=None)
+    return replace(character, rig=Rig(character.skeleton, mesh))
 
 
 def unit(v):
@@ -395,6 +414,21 @@ def posed_normals_in_bake():
         bake_module.posed_frames = original
 
 
+@contextmanager
+def skinned_rest_normals_in_bake():
+    """``bake`` (and so ``export``) with skinned rest normals on flat triangles too."""
+    original = bake_module.posed_frames
+
+    def skinned_rest(character, frames):
+        yield from original(without_flat_triangles(character), frames)
+
+    bake_module.posed_frames = skinned_rest
+    try:
+        yield
+    finally:
+        bake_module.posed_frames = original
+
+
 def vertex_weight_spread(mesh):
     """Per vertex, the largest weight spread (see ``where_table``) of its triangles."""
     corner_weights = dense_weights(mesh)[mesh.triangles]
@@ -415,7 +449,7 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
     each choice on training frames, held-out frames and dynamic poses (seed 1, not the
     export's augmentation seed), beside the mean transfer of each choice's training
     bake (the best constant): what changing the bake gains and costs after the fit."""
-    character = load_character(path)
+    character = without_flat_triangles(load_character(path))
     triangles = character.mesh.triangles
     cache = BakeCache(Path(folder) / "cache")
     train_frames = select_frames(character, parse_clip_list(train))
@@ -425,7 +459,7 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
     models, exports = {}, {}
     for choice in ("skinned_rest", "posed"):
         output = Path(folder) / f"{choice}.prt"
-        with posed_normals_in_bake() if choice == "posed" else nullcontext():
+        with posed_normals_in_bake() if choice == "posed" else skinned_rest_normals_in_bake():
             report = default_export(path, train, held_out, output, cache, jobs=threads)
             training = bake_module.bake(character, train_frames, BakeSettings(), cache=cache, progress=False)
         asset = Character.load(output)
@@ -582,6 +616,53 @@ def runtime_table(name, character, frames_count, count, warmup=50):
     return result
 
 
+def flat_cost_table(name, character, frames_count, count, warmup=50):
+    """Median and p99 ms per frame of ``SkinnedMesh.skin`` with the flat triangles
+    against the same mesh without them, alternating per frame, BLAS on one thread."""
+    flat_mesh = character.mesh
+    plain_mesh = replace(flat_mesh, flat_triangles=None)
+    clip = max(character.clips, key=lambda c: c.duration)
+    rig, pose = character.rig.clone(), character.skeleton.rest_pose()
+    palettes = []
+    for t in np.linspace(0.0, clip.duration, warmup + frames_count):
+        clip.sample(t, out=pose)
+        palettes.append(np.repeat(rig.palette(pose)[None].copy(), count, axis=0))
+    positions, normals = np.empty((2, count, flat_mesh.vertex_count, 3), np.float32)
+    meshes = {"skin_without_flat": plain_mesh, "skin_with_flat": flat_mesh}
+    works = {key: SkinningWork(mesh, count) for key, mesh in meshes.items()}
+    timings = {key: [] for key in meshes}
+    with threadpool_limits(limits=1, user_api="blas"):
+        for k, palette in enumerate(palettes):
+            for key, mesh in meshes.items():
+                start = time.perf_counter()
+                mesh.skin(palette, positions, normals, works[key])
+                if k >= warmup:
+                    timings[key].append(time.perf_counter() - start)
+    face = face_normals(positions[0], flat_mesh.triangles[flat_mesh.flat_triangles])
+    flat_normals = normals[0][flat_mesh.triangles[flat_mesh.flat_triangles]]
+    result = {"name": "flat_normals_skin_cost", "character": name, "vertices": flat_mesh.vertex_count,
+              "triangles": len(flat_mesh.triangles), "flat_triangles": len(flat_mesh.flat_triangles),
+              "instances": count, "frames": frames_count,
+              "max_degrees_from_face_normal": float(np.max(degrees(flat_normals, face[:, None])))}
+    for key, values in timings.items():
+        result[f"{key}_median_ms"] = 1e3 * float(np.median(values))
+        result[f"{key}_p99_ms"] = 1e3 * float(np.percentile(values, 99))
+    result["added_median_ms"] = result["skin_with_flat_median_ms"] - result["skin_without_flat_median_ms"]
+    result["with_over_without"] = result["skin_with_flat_median_ms"] / result["skin_without_flat_median_ms"]
+    return result
+
+
+def flat_cost_main(args, run):
+    """Only ``flat_normals_skin_cost`` on Fox, into benchmarks/results/flat_normals.json."""
+    fox = load_character(SHARED / "Fox.glb")
+    results = []
+    for count in (1, args.crowd):
+        result = {**flat_cost_table("Fox.glb", fox, args.timing_frames, count), **run}
+        print(json.dumps(result), flush=True)
+        results.append(result)
+    write_results("flat_normals", results)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rays", default="256,1024", help="training ray counts, comma-separated")
@@ -592,9 +673,13 @@ def main():
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--no-fit", dest="fit", action="store_false",
                         help="skip the two default exports of Fox (about 3 minutes on 2 cores)")
+    parser.add_argument("--flat-cost-only", action="store_true",
+                        help="only time SkinnedMesh.skin with and without Fox's flat triangles (seconds)")
     args = parser.parse_args()
     rays = [int(r) for r in args.rays.split(",")]
     run = context()
+    if args.flat_cost_only:
+        return flat_cost_main(args, run)
     results = []
 
     def emit(result):
@@ -604,7 +689,7 @@ def main():
 
     fox_path = SHARED / "Fox.glb"
     with tempfile.TemporaryDirectory() as folder:
-        fox = load_character(fox_path)
+        fox = without_flat_triangles(load_character(fox_path))
         sample = load_character(strip_normals(SAMPLE_PATH, folder))
         sample_author = load_character(SAMPLE_PATH)
         robot = load_character(strip_normals(SHARED / "RobotExpressive.glb", folder))

@@ -54,7 +54,8 @@ class SkinnedMesh:
         self.inverse_binds = np.ascontiguousarray(self.inverse_binds, dtype=np.float64)
         flat = () if self.flat_triangles is None else self.flat_triangles
         self.flat_triangles = np.ascontiguousarray(flat, dtype=np.int32).reshape(-1)
-        self._plan = _SkinningPlan(self.positions, self.normals, self.joints, self.weights)
+        self._plan = _SkinningPlan(self.positions, self.normals, self.joints, self.weights,
+                                   self.triangles[self.flat_triangles])
 
     @property
     def vertex_count(self):
@@ -76,7 +77,7 @@ class SkinnedMesh:
         work = SkinningWork(self, len(palette)) if work is None else work
         rows, blend = work.palette_rows, work.blend
         rows[:12] = palette[:, :, :3, :].reshape(len(palette), -1, 12).transpose(2, 0, 1)
-        _cofactor_rows(rows[:12], rows[12:])
+        palette_det = _cofactor_rows(rows[:12], rows[12:])
         for joint, start, end in plan.segments:
             blend[:, :, start:end] = rows[:, :, joint, None]
         if plan.first_weights is not None:
@@ -89,9 +90,13 @@ class SkinnedMesh:
             _cofactor_rows(work.blended, work.blended_cofactor)
             blend[12:, :, plan.blended] = work.blended_cofactor
         _affine_rows(blend, plan.positions, work.result, work.row)
+        if plan.flat is not None:
+            _flat_face_rows(work.result, plan.flat, palette_det, work.flat)
         _unsort_rows(work.result, plan.unsort, out_positions)
         _transform_normals(blend[12:], plan.normals, work.result, work)
-        _unsort_rows(work.result, plan.unsort, out_normals)
+        if plan.flat is not None:
+            _write_flat_normal_rows(work.rows, plan.flat, work.flat)
+        _unsort_rows(work.rows, plan.normal_unsort, out_normals)
         return out_positions, out_normals
 
 
@@ -99,10 +104,12 @@ class _SkinningPlan:
     """The mesh's vertices in heaviest-joint order, as structure-of-arrays.
 
     ``segments`` are (joint, start, end) runs of vertices whose heaviest influence is
-    that joint; ``extra`` lists, per further influence, the vertices that have one.
+    that joint; ``extra`` lists, per further influence, the vertices that have one;
+    ``flat`` is the :class:`_FlatPlan` of the flat triangles (corners ``(L, 3)``), or None,
+    and ``normal_unsort`` is ``unsort`` with the flat corners sent to their own rows.
     """
 
-    def __init__(self, positions, normals, joints, weights):
+    def __init__(self, positions, normals, joints, weights, flat_corners):
         by_weight = np.argsort(-weights, axis=1, kind="stable")
         joints = np.take_along_axis(joints, by_weight, axis=1)
         weights = np.take_along_axis(weights, by_weight, axis=1)
@@ -123,6 +130,27 @@ class _SkinningPlan:
                 self.extra.append((vertices, joints[vertices, k].copy(), weights[vertices, k].copy()))
         if self.extra:  # influences are sorted by weight: a second one means a blend
             self.blended = self.extra[0][0]
+        self.flat = _FlatPlan(flat_corners, self.unsort, joints[:, 0]) if len(flat_corners) else None
+        self.normal_unsort = self.unsort if self.flat is None else self.flat.normal_unsort
+
+
+class _FlatPlan:
+    """Flat triangles in the internal vertex order: ``corners (3L,)``, every triangle's
+    first corner, then every second, then every third; ``joints (L,)``, the heaviest
+    joint of each first corner, whose mirroring (negative determinant) turns the winding.
+
+    Their normals go to rows of their own after the V skinned ones, in the same corner
+    order, and ``normal_unsort`` gathers them from there: restoring the vertex order
+    then overwrites the skinned normals at no cost of its own.
+    """
+
+    def __init__(self, corners, unsort, heaviest_joint):
+        self.count = len(corners)
+        internal = unsort[corners]
+        self.corners = np.ascontiguousarray(internal.T.ravel(), dtype=np.intp)
+        self.joints = heaviest_joint[internal[:, 0]].astype(np.intp)
+        self.normal_unsort = unsort.copy()
+        self.normal_unsort[corners.T.ravel()] = len(unsort) + np.arange(3 * self.count)
 
 
 class SkinningWork:
@@ -133,12 +161,29 @@ class SkinningWork:
         # Rows 0-11: the 3×4 joint matrix; rows 12-20: its sign-corrected cofactor.
         self.palette_rows = np.empty((21, count, mesh.palette_size), dtype=np.float32)
         self.blend = np.empty((21, *v), dtype=np.float32)
-        self.result = np.empty((3, *v), dtype=np.float32)
+        flat = mesh._plan.flat
+        # Rows of positions, then normals, per axis; flat corners' normals after the V vertices.
+        self.rows = np.empty((3, count, mesh.vertex_count + (0 if flat is None else 3 * flat.count)), np.float32)
+        self.result = self.rows[:, :, :mesh.vertex_count]
         self.row = np.empty(v, dtype=np.float32)
         self.norm = np.empty(v, dtype=np.float32)
         blended = 0 if mesh._plan.blended is None else len(mesh._plan.blended)
         self.blended = np.empty((12, count, blended), dtype=np.float32)
         self.blended_cofactor = np.empty((9, count, blended), dtype=np.float32)
+        self.flat = None if flat is None else _FlatWork(count, flat.count)
+
+
+class _FlatWork:
+    """Scratch of the flat triangles' normals for ``count`` instances and ``faces`` triangles."""
+
+    def __init__(self, count, faces):
+        self.corners = np.empty((3, count, 3 * faces), dtype=np.float32)  # axis, instance, corner
+        self.degenerate = np.empty((count, faces), dtype=bool)
+        self.normals = np.empty((3, count, faces), dtype=np.float32)
+        self.tmp = np.empty((count, faces), dtype=np.float32)
+        self.norm = np.empty((count, faces), dtype=np.float32)
+        self.has_area = np.empty((count, faces), dtype=bool)
+        self.mirrored = np.empty((count, faces), dtype=bool)
 
 
 def _affine_rows(m, p, out, tmp):
@@ -172,6 +217,50 @@ def _cofactor_rows(m, out):
             out[3 * c + i] = a[j] * b[k] - a[k] * b[j]
     det = columns[0][0] * out[0] + columns[0][1] * out[1] + columns[0][2] * out[2]
     out *= np.where(det < 0, -1.0, 1.0).astype(out.dtype)
+    return det
+
+
+def _flat_face_rows(rows, flat, palette_det, work):
+    """Unit normals ``work.normals (3, I, L)`` of the posed flat triangles from the
+    position rows ``(3, I, V)``: the cross product of their edges, turned round where the
+    first corner's heaviest joint is mirrored (so they stay outward, as skinned normals
+    do); ``work.has_area`` marks the triangles whose cross product is not zero."""
+    corners, normals, tmp, norm = work.corners, work.normals, work.tmp, work.norm
+    np.take(rows, flat.corners, axis=2, out=corners)
+    first, a, b = (corners[:, :, k * flat.count:(k + 1) * flat.count] for k in range(3))
+    a -= first
+    b -= first
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.multiply(a[j], b[k], out=normals[i])
+        np.multiply(a[k], b[j], out=tmp)
+        normals[i] -= tmp
+    np.multiply(normals[0], normals[0], out=norm)
+    for i in (1, 2):
+        np.multiply(normals[i], normals[i], out=tmp)
+        norm += tmp
+    np.sqrt(norm, out=norm)
+    np.greater(norm, 0, out=work.has_area)
+    np.divide(normals, norm, out=normals, where=work.has_area)
+    if np.any(palette_det < 0):
+        np.take(palette_det, flat.joints, axis=1, out=work.tmp)
+        np.less(work.tmp, 0, out=work.mirrored)
+        np.negative(normals, out=normals, where=work.mirrored)
+
+
+def _write_flat_normal_rows(rows, flat, work):
+    """Each flat triangle's posed normal into its three corners' own rows, after the
+    skinned normals in ``rows (3, I, V + 3L)``; a triangle without area gets its
+    corners' skinned normals there (rare: a small gather of those alone)."""
+    vertices = rows.shape[2] - 3 * flat.count
+    skinned = rows[:, :, :vertices]
+    by_corner = rows[:, :, vertices:].reshape(3, rows.shape[1], 3, flat.count)
+    np.copyto(by_corner, work.normals[:, :, None, :])
+    np.logical_not(work.has_area, out=work.degenerate)
+    if work.degenerate.any():
+        instance, triangle = np.nonzero(work.degenerate)
+        for k in range(3):
+            by_corner[:, instance, k, triangle] = skinned[:, instance, flat.corners[k * flat.count + triangle]]
 
 
 def _transform_normals(cofactor, n, out, work):

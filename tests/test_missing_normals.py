@@ -7,6 +7,8 @@ corners all move by A: (A a) × (A b) = cof(A) (a × b). So the two choices can 
 on triangles whose corners are weighted differently, and are equal everywhere else.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pygltflib
 import pytest
@@ -16,6 +18,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import posed_frames
 from artprt.exporter.frames import Frame
 from artprt.exporter.gltf_import import vertex_normals
+from artprt.runtime.rig import Rig
 from artprt.samples.sample_character import SAMPLE_PATH
 
 
@@ -70,12 +73,15 @@ def test_indexed_choices_agree_where_the_one_ring_moves_rigidly(tmp_path):
 
 
 def test_unindexed_fox_differs_only_on_triangles_spanning_joints():
+    """Skinned rest normals (what Fox had before its triangles were flat) against the
+    posed triangles' normals (what it has now)."""
     character = load_character(shared_asset("Fox.glb"))
     mesh = character.mesh
     assert np.array_equal(mesh.triangles.ravel(), np.arange(mesh.vertex_count))  # every corner its own vertex
+    skinned_rest = replace(character, rig=Rig(character.skeleton, replace(mesh, flat_triangles=None)))
     rigid = rigid_triangles(mesh)
     largest = np.zeros(len(mesh.triangles))
-    for positions, skinned in posed_frames(character, frames_of(character)):
+    for positions, skinned in posed_frames(skinned_rest, frames_of(character)):
         face = np.cross(*(positions[mesh.triangles[:, k]] - positions[mesh.triangles[:, 0]] for k in (1, 2)))
         angle = degrees(skinned.reshape(-1, 3, 3), face[:, None].astype(np.float64)).max(axis=1)
         largest = np.maximum(largest, angle)

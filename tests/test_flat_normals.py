@@ -1,0 +1,187 @@
+"""Flat triangles: a primitive without NORMAL whose vertices are each the corner of one
+triangle (unindexed, as Fox) gets the posed triangle's normal at its corners in every
+pose, from ``SkinnedMesh.skin``; an indexed one keeps its skinned rest normals
+(benchmarks/missing_normals.py measured why)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pygltflib
+import pytest
+
+from artprt.exporter import load_character
+from artprt.exporter.gltf_import import vertex_normals
+from artprt.runtime.skinning import SkinnedMesh, SkinningWork
+from artprt.samples.gltf_builder import GltfBuilder
+from conftest import shared_asset
+
+# A strip of unindexed triangles along +Y across the joint at y = 1, corners weighted
+# from joint 0 to joint 1, so the bend reshapes the triangles that span the joint.
+STRIP_ROWS = np.linspace(0.0, 2.0, 5)
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def degrees(a, b):
+    return np.degrees(np.arccos(np.clip(np.sum(unit(a) * unit(b), axis=-1), -1.0, 1.0)))
+
+
+def face_normals(positions, triangles):
+    """Posed face normals in float64 from the skinned corners."""
+    p = np.asarray(positions, dtype=np.float64)[triangles]
+    return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+
+
+def strip_triangles():
+    """Unindexed corners ``(3F, 3)`` of a two-triangle-wide strip in the z = 0 plane, facing +Z."""
+    corners = []
+    for y0, y1 in zip(STRIP_ROWS[:-1], STRIP_ROWS[1:]):
+        a, b, c, d = (0, y0, 0), (0.3, y0, 0), (0.3, y1, 0), (0, y1, 0)
+        corners += [a, b, c, a, c, d]
+    return np.array(corners, dtype=np.float32)
+
+
+def bend_rig(tmp_path):
+    """Two bones along +Y (joint 1 at y = 1, bent 90° about +X by clip 'bend', out of the strip's plane), one mesh
+    of two NORMAL-less primitives: an indexed quad, then the unindexed strip."""
+    b = GltfBuilder()
+    b.add("nodes", pygltflib.Node(name="root", children=[1]))
+    b.add("nodes", pygltflib.Node(name="tip", translation=[0.0, 1.0, 0.0]))
+    ibm = np.array([np.eye(4), np.linalg.inv(np.array([[1, 0, 0, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1.0]]))],
+                   dtype=np.float32)
+    skin = b.add("skins", pygltflib.Skin(joints=[0, 1], inverseBindMatrices=b.accessor(ibm)))
+    quad = np.array([[0, 0.5, 0.5], [0, 1.5, 0.5], [0.3, 1.5, 0.5], [0.3, 0.5, 0.5]], np.float32)
+    strip = strip_triangles()
+    primitives = [pygltflib.Primitive(attributes=_skinned(b, quad),
+                                      indices=b.accessor(np.array([[0], [3], [2], [0], [2], [1]], np.uint16))),
+                  pygltflib.Primitive(attributes=_skinned(b, strip))]
+    mesh = b.add("meshes", pygltflib.Mesh(primitives=primitives))
+    b.add("nodes", pygltflib.Node(name="skinned", mesh=mesh, skin=skin))
+    b.add("scenes", pygltflib.Scene(nodes=[0, 2]))
+    b.gltf.scene = 0
+    angles = np.radians([0.0, 90.0])
+    quats = np.stack([np.sin(angles / 2), 0 * angles, 0 * angles, np.cos(angles / 2)], -1).astype(np.float32)
+    sampler = pygltflib.AnimationSampler(input=b.accessor(np.float32([[0], [1]]), bounds=True),
+                                         output=b.accessor(quats), interpolation="LINEAR")
+    channel = pygltflib.AnimationChannel(sampler=0, target=pygltflib.AnimationChannelTarget(node=1, path="rotation"))
+    b.add("animations", pygltflib.Animation(name="bend", samplers=[sampler], channels=[channel]))
+    path = tmp_path / "bend.glb"
+    path.write_bytes(b.glb_bytes())
+    return path
+
+
+def _skinned(b, positions):
+    """POSITION, JOINTS_0 and WEIGHTS_0 (joint 1's weight rising from y = 0.5 to 1.5)."""
+    tip = np.clip(positions[:, 1] - 0.5, 0.0, 1.0)
+    joints = np.tile(np.uint16([0, 1, 0, 0]), (len(positions), 1))
+    weights = np.stack([1 - tip, tip, 0 * tip, 0 * tip], axis=1).astype(np.float32)
+    return pygltflib.Attributes(POSITION=b.accessor(positions, bounds=True), JOINTS_0=b.accessor(joints),
+                                WEIGHTS_0=b.accessor(weights))
+
+
+def skinned_rest_normals(character, pose):
+    """What the mesh's normals would be without flat triangles: rest normals skinned."""
+    plain = replace(character.mesh, flat_triangles=None)
+    palette = plain.palette_matrices(character.rig.global_matrices(pose))[None]
+    positions, normals = np.empty((2, 1, plain.vertex_count, 3), np.float32)
+    plain.skin(palette, positions, normals)
+    return normals[0]
+
+
+def test_synthetic_unindexed_primitive_gets_posed_face_normals(tmp_path):
+    character = load_character(bend_rig(tmp_path))
+    mesh = character.mesh
+    assert np.array_equal(mesh.flat_triangles, 2 + np.arange(len(strip_triangles()) // 3))  # after the quad's 2
+    pose = character.clip("bend").sample(1.0)
+    positions, normals = character.rig.pose(pose)
+    flat = mesh.triangles[mesh.flat_triangles]
+    face = face_normals(positions, flat)
+    assert np.max(degrees(normals[flat], face[:, None])) < 1e-3
+    assert np.allclose(np.linalg.norm(normals[flat], axis=-1), 1, atol=1e-6)
+    # the bend reshapes the triangles that span the joint: skinned rest normals differ there
+    assert np.max(degrees(skinned_rest_normals(character, pose)[flat], face[:, None])) > 5
+
+
+def test_synthetic_indexed_primitive_keeps_skinned_rest_normals(tmp_path):
+    character = load_character(bend_rig(tmp_path))
+    pose = character.clip("bend").sample(0.6)
+    _, normals = character.rig.pose(pose)
+    quad = slice(0, 4)
+    np.testing.assert_array_equal(normals[quad], skinned_rest_normals(character, pose)[quad])
+    # and those are the rest normals by the inverse transpose of each vertex's blend
+    mesh = character.mesh
+    palette = mesh.palette_matrices(character.rig.global_matrices(pose))
+    blended = np.einsum("vk,vkij->vij", mesh.weights[quad], palette[mesh.joints[quad]])[:, :3, :3]
+    rest = vertex_normals(mesh.positions.astype(np.float64), mesh.triangles)[quad]
+    expected = np.einsum("vji,vj->vi", np.linalg.inv(blended), rest)
+    assert np.max(degrees(normals[quad], expected)) < 1e-3
+
+
+def test_indexed_normal_less_character_has_no_flat_triangles(tmp_path):
+    from test_missing_normals import without_normals
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    assert len(load_character(without_normals(SAMPLE_PATH, tmp_path)).mesh.flat_triangles) == 0
+    assert len(load_character(SAMPLE_PATH).mesh.flat_triangles) == 0  # has NORMAL
+
+
+def test_fox_gets_posed_face_normals_for_a_crowd():
+    character = load_character(shared_asset("Fox.glb"))
+    mesh = character.mesh
+    assert np.array_equal(mesh.flat_triangles, np.arange(len(mesh.triangles)))  # unindexed, no NORMAL
+    poses = [clip.sample(t) for clip in character.clips for t in (0.2 * clip.duration, 0.7 * clip.duration)]
+    palette = np.array([mesh.palette_matrices(character.rig.global_matrices(p)) for p in poses])
+    positions, normals = np.empty((2, len(poses), mesh.vertex_count, 3), np.float32)
+    work = SkinningWork(mesh, len(poses))
+    for _ in range(2):  # the scratch is reused from frame to frame
+        mesh.skin(palette, positions, normals, work)
+    for k, pose in enumerate(poses):
+        face = face_normals(positions[k], mesh.triangles)
+        corners = normals[k][mesh.triangles]
+        assert np.max(degrees(corners, face[:, None])) < 0.05  # float32 corners of slivers
+        one_positions, one_normals = character.rig.pose(pose)
+        np.testing.assert_array_equal(one_normals, normals[k])  # a crowd skins as one instance does
+
+
+def single_joint_mesh(positions, flat=True):
+    """A SkinnedMesh of unindexed triangles bound to joint 0 (corner 2 of the first to joint 1)."""
+    count = len(positions)
+    joints = np.zeros((count, 1), np.int32)
+    joints[2] = 1
+    return SkinnedMesh(positions, vertex_normals(positions.astype(np.float64), np.arange(count).reshape(-1, 3)),
+                       np.arange(count).reshape(-1, 3), joints, np.ones((count, 1)), np.arange(2),
+                       np.broadcast_to(np.eye(4), (2, 4, 4)),
+                       flat_triangles=np.arange(count // 3) if flat else None)
+
+
+def test_a_posed_triangle_without_area_keeps_its_skinned_normals():
+    corners = np.float32([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0], [2, 1, 0]])
+    mesh = single_joint_mesh(corners)
+    palette = np.broadcast_to(np.eye(4), (1, 2, 4, 4)).copy()
+    palette[0, 0, :3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # joint 0 turned 90° about x
+    palette[0, 1, :3, :3] = palette[0, 0, :3, :3]
+    palette[0, 1, :3, 3] = (0.5, 0.0, -1.0)  # corner 2, turned to (0, 0, 1), onto the line of corners 0 and 1
+    positions, normals = np.empty((2, 1, 6, 3), np.float32)
+    mesh.skin(palette, positions, normals)
+    assert np.all(face_normals(positions[0], mesh.triangles)[0] == 0)  # no area
+    np.testing.assert_allclose(normals[0, :3], [[0, -1, 0]] * 3, atol=1e-6)  # +Z turned: skinned
+    np.testing.assert_allclose(normals[0, 3:], [[0, -1, 0]] * 3, atol=1e-6)  # the posed face
+
+
+def test_a_mirrored_joint_keeps_flat_normals_outward():
+    corners = np.float32([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0], [2, 1, 0]])
+    mesh = single_joint_mesh(corners)
+    palette = np.broadcast_to(np.diag([-1.0, 1.0, 1.0, 1.0]), (1, 2, 4, 4)).copy()  # x mirrored
+    positions, normals = np.empty((2, 1, 6, 3), np.float32)
+    mesh.skin(palette, positions, normals)
+    assert np.all(face_normals(positions[0], mesh.triangles)[:, 2] < 0)  # the winding turned
+    np.testing.assert_allclose(normals[0], [[0, 0, 1]] * 6, atol=1e-6)  # as skinned normals stay
+    plain = single_joint_mesh(corners, flat=False)
+    plain.skin(palette, positions, normals)
+    np.testing.assert_allclose(normals[0], [[0, 0, 1]] * 6, atol=1e-6)
+
+
+if __name__ == "__main__":
+    pytest.main([__file__])
