@@ -42,6 +42,8 @@ def mesh_tensors(character):
         "mesh/normals": mesh.normals.astype(np.float32),
         "mesh/triangles": mesh.triangles.astype(index_dtype(mesh.vertex_count)),
     }
+    if len(mesh.flat_triangles):
+        tensors["mesh/flat_triangles"] = mesh.flat_triangles.astype(index_dtype(len(mesh.triangles)))
     if character.texcoords is not None:
         tensors["mesh/texcoords"] = character.texcoords.astype(np.float32)
     if character.materials:

@@ -64,6 +64,8 @@ FIELDS = [
     Field("mesh/texcoords", ("F32",), ("V", 2), False, "TEXCOORD_0, glTF convention (origin top left)"),
     Field("mesh/material_index", ("I16",), ("V",), False, "material of each vertex, -1 for the default"),
     Field("mesh/base_color_factor", ("F32",), ("M", 4), False, "linear RGBA base colour of each material"),
+    Field("mesh/flat_triangles", ("U16", "U32"), ("L",), False, "triangles whose corners are in no other "
+          "triangle: the posed triangle's normal replaces their skinned normals"),
     Field("skin/joints", ("U8", "U16"), ("V", "I"), True, "palette index of each influence"),
     Field("skin/weights", ("F32", "U16"), ("V", "I"), True, "influence weights, rows sum to 1 (U16: k / 65535)"),
     Field("skin/palette_nodes", ("U16", "U32"), ("P",), True, "skeleton node of each palette entry"),
@@ -235,6 +237,7 @@ def check_indices(tensors, dims):
     n, v, p = dims.get("N"), dims.get("V"), dims.get("P")
     m = dims.get("M") or 0
     yield from _below("mesh/triangles", tensors, 0, v, "vertices")
+    yield from _below("mesh/flat_triangles", tensors, 0, dims.get("T"), "triangles")
     yield from _below("skin/joints", tensors, 0, p, "palette entries")
     yield from _below("skin/palette_nodes", tensors, 0, n, "skeleton nodes")
     yield from _below("skeleton/joints", tensors, 0, n, "skeleton nodes")
@@ -310,12 +313,27 @@ def check_values(tensors, dims):
         worst = int(np.argmax(np.abs(total - 1)))
         if abs(total[worst] - 1) > 1e-3 or (weights.dtype.kind == "f" and weights.min() < 0):
             yield "skin/weights", f"vertex {worst}'s weights sum to {total[worst]:.6g}, not 1 (or are negative)"
+    yield from _flat_corners_unshared(tensors)
     for group in BLOCK_GROUPS:
         rows = tensors.get(f"{group}/rows")
         if rows is not None and len(np.unique(rows)) != len(rows):
             yield f"{group}/rows", "two vertices share a block slot"
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
+
+
+def _flat_corners_unshared(tensors):
+    """Each flat triangle's three corners must be corners of no other triangle (nor twice
+    of it), or its face normal would overwrite another triangle's. A count over every
+    corner, so ``validate`` and verified reads do it, not the plain read; indices out of
+    range are reported by ``check_indices``."""
+    flat, triangles = tensors.get("mesh/flat_triangles"), tensors.get("mesh/triangles")
+    if flat is None or triangles is None or flat.size == 0 or flat.max() >= len(triangles):
+        return
+    corner_uses = np.bincount(triangles.ravel())[triangles[flat]]  # (L, 3), each at least 1
+    if corner_uses.max() > 1:
+        t = int(flat[np.argmax(corner_uses.max(axis=1) > 1)])
+        yield "mesh/flat_triangles", f"triangle {t} shares a corner with another triangle, or repeats one"
 
 
 def _finite(a):

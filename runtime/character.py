@@ -323,9 +323,10 @@ def _skeleton(asset, names):
 
 
 def _mesh(asset):
+    flat = asset["mesh/flat_triangles"] if "mesh/flat_triangles" in asset else None
     return SkinnedMesh(asset["mesh/positions"], asset["mesh/normals"], asset["mesh/triangles"],
                        asset["skin/joints"], skin_weights(asset["skin/weights"]), asset["skin/palette_nodes"],
-                       asset["skin/inverse_binds"])
+                       asset["skin/inverse_binds"], flat_triangles=flat)
 
 
 def clips_from_asset(asset, rest):

@@ -183,5 +183,101 @@ def test_a_mirrored_joint_keeps_flat_normals_outward():
     np.testing.assert_allclose(normals[0], [[0, 0, 1]] * 6, atol=1e-6)
 
 
+# -- the .prt asset ----------------------------------------------------------------------
+
+
+def fox_tensors():
+    from artprt.exporter.asset_content import character_metadata, character_tensors
+
+    fox = load_character(shared_asset("Fox.glb"))
+    return fox, character_tensors(fox, clips=False), character_metadata(fox, clips=False)
+
+
+def test_flat_triangles_round_trip_through_a_prt(tmp_path):
+    from artprt.exporter.asset_content import write_character_asset
+    from artprt.format import read_asset, validate_asset
+    from artprt.runtime import Character
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    fox = load_character(shared_asset("Fox.glb"))
+    write_character_asset(fox, tmp_path / "fox.prt", clips=False)
+    assert validate_asset(tmp_path / "fox.prt") == []
+    stored = read_asset(tmp_path / "fox.prt")["mesh/flat_triangles"]
+    assert stored.dtype == np.uint16  # indices of 576 triangles
+    np.testing.assert_array_equal(stored, fox.mesh.flat_triangles)
+    runtime = Character.load(tmp_path / "fox.prt")
+    np.testing.assert_array_equal(runtime.mesh.flat_triangles, fox.mesh.flat_triangles)
+    pose = fox.clip("Run").sample(0.4)
+    crowd = runtime.new_instances(1)
+    crowd.poses[0].assign(pose)
+    runtime.joint_matrices(crowd)
+    runtime.skin(crowd)
+    _, normals = fox.rig.pose(pose)  # the bake's, from float64 inverse binds and float32 weights
+    face = face_normals(crowd.positions[0], fox.mesh.triangles)
+    assert np.max(degrees(crowd.normals[0][fox.mesh.triangles], face[:, None])) < 0.05
+    assert np.max(degrees(crowd.normals[0], normals)) < 0.05
+    write_character_asset(load_character(SAMPLE_PATH), tmp_path / "sample.prt", clips=False)
+    assert "mesh/flat_triangles" not in read_asset(tmp_path / "sample.prt")  # indexed, with NORMAL
+    assert len(Character.load(tmp_path / "sample.prt").mesh.flat_triangles) == 0
+
+
+def test_flat_triangle_indices_are_checked_on_every_read(tmp_path):
+    from artprt.format import FormatError, asset_bytes, read_asset
+
+    _, tensors, doc = fox_tensors()
+    tensors["mesh/flat_triangles"] = tensors["mesh/flat_triangles"].copy()
+    tensors["mesh/flat_triangles"][-1] = 576
+    path = tmp_path / "bad.prt"
+    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": "1.2"}))
+    with pytest.raises(FormatError, match="mesh/flat_triangles: index 576 is out of range for 576 triangles"):
+        read_asset(path)
+
+
+def test_validate_refuses_a_flat_triangle_that_shares_a_corner(tmp_path):
+    from artprt.format import FormatError, asset_bytes, read_asset, validate_asset
+
+    _, tensors, doc = fox_tensors()
+    triangles = tensors["mesh/triangles"].copy()
+    triangles[7, 1] = triangles[3, 2]  # triangle 7 now shares a corner with triangle 3
+    tensors["mesh/triangles"] = triangles
+    path = tmp_path / "shared.prt"
+    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": "1.2"}))
+    read_asset(path)  # a count over every corner: not the plain read
+    problems = validate_asset(path)
+    assert problems == [f"{path}: mesh/flat_triangles: triangle 3 shares a corner with another triangle, "
+                        "or repeats one"]
+    with pytest.raises(FormatError, match="triangle 3 shares a corner"):
+        read_asset(path, verify=True)
+
+
+# -- the bake -----------------------------------------------------------------------------
+
+
+def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
+    """The bake with Fox's new normals against a reference traced with the posed
+    triangles' normals (benchmarks/missing_normals.py's ``posed`` choice), at a finer
+    ray count and another seed: the difference is the bake's noise, where skinned rest
+    normals differ by their bias (E ≈ 0.14 there)."""
+    from artprt.exporter.bake import BakeSettings, bake, posed_frames, trace_frame
+    from artprt.exporter.frames import Frame
+    from artprt.exporter.metrics import transfer_error
+
+    character = load_character(shared_asset("Fox.glb"))
+    triangles = character.mesh.triangles
+    frames = [Frame("Walk", 0.3), Frame("Run", 0.5)]
+    baked = bake(character, frames, BakeSettings(rays=256), jobs=2, progress=False).transfer
+    reference, skinned_rest = [], []
+    reference_settings = BakeSettings(rays=1024, seed=1000)
+    plain = replace(character, rig=type(character.rig)(character.skeleton, replace(character.mesh, flat_triangles=None)))
+    for k, ((positions, _), (_, rest_normals)) in enumerate(zip(posed_frames(character, frames),
+                                                                posed_frames(plain, frames))):
+        posed = unit(vertex_normals(positions.astype(np.float64), triangles)).astype(np.float32)
+        reference.append(trace_frame(positions, posed, triangles, reference_settings, k))
+        skinned_rest.append(trace_frame(positions, rest_normals, triangles, BakeSettings(rays=256), k))
+    reference = np.array(reference)
+    assert transfer_error(baked, reference) < 0.02  # 256-ray noise ≈ 0.0095, 1024-ray 0.0032
+    assert transfer_error(np.array(skinned_rest), reference) > 0.05
+
+
 if __name__ == "__main__":
     pytest.main([__file__])
