@@ -14,7 +14,10 @@ obvious way, costs about four times as much. Positions and normals are then row-
 multiply-adds, and one gather per output column restores the character's vertex order.
 A crowd skins every instance in the same calls (each row gains a leading instance
 axis), so numpy's per-call cost is paid once per frame, not once per instance.
-Scratch lives in a :class:`SkinningWork` the caller keeps.
+Flat triangles (corners shared with no other triangle) get the posed triangle's normal
+instead, from a gather of their skinned corners: the bake and the runtime both skin
+here, so both see the same normals. Scratch lives in a :class:`SkinningWork` the caller
+keeps.
 """
 
 from dataclasses import dataclass
@@ -178,11 +181,11 @@ class _FlatWork:
 
     def __init__(self, count, faces):
         self.corners = np.empty((3, count, 3 * faces), dtype=np.float32)  # axis, instance, corner
-        self.degenerate = np.empty((count, faces), dtype=bool)
         self.normals = np.empty((3, count, faces), dtype=np.float32)
         self.tmp = np.empty((count, faces), dtype=np.float32)
         self.norm = np.empty((count, faces), dtype=np.float32)
         self.has_area = np.empty((count, faces), dtype=bool)
+        self.degenerate = np.empty((count, faces), dtype=bool)
         self.mirrored = np.empty((count, faces), dtype=bool)
 
 
