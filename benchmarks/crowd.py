@@ -1,6 +1,6 @@
 """Crowds: N instances of one character per frame, on the CPU path and the GPU path.
 
-    python benchmarks/crowd.py [ASSET.prt ...] [--counts 1 8 32 128] [--frames 200] [--cache DIR]
+    python benchmarks/crowd.py [ASSET.prt ...] [--counts 1 8 32 128] [--frames 100] [--cache DIR]
 
 With no assets, exports RobotExpressive and BrainStem as ``benchmarks/runtime.py`` does
 (the default 1 MB model). For each asset and each instance count N, every instance on its
@@ -11,14 +11,15 @@ preset, placed on a grid (``samples.playback.crowd_layout``):
   instance) against ``skinning`` (sample, joint matrices, skin), medians over frames
   taken in alternating rounds (``exporter/speed.py``), and their ratio;
 - GPU path: ``gpu_cpu`` (sample, ``evaluate_weights`` and the upload of palettes and
-  block weights: all the CPU does per frame) in ms and per instance, and frames per
-  second at 1280×720 of the whole frame (CPU work, one instanced draw per material,
-  and ``glFinish``, no read-back), with the GL renderer's name;
+  block weights: all the CPU does per frame, timed on its own, since llvmpipe's drawing
+  runs on the same cores and would evict its caches) in ms and per instance, and
+  frames per second at 1280×720 of the whole frame (CPU work, one instanced draw per
+  material, and ``glFinish``, no read-back), with the GL renderer's name;
 - draw: the same instanced draw with PRT shading against unshadowed SH shading of the
   skinned normal (the shader without transfer), each ended by ``glFinish``, in
   alternating rounds, and their ratio.
 
-Fewer frames are drawn for large N (at least 10), so a run takes minutes. Prints one
+Fewer frames are drawn for large N (at least 4), so a run takes minutes. Prints one
 JSON object per asset and count and writes benchmarks/results/crowd.json.
 """
 
@@ -79,7 +80,7 @@ def cpu_path(crowd, frames):
             "cpu_ratio": medians["frame"] / medians["skinning"]}
 
 
-def gpu_path(crowd, frames, ctx):
+def gpu_path(crowd, frames, draw_frames, ctx):
     character = crowd.character
     instances = crowd.new_instances()
     renderer = Renderer(character, SIZE, ctx=ctx, instances=crowd.count)
@@ -110,9 +111,9 @@ def gpu_path(crowd, frames, ctx):
 
     try:  # the CPU's share alone: beside llvmpipe's drawing, which runs on the same cores, it would pay for its cache
         seconds = {**alternating_timings({"cpu": cpu}, frames, warmup=10),
-                   **alternating_timings({"whole": whole}, frames, warmup=3)}
+                   **alternating_timings({"whole": whole}, draw_frames, rounds=1, warmup=2)}
         cpu(0)
-        draws = alternating_timings({"prt": draw_prt, "unshadowed": draw_unshadowed}, frames, warmup=5)
+        draws = alternating_timings({"prt": draw_prt, "unshadowed": draw_unshadowed}, draw_frames, warmup=2, rewarm=1)
     finally:
         renderer.release()
     cpu_ms = 1e3 * float(np.median(seconds["cpu"]))
@@ -125,13 +126,13 @@ def gpu_path(crowd, frames, ctx):
 
 def measure(path, count, frames, ctx):
     character = Character.load(path)
-    gpu_frames = max(10, frames // max(1, count // 4))  # llvmpipe takes seconds to draw a large crowd
+    draw_frames = max(4, frames // max(1, count // 2))  # llvmpipe takes seconds to draw a large crowd
     crowd = Crowd(character, count, frames)
     model = character.model
     return {"name": "crowd", "asset": Path(path).name, "instances": count, "frames": frames,
-            "gpu_frames": gpu_frames, "vertices": character.mesh.vertex_count, "blocks": model.block_count,
+            "draw_frames": draw_frames, "vertices": character.mesh.vertex_count, "blocks": model.block_count,
             "vertex_components": model.vertex_components,
-            **cpu_path(crowd, frames), **gpu_path(crowd, gpu_frames, ctx)}
+            **cpu_path(crowd, frames), **gpu_path(crowd, frames, draw_frames, ctx)}
 
 
 def main():

@@ -36,18 +36,19 @@ def turning_sky(order, count=64):
     return [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, count, endpoint=False)]
 
 
-def alternating_timings(steps, frames, rounds=10, warmup=50):
+def alternating_timings(steps, frames, rounds=10, warmup=50, rewarm=5):
     """Seconds ``{name: (frames,)}`` of each ``steps[name](k)``, the steps taking turns in
-    ``rounds`` runs of frames/rounds each (``warmup`` frames before the first run, 5
-    before each later one), so that a machine whose speed drifts over seconds slows them
-    alike and their ratios hold; each run keeps its own cache behaviour, as a run of
-    frames in an engine would. Together the runs measure k = warmup … warmup + frames − 1
-    once each, so ``steps`` must accept k up to that."""
+    ``rounds`` runs of frames/rounds each (``warmup`` frames before the first run,
+    ``rewarm`` before each later one), so that a machine whose speed drifts over seconds
+    slows them alike and their ratios hold; each run keeps its own cache behaviour, as a
+    run of frames in an engine would. Together the runs measure k = warmup … warmup +
+    frames − 1 once each, so ``steps`` must accept k up to that."""
+    rounds = max(min(rounds, frames), 1)
     run = max(frames // rounds, 1)
     seconds = {name: [timings(step, run, warmup=warmup)] for name, step in steps.items()}
-    for first in range(warmup - 5 + run, warmup - 5 + run * rounds, run):  # each warms up on the 5 before it
+    for first in range(warmup - rewarm + run, warmup - rewarm + run * rounds, run):  # warmed on the rewarm before
         for name, step in steps.items():
-            seconds[name].append(timings(step, run, warmup=5, first=first))
+            seconds[name].append(timings(step, run, warmup=rewarm, first=first))
     return {name: np.concatenate(measured) for name, measured in seconds.items()}
 
 

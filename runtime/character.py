@@ -247,8 +247,8 @@ class Character:
         """Check the inputs, then stages 2–7: every instance skinned and shaded under its
         light (``instances.positions``, ``normals``, ``radiance``)."""
         self.evaluate_weights(instances, lighting)
-        self.shade(instances)  # while the weights are in cache: skinning's buffers would evict them
         self.skin(instances)
+        self.shade(instances)
         return instances
 
     def _set_world_lights(self, instances, lighting):
