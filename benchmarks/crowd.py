@@ -1,9 +1,9 @@
 """Crowds: N instances of one character per frame, on the CPU path and the GPU path.
 
-    python benchmarks/crowd.py [ASSET.prt ...] [--counts 1 8 32 128] [--frames 100] [--cache DIR]
+    python benchmarks/crowd.py [ASSET.prt ...] [--counts 1 8 32 128] [--frames 100] [--budget-mb X ...] [--cache DIR]
 
 With no assets, exports RobotExpressive and BrainStem as ``benchmarks/runtime.py`` does
-(the default 1 MB model). For each asset and each instance count N, every instance on its
+(the default 1 MB model, or each ``--budget-mb``). For each asset and each instance count N, every instance on its
 own clip (the asset's clips in turn) at its own phase, under its own turn of the ``sky``
 preset, placed on a grid (``samples.playback.crowd_layout``):
 
@@ -140,12 +140,15 @@ def main():
     parser.add_argument("assets", nargs="*", type=Path)
     parser.add_argument("--counts", type=int, nargs="+", default=[1, 8, 32, 128])
     parser.add_argument("--frames", type=int, default=100, help="frames timed on the CPU path (fewer drawn above N = 4)")
+    parser.add_argument("--budget-mb", type=float, nargs="+", default=[None],
+                        help="export the default characters at these model budgets (default: the default 1 MB)")
     parser.add_argument("--cache", type=Path, help="bake cache for the default exports (default: the user's)")
     args = parser.parse_args()
     ctx = create_context()
     results = []
     with tempfile.TemporaryDirectory() as folder:
-        assets = args.assets or speed_assets(folder, BakeCache(args.cache or default_cache_folder()))
+        cache = BakeCache(args.cache or default_cache_folder())
+        assets = args.assets or [path for budget in args.budget_mb for path in speed_assets(folder, cache, budget)]
         for path in assets:
             for count in args.counts:
                 result = {**measure(path, count, args.frames, ctx), **context()}

@@ -14,8 +14,8 @@ does); the increments add up to ``Character.evaluate``:
 - ``lights``: plus the lights turned into the model's frames;
 - ``weights``: plus pose and light folded into the block weights (``evaluate_weights``:
   all the GPU path does on the CPU);
-- ``shade``: plus the radiance;
-- ``frame``: plus skinning, the whole ``evaluate``.
+- ``skin``: plus skinning;
+- ``frame``: plus the radiance, the whole ``evaluate``.
 
 With no assets, times the assets ``benchmarks/runtime.py`` does (RobotExpressive and
 BrainStem, default options) at each ``--budget-mb`` (1, the default budget, unless
@@ -63,8 +63,8 @@ def stage_steps(character, frames, count=1):
              ("features", lambda k: character.pose_features(shaded)),
              ("lights", lambda k: character.light(shaded, lights[k % len(lights)])),
              ("weights", lambda k: character.block_weights(shaded)),
-             ("shade", lambda k: character.shade(shaded)),
-             ("frame", lambda k: character.skin(shaded))]
+             ("skin", lambda k: character.skin(shaded)),
+             ("frame", lambda k: character.shade(shaded))]
 
     def cut_after(last):
         def run(k):

@@ -35,8 +35,8 @@ class Character:
 
     ``sample`` (poses) → ``joint_matrices`` (global matrices, palette, character
     frames) → ``pose_features`` → ``light`` (each block's light in its frame) →
-    ``block_weights`` → on the CPU only: ``shade`` (radiance) and ``skin`` (positions,
-    normals), which need nothing of each other. :meth:`evaluate` runs them all after checking their inputs;
+    ``block_weights`` → on the CPU only: ``skin`` (positions, normals) and ``shade``
+    (radiance), which need nothing of each other. :meth:`evaluate` runs them all after checking their inputs;
     :meth:`evaluate_weights` stops at the block weights, which with the palette are all
     that a vertex shader needs. ``transfer(pose)`` gives the per-vertex SH transfer
     itself, for analysis.
