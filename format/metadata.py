@@ -7,7 +7,7 @@ version can add keys that an older reader passes over.
 import json
 import re
 
-SCHEMA_VERSION = "1.2"
+SCHEMA_VERSION = "1.3"
 MAJOR = 1
 DOCUMENT_KEY = "artprt"
 CHECKSUM_KEY = "artprt_sha256"

@@ -8,7 +8,9 @@ renders every instance: each vertex blends its instance's palette matrices, turn
 normal by the cofactor and sums its row of the vertex basis against its block's
 weights, radiance = albedo/π · Σ_k B[v, k] W[b_v, i, k], exactly the CPU
 ``Character.shade`` (a global basis is one block). The fragment shader multiplies in
-the base colour texture.
+the base colour texture. A corner of a flat triangle (``mesh.flat_triangles``: a
+NORMAL-less primitive whose vertices are each one triangle's) skins its triangle's
+other corners too and takes the posed face's normal, as the CPU's skinning does.
 
 The same program can shade the skinned normal under each instance's world light without
 shadows (``"unshadowed"``, the draw PRT is measured against), or draw an uploaded
@@ -38,6 +40,10 @@ layout(std430, binding = 2) readonly buffer Weights { float weights[]; };  // sk
 layout(std430, binding = 3) readonly buffer Basis { vec4 basis[]; };  // (V, K/4): K padded to fours
 layout(std430, binding = 4) readonly buffer Light { vec4 light[]; };  // block weights (B, I, 3, K/4)
 layout(std430, binding = 8) readonly buffer Values { float values[]; };  // per-vertex values (I, 3, V)
+#if FLAT
+layout(std430, binding = 9) readonly buffer Flat { ivec4 flat_triangles[]; };  // a corner's triangle and joint
+layout(std430, binding = 10) readonly buffer Bind { vec4 bind_positions[]; };
+#endif
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 layout(std430, binding = 6) readonly buffer Sky { float sky[]; };  // world lights (I, n², 3)
 uniform int source;  // 0: basis x block weights (PRT), 1: light holds per-vertex values, 2: unshadowed
@@ -83,18 +89,43 @@ vec3 unshadowed(vec3 n) {  // sum_k A_l Y_k(n) L_k by sh.py's recurrence: polyno
     return sum;
 }
 
-void main() {
+mat4 blend(int vertex) {  // the vertex's skin matrix, for this instance
     mat4 m = mat4(0.0);
-    int first = gl_InstanceID * PALETTE;
     for (int i = 0; i < INFLUENCES; ++i) {
-        int k = gl_VertexID * INFLUENCES + i;
-        m += weights[k] * palette[first + int(joints[k])];
+        int k = vertex * INFLUENCES + i;
+        m += weights[k] * palette[gl_InstanceID * PALETTE + int(joints[k])];
     }
+    return m;
+}
+
+#if FLAT
+vec3 posed(int vertex) {
+    return (blend(vertex) * vec4(bind_positions[vertex].xyz, 1.0)).xyz;
+}
+
+void flat_normal(inout vec3 normal) {
+    // a corner of a flat triangle takes its posed face's normal, turned round under a
+    // mirrored joint, as the CPU's skinning does (a triangle without area keeps its own)
+    ivec4 corners = flat_triangles[gl_VertexID];  // the triangle's vertices and corner 0's heaviest joint
+    if (corners.x < 0) return;
+    vec3 first = posed(corners.x);
+    vec3 face = cross(posed(corners.y) - first, posed(corners.z) - first);
+    if (dot(face, face) == 0.0) return;
+    float mirrored = determinant(mat3(palette[gl_InstanceID * PALETTE + corners.w])) < 0.0 ? -1.0 : 1.0;
+    normal = mirrored * normalize(face);
+}
+#endif
+
+void main() {
+    mat4 m = blend(gl_VertexID);
     vec4 position = m * vec4(in_position, 1.0);
     mat3 a = mat3(m);
     mat3 cofactor = mat3(cross(a[1], a[2]), cross(a[2], a[0]), cross(a[0], a[1]));
     float handedness = dot(a[0], cross(a[1], a[2])) < 0.0 ? -1.0 : 1.0;
     v_normal = normalize(handedness * (cofactor * in_normal));
+#if FLAT
+    flat_normal(v_normal);
+#endif
     if (source == 0) {  // four components at a time
         int row = gl_VertexID * GROUPS;
         int at = ((int(blocks[gl_VertexID]) * INSTANCES + gl_InstanceID) * 3) * GROUPS;  // W[b, i, 0, 0]
@@ -200,7 +231,7 @@ class Renderer:
         return "".join(f"#define {name} {value}\n" for name, value in (
             ("INFLUENCES", self.influences), ("GROUPS", max(self.groups, 1)), ("ORDER", self.order),
             ("PALETTE", mesh.palette_size), ("INSTANCES", self.instances), ("VERTICES", self.vertex_count),
-            ("LOBE_VALUES", lobe)))
+            ("FLAT", int(len(mesh.flat_triangles) > 0)), ("LOBE_VALUES", lobe)))
 
     def _storage_buffers(self, mesh, rows):
         basis, blocks = ((np.zeros((1, 4), np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
@@ -215,6 +246,8 @@ class Renderer:
             5: self.ctx.buffer(np.ascontiguousarray(blocks, dtype=np.uint32).tobytes()),
             6: self.ctx.buffer(reserve=self._sky.nbytes),
             8: self.ctx.buffer(reserve=self._values.nbytes),
+            9: self.ctx.buffer(flat_corners(mesh).tobytes()),
+            10: self.ctx.buffer(np.c_[mesh.positions, np.ones(mesh.vertex_count)].astype(np.float32).tobytes()),
         }
 
     def _vertex_buffer(self, character):
@@ -371,6 +404,17 @@ class Renderer:
         for resource in (*self._storage.values(), self._vertices, self._indices, self._capture, self.vao,
                          self._capture_vao, self.program, self.capture_program, self._color, self._depth):
             resource.release()
+
+
+def flat_corners(mesh):
+    """Per vertex ``(V, 4)`` int32: the corners of the flat triangle it is a corner of, in
+    the triangle's order, and the heaviest joint of the first (−1 where it is no flat
+    triangle's corner): what the vertex shader needs to give it the posed face's normal."""
+    table = np.full((mesh.vertex_count, 4), -1, np.int32)
+    triangles = mesh.triangles[mesh.flat_triangles]
+    heaviest = mesh.joints[triangles[:, 0], np.argmax(mesh.weights[triangles[:, 0]], axis=1)]
+    table[triangles.reshape(-1)] = np.repeat(np.c_[triangles, heaviest], 3, axis=0)
+    return table
 
 
 def look_at(eye, target, up=(0.0, 1.0, 0.0)):

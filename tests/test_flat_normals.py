@@ -11,6 +11,8 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.exporter.gltf_import import vertex_normals
+from artprt.runtime import Character
+from artprt.runtime.render import Renderer
 from artprt.runtime.skinning import SkinnedMesh, SkinningWork
 from artprt.samples.gltf_builder import GltfBuilder
 from conftest import shared_asset
@@ -281,3 +283,27 @@ def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
 
 if __name__ == "__main__":
     pytest.main([__file__])
+
+
+def test_the_gpu_gives_flat_corners_the_normals_the_cpu_does():
+    """Fox on the GPU path, a mirrored instance among them: transform feedback reads back
+    the posed faces' normals the CPU's skinning writes."""
+    source = load_character(shared_asset("Fox.glb"))
+    character = Character(source.skeleton, source.mesh, {clip.name: clip for clip in source.clips}, None, None,
+                          {"source": {"file": "Fox.glb"}})
+    crowd = character.new_instances(3)
+    crowd.placements[2, :3, :3] = np.diag([-1.0, 1.0, 1.0])  # mirrored: the faces' winding turns over
+    character.sample(crowd, list(character.clips), [0.4, 0.3, 0.6])
+    character.joint_matrices(crowd)
+    character.skin(crowd)
+    renderer = Renderer(character, size=(32, 32), instances=3)
+    try:
+        renderer.set_palette(crowd.palette)
+        renderer.set_unshadowed(np.zeros((3, 16, 3)))
+        positions, normals, _ = renderer.capture()
+    finally:
+        renderer.release()
+    np.testing.assert_allclose(positions, crowd.positions, atol=1e-4)
+    assert np.max(degrees(normals, crowd.normals)) < 0.1
+    rest = skinned_rest_normals(source, crowd.poses[0])
+    assert np.max(degrees(normals[0], rest)) > 30  # which the skinned rest normals are not
