@@ -24,6 +24,7 @@ from ..format.quantize import decode
 from ..format.schema import BLOCK_GROUPS
 
 BLOCK_TENSORS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
+FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time (measured: 4 blocks at 32 instances)
 
 
 def model_from_tensors(stored):
@@ -201,8 +202,9 @@ class BlockTransferModel:
         # radiance is made block by block into slot rows (B, W, I·3): vertex v's row, every
         # instance's RGB, is slot rows[v], gathered into vertex order row by row
         planes = np.empty((b, self.basis.shape[1], 3 * count), np.float32)
+        chunk = max(1, min(b, FOLD_CHUNK_BYTES // (count * c * k * 4)))  # blocks whose Z stays in cache
         return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((b, count, r1), np.float32),
-                         np.empty((b, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
+                         np.empty((chunk, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
                          np.empty((count, b * (r1 - 1)), np.float32), planes)
 
     def fold(self, features, lights, out, work):
@@ -214,8 +216,13 @@ class BlockTransferModel:
         np.matmul(work.coordinates, self._projection_columns, out=work.directions)
         count, (b, k, c, r1) = len(features), self.coefficients.shape
         work.pose[:, :, 1:] = work.directions.reshape(count, b, r1 - 1).transpose(1, 0, 2)
-        np.matmul(work.pose, self._coefficient_rows, out=work.reduced)  # Z_b of every instance
-        np.matmul(lights, work.reduced.reshape(b, count, c, k), out=out)
+        chunk = len(work.reduced)  # Z_b of every instance, a few blocks at a time, folded with the light while in cache
+        for start in range(0, b, chunk):
+            blocks = slice(start, min(start + chunk, b))
+            reduced = work.reduced[:blocks.stop - start]
+            np.matmul(work.pose[blocks], self._coefficient_rows[blocks], out=reduced)
+            np.matmul(lights[blocks] if len(lights) > 1 else lights, reduced.reshape(len(reduced), count, c, k),
+                      out=out[blocks])
         return out
 
     def radiance(self, weights, out, work):
