@@ -36,9 +36,9 @@ class Character:
     ``sample`` (poses) → ``joint_matrices`` (global matrices, palette, character
     frames) → ``pose_features`` → ``light`` (each block's light in its frame) →
     ``block_weights`` → on the CPU only: ``skin`` (positions, normals) and ``shade``
-    (radiance), which need nothing of each other. :meth:`evaluate` runs them all after checking their inputs;
-    :meth:`evaluate_weights` stops at the block weights, which with the palette are all
-    that a vertex shader needs. ``transfer(pose)`` gives the per-vertex SH transfer
+    (radiance), which need nothing of each other. :meth:`evaluate` runs every stage but
+    ``sample`` after checking their inputs; :meth:`evaluate_weights` stops at the block
+    weights, which with the palette are all that a vertex shader needs. ``transfer(pose)`` gives the per-vertex SH transfer
     itself, for analysis.
     """
 
@@ -159,8 +159,13 @@ class Character:
         ``clips``: a clip or clip name for every instance, or one per instance (names,
         clips, or indices into ``clips``); ``times``: one time or one per instance. Every
         clip is sampled in the same numpy calls (:class:`~artprt.runtime.clips.ClipSet`)."""
+        instances.check(self)
         ids = self._clip_ids(clips, instances.count)
-        times = np.broadcast_to(np.asarray(times, dtype=np.float64), (instances.count,))
+        times = np.asarray(times, dtype=np.float64)
+        if times.shape not in ((), (instances.count,)):
+            raise ValueError(f"give one time for every instance or one per instance ({instances.count}), "
+                             f"got shape {times.shape}")
+        times = np.broadcast_to(times, (instances.count,))
         if not np.isfinite(times).all():
             raise ValueError("clip times must be finite")
         if instances.clip_ids is None or not np.array_equal(ids, instances.clip_ids):
@@ -168,22 +173,23 @@ class Character:
         return self.clip_set.sample(instances.clip_plan, times, instances.poses)
 
     def _clip_ids(self, clips, count):
-        if isinstance(clips, np.ndarray) and clips.dtype.kind in "iu":
-            ids = np.broadcast_to(clips, (count,)).astype(np.intp)
-            if len(ids) and not 0 <= ids.min() <= ids.max() < len(self.clip_set.clips):
-                raise ValueError(f"clip indices must be below {len(self.clip_set.clips)}")
-            return ids
-        chosen = [clips] * count if isinstance(clips, (str, Clip)) else list(clips)
+        """Each instance's index into ``clip_set`` for one clip (name, Clip or index) for
+        every instance, or one per instance."""
+        chosen = [clips] * count if isinstance(clips, (str, Clip, int, np.integer)) else list(clips)
         if len(chosen) != count:
             raise ValueError(f"give one clip for every instance or one per instance ({count}), got {len(chosen)}")
-        return np.array([self.clip_set.clip_index(self._clip(clip)) for clip in chosen], dtype=np.intp)
+        return np.array([self._clip_index(clip) for clip in chosen], dtype=np.intp)
 
-    def _clip(self, clip):
+    def _clip_index(self, clip):
+        if isinstance(clip, (int, np.integer)):
+            if not 0 <= clip < len(self.clip_set.clips):
+                raise ValueError(f"clip index {clip} is not below the clip count {len(self.clip_set.clips)}")
+            return int(clip)
         if isinstance(clip, str):
             if clip not in self.clips:
                 raise ValueError(f"{self.name}: no clip {clip!r} (clips: {', '.join(self.clips) or 'none'})")
-            return self.clips[clip]
-        return clip
+            clip = self.clips[clip]
+        return self.clip_set.clip_index(clip)
 
     def joint_matrices(self, instances):
         """Stage 2: ``poses`` and ``placements`` → ``global_matrices``, ``palette`` (joint
@@ -238,6 +244,11 @@ class Character:
         self._require_model()
         instances.check(self)
         self.check_pose(instances.poses)
+        if instances.poses.rotation.shape[0] != instances.count or instances.poses.rotation.dtype != np.float64:
+            raise ValueError(f"instances.poses must be {instances.count} stacked float64 poses, got shape "
+                             f"{instances.poses.rotation.shape} of {instances.poses.rotation.dtype}")
+        if not (isfinite(instances.placements.min()) and isfinite(instances.placements.max())):
+            raise ValueError("instances.placements has a value that is not finite")
         self.joint_matrices(instances)
         self.pose_features(instances)
         self.light(instances, lighting)
@@ -296,7 +307,7 @@ def blend_poses(a, b, weight, out=None):
     if out is b:
         raise ValueError("blend_poses writes out before it has read b: pass out=a or a third pose")
     out = a.copy() if out is None else out
-    quat_slerp(a.rotation, b.rotation, np.full(len(a.rotation), float(weight)), out=out.rotation)
+    quat_slerp(a.rotation, b.rotation, np.full(a.rotation.shape[:-1], float(weight)), out=out.rotation)
     np.multiply(a.translation, 1.0 - weight, out=out.translation)
     out.translation += weight * b.translation
     np.multiply(a.scale, 1.0 - weight, out=out.scale)

@@ -46,8 +46,9 @@ class Instances:
         self.poses = skeleton.rest.stacked(count)
         self.placements = np.repeat(np.eye(4)[None], count, axis=0)
         self.world_lights = np.zeros((count, c, 3))
-        self.global_matrices, self.local_matrices = np.empty((2, count, n, 4, 4))
-        self.palette = np.empty((count, p, 4, 4))
+        self.global_matrices, self.local_matrices = np.repeat(np.eye(4)[None, None], 2 * count * n, axis=0).reshape(
+            2, count, n, 4, 4)
+        self.palette = np.repeat(np.eye(4)[None, None], count * p, axis=0).reshape(count, p, 4, 4)
         self.character_frames = np.repeat(np.eye(4)[None], count, axis=0)
         self.positions, self.normals = np.zeros((2, count, v, 3), np.float32)
         self.radiance = np.zeros((v, count, 3), np.float32).transpose(1, 0, 2)  # vertex-major, see the class

@@ -87,8 +87,8 @@ class JointLighting:
     the character frame); ``palette_size``: P. Immutable; the buffers are a crowd's
     :class:`LightingWork`. :meth:`update` takes the first two columns of each
     entry's joint matrix, makes its frame (:class:`FrameAxes`), turns each
-    instance's world light into its frames and its character frame (which a frame
-    reports too) in one batched rotation, then gathers it per block: all on
+    instance's world light into its frames and its character frame (which the
+    instances report too) in one batched rotation, then gathers it per block: all on
     rotations as columns.
     """
 
@@ -129,8 +129,9 @@ class JointLighting:
 
 class LightingWork:
     """One crowd's buffers for :meth:`JointLighting.update`: the batched rotation (in
-    float32, as blocks fold with it), where each joint frame's first two columns lie in
-    the joint matrices, the frames' axes, and the gathers of the turned lights."""
+    float32 up to order 4, as blocks fold with it), where each joint frame's first two
+    columns lie in the joint matrices, the frames' axes, and the gathers of the turned
+    lights."""
 
     def __init__(self, lighting, count):
         turns, size = len(lighting.entries), lighting.order ** 2

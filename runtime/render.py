@@ -293,9 +293,12 @@ class Renderer:
         self._color = self.ctx.texture(self.size, 4)
         self._depth = self.ctx.depth_renderbuffer(self.size)
         self.framebuffer = self.ctx.framebuffer([self._color], self._depth)
+        self._targets = [self.framebuffer, self._color, self._depth]  # what release frees
         if samples > 1:
-            self._msaa = self.ctx.framebuffer([self.ctx.renderbuffer(self.size, 4, samples=samples)],
-                                              self.ctx.depth_renderbuffer(self.size, samples=samples))
+            color = self.ctx.renderbuffer(self.size, 4, samples=samples)
+            depth = self.ctx.depth_renderbuffer(self.size, samples=samples)
+            self._msaa = self.ctx.framebuffer([color], depth)
+            self._targets += [self._msaa, color, depth]
         else:
             self._msaa = self.framebuffer
 
@@ -309,13 +312,18 @@ class Renderer:
 
     def set_palette(self, palette):
         """Upload the joint matrices ``(I, P, 4, 4)`` of every instance (``instances.palette``)."""
+        if np.shape(palette) != self._palette.shape:
+            raise ValueError(f"the renderer takes palettes of shape {self._palette.shape}, got {np.shape(palette)}")
         np.copyto(self._palette, palette)
         self._storage[0].write(self._palette)
 
     def set_weights(self, weights):
         """PRT shading from the block weights ``(B, I, 3, K)`` (``instances.weights``),
         uploaded as they are; the full model's are per vertex already."""
-        self._check_instances(weights.shape[1], "weights")
+        model = self.character.model
+        expected = (model.block_count, self.instances, 3, model.vertex_components)
+        if np.shape(weights) != expected:
+            raise ValueError(f"the renderer takes block weights of shape {expected}, got {np.shape(weights)}")
         if self.components == 0:  # the full model: per-vertex irradiance / π, (1, I, 3, V)
             self._write_values(weights[0])
             self.source, self._times_albedo = VERTEX, True
@@ -401,8 +409,9 @@ class Renderer:
         if self._own_context:
             self.ctx.release()
             return
+        textures = [texture for _, _, texture in self._draws if texture is not None]
         for resource in (*self._storage.values(), self._vertices, self._indices, self._capture, self.vao,
-                         self._capture_vao, self.program, self.capture_program, self._color, self._depth):
+                         self._capture_vao, self.program, self.capture_program, *textures, *self._targets):
             resource.release()
 
 

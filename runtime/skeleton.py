@@ -98,7 +98,8 @@ class Skeleton:
         matrix premultiplies the scene roots). ``scratch`` is a buffer like ``out`` for
         the local matrices; with both given nothing the size of the skeleton is allocated.
         """
-        if pose.rotation.ndim == 3 and len(pose.rotation) == 1 and out is not None and scratch is not None:
+        if pose.rotation.ndim == 3 and len(pose.rotation) == 1 and out is not None and scratch is not None \
+                and len(out) == len(scratch) == 1:
             # a crowd of one: one pose's arrays index faster than a stack's
             self.global_matrices(pose[0], out[0], scratch[0], None if placements is None else placements[0])
             return out

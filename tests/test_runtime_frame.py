@@ -187,13 +187,26 @@ def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(characte
     with pytest.raises(ValueError, match=r"instances.radiance must have shape"):
         character.evaluate(crowd, Lighting.preset("sky"))
     crowd = character.new_instances(2)
-    crowd.radiance = np.zeros(crowd.radiance.shape, np.float32)  # the right shape, not channel-planar
+    crowd.radiance = np.zeros(crowd.radiance.shape, np.float32)  # the right shape, not vertex-major
     with pytest.raises(ValueError, match=r"instances.radiance must be the buffer it was made with"):
         character.evaluate(crowd, Lighting.preset("sky"))
     with pytest.raises(ValueError, match=r"these instances belong to"):
         blocks_character.evaluate(character.new_instances(2), Lighting.preset("sky"))
+    crowd = character.new_instances(2)
     with pytest.raises(ValueError, match=r"no clip 'fly'"):
         character.sample(crowd, "fly", 0.0)
+    with pytest.raises(ValueError, match=r"clip index 7 is not below the clip count 3"):
+        character.sample(crowd, [0, 7], 0.0)
+    with pytest.raises(ValueError, match=r"one per instance \(2\), got shape \(3,\)"):
+        character.sample(crowd, "walk", [0.0, 0.1, 0.2])
+    crowd.placements[1, 0, 3] = np.inf
+    with pytest.raises(ValueError, match=r"instances.placements has a value that is not finite"):
+        character.evaluate(crowd, Lighting.preset("sky"))
+    crowd = character.new_instances(2)
+    crowd.poses = character.rest_pose().stacked(1)
+    with pytest.raises(ValueError, match=r"instances.poses must be 2 stacked float64 poses"):
+        character.evaluate(crowd, Lighting.preset("sky"))
+    crowd = character.new_instances(2)
     with pytest.raises(ValueError, match=r"one per instance \(2\), got 3"):
         character.sample(crowd, ["walk"] * 3, 0.0)
     with pytest.raises(ValueError, match=r"clip times must be finite"):
