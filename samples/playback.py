@@ -22,6 +22,7 @@ from ..runtime.sh import clamped_cosine
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
 MAX_FPS = 240.0
+MAX_CROWD_VERTICES = 2 ** 24  # instances × vertices of a --crowd: the instances' buffers hold ~140 B each
 ERROR_RANGE = 0.5  # error maps run from 0 to this |Δ luminance| / mean luminance
 
 
@@ -62,6 +63,9 @@ def play(source, asset, output, options):
              else clip_times(clip.duration, options.fps, options.frames))
     if Path(output).suffix.lower() == ".png":
         times = times[:1]  # a still: render (and bake) one frame only
+    if options.crowd * character.mesh.vertex_count > MAX_CROWD_VERTICES:
+        raise PlaybackError(f"--crowd {options.crowd}: {character.mesh.vertex_count:,} vertices each make more than "
+                            f"{MAX_CROWD_VERTICES:,} instance vertices (about 140 bytes each); ask for fewer")
     layout = (crowd_layout(character, options.crowd, _starting_with(character, clip)) if options.crowd
               else CrowdLayout.single(clip))
     camera = Camera.framing(character, layout, times, options.size)

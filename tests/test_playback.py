@@ -118,6 +118,15 @@ def test_play_crowd_draws_each_instance_apart_on_its_own_clip(sample_asset, tmp_
     assert len(set(np.round(layout.clip_times(0.0), 6))) == 5  # five phases
 
 
+def test_a_crowd_too_large_for_memory_is_refused_before_any_work(sample_asset, tmp_path, monkeypatch):
+    from artprt.samples import playback
+
+    monkeypatch.setattr(playback, "MAX_CROWD_VERTICES", 10 * 5520)
+    with pytest.raises(playback.PlaybackError, match="--crowd 11: 5,520 vertices each make more than 55,200"):
+        playback.play(SAMPLE_PATH, sample_asset[0], tmp_path / "x.png", playback.PlaybackOptions("walk", crowd=11))
+    assert not (tmp_path / "x.png").exists()
+
+
 @pytest.mark.parametrize("args, message", [
     (["--clip", "walk", "--crowd", "0"], "--crowd must be from 1 to 1024, got 0"),
     (["--clip", "walk", "--crowd", "2", "--compare"], "--crowd and --compare do not go together"),
