@@ -58,7 +58,7 @@ def stage_steps(character, frames, count=1):
         character.skin(skinned)
 
     steps = [("sample", sample),
-             ("checks", lambda k: (shaded.check(character), character.check_pose(shaded.poses))),
+             ("checks", lambda k: shaded.check(character)),
              ("joint_matrices", lambda k: character.joint_matrices(shaded)),
              ("features", lambda k: character.pose_features(shaded)),
              ("lights", lambda k: character.light(shaded, lights[k % len(lights)])),

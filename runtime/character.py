@@ -159,7 +159,7 @@ class Character:
         ``clips``: a clip or clip name for every instance, or one per instance (names,
         clips, or indices into ``clips``); ``times``: one time or one per instance. Every
         clip is sampled in the same numpy calls (:class:`~artprt.runtime.clips.ClipSet`)."""
-        instances.check(self)
+        instances.check_owner(self)  # the clip plan it keeps is this character's
         ids = self._clip_ids(clips, instances.count)
         times = np.asarray(times, dtype=np.float64)
         if times.shape not in ((), (instances.count,)):
@@ -243,12 +243,6 @@ class Character:
         instance, what the GPU path uploads (no vertex work on the CPU)."""
         self._require_model()
         instances.check(self)
-        self.check_pose(instances.poses)
-        if instances.poses.rotation.shape[0] != instances.count or instances.poses.rotation.dtype != np.float64:
-            raise ValueError(f"instances.poses must be {instances.count} stacked float64 poses, got shape "
-                             f"{instances.poses.rotation.shape} of {instances.poses.rotation.dtype}")
-        if not (isfinite(instances.placements.min()) and isfinite(instances.placements.max())):
-            raise ValueError("instances.placements has a value that is not finite")
         self.joint_matrices(instances)
         self.pose_features(instances)
         self.light(instances, lighting)

@@ -8,6 +8,8 @@ its own animation system, placements from its scene) and call only the stages it
 needs.
 """
 
+from math import isfinite
+
 import numpy as np
 
 from .skinning import SkinningWork
@@ -71,11 +73,16 @@ class Instances:
         self.lighting_work = character.joint_lighting.new_work(count)
         self.model_work = model.new_work(count)
 
-    def check(self, character):
-        """A ValueError unless these are ``character``'s instances with their arrays in place."""
+    def check_owner(self, character):
+        """A ValueError unless these are ``character``'s instances."""
         if self.character is not character:
             raise ValueError(f"these instances belong to {self.character.name}, not to {character.name} "
                              "(make them with character.new_instances(count))")
+
+    def check(self, character):
+        """A ValueError unless these are ``character``'s instances with their arrays in
+        place and their inputs (poses, placements) usable: what a frame checks first."""
+        self.check_owner(character)
         for name, shape in self._shapes.items():
             array = getattr(self, name, None)
             got = getattr(array, "shape", None)
@@ -85,6 +92,13 @@ class Instances:
             if not laid_out.flags.c_contiguous:
                 raise ValueError(f"instances.{name} must be the buffer it was made with (C-contiguous"
                                  f"{', vertex-major' if name == 'radiance' else ''})")
+        character.check_pose(self.poses)
+        rotations = self.poses.rotation
+        if rotations.shape[0] != self.count or rotations.dtype != np.float64:
+            raise ValueError(f"instances.poses must be {self.count} stacked float64 poses, got shape "
+                             f"{rotations.shape} of {rotations.dtype}")
+        if not (isfinite(self.placements.min()) and isfinite(self.placements.max())):
+            raise ValueError("instances.placements has a value that is not finite")
 
 
 ARRAYS = ("placements", "world_lights", "global_matrices", "local_matrices", "palette", "character_frames",

@@ -89,7 +89,7 @@ class SkinnedMesh:
             blend[:12, :, vertices] += rows[:12, :, joints] * weights
         if plan.blended is not None:
             # Vertices with several influences need the cofactor of their own blend.
-            np.take(blend[:12], plan.blended, axis=2, out=work.blended)
+            np.take(blend[:12], plan.blended, axis=2, out=work.blended, mode="clip")
             _cofactor_rows(work.blended, work.blended_cofactor)
             blend[12:, :, plan.blended] = work.blended_cofactor
         _affine_rows(blend, plan.positions, work.result, work.row)
@@ -185,7 +185,6 @@ class _FlatWork:
         self.tmp = np.empty((count, faces), dtype=np.float32)
         self.norm = np.empty((count, faces), dtype=np.float32)
         self.has_area = np.empty((count, faces), dtype=bool)
-        self.degenerate = np.empty((count, faces), dtype=bool)
         self.mirrored = np.empty((count, faces), dtype=bool)
 
 
@@ -229,7 +228,7 @@ def _flat_face_rows(rows, flat, palette_det, work):
     first corner's heaviest joint is mirrored (so they stay outward, as skinned normals
     do); ``work.has_area`` marks the triangles whose cross product is not zero."""
     corners, normals, tmp, norm = work.corners, work.normals, work.tmp, work.norm
-    np.take(rows, flat.corners, axis=2, out=corners)
+    np.take(rows, flat.corners, axis=2, out=corners, mode="clip")
     first, a, b = (corners[:, :, k * flat.count:(k + 1) * flat.count] for k in range(3))
     a -= first
     b -= first
@@ -238,15 +237,11 @@ def _flat_face_rows(rows, flat, palette_det, work):
         np.multiply(a[j], b[k], out=normals[i])
         np.multiply(a[k], b[j], out=tmp)
         normals[i] -= tmp
-    np.multiply(normals[0], normals[0], out=norm)
-    for i in (1, 2):
-        np.multiply(normals[i], normals[i], out=tmp)
-        norm += tmp
-    np.sqrt(norm, out=norm)
+    _row_lengths(normals, norm, tmp)
     np.greater(norm, 0, out=work.has_area)
     np.divide(normals, norm, out=normals, where=work.has_area)
-    if np.any(palette_det < 0):
-        np.take(palette_det, flat.joints, axis=1, out=work.tmp)
+    if palette_det.min() < 0:
+        np.take(palette_det, flat.joints, axis=1, out=work.tmp, mode="clip")
         np.less(work.tmp, 0, out=work.mirrored)
         np.negative(normals, out=normals, where=work.mirrored)
 
@@ -259,9 +254,8 @@ def _write_flat_normal_rows(rows, flat, work):
     skinned = rows[:, :, :vertices]
     by_corner = rows[:, :, vertices:].reshape(3, rows.shape[1], 3, flat.count)
     np.copyto(by_corner, work.normals[:, :, None, :])
-    np.logical_not(work.has_area, out=work.degenerate)
-    if work.degenerate.any():
-        instance, triangle = np.nonzero(work.degenerate)
+    if not work.has_area.all():
+        instance, triangle = np.nonzero(~work.has_area)
         for k in range(3):
             by_corner[:, instance, k, triangle] = skinned[:, instance, flat.corners[k * flat.count + triangle]]
 
@@ -274,10 +268,16 @@ def _transform_normals(cofactor, n, out, work):
         for c in (1, 2):
             np.multiply(cofactor[3 * c + i], n[c], out=tmp)
             out[i] += tmp
-    np.multiply(out[0], out[0], out=norm)
-    for i in (1, 2):
-        np.multiply(out[i], out[i], out=tmp)
-        norm += tmp
-    np.sqrt(norm, out=norm)
+    _row_lengths(out, norm, tmp)
     norm[norm == 0] = 1.0
     out /= norm
+
+
+def _row_lengths(rows, out, tmp):
+    """out = the lengths of the vectors whose x, y, z are ``rows[0]``, ``rows[1]``, ``rows[2]``."""
+    np.multiply(rows[0], rows[0], out=out)
+    for i in (1, 2):
+        np.multiply(rows[i], rows[i], out=tmp)
+        out += tmp
+    np.sqrt(out, out=out)
+    return out
