@@ -17,7 +17,9 @@ preset, placed on a grid (``samples.playback.crowd_layout``):
   material, and ``glFinish``, no read-back), with the GL renderer's name;
 - draw: the same instanced draw with PRT shading against unshadowed SH shading of the
   skinned normal (the shader without transfer), each ended by ``glFinish``, in
-  alternating rounds, and their ratio.
+  alternating rounds, and their ratio. Each draw uploads what it shades with first, so
+  PRT's includes the block weights (hundreds of KB against a few for the sky): the
+  ratio leans against PRT.
 
 Fewer frames are drawn for large N (at least 4), so a run takes minutes. Prints one
 JSON object per asset and count and writes benchmarks/results/crowd.json.
@@ -33,7 +35,7 @@ import numpy as np
 from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.speed import alternating_timings, turning_sky
+from artprt.exporter.speed import alternating_timings, median_ms, turning_skies
 from artprt.runtime import Character
 from artprt.runtime.render import Renderer, create_context
 from artprt.samples.playback import Camera, crowd_layout
@@ -48,8 +50,7 @@ class Crowd:
         self.character, self.count = character, count
         self.layout = crowd_layout(character, count)
         self.times = np.arange(frames + 50) / 30.0  # the crowd's clock, at 30 fps
-        turning = np.stack([light.coefficients for light in turning_sky(character.sh_order)])
-        self.lights = turning[(np.arange(len(turning))[:, None] + np.arange(count)) % len(turning)]
+        self.lights = turning_skies(character.sh_order, count)
 
     def new_instances(self):
         return self.layout.new_instances(self.character)
@@ -60,6 +61,12 @@ class Crowd:
     def light(self, k):
         return self.lights[k % len(self.lights)]
 
+    def skin(self, instances, k):
+        """What a renderer does without artprt: sample, joint matrices, skin (the ratios' denominator)."""
+        self.sample(instances, k)
+        self.character.joint_matrices(instances)
+        self.character.skin(instances)
+
 
 def cpu_path(crowd, frames):
     character = crowd.character
@@ -69,13 +76,7 @@ def cpu_path(crowd, frames):
         crowd.sample(shaded, k)
         character.evaluate(shaded, crowd.light(k))
 
-    def skinning(k):
-        crowd.sample(skinned, k)
-        character.joint_matrices(skinned)
-        character.skin(skinned)
-
-    seconds = alternating_timings({"frame": frame, "skinning": skinning}, frames)
-    medians = {name: 1e3 * float(np.median(s)) for name, s in seconds.items()}
+    medians = median_ms(alternating_timings({"frame": frame, "skinning": lambda k: crowd.skin(skinned, k)}, frames))
     return {"cpu_frame_ms": medians["frame"], "cpu_skinning_ms": medians["skinning"],
             "cpu_ratio": medians["frame"] / medians["skinning"]}
 
@@ -116,10 +117,10 @@ def gpu_path(crowd, frames, draw_frames, ctx):
         draws = alternating_timings({"prt": draw_prt, "unshadowed": draw_unshadowed}, draw_frames, warmup=2, rewarm=1)
     finally:
         renderer.release()
-    cpu_ms = 1e3 * float(np.median(seconds["cpu"]))
-    prt_ms, unshadowed_ms = (1e3 * float(np.median(draws[name])) for name in ("prt", "unshadowed"))
+    cpu_ms, whole_ms = (median_ms(seconds)[name] for name in ("cpu", "whole"))
+    prt_ms, unshadowed_ms = (median_ms(draws)[name] for name in ("prt", "unshadowed"))
     return {"gpu_cpu_ms": cpu_ms, "gpu_cpu_ms_per_instance": cpu_ms / crowd.count,
-            "gpu_fps": float(1.0 / np.median(seconds["whole"])), "draw_prt_ms": prt_ms,
+            "gpu_fps": 1e3 / whole_ms, "draw_prt_ms": prt_ms,
             "draw_unshadowed_ms": unshadowed_ms, "draw_ratio": prt_ms / unshadowed_ms,
             "gpu_renderer": ctx.info["GL_RENDERER"], "gpu_size": list(SIZE)}
 

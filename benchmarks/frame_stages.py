@@ -2,13 +2,15 @@
 
     python benchmarks/frame_stages.py [ASSET.prt ...] [--budget-mb 1 0.2] [--instances 1] [--cache DIR] [--frames 500]
 
-Each stage is the frame cut short after one more public stage of ``Character`` (so it
+The instances are ``benchmarks/crowd.py``'s crowd (one, or ``--instances``), each on its
+own clip and phase under its own turn of the sky. Each stage is the frame cut short
+after one more public stage of ``Character`` (so it
 pays the cache misses the stage causes in the ones before it, as the whole frame
 does); the increments add up to ``Character.evaluate``:
 
 - ``skinning``: sample the poses, joint matrices and skin (the ratio's denominator);
 - ``sample``: the poses alone;
-- ``checks``: plus the checks of the instances and poses;
+- ``checks``: plus the checks of the instances, their poses and placements;
 - ``joint_matrices``: plus the global matrices, palette and character frames;
 - ``features``: plus the pose features;
 - ``lights``: plus the lights turned into the model's frames;
@@ -29,39 +31,24 @@ import json
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from common import context, speed_assets, write_results  # benchmarks/ is on sys.path
+from crowd import Crowd
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.speed import alternating_timings, turning_sky
+from artprt.exporter.speed import alternating_timings, median_ms
 from artprt.runtime import Character
 
 
 def stage_steps(character, frames, count=1):
-    """The frame's stages on ``count`` instances, each a function of the frame number (0 … frames + 49)."""
-    clips = sorted(character.clips.values(), key=lambda c: -c.duration)
-    chosen = [clips[i % len(clips)] for i in range(count)]
-    phases = np.linspace(0.0, 1.0, count, endpoint=False)
-    times = np.linspace(0.0, 1.0, frames + 50)
-    turning = np.stack([light.coefficients for light in turning_sky(character.sh_order)])
-    lights = turning[(np.arange(len(turning))[:, None] + np.arange(count)) % len(turning)]  # [k]: every instance's
-    shaded, skinned = character.new_instances(count), character.new_instances(count)
-    durations = np.array([clip.duration for clip in chosen])
-
-    def sample(k, instances=shaded):
-        character.sample(instances, chosen, (times[k] + phases) % 1.0 * durations)
-
-    def skinning(k):
-        sample(k, skinned)
-        character.joint_matrices(skinned)
-        character.skin(skinned)
-
-    steps = [("sample", sample),
+    """The frame's stages on ``count`` instances of ``benchmarks/crowd.py``'s crowd, each a
+    function of the frame number (0 … frames + 49)."""
+    crowd = Crowd(character, count, frames)
+    shaded, skinned = crowd.new_instances(), crowd.new_instances()
+    steps = [("sample", lambda k: crowd.sample(shaded, k)),
              ("checks", lambda k: shaded.check(character)),
              ("joint_matrices", lambda k: character.joint_matrices(shaded)),
              ("features", lambda k: character.pose_features(shaded)),
-             ("lights", lambda k: character.light(shaded, lights[k % len(lights)])),
+             ("lights", lambda k: character.light(shaded, crowd.light(k))),
              ("weights", lambda k: character.block_weights(shaded)),
              ("skin", lambda k: character.skin(shaded)),
              ("frame", lambda k: character.shade(shaded))]
@@ -72,13 +59,13 @@ def stage_steps(character, frames, count=1):
                 step(k)
         return run
 
-    return {"skinning": skinning, **{name: cut_after(i) for i, (name, _) in enumerate(steps)}}
+    return {"skinning": lambda k: crowd.skin(skinned, k), **{name: cut_after(i) for i, (name, _) in enumerate(steps)}}
 
 
 def measure(path, frames, count=1, rounds=10):
     character = Character.load(path)
     seconds = alternating_timings(stage_steps(character, frames, count), frames, rounds)
-    medians = {name: 1e3 * float(np.median(s)) for name, s in seconds.items()}
+    medians = median_ms(seconds)
     names = list(medians)[1:]  # the cumulative stages, after skinning
     return {"name": "frame_stages", "asset": Path(path).name, "instances": count, "frames": len(seconds["frame"]),
             "stages_ms": medians,

@@ -36,6 +36,18 @@ def turning_sky(order, count=64):
     return [sky.rotated_about_y(a) for a in np.linspace(0, 2 * np.pi, count, endpoint=False)]
 
 
+def turning_skies(order, instances, count=64):
+    """``(count, instances, n², 3)``: at step k, each instance's own turn of the sky (instance
+    i is i steps ahead), a light per instance that moves every frame."""
+    turning = np.stack([light.coefficients for light in turning_sky(order, count)])
+    return turning[(np.arange(count)[:, None] + np.arange(instances)) % count]
+
+
+def median_ms(seconds):
+    """``{name: median milliseconds}`` of :func:`alternating_timings`' seconds."""
+    return {name: 1e3 * float(np.median(s)) for name, s in seconds.items()}
+
+
 def alternating_timings(steps, frames, rounds=10, warmup=50, rewarm=5):
     """Seconds ``{name: (frames,)}`` of each ``steps[name](k)``, the steps taking turns in
     ``rounds`` runs of frames/rounds each (``warmup`` frames before the first run,
