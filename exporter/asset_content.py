@@ -6,11 +6,13 @@ them; skin weights are stored as 16-bit unorms (error < 1/65535, rows sum exactl
 """
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
 
 from ..format import SH_CONVENTION, write_asset
+from ..format.container import open_regular
 from ..format.quantize import weights_to_unorm16
 
 CHARACTER_FRAME = ("the root joint's global rotation and translation, scale removed; the root is the "
@@ -119,8 +121,9 @@ def index_dtype(count, smallest=np.uint16):
 
 
 def file_sha256(path):
+    """The SHA-256 of a regular file (a FIFO is refused, not waited on)."""
     digest = hashlib.sha256()
-    with open(path, "rb") as handle:
+    with os.fdopen(open_regular(path), "rb") as handle:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()

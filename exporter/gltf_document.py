@@ -15,18 +15,17 @@ only when they are regular files, and external buffers only as far as ``byteLeng
 """
 
 import base64
-import errno
 import io
 import json
 import os
 import reprlib
-import stat
 import struct
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
+from ..format.container import open_regular
 from . import gltf_compression
 from .gltf_compression import MESHOPT
 
@@ -496,14 +495,13 @@ def _megabytes(nbytes):
 
 
 def _read_regular_file(path, limit=None):
-    """Up to ``limit`` bytes (all by default) of a regular file. Anything else (a FIFO,
-    a device, a folder) is refused before a byte is read: reading one can block forever
-    or never end. Opened without blocking, then checked, so nothing can swap it between."""
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    """Up to ``limit`` bytes (all by default) of a regular file (``open_regular``: anything
+    else is refused before a byte is read). No more than the file holds is asked for,
+    since a read allocates what it is asked for: a JSON's claim cannot cost memory."""
+    fd = open_regular(path)
     with os.fdopen(fd, "rb") as stream:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise OSError(errno.EINVAL, "not a regular file")
-        return stream.read() if limit is None else stream.read(limit)
+        size = os.fstat(fd).st_size
+        return stream.read(size if limit is None else min(limit, size))
 
 
 def _element_layout(dtype, shape):

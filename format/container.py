@@ -8,6 +8,7 @@ file before it trusts it, so a hostile file can make it raise :class:`FormatErro
 nothing else: no allocation beyond the header, no read past the end, nothing evaluated.
 """
 
+import errno
 import json
 import math
 import mmap
@@ -43,18 +44,30 @@ class Container:
     data_start: int
 
 
+NOT_REGULAR = "not a regular file"
+
+
+def open_regular(path):
+    """A read-only file descriptor of a regular file, or an OSError (EINVAL for a FIFO, a
+    device, a folder: reading one can block forever or never end). Opened without
+    blocking, then checked, so nothing can swap the file in between."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OSError(errno.EINVAL, NOT_REGULAR)
+    return fd
+
+
 def map_file(path):
-    """The file's bytes, memory-mapped read-only (an empty file gives ``b""``). Opened
-    without blocking, so a FIFO or a device is refused instead of waited on."""
+    """The file's bytes, memory-mapped read-only (an empty file gives ``b""``); a FIFO or a
+    device is refused instead of waited on."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        fd = open_regular(path)
     except OSError as exc:
-        raise FormatError(path, "", f"cannot read file: {exc.strerror or exc}") from None
+        reason = f"is {NOT_REGULAR}" if exc.strerror == NOT_REGULAR else f"cannot read file: {exc.strerror or exc}"
+        raise FormatError(path, "", reason) from None
     try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise FormatError(path, "", "is not a regular file")
-        return b"" if info.st_size == 0 else mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
+        return b"" if os.fstat(fd).st_size == 0 else mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
     except OSError as exc:
         raise FormatError(path, "", f"cannot read file: {exc.strerror or exc}") from None
     finally:

@@ -92,6 +92,14 @@ def test_play_refuses_an_asset_validate_refuses(sample_asset, tmp_path, corrupti
     assert not (tmp_path / "x.png").exists()
 
 
+@pytest.mark.parametrize("command", ["play", "evaluate"])
+def test_a_fifo_as_the_source_is_refused_without_blocking(sample_asset, tmp_path, command):
+    os.mkfifo(tmp_path / "fifo.glb")  # hashed with a plain open, it would block forever
+    extra = ["--clip", "walk"] if command == "play" else []
+    result = artprt(command, tmp_path / "fifo.glb", sample_asset[0], *extra, "-o", tmp_path / "out.png")
+    assert_one_line(result, "fifo.glb", "not a regular file")
+
+
 def test_without_a_recorded_hash_play_compares_skeleton_and_mesh(sample_asset, tmp_path):
     asset = rewritten(sample_asset[0], tmp_path / "nohash.prt", drop_hash=True)
     other = rig(tmp_path)

@@ -107,6 +107,13 @@ def test_an_external_buffer_is_read_only_to_its_byte_length(tmp_path):
     assert np.array_equal(positions, TRIANGLE) and peak < 2**20
 
 
+def test_a_small_external_buffer_claiming_terabytes_costs_only_what_it_holds(tmp_path):
+    (tmp_path / "small.bin").write_bytes(TRIANGLE.tobytes())
+    gltf = triangle_gltf()
+    gltf["buffers"][0].update(uri="small.bin", byteLength=2**40)
+    refused(save(tmp_path, gltf), r"buffers\[0\]")
+
+
 def test_a_fifo_is_refused_without_blocking(tmp_path):
     os.mkfifo(tmp_path / "pipe.bin")
     gltf = triangle_gltf()
