@@ -23,7 +23,6 @@ INVALID = 1
 INTERRUPTED = 130
 TERMINATED = 128 + signal.SIGTERM
 GLTF_SUFFIXES = (".glb", ".gltf")
-MAX_POSES = 100_000  # dynamic poses or timed frames an option may ask for (exporter.frames.MAX_FRAMES)
 MAX_CROWD = 1024  # instances of play --crowd: their buffers are instances × vertices
 
 
@@ -657,9 +656,11 @@ def _at_least_zero(option, value):
 
 def _count(option, value):
     """A number of poses or frames to make: at least 0, and not so many that they
-    exhaust memory or never finish."""
-    if not 0 <= value <= MAX_POSES:
-        raise UsageError(f"{option} must be from 0 to {MAX_POSES:,}, got {value}")
+    exhaust memory or never finish (as many as one selection of frames may hold)."""
+    from .exporter.frames import MAX_FRAMES
+
+    if not 0 <= value <= MAX_FRAMES:
+        raise UsageError(f"{option} must be from 0 to {MAX_FRAMES:,}, got {value}")
     return value
 
 

@@ -2,7 +2,8 @@
 
 The decoding itself is the maintained libraries' (DracoPy, and meshoptimizer's Python
 package); this module checks the extensions' JSON against what it points into, asks the
-document to bound the decoded size before anything is allocated, and hands back plain
+document to bound the decoded size (meshopt's before anything is allocated; Draco's
+after DracoPy's C++ decoder has made it, which Python cannot see), and hands back plain
 arrays or bytes, so that accessors read compressed data as they read any other. It knows
 the document only by its checked-access methods (``integer``, ``item``, ``extension``,
 ``error``, ``shown``, ``claim``, ``buffer_range``, ``view_bytes``).
