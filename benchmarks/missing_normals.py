@@ -3,10 +3,11 @@
     python benchmarks/missing_normals.py [--rays 256,1024] [--reference-rays 4096]
         [--frames-per-clip 3] [--timing-frames 500] [--crowd 32] [--no-fit]
 
-Today the importer gives such a primitive area-weighted normals of its rest triangles
-(flat for an unindexed mesh: every corner is its own vertex) and the bake and the
-runtime skin them per corner with the cofactor of the corner's blended matrix
-("skinned rest normals"). The alternative is the normals of the posed triangles,
+Before this measurement the importer gave such a primitive area-weighted normals of its
+rest triangles (flat for an unindexed mesh: every corner is its own vertex) and the bake
+and the runtime skinned them per corner with the cofactor of the corner's blended matrix
+("skinned rest normals"); it chose posed normals for unindexed ones from these figures
+(``SkinnedMesh.flat_triangles``), and the choices here rebuild the old normals on purpose. The alternative is the normals of the posed triangles,
 recomputed from the skinned positions every pose with the same function
 (``vertex_normals``: flat for an unindexed mesh, area-weighted for an indexed one:
 "posed normals"). Characters: Fox (unindexed, no NORMAL) and copies of the sample
@@ -500,7 +501,8 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
 
 class FlatNormals:
     """Posed flat normals of an unindexed mesh (corners 3t, 3t+1, 3t+2), caller-owned
-    buffers: what the runtime's CPU path would add after skinning."""
+    buffers: what the runtime's CPU path would add after skinning, as measured before
+    ``SkinnedMesh.skin`` came to do it."""
 
     def __init__(self, count, vertices):
         faces = vertices // 3

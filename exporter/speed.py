@@ -1,7 +1,7 @@
 """CPU time of a runtime frame against skinning alone (EVALUATION.md, speed).
 
-Shared by ``benchmarks/runtime.py`` and ``artprt evaluate``, so that both report the
-same figure: a frame (sample the pose, skin, evaluate transfer, shade:
+Shared by ``artprt evaluate`` and the runtime benchmarks (``runtime.py``, ``crowd.py``,
+``frame_stages.py``), so that they time frames alike: a frame (sample the pose, skin, evaluate transfer, shade:
 ``Character.evaluate`` on one instance) over the frames of the character's longest clip
 under a turning sky, and skinning (sample, joint matrices and skin) in the same run.
 """
@@ -18,9 +18,9 @@ def timings(step, count, warmup=50, first=0):
     """Seconds of ``step(k)`` for ``count`` frames after ``warmup``, k counting from ``first``,
     with BLAS on one thread, as a runtime frame should run: its matrix products are small
     (a crowd's largest is tens of MFLOP), a second BLAS thread costs more to wake than it
-    saves, and on a busy machine each product waits for it to be scheduled (a 32 × 378 ×
-    64 product took 48 ms with two threads under a load of 7 on 2 cores, 0.04 ms with
-    one). An engine spreads frames over its own job threads instead."""
+    saves, and on a busy machine each product waits for it to be scheduled, milliseconds
+    for a product one thread does in tens of microseconds. An engine spreads frames over
+    its own job threads instead."""
     seconds = []
     with threadpool_limits(limits=1, user_api="blas"):
         for k in range(first, first + warmup + count):

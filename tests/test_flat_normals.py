@@ -10,6 +10,7 @@ import pygltflib
 import pytest
 
 from artprt.exporter import load_character
+from artprt.format import SCHEMA_VERSION
 from artprt.exporter.gltf_import import vertex_normals
 from artprt.runtime import Character
 from artprt.runtime.render import Renderer
@@ -230,7 +231,7 @@ def test_flat_triangle_indices_are_checked_on_every_read(tmp_path):
     tensors["mesh/flat_triangles"] = tensors["mesh/flat_triangles"].copy()
     tensors["mesh/flat_triangles"][-1] = 576
     path = tmp_path / "bad.prt"
-    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": "1.2"}))
+    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": SCHEMA_VERSION}))
     with pytest.raises(FormatError, match="mesh/flat_triangles: index 576 is out of range for 576 triangles"):
         read_asset(path)
 
@@ -243,7 +244,7 @@ def test_validate_refuses_a_flat_triangle_that_shares_a_corner(tmp_path):
     triangles[7, 1] = triangles[3, 2]  # triangle 7 now shares a corner with triangle 3
     tensors["mesh/triangles"] = triangles
     path = tmp_path / "shared.prt"
-    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": "1.2"}))
+    path.write_bytes(asset_bytes(tensors, {**doc, "generator": "test", "schema_version": SCHEMA_VERSION}))
     read_asset(path)  # a count over every corner: not the plain read
     problems = validate_asset(path)
     assert problems == [f"{path}: mesh/flat_triangles: triangle 3 shares a corner with another triangle, "
@@ -279,10 +280,6 @@ def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
     reference = np.array(reference)
     assert transfer_error(baked, reference) < 0.02  # 256-ray noise ≈ 0.0095, 1024-ray 0.0032
     assert transfer_error(np.array(skinned_rest), reference) > 0.05
-
-
-if __name__ == "__main__":
-    pytest.main([__file__])
 
 
 def test_the_gpu_gives_flat_corners_the_normals_the_cpu_does():

@@ -5,13 +5,13 @@ import pytest
 from prt_assets import tiny_metadata, tiny_tensors
 from prt_mutations import flip
 
-from artprt.format import FormatError, asset_bytes, read_asset, validate_asset, write_asset
+from artprt.format import SCHEMA_VERSION, FormatError, asset_bytes, read_asset, validate_asset, write_asset
 from artprt.runtime import Character
 
 
 def written(path, tensors, doc=None):
     """A file with a valid checksum holding exactly these tensors (unchecked)."""
-    path.write_bytes(asset_bytes(tensors, {**(doc or tiny_metadata()), "schema_version": "1.2"}))
+    path.write_bytes(asset_bytes(tensors, {**(doc or tiny_metadata()), "schema_version": SCHEMA_VERSION}))
     return path
 
 
