@@ -59,7 +59,7 @@ from ..format.metadata import SH_CONVENTION
 from . import sh
 
 FRAME = "world, glTF (+y up)"
-PRESETS = ("sky", "studio", "overcast")
+PRESETS = ("sky", "studio", "overcast", "sun")
 WINDOWS = ("hanning", "lanczos")
 ENGINE_ORDER = 3  # three.js and Unity keep bands l ≤ 2
 
@@ -146,7 +146,8 @@ class Lighting:
     def preset(cls, name, order=4, **params):
         """A built-in light: ``"sky"`` (clear sky with a sun; ``sun_direction`` towards
         the sun, ``ground_albedo``), ``"studio"`` (key, fill and rim softboxes over a dim
-        backdrop) or ``"overcast"`` (CIE overcast sky; ``ground_albedo``).
+        backdrop), ``"overcast"`` (CIE overcast sky; ``ground_albedo``) or ``"sun"`` (a
+        strong sun over a dim sky, for showing self-shadowing; as ``"sky"`` takes).
 
         Built from projected analytic skies and von Mises–Fisher lobes, then Hanning-
         windowed, so the radiance is non-negative at every order. Each is scaled so that
@@ -424,7 +425,7 @@ SUN_SHARPNESS = 30.0  # κ: sun and aureole, angular radius ~1/√κ = 10°
 SOFTBOX_SHARPNESS = 20.0  # κ: a softbox, angular radius ~13°
 
 
-def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2):
+def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2, sun_strength=4.0):
     """Clear day: a sun whose irradiance, facing it, is 4× what the sky gives a
     horizontal surface when it stands high (about 100 klx against 25 klx) and dims
     through more air when low, a blue dome brighter towards the horizon, and a ground
@@ -432,7 +433,7 @@ def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2):
     hidden by the ground."""
     sun_dir = _unit(sun_direction, "sun_direction")
     sky_horizontal = _integral(lambda d: _clear_dome(d) * np.maximum(d[:, 1:2], 0))
-    sun_irradiance = 4.0 * sky_horizontal.mean() * _sun_transmittance(sun_dir[1]) * SUN_COLOUR
+    sun_irradiance = sun_strength * sky_horizontal.mean() * _sun_transmittance(sun_dir[1]) * SUN_COLOUR
     ground = ground_albedo * GROUND_COLOUR * (sky_horizontal + sun_irradiance * max(sun_dir[1], 0.0)) / pi
     environment = _project(lambda d: np.where(d[:, 1:2] > 0, _clear_dome(d), ground), order)
     return environment + _lobe(sun_dir, sun_irradiance, order, SUN_SHARPNESS)
@@ -474,4 +475,11 @@ def _overcast(order, ground_albedo=0.2):
     return _project(lambda d: np.where(d[:, 1:2] > 0, zenith * (1 + 2 * d[:, 1:2]) / 3, ground), order)
 
 
-_PRESET_BUILDERS = {"sky": _sky, "studio": _studio, "overcast": _overcast}
+def _sun(order, sun_direction=(0.25, 1.0, -0.25), ground_albedo=0.2):
+    """The clear day of :func:`_sky` with a sun 16× the sky (a horizontal surface's
+    irradiance from each) instead of 4×: whatever the body hides from the sun is left in
+    the dim blue of the sky, so self-shadowing reads at a glance."""
+    return _sky(order, sun_direction, ground_albedo, sun_strength=16.0)
+
+
+_PRESET_BUILDERS = {"sky": _sky, "studio": _studio, "overcast": _overcast, "sun": _sun}
