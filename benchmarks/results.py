@@ -1,13 +1,15 @@
 """docs/RESULTS.md and its images, from ``artprt evaluate`` on every test character.
 
-    python benchmarks/results.py [--cache DIR] [--dynamic 40] [--jobs 2]
+    python benchmarks/results.py [CHARACTER ...] [--cache DIR] [--dynamic 40] [--jobs 2] [--replace]
 
 Exports each character's default asset on its standard split (ATTRIBUTION.md; the
 sample character trains on walk, wave and the first half of crouch), evaluates it with
 ``--dynamic`` poses into out/results/NAME/ (report.html, report.json), copies the main
 images into docs/images/results/, and writes docs/RESULTS.md from the reports, adding
 benchmarks/results/size_accuracy.json and runtime.json where they exist. Every sentence
-that compares artprt with another method is computed from the reports.
+that compares artprt with another method is computed from the reports. ``--replace``
+rewrites only the named characters' sections of the existing RESULTS.md (say, the sample
+character after it changes), each marked with the commit it came from, and keeps the rest.
 """
 
 import argparse
@@ -196,18 +198,39 @@ def document(reports, run_context):
     return "\n".join(parts)
 
 
+def replace_sections(old, new, names, run_context):
+    """``old`` (a RESULTS.md) with the ``## NAME`` section of each of ``names`` taken
+    from ``new``, marked with the commit that regenerated it."""
+    def sections(text):
+        head, *parts = text.split("\n## ")
+        return head, {part.split("\n", 1)[0]: part for part in parts}
+
+    head, kept = sections(old)
+    _, fresh = sections(new)
+    for name in names:
+        title, body = fresh[name].split("\n", 1)
+        kept[name] = (f"{title}\n\nRegenerated alone by `python benchmarks/results.py {name} --replace` "
+                      f"(commit {run_context['commit']}, {run_context['machine']}).\n{body}")
+    return "\n## ".join([head, *kept.values()])
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("characters", nargs="*", default=list(CHARACTERS))
     parser.add_argument("--cache", type=Path, help="bake cache (default: the user's)")
     parser.add_argument("--dynamic", type=int, default=40)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--replace", action="store_true",
+                        help="rewrite only these characters' sections of the existing RESULTS.md")
     args = parser.parse_args()
     cache = BakeCache(args.cache or default_cache_folder())
     folder = ROOT / "out" / "results"
     folder.mkdir(parents=True, exist_ok=True)
     reports = {name: run(name, folder, cache, args.dynamic, args.jobs) for name in args.characters}
-    write_atomic(DOCS / "RESULTS.md", document(reports, context()).encode())
+    text = document(reports, context())
+    if args.replace:
+        text = replace_sections((DOCS / "RESULTS.md").read_text(), text, list(reports), context())
+    write_atomic(DOCS / "RESULTS.md", text.encode())
     print(f"wrote {DOCS / 'RESULTS.md'}")
 
 

@@ -57,7 +57,7 @@ def caption(figures):
     return [f"Held-out crouch at {figures['time']:g} s under the {figures['light']} light; ground truth traced with "
             f"{figures['truth_rays']} rays per vertex.",
             f"E against the truth: artprt {figures['artprt_error']:.3f}, unshadowed {figures['unshadowed_error']:.3f}.  "
-            f"Mean |Δ luminance| over the body, of its mean: artprt {figures['artprt_difference']:.2f}, "
+            f"Mean luminance difference over the body, of its mean: artprt {figures['artprt_difference']:.2f}, "
             f"unshadowed {figures['unshadowed_difference']:.2f}."]
 
 
