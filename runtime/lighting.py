@@ -423,9 +423,10 @@ SKY_COLOUR = np.array([0.45, 0.62, 1.0])  # Rayleigh blue
 GROUND_COLOUR = np.array([1.0, 0.86, 0.7])  # earth, scales a ground albedo
 SUN_SHARPNESS = 30.0  # κ: sun and aureole, angular radius ~1/√κ = 10°
 SOFTBOX_SHARPNESS = 20.0  # κ: a softbox, angular radius ~13°
+SUN_LOBE_SHARPNESS = 12.0  # κ: the sun preset's broad sun, angular radius ~17°
 
 
-def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2, sun_strength=4.0):
+def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2, sun_strength=4.0, sun_sharpness=SUN_SHARPNESS):
     """Clear day: a sun whose irradiance, facing it, is 4× what the sky gives a
     horizontal surface when it stands high (about 100 klx against 25 klx) and dims
     through more air when low, a blue dome brighter towards the horizon, and a ground
@@ -436,7 +437,7 @@ def _sky(order, sun_direction=(0.45, 0.75, 0.5), ground_albedo=0.2, sun_strength
     sun_irradiance = sun_strength * sky_horizontal.mean() * _sun_transmittance(sun_dir[1]) * SUN_COLOUR
     ground = ground_albedo * GROUND_COLOUR * (sky_horizontal + sun_irradiance * max(sun_dir[1], 0.0)) / pi
     environment = _project(lambda d: np.where(d[:, 1:2] > 0, _clear_dome(d), ground), order)
-    return environment + _lobe(sun_dir, sun_irradiance, order, SUN_SHARPNESS)
+    return environment + _lobe(sun_dir, sun_irradiance, order, sun_sharpness)
 
 
 def _clear_dome(d):
@@ -477,9 +478,11 @@ def _overcast(order, ground_albedo=0.2):
 
 def _sun(order, sun_direction=(0.25, 1.0, -0.25), ground_albedo=0.2):
     """The clear day of :func:`_sky` with a sun 16× the sky (a horizontal surface's
-    irradiance from each) instead of 4×: whatever the body hides from the sun is left in
-    the dim blue of the sky, so self-shadowing reads at a glance."""
-    return _sky(order, sun_direction, ground_albedo, sun_strength=16.0)
+    irradiance from each) instead of 4×, high and a little behind a character facing +z:
+    whatever the body hides from the sun is left in the dim blue of the sky, so
+    self-shadowing reads at a glance. Its lobe is wider than the sky's sun (κ = 12,
+    about 17° across), which keeps the windowed radiance non-negative at every order."""
+    return _sky(order, sun_direction, ground_albedo, sun_strength=16.0, sun_sharpness=SUN_LOBE_SHARPNESS)
 
 
 _PRESET_BUILDERS = {"sky": _sky, "studio": _studio, "overcast": _overcast, "sun": _sun}

@@ -84,12 +84,10 @@ def test_sample_character_is_committed_deterministic_and_rich_enough():
     assert SAMPLE_PATH.read_bytes() == build_sample_character(), \
         "samples/sample_character.glb is stale: run python -m artprt.samples.sample_character"
     c = load_character(SAMPLE_PATH)
-    assert c.joint_count() >= 12 and len(c.clips) >= 3
-    assert c.mesh.vertex_count >= 5000
-    # Welded: no two vertices of one part share a position.
-    for part in c.parts:
-        span = c.mesh.positions[part.first_vertex:part.first_vertex + part.vertex_count]
-        assert len(np.unique(span, axis=0)) == len(span)
+    assert c.joint_count() >= 12 and [clip.name for clip in c.clips] == ["walk", "wave", "crouch", "reach"]
+    assert 3000 <= c.mesh.vertex_count <= 6000  # the test suite and the demo bake it often
+    # Welded: no two vertices share a position.
+    assert len(np.unique(c.mesh.positions, axis=0)) == c.mesh.vertex_count
     # Smooth weights: a good share of vertices blend two joints.
     assert (np.count_nonzero(c.mesh.weights > 0, axis=1) > 1).mean() > 0.1
     # The character frame follows the hips: root translation moves it.

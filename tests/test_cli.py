@@ -21,8 +21,8 @@ def test_inspect_json_reports_the_character():
     result = artprt("inspect", SAMPLE_PATH, "--json")
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    assert summary["vertices"] == 5520 and summary["joints"] == 17
-    assert {c["name"] for c in summary["clips"]} == {"walk", "wave", "crouch"}
+    assert summary["vertices"] == load_character(SAMPLE_PATH).mesh.vertex_count and summary["joints"] == 17
+    assert {c["name"] for c in summary["clips"]} == {"walk", "wave", "crouch", "reach"}
     assert {"vertices", "triangles", "joints", "clips", "warnings"} <= summary.keys()
     text = artprt("inspect", SAMPLE_PATH)
     assert "walk: 1.000 s" in text.stdout
@@ -42,7 +42,7 @@ def test_pose_writes_the_skinned_mesh_in_vertex_order(tmp_path, suffix):
 
 @pytest.mark.parametrize("args, message", [
     (["inspect", "missing.glb"], "cannot read file"),
-    (["pose", SAMPLE_PATH, "--clip", "fly", "-o", "x.ply"], "no clip named 'fly' (clips: walk, wave, crouch)"),
+    (["pose", SAMPLE_PATH, "--clip", "fly", "-o", "x.ply"], "no clip named 'fly' (clips: walk, wave, crouch, reach)"),
     (["pose", SAMPLE_PATH, "-o", "x.stl"], "unknown mesh format"),
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from artprt.exporter import load_character
 from artprt.samples.sample_character import SAMPLE_PATH
 from test_cli import artprt
 
@@ -11,12 +12,13 @@ def test_bake_writes_the_npz_and_a_rerun_comes_from_the_cache(tmp_path):
     out, cache = tmp_path / "bake.npz", tmp_path / "cache"
     args = ("bake", SAMPLE_PATH, "--clips", "wave@0:0.1,walk@90%:100%", "--rays", "16", "--order", "3",
             "--jobs", "2", "--cache", cache, "-o", out)
+    vertices = load_character(SAMPLE_PATH).mesh.vertex_count
     first = artprt(*args)
     assert first.returncode == 0, first.stderr
-    assert "baked 7 frames of 5520 vertices at 16 rays (0 from the cache, 0 repeated poses)" in first.stdout
+    assert f"baked 7 frames of {vertices} vertices at 16 rays (0 from the cache, 0 repeated poses)" in first.stdout
     assert "frame" in first.stderr  # the progress bar
     with np.load(out) as bake:
-        assert bake["transfer"].shape == (7, 5520, 9)
+        assert bake["transfer"].shape == (7, vertices, 9)
         assert list(bake["clips"]) == ["wave"] * 3 + ["walk"] * 4
         np.testing.assert_allclose(bake["times"][3:], [0.9, 28 / 30, 29 / 30, 1.0])
         transfer = bake["transfer"].copy()

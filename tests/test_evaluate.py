@@ -134,7 +134,7 @@ def test_cli_writes_the_report_and_prints_the_table(sample_asset, tmp_path):
 @pytest.mark.parametrize("extra, message", [
     (["--baselines", "mean,bogus"], "--baselines mean,bogus: give all, none or some of"),
     (["--gt-rays", "0"], "--gt-rays: rays must be an integer"),
-    (["--clips", "nosuch"], "no clip named 'nosuch' (clips: walk, wave, crouch)"),
+    (["--clips", "nosuch"], "no clip named 'nosuch' (clips: walk, wave, crouch, reach)"),
     ([], "records no held-out clips; give --clips or --dynamic"),
 ])
 def test_cli_bad_input_is_one_line(sample_asset, tmp_path, extra, message):

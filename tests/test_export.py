@@ -64,7 +64,7 @@ def test_the_cli_exports_the_full_model_without_clips_and_writes_the_report(tmp_
     assert result.returncode == 0, result.stderr
     assert "E held-out (9 frames, 32 rays)" in result.stdout and "λ (ridge)" in result.stdout
     written = json.loads(report.read_text())
-    assert written["ridge"] == 0.1 and written["vertex_components"] == 5520
+    assert written["ridge"] == 0.1 and written["vertex_components"] == load_character(SAMPLE_PATH).mesh.vertex_count
     assert artprt("validate", out).returncode == 0
     character = Character.load(out)
     assert character.clips == {} and character.model.vertex_basis is None

@@ -501,3 +501,13 @@ def test_gltf_without_the_extension_or_with_a_bad_index(tmp_path):
     one = write_ibl_gltf(tmp_path / "one.gltf", [ibl(random_lighting(3))])
     with pytest.raises(GltfError, match="has 1 lights; light 3 was asked for"):
         load_lighting(f"{one}#3")
+
+
+def test_the_sun_preset_shines_from_high_and_a_little_behind_unless_told():
+    """The demo's light: a character facing +z, lit from above its back, shows its shadows."""
+    dense = unit_vectors(20000, seed=12)
+    default = dense[np.argmax(Lighting.preset("sun").radiance(dense).sum(axis=-1))]
+    assert default[1] > 0.8 and default[2] < 0
+    sun = np.array([0.5, 0.6, 0.6]) / np.linalg.norm([0.5, 0.6, 0.6])
+    brightest = dense[np.argmax(Lighting.preset("sun", sun_direction=sun).radiance(dense).sum(axis=-1))]
+    assert brightest @ sun > 0.97

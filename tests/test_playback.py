@@ -181,8 +181,16 @@ def test_the_demo_exports_plays_and_compares_on_its_own(tmp_path):
     report = json.loads((folder / "export.json").read_text())
     assert report["validation_error"] < report["mean_transfer_validation_error"]
     assert iio.imread(folder / "wave.mp4", index=None).shape == (60, 480, 640, 3)
-    assert iio.imread(folder / "compare.png").shape == (960, 1440, 3)
+    height, width, _ = iio.imread(folder / "compare.png").shape
+    assert width == 1440 and 960 < height < 1100  # two rows of panels, and the caption under them
     assert Character.load(folder / "sample.prt").model is not None
+    # The still shows shadowing at a glance: unshadowed is far from the truth over the body
+    # (0.12 of the mean luminance on sample character 1 under the sky, measured before version 2),
+    # artprt near it.
+    figures = json.loads((folder / "still.json").read_text())
+    assert figures["unshadowed_difference"] >= 0.35
+    assert figures["artprt_difference"] <= 0.4 * figures["unshadowed_difference"]
+    assert figures["artprt_error"] < figures["unshadowed_error"] / 2
 
 
 def test_the_viewer_without_a_display_says_so_and_opens_nothing(sample_asset):
