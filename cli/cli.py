@@ -244,7 +244,7 @@ def _parser():
 
 def _add_playback_options(command):
     command.add_argument("--light", default="sky",
-                         help="preset (sky, studio, overcast), FILE.hdr/.exr, SH.json or a glTF with "
+                         help="preset (sky, studio, overcast, sun), FILE.hdr/.exr, SH.json or a glTF with "
                               "EXT_lights_image_based (default sky)")
     command.add_argument("--rotate-light", action="store_true", help="turn the light once about +y over the clip")
     command.add_argument("--orbit", action="store_true", help="turn the camera once about the character")
