@@ -1,8 +1,7 @@
 """What a .prt holds for an imported character: its tensors and metadata document.
 
-The format package knows nothing of glTF; this is where a :class:`Character` becomes
-the flat arrays of FORMAT.md. Index tensors get the smallest unsigned type that holds
-them; skin weights are stored as 16-bit unorms (error < 1/65535, rows sum exactly).
+The format package knows nothing of glTF; this is where an imported character's parts
+go to the codec (``format/codec.py``) and its source file becomes metadata.
 """
 
 import hashlib
@@ -11,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..format import SH_CONVENTION, write_asset
+from ..format import SH_CONVENTION, codec, write_asset
 from ..format.container import open_regular
-from ..format.quantize import weights_to_unorm16
 
 CHARACTER_FRAME = ("the root joint's global rotation and translation, scale removed; the root is the "
                    "skin joint nearest the scene root, ties to the lowest source node index")
@@ -30,67 +28,10 @@ def write_character_asset(character, path, model=None, metadata=None, clips=True
 
 def character_tensors(character, clips=True):
     """Mesh, skin, skeleton and (unless ``clips`` is False) clip tensors of a character."""
-    tensors = {**mesh_tensors(character), **skin_tensors(character.mesh, character.skeleton.node_count),
-               **skeleton_tensors(character.skeleton)}
-    for index, clip in enumerate(character.clips if clips else []):
-        tensors.update(clip_tensors(index, clip, character.skeleton.node_count))
-    return tensors
-
-
-def mesh_tensors(character):
-    mesh = character.mesh
-    tensors = {
-        "mesh/positions": mesh.positions.astype(np.float32),
-        "mesh/normals": mesh.normals.astype(np.float32),
-        "mesh/triangles": mesh.triangles.astype(index_dtype(mesh.vertex_count)),
-    }
-    if len(mesh.flat_triangles):
-        tensors["mesh/flat_triangles"] = mesh.flat_triangles.astype(index_dtype(len(mesh.triangles)))
-    if character.texcoords is not None:
-        tensors["mesh/texcoords"] = character.texcoords.astype(np.float32)
-    if character.materials:
-        tensors["mesh/material_index"] = character.material_index.astype(np.int16)
-        tensors["mesh/base_color_factor"] = np.array(
-            [m["base_color_factor"] for m in character.materials], dtype=np.float32).reshape(-1, 4)
-    return tensors
-
-
-def skin_tensors(mesh, node_count):
-    return {
-        "skin/joints": mesh.joints.astype(index_dtype(mesh.palette_size, smallest=np.uint8)),
-        "skin/weights": weights_to_unorm16(mesh.weights),
-        "skin/palette_nodes": mesh.palette_nodes.astype(index_dtype(node_count)),
-        "skin/inverse_binds": mesh.inverse_binds.astype(np.float32),
-    }
-
-
-def skeleton_tensors(skeleton):
-    rest = skeleton.rest
-    return {
-        "skeleton/parents": skeleton.parents.astype(np.int32),
-        "skeleton/rest_translation": rest.translation.astype(np.float32),
-        "skeleton/rest_rotation": rest.rotation.astype(np.float32),
-        "skeleton/rest_scale": rest.scale.astype(np.float32),
-        "skeleton/joints": skeleton.joints.astype(index_dtype(skeleton.node_count)),
-        "skeleton/node_ids": skeleton.node_ids.astype(np.uint32),
-    }
-
-
-def clip_tensors(index, clip, node_count):
-    """One set of flat key arrays per channel group (path) of a clip, as
-    :class:`runtime.clips.ChannelGroup` holds them."""
-    tensors = {}
-    for group in clip.groups:
-        prefix = f"clips/{index}/{group.path}"
-        tensors[f"{prefix}/nodes"] = group.nodes.astype(index_dtype(node_count))
-        tensors[f"{prefix}/interpolation"] = group.interpolation.astype(np.uint8)
-        tensors[f"{prefix}/key_offsets"] = np.append(group.first, group.last[-1] + 1).astype(np.uint32)
-        tensors[f"{prefix}/times"] = group.times.astype(np.float32)
-        tensors[f"{prefix}/values"] = group.values.astype(np.float32)
-        if group.any_cubic:
-            tensors[f"{prefix}/in_tangents"] = group.in_tangents.astype(np.float32)
-            tensors[f"{prefix}/out_tangents"] = group.out_tangents.astype(np.float32)
-    return tensors
+    factors = [m["base_color_factor"] for m in character.materials]
+    return codec.character_tensors(character.skeleton, character.mesh, character.clips if clips else (),
+                                   texcoords=character.texcoords, material_index=character.material_index,
+                                   base_color_factors=factors)
 
 
 def character_metadata(character, sh_order=None, clips=True):
@@ -110,14 +51,6 @@ def character_metadata(character, sh_order=None, clips=True):
     if not clips:
         del doc["animation"]
     return doc
-
-
-def index_dtype(count, smallest=np.uint16):
-    """The smallest unsigned dtype (from ``smallest`` up) whose values reach ``count - 1``."""
-    for dtype in (np.uint8, np.uint16, np.uint32):
-        if np.dtype(dtype).itemsize >= np.dtype(smallest).itemsize and count <= np.iinfo(dtype).max + 1:
-            return dtype
-    raise ValueError(f"{count} items do not fit 32-bit indices")
 
 
 def file_sha256(path):

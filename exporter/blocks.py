@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
-from .asset_content import index_dtype
+from ..format.codec import index_dtype
 from .fit import ReducedModel, model_bytes
 from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights

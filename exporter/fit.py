@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..format.quantize import encode
-from ..format.schema import BY_NAME
+from ..format.codec import model_tensors, per_block_scales
 from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .metrics import band_weights, coefficient_weights
 
@@ -285,12 +284,7 @@ class ReducedModel:
     def stored(self):
         """The tensors as the asset stores them (encoded once; index tensors as they are)."""
         if self._stored is None:
-            self._stored = {}
-            for name, values in self.arrays.items():
-                if values.dtype.kind in "iu":
-                    self._stored[name] = values
-                else:
-                    self._stored.update(encode(name, values, self.encodings.get(name, "F32"), _per_block(name)))
+            self._stored = model_tensors(self.arrays, self.encodings)
         return self._stored
 
     @property
@@ -382,12 +376,8 @@ def tensor_bytes(shape, encoding, per_block=False):
 
 def model_bytes(shapes, encodings):
     """Bytes of model tensors of these shapes (name -> shape) under ``encodings``."""
-    return sum(tensor_bytes(shape, encodings.get(name, "F32"), per_block=_per_block(name))
+    return sum(tensor_bytes(shape, encodings.get(name, "F32"), per_block=per_block_scales(name))
                for name, shape in shapes.items())
-
-
-def _per_block(name):
-    return name in BY_NAME and BY_NAME[name].block_scales
 
 
 class Fits:

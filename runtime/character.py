@@ -7,12 +7,12 @@ from math import isfinite, isqrt, pi
 import numpy as np
 
 from ..format import read_asset
-from ..format.quantize import skin_weights
-from .clips import CUBICSPLINE, PATHS, Channel, Clip, ClipSet
+from ..format.codec import mesh_arrays, renderer_arrays
+from .clips import Clip, ClipSet, clips_from_tensors
 from .features import PoseFeatures
 from .instances import Instances
 from .joint_frames import JointLighting, character_to_joint
-from .skeleton import Pose, Skeleton
+from .skeleton import Pose, skeleton_from_tensors
 from .sh import rotate_sh
 from .skinning import SkinnedMesh
 from .transfer_model import model_from_tensors
@@ -57,13 +57,12 @@ class Character:
     def load(cls, path):
         asset = read_asset(path, verify=True)
         doc = asset.metadata
-        skeleton = _skeleton(asset, doc["skeleton"]["names"])
-        clips = {clip.name: clip for clip in clips_from_asset(asset, skeleton.rest)}
+        skeleton = skeleton_from_tensors(asset.tensors, doc["skeleton"]["names"])
+        clips = {clip.name: clip for clip in clips_from_tensors(asset.tensors, doc, skeleton.rest)}
         model = model_from_tensors(asset.tensors)
         features = None if model is None else PoseFeatures(skeleton, doc["pose_features"]["kind"])
-        optional = {name: asset[f"mesh/{name}"] if f"mesh/{name}" in asset else None
-                    for name in ("texcoords", "material_index")}
-        return cls(skeleton, _mesh(asset), clips, features, model, doc, vertex_albedo(asset), **optional)
+        return cls(skeleton, SkinnedMesh(**mesh_arrays(asset.tensors)), clips, features, model, doc,
+                   **renderer_arrays(asset.tensors))
 
     @property
     def sh_order(self):
@@ -307,52 +306,3 @@ def blend_poses(a, b, weight, out=None):
     np.multiply(a.scale, 1.0 - weight, out=out.scale)
     out.scale += weight * b.scale
     return out
-
-
-def vertex_albedo(asset):
-    """Linear RGB base colour factor ``(V, 3)`` of each vertex's material (1 where none)."""
-    count = len(asset["mesh/positions"])
-    if "mesh/base_color_factor" not in asset or "mesh/material_index" not in asset:
-        return np.ones((count, 3), np.float32)
-    factors = np.vstack([asset["mesh/base_color_factor"][:, :3], np.ones((1, 3), np.float32)])
-    return factors[asset["mesh/material_index"]]  # index −1 picks the last row: the default white
-
-
-def _skeleton(asset, names):
-    rest = Pose(asset["skeleton/rest_translation"].astype(np.float64),
-                asset["skeleton/rest_rotation"].astype(np.float64),
-                asset["skeleton/rest_scale"].astype(np.float64))
-    node_ids = asset["skeleton/node_ids"] if "skeleton/node_ids" in asset else np.arange(len(names))
-    return Skeleton(list(names), asset["skeleton/parents"].astype(np.int64), rest,
-                    asset["skeleton/joints"].astype(np.int64), np.asarray(node_ids, dtype=np.int64))
-
-
-def _mesh(asset):
-    flat = asset["mesh/flat_triangles"] if "mesh/flat_triangles" in asset else None
-    return SkinnedMesh(asset["mesh/positions"], asset["mesh/normals"], asset["mesh/triangles"],
-                       asset["skin/joints"], skin_weights(asset["skin/weights"]), asset["skin/palette_nodes"],
-                       asset["skin/inverse_binds"], flat_triangles=flat)
-
-
-def clips_from_asset(asset, rest):
-    """The runtime clips of an asset's ``clips/`` tensors (those it stores)."""
-    return [_clip(asset, i, entry["name"], rest) for i, entry in enumerate(asset.metadata.get("animation", []))
-            if any(name.startswith(f"clips/{i}/") for name in asset.tensors)]
-
-
-def _clip(asset, index, name, rest):
-    channels = []
-    for path in PATHS:
-        prefix = f"clips/{index}/{path}"
-        if f"{prefix}/nodes" not in asset:
-            continue
-        offsets = asset[f"{prefix}/key_offsets"]
-        tangents = f"{prefix}/in_tangents" in asset
-        for c, (node, kind) in enumerate(zip(asset[f"{prefix}/nodes"], asset[f"{prefix}/interpolation"])):
-            keys = slice(int(offsets[c]), int(offsets[c + 1]))
-            cubic = tangents and kind == CUBICSPLINE
-            channels.append(Channel(int(node), path, int(kind), asset[f"{prefix}/times"][keys],
-                                    asset[f"{prefix}/values"][keys],
-                                    asset[f"{prefix}/in_tangents"][keys] if cubic else None,
-                                    asset[f"{prefix}/out_tangents"][keys] if cubic else None))
-    return Clip(name, channels, rest)

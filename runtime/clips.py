@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..format.codec import clip_arrays
 from .transforms import quat_normalize, quat_slerp
 
 STEP, LINEAR, CUBICSPLINE = 0, 1, 2
@@ -185,3 +186,26 @@ class ClipSet:
                 instances, channels, nodes = rows
                 getattr(poses, path)[instances, nodes] = group.sample_at(times[instances], channels)
         return poses
+
+
+def clips_from_tensors(tensors, metadata, rest):
+    """The clips an asset stores (``clips/`` tensors, named by the metadata's animation
+    list; a listed clip whose tensors were left out is not one)."""
+    clips = []
+    for index, entry in enumerate(metadata.get("animation", [])):
+        paths = clip_arrays(tensors, index)
+        if paths:
+            clips.append(Clip(entry["name"], [channel for path, arrays in paths.items()
+                                              for channel in _channels(path, arrays)], rest))
+    return clips
+
+
+def _channels(path, arrays):
+    """The channels of one path's flat key arrays (``codec.clip_arrays``)."""
+    offsets, tangents = arrays["key_offsets"], "in_tangents" in arrays
+    for c, (node, kind) in enumerate(zip(arrays["nodes"], arrays["interpolation"])):
+        keys = slice(int(offsets[c]), int(offsets[c + 1]))
+        cubic = tangents and kind == CUBICSPLINE
+        yield Channel(int(node), path, int(kind), arrays["times"][keys], arrays["values"][keys],
+                      arrays["in_tangents"][keys] if cubic else None,
+                      arrays["out_tangents"][keys] if cubic else None)

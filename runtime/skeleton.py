@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..format.codec import skeleton_arrays
 from .transforms import rigid_part, trs_to_matrix
 
 
@@ -115,3 +116,9 @@ class Skeleton:
         """The character frame of one posed skeleton: the root joint's global rotation and
         translation, scale removed, as a 4×4 matrix (character → scene)."""
         return rigid_part(global_matrices[self.root_joint], out=out)
+
+
+def skeleton_from_tensors(tensors, names):
+    """The skeleton an asset's ``skeleton/`` tensors hold (``names`` from its metadata)."""
+    arrays = skeleton_arrays(tensors)
+    return Skeleton(list(names), arrays["parents"], Pose(**arrays["rest"]), arrays["joints"], arrays["node_ids"])

@@ -20,10 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..format.quantize import decode
-from ..format.schema import BLOCK_GROUPS
+from ..format.codec import model_arrays
 
-BLOCK_TENSORS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis")
 FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time (measured: 4 blocks at 32 instances)
 
 
@@ -31,18 +29,11 @@ def model_from_tensors(stored):
     """The transfer model of stored tensors (name → array, as an asset or an export
     holds them), quantized ones decoded: one global basis, vertex blocks (in the
     character frame or in their joints' frames), or None."""
-    def floats(name):
-        return decode(stored[name], stored.get(f"{name}.scale"), stored.get(f"{name}.offset")) \
-            if name in stored else None
-
-    if "model/coefficients" in stored:
-        return TransferModel(*(floats(f"model/{name}") for name in
-                               ("coefficients", "feature_mean", "pose_basis", "vertex_basis")))
-    for group in BLOCK_GROUPS:  # joint_blocks adds each block's frame
-        if f"{group}/coefficients" in stored:
-            return BlockTransferModel(*(floats(f"{group}/{name}") for name in BLOCK_TENSORS), stored[f"{group}/rows"],
-                                      frames=stored.get(f"{group}/frames"))
-    return None
+    found = model_arrays(stored)
+    if found is None:
+        return None
+    group, arrays = found
+    return TransferModel(**arrays) if group == "model" else BlockTransferModel(**arrays)
 
 
 class TransferModel:

@@ -9,7 +9,7 @@ from prt_assets import model_arrays
 from artprt.exporter import load_character
 from artprt.exporter.asset_content import character_metadata, write_character_asset
 from artprt.format import read_asset, validate_asset
-from artprt.runtime.character import clips_from_asset
+from artprt.runtime.clips import clips_from_tensors
 from artprt.samples.sample_character import SAMPLE_PATH
 
 ROBOT = {"F": 126, "A": 15, "K": 500, "order": 4}  # the paper's (15, 500) reduction
@@ -35,7 +35,7 @@ def assert_character_round_trips(character, asset):
     if character.texcoords is not None:
         np.testing.assert_array_equal(asset["mesh/texcoords"], character.texcoords)
     np.testing.assert_array_equal(asset["mesh/material_index"], character.material_index)
-    for original, rebuilt in zip(character.clips, clips_from_asset(asset, character.skeleton.rest), strict=True):
+    for original, rebuilt in zip(character.clips, clips_from_tensors(asset.tensors, asset.metadata, character.skeleton.rest), strict=True):
         assert rebuilt.name == original.name and rebuilt.duration == pytest.approx(original.duration)
         for t in np.linspace(0, original.duration, 7):
             a, b = original.sample(t), rebuilt.sample(t)
@@ -79,6 +79,7 @@ def test_a_cubic_clip_plays_the_same_from_the_asset(tmp_path):
                        tangents=(np.full((3, 4), 0.2), np.full((3, 4), -0.3)))
     character = load_character(write(tmp_path, rig))
     write_character_asset(character, tmp_path / "rig.prt")
-    (rebuilt,) = clips_from_asset(read_asset(tmp_path / "rig.prt"), character.skeleton.rest)
+    asset = read_asset(tmp_path / "rig.prt")
+    (rebuilt,) = clips_from_tensors(asset.tensors, asset.metadata, character.skeleton.rest)
     for t in np.linspace(0, 1, 9):
         np.testing.assert_allclose(rebuilt.sample(t).rotation, character.clip("bend").sample(t).rotation, atol=1e-6)
