@@ -24,7 +24,7 @@ from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import DIRECTION_SCHEMES, BakeSettings, FrameTracer, bake, posed_frames
-from artprt.exporter.frames import Frame
+from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 
 TABLE_RAYS = (64, 128, 256, 512)
@@ -88,8 +88,8 @@ def main():
     parser.add_argument("--reference-rays", type=int, default=4096)
     args = parser.parse_args()
     character = load_character(args.file)
-    clip = args.clip or character.clips[0].name
-    frames = [Frame(clip, args.time + k / 30) for k in range(args.frames)]
+    clip = args.clip or next(iter(character.clips))
+    frames = [PoseSample(clip, args.time + k / 30) for k in range(args.frames)]
     run = context()
     results = []
     with threadpool_limits(limits=1, user_api="blas"):  # as the bake itself runs

@@ -5,7 +5,7 @@
 With no assets, exports RobotExpressive and BrainStem as ``benchmarks/runtime.py`` does
 (the default 1 MB model, or each ``--budget-mb``). For each asset and each instance count N, every instance on its
 own clip (the asset's clips in turn) at its own phase, under its own turn of the ``sky``
-preset, placed on a grid (``samples.playback.crowd_layout``):
+preset, placed on a grid (``preview.camera.crowd_layout``):
 
 - CPU path: ``frame`` (sample the poses, ``Character.evaluate``: skin and shade every
   instance) against ``skinning`` (sample, joint matrices, skin), medians over frames
@@ -38,7 +38,7 @@ from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.speed import alternating_timings, median_ms, turning_skies
 from artprt.runtime import Character
 from artprt.runtime.render import Renderer, create_context
-from artprt.samples.playback import Camera, crowd_layout
+from artprt.preview.camera import Camera, crowd_layout
 
 SIZE = (1280, 720)
 

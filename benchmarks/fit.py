@@ -23,7 +23,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, augmented_poses, fitted_model, frame_features,
                                     search_layout)
-from artprt.exporter.frames import dynamic_frames, parse_clip_list, select_frames
+from artprt.exporter.frames import dynamic_samples, parse_clip_list, select_samples
 from artprt.runtime.features import PoseFeatures
 
 MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
@@ -58,8 +58,8 @@ def main():
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     character = load_character(args.file)
-    frames = select_frames(character, parse_clip_list(args.train))
-    frames += dynamic_frames(character, frames, augmented_poses(ExportOptions(), len(frames)), AUGMENT_SEED)
+    frames = select_samples(character, parse_clip_list(args.train))
+    frames += dynamic_samples(character, frames, augmented_poses(ExportOptions(), len(frames)), AUGMENT_SEED)
     features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
     baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
     run, results = context(), []

@@ -69,9 +69,9 @@ from common import SHARED, context, default_export, write_results  # noqa: E402 
 from artprt.exporter import load_character  # noqa: E402
 import artprt.exporter.bake as bake_module  # noqa: E402
 from artprt.exporter.bake import (BakeSettings, frame_angles, hemisphere_directions, posed_frames,  # noqa: E402
-                                  tangent_frames, trace_frame)
+                                  tangent_bases, trace_frame)
 from artprt.exporter.bake_cache import BakeCache  # noqa: E402
-from artprt.exporter.frames import dynamic_frames, frame_pose, parse_clip_list, select_frames  # noqa: E402
+from artprt.exporter.frames import dynamic_samples, pose_of, parse_clip_list, select_samples  # noqa: E402
 from artprt.exporter.gltf_import import vertex_normals  # noqa: E402
 from artprt.exporter.metrics import coefficient_weights, transfer_error  # noqa: E402
 from artprt.runtime import Character  # noqa: E402
@@ -145,8 +145,8 @@ def is_unindexed(character):
 
 
 def clip_frames(character, fps=30.0):
-    return {clip.name: select_frames(character, parse_clip_list(_escaped(clip.name)), fps)
-            for clip in character.clips}
+    return {clip.name: select_samples(character, parse_clip_list(_escaped(clip.name)), fps)
+            for clip in character.clips.values()}
 
 
 def _escaped(name):
@@ -224,8 +224,8 @@ def where_table(name, character, clips):
     pose = character.skeleton.rest_pose()
     for clip in clips:
         for frame in clip_frames(character)[clip]:
-            frame_pose(character, frame, pose)
-            positions, skinned = rig.pose(pose)
+            pose_of(character, frame, pose)
+            positions, skinned = rig.skin(pose)
             palette = rig.joint_matrices[:, :3, :].astype(np.float64)  # (P, 3, 4)
             blend = np.einsum("vp,pij->vij", weights, palette)  # (V, 3, 4)
             mine = unit(np.einsum("vij,vj->vi", cofactor(blend[:, :, :3]), mesh.normals.astype(np.float64)))
@@ -391,7 +391,7 @@ def below_surface(used, true, rays=256):
     local = hemisphere_directions(rays, 0)
     shares = []
     for n, truth in zip(used, true):
-        frames = tangent_frames(*frame_angles(unit(n)))  # (V, 3, 3): columns t, b, n
+        frames = tangent_bases(*frame_angles(unit(n)))  # (V, 3, 3): columns t, b, n
         height = np.einsum("vc,vcr,kr->vk", unit(truth), frames, local)  # true normal · direction
         shares.append(np.mean(height < 0, axis=1))
     shares = np.array(shares)
@@ -453,10 +453,10 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
     character = without_flat_triangles(load_character(path))
     triangles = character.mesh.triangles
     cache = BakeCache(Path(folder) / "cache")
-    train_frames = select_frames(character, parse_clip_list(train))
+    train_frames = select_samples(character, parse_clip_list(train))
     frames = {"train": few_frames(train_frames, training_frames),
-              "held_out": select_frames(character, parse_clip_list(held_out)),
-              "dynamic": dynamic_frames(character, train_frames, dynamic, seed=1)}
+              "held_out": select_samples(character, parse_clip_list(held_out)),
+              "dynamic": dynamic_samples(character, train_frames, dynamic, seed=1)}
     models, exports = {}, {}
     for choice in ("skinned_rest", "posed"):
         output = Path(folder) / f"{choice}.prt"
@@ -481,7 +481,7 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
         pose = character.skeleton.rest_pose()
         predicted = {c: [] for c in models}
         for frame in role_frames:
-            frame_pose(character, frame, pose)
+            pose_of(character, frame, pose)
             for c, model in models.items():
                 predicted[c].append(np.array(model(pose), dtype=np.float32))
         for c, estimate in predicted.items():
@@ -578,7 +578,7 @@ def runtime_table(name, character, frames_count, count, warmup=50):
     """Median and p99 ms per frame of skinning alone, skinning + posed normals, and the
     normal transform that posed normals would make unnecessary, alternating per frame."""
     mesh = character.mesh
-    clip = max(character.clips, key=lambda c: c.duration)
+    clip = max(character.clips.values(), key=lambda c: c.duration)
     rig, pose = character.rig.clone(), character.skeleton.rest_pose()
     times = np.linspace(0.0, clip.duration, warmup + frames_count)
     palettes = []
@@ -623,7 +623,7 @@ def flat_cost_table(name, character, frames_count, count, warmup=50):
     against the same mesh without them, alternating per frame, BLAS on one thread."""
     flat_mesh = character.mesh
     plain_mesh = replace(flat_mesh, flat_triangles=None)
-    clip = max(character.clips, key=lambda c: c.duration)
+    clip = max(character.clips.values(), key=lambda c: c.duration)
     rig, pose = character.rig.clone(), character.skeleton.rest_pose()
     palettes = []
     for t in np.linspace(0.0, clip.duration, warmup + frames_count):
@@ -700,7 +700,7 @@ def main():
         emit(angle_table("sample_character.glb without NORMAL", sample, sample_author))
         emit(angle_table("RobotExpressive.glb without NORMAL", robot, robot_author))
         emit(where_table("Fox.glb", fox, ["Walk"]))
-        emit(where_table("Fox.glb", fox, [c.name for c in fox.clips]))
+        emit(where_table("Fox.glb", fox, list(fox.clips)))
         fox_frames = [f for frames in clip_frames(fox).values() for f in few_frames(frames, args.frames_per_clip)]
         emit(bake_table("Fox.glb", fox, fox_frames, rays, args.reference_rays, args.threads,
                         split={"train": ("Survey", "Walk"), "held_out": ("Run",)}))

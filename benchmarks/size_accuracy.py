@@ -38,7 +38,7 @@ from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, JOINT_BL
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
 from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, frame_features
 from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
-from artprt.exporter.frames import dynamic_frames
+from artprt.exporter.frames import dynamic_samples
 from artprt.exporter.joint_frames import in_joint_frames, to_joint_frames
 
 POSE_GRID = (4, 8, 16, 32)
@@ -97,7 +97,7 @@ def joint_frame_fits(run):
     """The fits of the default design: the training clips and one dynamic pose per clip
     frame (seeded as the export does), in joint frames."""
     count = augmented_poses(ExportOptions(), len(run.train_frames))
-    augmented = dynamic_frames(run.character, run.train_frames, count, AUGMENT_SEED)
+    augmented = dynamic_samples(run.character, run.train_frames, count, AUGMENT_SEED)
     o = run.options
     extra = bake(run.character, augmented, run.train_settings, jobs=o.jobs, cache=o.cache, progress=o.progress)
     frames = run.train_frames + augmented
@@ -126,7 +126,7 @@ def measure(name, asset, options):
     points = paper_sweep(run, truth)
     blocks = block_sweep(run, truth, run.fits, BLOCK_GRID, lambda rig, size: (block_rows(rig.mesh, size), None),
                          BLOCK_CHOICE)
-    joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth.copy())  # E is the same there
+    joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth, np.empty_like(truth))  # E is the same there
     joints = block_sweep(run, joint_truth, joint_frame_fits(run), JOINT_BLOCK_GRID, joint_block_rows,
                          JOINT_BLOCK_CHOICE)
 

@@ -25,7 +25,7 @@ from artprt.samples.sample_character import SAMPLE_PATH  # noqa: E402
 
 def measure(path, frames, warmup=50):
     character = load_character(path)
-    clip = max(character.clips, key=lambda c: c.duration)
+    clip = max(character.clips.values(), key=lambda c: c.duration)
     rig, pose = character.rig, character.skeleton.rest_pose()
     positions, normals = rig.empty_vertices(), rig.empty_vertices()
     times = np.linspace(0.0, clip.duration, warmup + frames)
@@ -34,7 +34,7 @@ def measure(path, frames, warmup=50):
         start = time.perf_counter()
         clip.sample(t, out=pose)
         sampled = time.perf_counter()
-        rig.pose(pose, positions, normals)
+        rig.skin(pose, positions, normals)
         end = time.perf_counter()
         if k >= warmup:
             sample_s.append(sampled - start)

@@ -23,7 +23,7 @@ INVALID = 1
 INTERRUPTED = 130
 TERMINATED = 128 + signal.SIGTERM
 GLTF_SUFFIXES = (".glb", ".gltf")
-MAX_CROWD = 1024  # instances of play --crowd: their buffers are instances × vertices
+FLAGS = {"held_out": "--clips", "frames": "--max-frames", "ridge": "--lambda", "store_clips": "--no-clips"}
 
 
 class UsageError(Exception):
@@ -60,7 +60,7 @@ def _run(args):
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except _input_errors() as exc:
-        _say(f"artprt: error: {exc}", sys.stderr)
+        _say(f"artprt: error: {_message(exc)}", sys.stderr)
         return BAD_INPUT
     except Terminated:
         _say("artprt: terminated", sys.stderr)
@@ -76,13 +76,22 @@ def _input_errors():
     from .exporter import GltfError
     from .exporter.evaluate import EvaluationError
     from .exporter.frames import SpanError
-    from .exporter.light_sources import LightSourceError
+    from .runtime.light_files import LightSourceError
+    from .exporter.options import OptionError
     from .format import FormatError
+    from .preview import PreviewError
     from .runtime.lighting import LightingError
-    from .samples.playback import PlaybackError
 
-    return (UsageError, GltfError, FormatError, SpanError, PlaybackError, EvaluationError, LightingError,
-            LightSourceError, OSError)
+    return (UsageError, GltfError, FormatError, SpanError, PreviewError, EvaluationError, LightingError,
+            LightSourceError, OptionError, OSError)
+
+
+def _message(exc):
+    """The error's line; an options field is spelled as its flag."""
+    field = getattr(exc, "field", None)
+    if type(exc).__name__ == "OptionError":
+        return f"{FLAGS.get(field, '--' + field.replace('_', '-'))} {exc.problem}"
+    return str(exc)
 
 
 @contextmanager
@@ -112,8 +121,8 @@ def _say(text, stream=None):
 
 
 def _finite(text):
-    """argparse type of a float option with no range of its own (a rate or a size
-    has one: ``_positive``, ``check_frame_options``): NaN and infinity are no time."""
+    """argparse type of a float option: NaN and infinity are refused here, ranges by
+    the options the command makes."""
     try:
         value = float(text)
     except ValueError:
@@ -124,6 +133,8 @@ def _finite(text):
 
 
 def _parser():
+    from .preview.camera import MAX_CROWD
+
     parser = _Parser(prog="artprt", description=(
         "Precomputed radiance transfer for skinned, animated glTF characters."))
     parser.add_argument("--version", action="version", version=f"artprt {__version__}")
@@ -322,7 +333,7 @@ def run_pose(args):
     _check_not_an_input(args.output, args.file)
     character = load_character(args.file)
     pose = character.clip(args.clip).sample(args.time) if args.clip else character.skeleton.rest_pose()
-    positions, normals = character.rig.pose(pose)
+    positions, normals = character.rig.skin(pose)
     write_mesh(args.output, positions, normals, character.mesh.triangles)
     _say(f"wrote {args.output} ({len(positions)} vertices)")
 
@@ -341,11 +352,7 @@ def run_bake(args):
     _check_output(args.output, ".npz")
     _check_not_an_input(args.output, args.file)
     jobs = _jobs(args)
-    try:
-        settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed,
-                                directions=args.directions)
-    except ValueError as exc:
-        raise UsageError(f"--{exc}") from None
+    settings = BakeSettings(order=args.order, rays=args.rays, seed=args.seed, directions=args.directions)
     character = load_character(args.file)
     frames = _frames(args, character)
     cache = _cache(args)
@@ -409,7 +416,7 @@ def _cache(args):
 
 
 def _frames(args, character):
-    from .exporter.frames import SpanError, check_frame_options, parse_clip_list, select_frames
+    from .exporter.frames import SpanError, check_frame_options, parse_clip_list, select_samples
 
     try:
         check_frame_options(args.fps, args.stride, args.max_frames)
@@ -417,7 +424,7 @@ def _frames(args, character):
         raise UsageError(f"--{exc}") from None
     try:
         spans = parse_clip_list(args.clips) if args.clips is not None else None
-        return select_frames(character, spans, args.fps, args.stride, args.max_frames)
+        return select_samples(character, spans, args.fps, args.stride, args.max_frames)
     except SpanError as exc:
         raise UsageError(str(exc)) from None
 
@@ -506,9 +513,7 @@ def run_validate(args):
 
 def run_export(args):
     from .exporter import GltfError
-    from .exporter.bake import BakeSettings
     from .exporter.export import ExportOptions, export
-    from .exporter.frames import check_frame_options
     from .format import FormatError
     from .format.atomic import write_atomic
 
@@ -518,19 +523,12 @@ def run_export(args):
         _check_output(args.report, ".json", "--report")
         _check_not_an_input(args.report, args.file, option="--report")
     jobs = _jobs(args)
-    try:
-        BakeSettings(order=args.order, rays=args.rays)
-        BakeSettings(order=args.order, rays=args.validate_rays)
-        check_frame_options(args.fps, 1, None)
-    except ValueError as exc:
-        raise UsageError(f"--{exc}".replace("--rays", "--rays/--validate-rays")) from None
     options = ExportOptions(
         train=_spans("--train", args.train), validate=_spans("--validate", args.validate),
         order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
-        pca=_pca(args.pca), budget_mb=_positive("--budget-mb", args.budget_mb),
-        target_error=_positive("--target-error", args.target_error), ridge=_ridge(args.ridge),
-        features=args.features, folds=args.folds, store_clips=not args.no_clips,
-        augment=None if args.augment is None else _count("--augment", args.augment), layout=args.layout)
+        pca=_pca(args.pca), budget_mb=args.budget_mb, target_error=args.target_error, ridge=_ridge(args.ridge),
+        features=args.features, folds=args.folds, store_clips=not args.no_clips, augment=args.augment,
+        layout=args.layout)
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:
@@ -548,26 +546,15 @@ def run_play(args):
     from .samples.playback import PlaybackOptions, play
 
     _check_not_an_input(args.output, args.file, args.asset)
-    if args.compare:
-        _check_rays("--truth-rays", args.truth_rays)
     options = PlaybackOptions(clip=args.clip, light=args.light, rotate_light=args.rotate_light, orbit=args.orbit,
-                              size=_size(args.size), fps=_positive("--fps", args.fps), compare=args.compare,
-                              truth_rays=args.truth_rays, frames=_at_least_one("--max-frames", args.max_frames),
-                              jobs=_jobs(args), cache=_cache(args) if args.compare else None,
-                              crowd=_crowd(args.crowd))
+                              size=_size(args.size), fps=args.fps, compare=args.compare, truth_rays=args.truth_rays,
+                              frames=args.max_frames, jobs=_jobs(args), crowd=args.crowd or 0,
+                              cache=_cache(args) if args.compare else None)
     summary = play(args.file, args.asset, args.output, options)
     extra = f", shaded error {summary['shaded_error']:.3f}" if "shaded_error" in summary else ""
     crowd = f" ({summary['instances']} instances)" if args.crowd else ""
     _say(f"played {summary['frames']} frames of {summary['clip']}{crowd} under {summary['light']}{extra}; "
          f"wrote {args.output}")
-
-
-def _crowd(count):
-    if count is None:
-        return 0
-    if not 1 <= count <= MAX_CROWD:
-        raise UsageError(f"--crowd must be from 1 to {MAX_CROWD}, got {count}")
-    return count
 
 
 def run_view(args):
@@ -579,13 +566,10 @@ def run_view(args):
 def run_evaluate(args):
     from .exporter.evaluate import EvaluateOptions, evaluate
 
-    _check_rays("--gt-rays", args.gt_rays)
     options = EvaluateOptions(
-        held_out=_spans("--clips", args.clips), train=_spans("--train", args.train),
-        dynamic=_count("--dynamic", args.dynamic), gt_rays=args.gt_rays, baselines=_baselines(args.baselines),
-        train_frames=_at_least_one("--train-frames", args.train_frames),
-        max_frames=_at_least_one("--max-frames", args.max_frames), seed=_at_least_zero("--seed", args.seed),
-        speed_frames=_count("--speed-frames", args.speed_frames), images=not args.no_images,
+        held_out=_spans("--clips", args.clips), train=_spans("--train", args.train), dynamic=args.dynamic,
+        gt_rays=args.gt_rays, baselines=_baselines(args.baselines), train_frames=args.train_frames,
+        max_frames=args.max_frames, seed=args.seed, speed_frames=args.speed_frames, images=not args.no_images,
         jobs=_jobs(args), cache=_cache(args))
     report = evaluate(args.file, args.asset, args.output, options)
     _print_evaluation(report, args.output)
@@ -637,40 +621,7 @@ def _size(text):
         width, height = (int(part) for part in text.lower().split("x"))
     except ValueError:
         raise UsageError(f"--size {text}: write WxH, e.g. 640x480") from None
-    if not (16 <= width <= 8192 and 16 <= height <= 8192) or width % 2 or height % 2:
-        raise UsageError(f"--size {text}: width and height must be even numbers from 16 to 8192")
     return width, height
-
-
-def _at_least_one(option, value):
-    if value is not None and value < 1:
-        raise UsageError(f"{option} must be at least 1, got {value}")
-    return value
-
-
-def _at_least_zero(option, value):
-    if value < 0:
-        raise UsageError(f"{option} must be at least 0, got {value}")
-    return value
-
-
-def _count(option, value):
-    """A number of poses or frames to make: at least 0, and not so many that they
-    exhaust memory or never finish (as many as one selection of frames may hold)."""
-    from .exporter.frames import MAX_FRAMES
-
-    if not 0 <= value <= MAX_FRAMES:
-        raise UsageError(f"{option} must be from 0 to {MAX_FRAMES:,}, got {value}")
-    return value
-
-
-def _check_rays(option, rays):
-    from .exporter.bake import BakeSettings
-
-    try:
-        BakeSettings(rays=rays)
-    except ValueError as exc:
-        raise UsageError(f"{option}: {exc}") from None
 
 
 def _pca(text):
@@ -680,15 +631,7 @@ def _pca(text):
         a, v = (int(part) for part in text.split(","))
     except ValueError:
         raise UsageError(f"--pca {text}: write A,V (two whole numbers) or none") from None
-    if a < 1 or v < 1:
-        raise UsageError(f"--pca {text}: A and V must be at least 1")
     return a, v
-
-
-def _positive(option, value):
-    if value is not None and not 0 < value < float("inf"):
-        raise UsageError(f"{option} must be positive and finite, got {value}")
-    return value
 
 
 def _ridge(text):
@@ -698,8 +641,6 @@ def _ridge(text):
         value = float(text)
     except ValueError:
         raise UsageError(f"--lambda {text}: give auto or a number") from None
-    if not value >= 0 or value == float("inf"):
-        raise UsageError(f"--lambda {text}: must be a finite number, at least 0")
     return value
 
 

@@ -4,14 +4,12 @@ The format package knows nothing of glTF; this is where an imported character's 
 go to the codec (``format/codec.py``) and its source file becomes metadata.
 """
 
-import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..format import SH_CONVENTION, codec, write_asset
-from ..format.container import open_regular
+from ..format.container import file_sha256
 
 CHARACTER_FRAME = ("the root joint's global rotation and translation, scale removed; the root is the "
                    "skin joint nearest the scene root, ties to the lowest source node index")
@@ -29,7 +27,7 @@ def write_character_asset(character, path, model=None, metadata=None, clips=True
 def character_tensors(character, clips=True):
     """Mesh, skin, skeleton and (unless ``clips`` is False) clip tensors of a character."""
     factors = [m["base_color_factor"] for m in character.materials]
-    return codec.character_tensors(character.skeleton, character.mesh, character.clips if clips else (),
+    return codec.character_tensors(character.skeleton, character.mesh, character.clips.values() if clips else (),
                                    texcoords=character.texcoords, material_index=character.material_index,
                                    base_color_factors=factors)
 
@@ -42,7 +40,7 @@ def character_metadata(character, sh_order=None, clips=True):
         "source": {"file": Path(character.source).name, "sha256": file_sha256(character.source)},
         "skeleton": {"names": list(skeleton.names)},
         "character_frame": {"definition": CHARACTER_FRAME, "root_node": skeleton.root_joint},
-        "animation": [{"name": c.name, "duration": round(c.duration, 6)} for c in character.clips],
+        "animation": [{"name": c.name, "duration": round(c.duration, 6)} for c in character.clips.values()],
         "materials": [{"name": m["name"], "base_color_texture": m["base_color_texture"]}
                       for m in character.materials],
     }
@@ -51,39 +49,6 @@ def character_metadata(character, sh_order=None, clips=True):
     if not clips:
         del doc["animation"]
     return doc
-
-
-def file_sha256(path):
-    """The SHA-256 of a regular file (a FIFO is refused, not waited on)."""
-    digest = hashlib.sha256()
-    with os.fdopen(open_regular(path), "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def open_exported(source, asset, error=ValueError):
-    """The runtime character of ``asset``, which must hold a model and have been exported
-    from the glTF ``source`` (checked by its SHA-256); ``error`` is raised, with one
-    line naming the file, when it is not."""
-    from ..runtime import Character
-
-    try:
-        character = Character.load(asset)
-    except (OSError, ValueError) as exc:
-        message = str(exc)
-        raise error(message if message.startswith(str(asset)) else f"{asset}: {message}") from None
-    if character.model is None:
-        raise error(f"{asset}: has no transfer model (export it with artprt export)")
-    try:
-        digest = file_sha256(source)
-    except OSError as exc:
-        raise error(f"{source}: cannot read file ({exc.strerror or exc})") from None
-    recorded = character.metadata.get("source", {}).get("sha256")
-    if recorded and recorded != digest:
-        raise error(f"{source}: is not the file {Path(asset).name} was exported from "
-                    f"({character.metadata['source'].get('file')}, sha256 differs)")
-    return character
 
 
 def check_exported_from(runtime, character, source, asset, error=ValueError):

@@ -11,7 +11,6 @@ diagonal (1e-4 by default), far enough to clear the vertex's own triangles in fl
 and too little to skip a real occluder. A convex mesh is therefore fully open.
 """
 
-import numbers
 import time
 from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -25,9 +24,10 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from ..format.atomic import atomic_file
-from ..runtime.sh import MAX_ORDER, rotate_sh_euler, sh_basis
+from ..runtime.sh import MAX_ORDER, rotate_sh, sh_basis
 from .bake_cache import frame_key, settings_digest
-from .frames import frame_pose
+from .frames import pose_of
+from .options import OptionError, one_of, whole
 
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
@@ -44,8 +44,7 @@ class BakeSettings:
     (built from the normal alone); ``"rotated"`` also turns each vertex's set about its
     normal by a random angle drawn per vertex and per frame. Both have the same error on
     one frame; the rotated set's noise is independent from frame to frame, so it
-    averages out over frames (E of a 4-frame mean 0.0094 against 0.015 at 256 rays,
-    ``benchmarks/bake.py``): the default.
+    averages out over frames (docs/NOTEBOOK.md, "Ray directions"): the default.
     """
 
     order: int = 4
@@ -54,20 +53,13 @@ class BakeSettings:
     directions: str = "rotated"
     offset: float = 1e-4
 
-    def __post_init__(self):
-        if not _is_int(self.order) or not 1 <= self.order <= MAX_ORDER:
-            raise ValueError(f"order must be an integer from 1 to {MAX_ORDER}, got {self.order!r}")
-        if not _is_int(self.rays) or not 1 <= self.rays <= MAX_RAYS:
-            raise ValueError(f"rays must be an integer from 1 to {MAX_RAYS}, got {self.rays!r}")
-        if not _is_int(self.seed) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if self.directions not in DIRECTION_SCHEMES:
-            raise ValueError(f"directions must be one of {', '.join(DIRECTION_SCHEMES)}, "
-                             f"got {self.directions!r}")
+    def __post_init__(self):  # plain ints, so the cache key is too
+        object.__setattr__(self, "order", whole("order", self.order, 1, MAX_ORDER))
+        object.__setattr__(self, "rays", whole("rays", self.rays, 1, MAX_RAYS))
+        object.__setattr__(self, "seed", whole("seed", self.seed, 0))
+        one_of("directions", self.directions, DIRECTION_SCHEMES)
         if not 0.0 <= self.offset < 0.01:
-            raise ValueError(f"offset must be in [0, 0.01) of the diagonal, got {self.offset!r}")
-        for name in ("order", "rays", "seed"):  # plain ints, so the cache key is too
-            object.__setattr__(self, name, int(getattr(self, name)))
+            raise OptionError("offset", f"must be in [0, 0.01) of the diagonal, got {self.offset!r}")
 
     @property
     def coefficients(self):
@@ -75,10 +67,6 @@ class BakeSettings:
 
     def as_dict(self):
         return asdict(self)
-
-
-def _is_int(value):
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
 def hemisphere_directions(count, seed):
@@ -109,7 +97,7 @@ def frame_angles(normals, azimuths=None):
     return alpha, beta, gamma
 
 
-def tangent_frames(alpha, beta, gamma):
+def tangent_bases(alpha, beta, gamma):
     """The frames Rz(α)·Ry(β)·Rz(γ) ``(V, 3, 3)``: columns tangent, bitangent, normal."""
     ca, sa, cb, sb, cg, sg = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
     first = np.stack([ca * cb, sa * cb, -sb], axis=-1)  # Rz(α)·Ry(β) x̂
@@ -149,7 +137,7 @@ class FrameTracer:
         if settings.directions == "rotated":
             azimuths = np.random.default_rng([settings.seed, frame_seed]).uniform(0, 2 * pi, count)
         self.angles = frame_angles(normals, azimuths)
-        self.frames = tangent_frames(*self.angles)
+        self.frames = tangent_bases(*self.angles)
         self.local = hemisphere_directions(settings.rays, settings.seed).astype(np.float32)
         self.local_sh = (sh_basis(self.local.astype(np.float64), settings.order)
                          * (pi / settings.rays)).astype(np.float32)
@@ -177,8 +165,8 @@ class FrameTracer:
         visible = (occlusion.reshape(self.settings.rays, hi - lo) == _NOT_OCCLUDED)
         local = visible.astype(np.float32).T @ self.local_sh
         alpha, beta, gamma = (a[lo:hi] for a in self.angles)
-        return rotate_sh_euler(local.astype(np.float64), alpha, beta, gamma,
-                               self.settings.order).astype(np.float32)
+        return rotate_sh(local.astype(np.float64), None, self.settings.order,
+                         angles=(alpha, beta, gamma)).astype(np.float32)
 
     def trace(self, chunk):
         origins, directions = self.rays(chunk)
@@ -237,8 +225,8 @@ def posed_frames(character, frames):
     """Skinned positions and normals ``(V, 3)`` float32 of each frame, in its character frame."""
     rig, pose = character.rig.clone(), character.skeleton.rest_pose()
     for frame in frames:
-        frame_pose(character, frame, pose)
-        positions, normals = rig.pose(pose)
+        pose_of(character, frame, pose)
+        positions, normals = rig.skin(pose)
         to_scene = rig.character_frame(pose)
         rotation, origin = to_scene[:3, :3], to_scene[:3, 3]
         yield ((positions - origin) @ rotation).astype(np.float32), (normals @ rotation).astype(np.float32)

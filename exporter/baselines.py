@@ -105,7 +105,7 @@ class Model:
         return self.model.evaluate(sample.features)
 
 
-class Asset:
+class AssetModel:
     """The asset's own transfer, as its runtime gives it (in the character frame)."""
 
     def __init__(self, character, model_bytes, components):

@@ -25,13 +25,13 @@ import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
 from ..format.codec import index_dtype
-from .fit import ReducedModel, model_bytes
+from .fit import Candidate, ReducedModel, model_bytes
 from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights
 
 PROJECTED_POSE_GRID = (32, 48, 64)  # a′ of the fit the blocks reduce: the blocks pick their R within it
 BLOCK_SIZES = (256, 512)
-JOINT_BLOCK_SIZES = (128, 256, 512)  # one frame each; 64 measured no better than 128 on RobotExpressive, with 1.6× the blocks
+JOINT_BLOCK_SIZES = (128, 256, 512)  # one frame each (docs/NOTEBOOK.md, "Vertex blocks": why not 64)
 BLOCK_POSE_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 24)
 BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
 BLOCKS, JOINT_BLOCKS = BLOCK_GROUPS  # the asset's group: character frame (§3.5), joints' frames (§3.6)
@@ -51,8 +51,8 @@ BLOCK_ENCODINGS = block_encodings(BLOCKS)
 def block_rows(mesh, block_size):
     """The basis row (b·S + s) of each vertex: vertices sorted by the palette node of
     their largest skin weight, and within one along the main axis of that node's
-    vertices (bind pose), then cut into runs of ``block_size``. Spatial order within a
-    joint measured 4 % lower in truncation error on RobotExpressive than glTF order."""
+    vertices (bind pose), then cut into runs of ``block_size``: spatial order keeps a
+    block's vertices alike (docs/NOTEBOOK.md, "Vertex blocks")."""
     order = _joint_order(mesh, mesh.palette_nodes[strongest_entries(mesh)])
     rows = np.empty(mesh.vertex_count, index_dtype(-(-mesh.vertex_count // block_size) * block_size))
     rows[order] = np.arange(mesh.vertex_count)
@@ -186,7 +186,7 @@ class BlockReduction:
         return cache[block_size]
 
     def candidates(self, fits):
-        """``(estimated error, bytes, key, encodings)`` of every model of the grid."""
+        """The :class:`fit.Candidate` of every model of the grid."""
         sums = fits.sums
         c, f = sums.order ** 2, sums.feature_count
         for a in sorted({min(a, sums.components) for a in self.pose_grid}):  # every axis, when fewer vary
@@ -205,7 +205,7 @@ class BlockReduction:
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
                                   f"{group}/basis": (b, size, k)}
                         for choice in self.encodings:
-                            yield error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice
+                            yield Candidate(error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice)
 
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""

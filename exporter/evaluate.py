@@ -14,15 +14,17 @@ from pathlib import Path
 import numpy as np
 
 from ..format import read_asset
+from ..runtime.character import open_exported
 from ..runtime.features import PoseFeatures
-from .asset_content import check_exported_from, open_exported
-from .bake import BakeSettings, bake, posed_frames
-from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, Asset, Sample, fitted_baselines
+from .asset_content import check_exported_from
+from .bake import MAX_RAYS, BakeSettings, bake, posed_frames
+from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, AssetModel, Sample, fitted_baselines
 from .export import frame_features
-from .fit import Fits, FitSums
-from .frames import Frame, dynamic_frames, evenly_spread, frame_pose, parse_clip_list, select_frames
+from .fit import FOLD_SCHEMES, Fits, FitSums
+from .frames import MAX_FRAMES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples
 from .gltf_import import load_character
 from .metrics import coefficient_weights, transfer_error
+from .options import one_of, some_of, whole
 from .speed import frame_timings
 
 SETS = ("training", "held_out", "dynamic")
@@ -48,6 +50,17 @@ class EvaluateOptions:
     cache: object = None
     progress: bool = True
     images: bool = True
+
+    def __post_init__(self):
+        self.dynamic = whole("dynamic", self.dynamic, 0, MAX_FRAMES)
+        self.gt_rays = whole("gt_rays", self.gt_rays, 1, MAX_RAYS)
+        self.baselines = some_of("baselines", self.baselines, BASELINES)
+        self.train_frames = whole("train_frames", self.train_frames, 1)
+        self.max_frames = whole("max_frames", self.max_frames, 1, optional=True)
+        self.seed = whole("seed", self.seed, 0)
+        self.speed_frames = whole("speed_frames", self.speed_frames, 0, MAX_FRAMES)
+        one_of("folds", self.folds, FOLD_SCHEMES)
+        self.jobs = whole("jobs", self.jobs, 1)
 
 
 @dataclass
@@ -136,15 +149,15 @@ class Evaluation:
                                   "give --seed another value")
         train_spans = options.train or recorded_spans(self.runtime, "training_clips", asset)
         held_spans = options.held_out or recorded_spans(self.runtime, "validation_clips", asset)
-        self.train_frames = select_frames(self.character, train_spans, self.fps)
+        self.train_frames = select_samples(self.character, train_spans, self.fps)
         if len(self.train_frames) < 2:
             raise EvaluationError(f"{asset}: the training clips give {len(self.train_frames)} frame(s) at "
                                   f"{self.fps:g} fps; the baselines need at least two")
         self.scored_training = evenly_spread(len(self.train_frames), options.train_frames)
         self.frame_sets = {"training": [self.train_frames[i] for i in self.scored_training],
-                           "held_out": select_frames(self.character, held_spans, 30.0, max_frames=options.max_frames)
+                           "held_out": select_samples(self.character, held_spans, 30.0, max_frames=options.max_frames)
                            if held_spans else [],
-                           "dynamic": dynamic_frames(self.character, self.train_frames, options.dynamic, options.seed)}
+                           "dynamic": dynamic_samples(self.character, self.train_frames, options.dynamic, options.seed)}
         self.features = PoseFeatures(self.character.skeleton, "matrix")
         self.weights = coefficient_weights(self.order ** 2)
         v, c = self.runtime.mesh.vertex_count, self.order ** 2
@@ -166,11 +179,11 @@ class Evaluation:
         self.sums = FitSums(self.train_features, groups, transfer.shape[1], self.order)
         for index, frame_transfer in enumerate(transfer):
             self.sums.add(index, frame_transfer)
-        rest = self.bake([Frame("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
+        rest = self.bake([PoseSample("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
         self.fits = Fits(self.sums, folds=o.folds)
         self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
         model = self.runtime.model
-        self.methods["artprt"] = Asset(self.runtime, read_asset(self.asset_path).model_bytes,
+        self.methods["artprt"] = AssetModel(self.runtime, read_asset(self.asset_path).model_bytes,
                                        (model.pose_components, model.vertex_components))
         return self.training
 
@@ -191,7 +204,7 @@ class Evaluation:
         """A :class:`Sample` of each frame, in order."""
         pose = self.character.skeleton.rest_pose()
         for frame, (_, normals) in zip(frames, posed_frames(self.character, frames)):
-            frame_pose(self.character, frame, pose)
+            pose_of(self.character, frame, pose)
             yield Sample(self.features.compute(pose), pose.copy(), normals, self.order)
 
     def score(self, name, truth, methods=None):

@@ -7,15 +7,17 @@ from pathlib import Path
 import numpy as np
 
 from ..format import SH_CONVENTION
-from ..runtime.features import PoseFeatures
+from ..runtime.features import FEATURE_KINDS, PoseFeatures
+from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
-from .bake import BakeSettings, bake
+from .bake import MAX_RAYS, BakeSettings, bake
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
-from .fit import POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
-from .frames import ClipSpan, dynamic_frames, frame_pose, select_frames
+from .fit import FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
+from .frames import MAX_FPS, MAX_FRAMES, ClipSpan, dynamic_samples, pose_of, select_samples
 from .gltf_import import load_character
 from .joint_frames import to_joint_frames
 from .metrics import transfer_error, weighted_squares
+from .options import OptionError, one_of, positive, whole
 
 DEFAULT_BUDGET_MB = 1.0
 AUGMENT_SEED = 2007  # of the training's dynamic poses; artprt evaluate draws its own from seed 0
@@ -42,6 +44,25 @@ class ExportOptions:
     augment: int = None  # dynamic poses made from the training frames and trained on too; None: one per frame
     layout: str = "joint-blocks"  # of the searched model: see LAYOUTS
 
+    def __post_init__(self):
+        self.order = whole("order", self.order, 1, MAX_ORDER)
+        self.rays = whole("rays", self.rays, 1, MAX_RAYS)
+        self.validate_rays = whole("validate_rays", self.validate_rays, 1, MAX_RAYS)
+        self.fps = positive("fps", self.fps, MAX_FPS, optional=False)
+        if self.pca not in (None, "none"):
+            if not (isinstance(self.pca, (tuple, list)) and len(self.pca) == 2):
+                raise OptionError("pca", f"must be None, 'none' or (a', v'), got {self.pca!r}")
+            self.pca = tuple(whole("pca", count, 1) for count in self.pca)
+        self.budget_mb = positive("budget_mb", self.budget_mb)
+        self.target_error = positive("target_error", self.target_error)
+        if self.ridge != "auto" and (isinstance(self.ridge, bool) or not isinstance(self.ridge, (int, float))
+                                     or not 0 <= self.ridge < float("inf")):
+            raise OptionError("ridge", f"must be auto or a finite number, at least 0, got {self.ridge!r}")
+        one_of("features", self.features, FEATURE_KINDS)
+        one_of("folds", self.folds, FOLD_SCHEMES)
+        self.augment = whole("augment", self.augment, 0, MAX_FRAMES, optional=True)
+        one_of("layout", self.layout, LAYOUTS)
+
     @property
     def joint_frames(self):
         """Whether the model's transfer lives in joint frames (the searched joint-blocks layout)."""
@@ -57,12 +78,12 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
     start = time.perf_counter()
     character = load_character(source)
-    layout = search_layout(options.layout, character.rig)  # fail early
+    layout = search_layout(options.layout, character.rig)
     settings = BakeSettings(order=options.order, rays=options.rays)
-    frames = select_frames(character, options.train, options.fps)
+    frames = select_samples(character, options.train, options.fps)
     augment = augmented_poses(options, len(frames))
-    frames += dynamic_frames(character, frames, augment, AUGMENT_SEED)
-    held = select_frames(character, options.validate, options.fps) if options.validate else None  # fail early
+    frames += dynamic_samples(character, frames, augment, AUGMENT_SEED)
+    held = select_samples(character, options.validate, options.fps) if options.validate else None  # fail early
     features = PoseFeatures(character.skeleton, options.features)
     train_features = frame_features(character, features, frames)
     baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
@@ -86,7 +107,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
                      jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
         mean_error = transfer_error(np.broadcast_to(mean, truth.shape), truth)
         if options.joint_frames:
-            to_joint_frames(character, held, truth)
+            to_joint_frames(character, held, truth, out=truth)
         report.update(validation_frames=len(held), validation_rays=options.validate_rays,
                       validation_error=predicted_error(runtime_model, frame_features(character, features, held),
                                                        truth),
@@ -99,11 +120,8 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
 
 
 def augmented_poses(options, training_frames):
-    """How many dynamic poses the training adds: one per clip frame unless told.
-    Measured on RobotExpressive's default export (40 dynamic poses of seed 0, where the
-    full linear model has E 0.230): none, dynamic E 0.190 and held-out 0.084; one per
-    frame (441), 0.148 and 0.095; 200 (before small joints lent their vertices to their
-    ancestors), 0.158 and 0.092."""
+    """How many dynamic poses the training adds: one per clip frame unless told (the
+    measurements that chose it: docs/NOTEBOOK.md, "Augmentation")."""
     return training_frames if options.augment is None else options.augment
 
 
@@ -116,7 +134,7 @@ def model_metadata(character, options, features, settings, model, report, augmen
                 "vertex_components": model.vertex_components, **({"blocks": model.blocks} if model.blocks else {}),
                 "encodings": dict(model.encodings)},
         "bake": {**settings.as_dict(), "fps": options.fps, "augment": augment, "augment_seed": AUGMENT_SEED},
-        "training_clips": [str(s) for s in options.train or [ClipSpan(c.name) for c in character.clips]],
+        "training_clips": [str(s) for s in options.train or [ClipSpan(name) for name in character.clips]],
         "validation_clips": [str(s) for s in options.validate or []],
         "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
                                           "validation_error") if k in report},
@@ -138,7 +156,7 @@ def frame_features(character, features, frames):
     pose = character.skeleton.rest_pose()
     out = np.empty((len(frames), features.count))
     for row, frame in enumerate(frames):
-        features.compute(frame_pose(character, frame, pose), out=out[row])
+        features.compute(pose_of(character, frame, pose), out=out[row])
     return out
 
 
@@ -152,10 +170,10 @@ def components_needed(options):
 
 
 def fitted_model(character, frames, features, transfer, options, layout):
-    """The stored model of ``frames``' baked ``transfer`` (turned into joint frames, in
-    place, when the options ask): the export's fit, and what its fit time measures."""
+    """The stored model of ``frames``' baked ``transfer`` (turned into joint frames, where
+    it lies, when the options ask): the export's fit, and what its fit time measures."""
     if options.joint_frames:
-        to_joint_frames(character, frames, transfer)
+        to_joint_frames(character, frames, transfer, out=transfer)
     return choose_model(training_sums(frames, features, transfer, options), options, layout)
 
 
@@ -177,8 +195,6 @@ def choose_model(sums, options, layout):
 
 def search_layout(name, rig):
     """The layout ``search_reduction`` searches (one of LAYOUTS) for a character's rig."""
-    if name not in LAYOUTS:
-        raise ValueError(f"the model layout must be one of {', '.join(LAYOUTS)}, got {name!r}")
     if name == "global":
         return GlobalReduction()
     if name == "blocks":

@@ -17,6 +17,7 @@ Errors are EVALUATION.md's E: band weights w_l = 1/(l + 1)², relative to Σ w T
 """
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,6 +29,7 @@ SKETCH_SIZE = 2048
 RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
 RIDGE_GRID = np.logspace(-6, 1, 29)  # λ in units of the mean pose-feature variance
 MIN_FOLDS = 3
+FOLD_SCHEMES = ("blocks", "clips")  # held-out sets: time blocks of each clip, or whole clips
 BLOCK_FOLDS = 4
 _BATCH = 32
 
@@ -214,11 +216,11 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
     ``"blocks"`` (the default): every clip is cut into ``blocks`` contiguous time
     blocks and fold b holds out block b of every clip, so a fold never sees its own
     frames' neighbours. ``"clips"``: one fold per clip (contiguous blocks when there
-    are fewer than three clips). On RobotExpressive whole clips are so unlike each other
-    that they pick λ ≈ 3 (held-out E 0.129) where time blocks pick λ = 0.1 (E 0.092).
+    are fewer than three clips). Whole clips can be so unlike each other that they pick
+    a λ far too smooth (docs/NOTEBOOK.md, "Cross-validation folds").
     """
-    if scheme not in ("blocks", "clips"):
-        raise ValueError(f"cross-validation folds must be 'blocks' or 'clips', got {scheme!r}")
+    if scheme not in FOLD_SCHEMES:
+        raise ValueError(f"cross-validation folds must be one of {', '.join(FOLD_SCHEMES)}, got {scheme!r}")
     groups = np.asarray(groups)
     names = list(dict.fromkeys(groups.tolist()))
     if scheme == "clips" and len(names) >= MIN_FOLDS:
@@ -397,6 +399,18 @@ class Fits:
         return self._fits[components]
 
 
+class Candidate(NamedTuple):
+    """A model of a layout's grid before it is built: its estimated ``error`` (before
+    quantization), its ``bytes``, the layout's ``key`` (a′ first: (a′, v′) for
+    :class:`GlobalReduction`, (a′, block size, r, k) for ``blocks.BlockReduction``)
+    and its ``encodings``."""
+
+    error: float
+    bytes: int
+    key: tuple
+    encodings: dict
+
+
 class GlobalReduction:
     """The paper's layout: one vertex basis (``model/``), searched over a′, v′ and
     quantization."""
@@ -406,7 +420,7 @@ class GlobalReduction:
         self._spectrum = (None, None)
 
     def candidates(self, fits):
-        """``(estimated error, bytes, key, encodings)`` of every model of the grid."""
+        """The :class:`Candidate` of every model of the grid."""
         sums = fits.sums
         for a in (a for a in self.pose_grid if a <= sums.components):
             fit = fits(a)
@@ -418,7 +432,7 @@ class GlobalReduction:
                           "model/vertex_basis": (sums.vertex_count, k),
                           "model/coefficients": (k, sums.order ** 2, a + 1)}
                 for choice in self.encodings:
-                    yield error, model_bytes(shapes, choice), (a, k), choice
+                    yield Candidate(error, model_bytes(shapes, choice), (a, k), choice)
 
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""
@@ -447,35 +461,39 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     fits = Fits(sums, ridge, folds, latest_only=True)
     candidates = list(layout.candidates(fits))
     if budget_bytes is not None:
-        ranked = sorted((cand for cand in candidates if cand[1] <= budget_bytes), key=lambda x: x[:2])
+        ranked = sorted((c for c in candidates if c.bytes <= budget_bytes), key=lambda c: (c.error, c.bytes))
     else:
-        ranked = sorted((cand for cand in candidates if cand[0] <= target_error), key=lambda x: (x[1], x[0]))
+        ranked = sorted((c for c in candidates if c.error <= target_error), key=lambda c: (c.bytes, c.error))
     if not ranked:
         raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
                          else f"no reduction reaches E = {target_error}")
     best = None  # measure quantization on the shortlist (budget) or down the ranked list (target)
     if budget_bytes is not None:
-        for _, _, key, choice in sorted(ranked[:SHORTLIST], key=lambda c: c[2][0]):  # one fit per a′
-            best = _better(best, layout.build(fits, key, choice), True)
+        for candidate in sorted(ranked[:SHORTLIST], key=lambda c: c.key[0]):  # one fit per a′
+            best = _more_accurate(best, layout.build(fits, candidate.key, candidate.encodings))
         return best
-    for evaluated, (_, _, key, choice) in enumerate(ranked):
+    for evaluated, candidate in enumerate(ranked):
         if best is not None and evaluated >= SHORTLIST:
             break
-        model = layout.build(fits, key, choice)
+        model = layout.build(fits, candidate.key, candidate.encodings)
         if model.estimated_error <= target_error:
-            best = _better(best, model, False)
+            best = _smaller(best, model)
     if best is None:
         raise ValueError(f"no reduction reaches E = {target_error} once quantized")
     return best
 
 
-def _better(best, model, by_error, tolerance=0.005):
-    """Within a budget: the lower error, the smaller model when errors are within 0.5 %;
-    for a target: the smaller model."""
+def _smaller(best, model):
+    """The smaller model (the lower error between equal sizes): what a target error asks."""
+    if best is None or (model.bytes, model.estimated_error) < (best.bytes, best.estimated_error):
+        return model
+    return best
+
+
+def _more_accurate(best, model, tolerance=0.005):
+    """The lower error, the smaller model when errors are within 0.5 %: what a budget asks."""
     if best is None:
         return model
-    if not by_error:
-        return model if (model.bytes, model.estimated_error) < (best.bytes, best.estimated_error) else best
     if model.estimated_error < best.estimated_error * (1 - tolerance):
         return model
     if model.estimated_error <= best.estimated_error * (1 + tolerance) and model.bytes < best.bytes:

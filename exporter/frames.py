@@ -148,8 +148,8 @@ def parse_clip_list(text):
 
 
 @dataclass(frozen=True)
-class Frame:
-    """One pose to work on: a clip (by name) at a time in seconds, or a pose of its own
+class PoseSample:
+    """One pose to work on (a "frame" of a bake): a clip (by name) at a time in seconds, or a pose of its own
     that no clip holds (``clip`` then names where it came from, ``time`` numbers it)."""
 
     clip: str
@@ -158,18 +158,18 @@ class Frame:
     label: str = None  # what a pose of its own is
 
 
-DYNAMIC = "dynamic"  # the clip name of poses made by dynamic_frames
+DYNAMIC = "dynamic"  # the clip name of poses made by dynamic_samples
 
 
-def frame_pose(character, frame, out):
-    """The pose of ``frame`` in ``out``: its own, or its clip's at its time."""
-    if frame.pose is None:
-        return character.clip(frame.clip).sample(frame.time, out=out)
-    out.assign(frame.pose)
+def pose_of(character, sample, out):
+    """The pose of ``sample`` in ``out``: its own, or its clip's at its time."""
+    if sample.pose is None:
+        return character.clip(sample.clip).sample(sample.time, out=out)
+    out.assign(sample.pose)
     return out
 
 
-def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
+def select_samples(character, spans, fps=30.0, stride=1, max_frames=None):
     """The frames of ``spans`` (all clips when None) at ``fps``, in order.
 
     ``stride`` keeps every stride-th frame of each span, counted from its first, so a
@@ -179,7 +179,7 @@ def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
     importer's error, which lists the clips there are.
     """
     check_frame_options(fps, stride, max_frames)
-    spans = [ClipSpan(c.name) for c in character.clips] if spans is None else spans
+    spans = [ClipSpan(name) for name in character.clips] if spans is None else spans
     clips = [character.clip(span.name) for span in spans]
     grids = [span.frame_range(clip.duration, fps)[::stride] for span, clip in zip(spans, clips)]
     counts = [len(grid) for grid in grids]
@@ -187,7 +187,7 @@ def select_frames(character, spans, fps=30.0, stride=1, max_frames=None):
     starts = np.cumsum([0] + counts)
     kept = evenly_spread(int(starts[-1]), max_frames)
     which = np.searchsorted(starts, kept, side="right") - 1
-    return [Frame(clips[c].name, grids[c][i - starts[c]] / fps) for c, i in zip(which.tolist(), kept.tolist())]
+    return [PoseSample(clips[c].name, grids[c][i - starts[c]] / fps) for c, i in zip(which.tolist(), kept.tolist())]
 
 
 def _check_frame_count(spans, counts, fps, max_frames):
@@ -218,14 +218,14 @@ def check_frame_options(fps, stride, max_frames):
         raise SpanError(f"max-frames must be at least 1, got {max_frames!r}")
 
 
-def dynamic_frames(character, frames, count, seed=0):
+def dynamic_samples(character, frames, count, seed=0):
     """``count`` poses no clip holds, seeded, made from ``frames`` (clip ``"dynamic"``):
     even ones blend two frames of different clips (a random weight in [0.25, 0.75]);
     odd ones move every joint of a frame's pose on its own, a random part of the way to
     where that joint is in another random frame (so each joint stays within its
     observed range), as IK, ragdolls and blending move joints."""
     rng = np.random.default_rng(seed)
-    poses = [frame_pose(character, f, character.skeleton.rest_pose()) for f in frames]
+    poses = [pose_of(character, f, character.skeleton.rest_pose()) for f in frames]
     clips = np.array([f.clip for f in frames])
     out = []
     for k in range(count):
@@ -235,10 +235,10 @@ def dynamic_frames(character, frames, count, seed=0):
             others = np.flatnonzero(clips != clips[base])
             other = int(rng.choice(others)) if len(others) else int(rng.integers(len(frames)))
             blend_poses(pose, poses[other], rng.uniform(0.25, 0.75), out=pose)
-            out.append(Frame(DYNAMIC, float(k), pose=pose, label=f"blend of {clips[base]} and {clips[other]}"))
+            out.append(PoseSample(DYNAMIC, float(k), pose=pose, label=f"blend of {clips[base]} and {clips[other]}"))
         else:
             donors = rng.integers(len(frames), size=len(pose.rotation))
             targets = np.array([poses[d].rotation[j] for j, d in enumerate(donors)])
             quat_slerp(poses[base].rotation, targets, rng.uniform(0.0, 1.0, len(targets)), out=pose.rotation)
-            out.append(Frame(DYNAMIC, float(k), pose=pose, label=f"joints of {clips[base]} moved apart"))
+            out.append(PoseSample(DYNAMIC, float(k), pose=pose, label=f"joints of {clips[base]} moved apart"))
     return out

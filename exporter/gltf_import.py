@@ -46,15 +46,16 @@ class MeshPart:
 
 
 @dataclass
-class Character:
-    """An imported character: ``rig`` (skeleton + skinned mesh), ``clips`` and the
+class ImportedCharacter:
+    """An imported character: ``rig`` (skeleton + skinned mesh), ``clips`` (name →
+    :class:`Clip`, in file order, as the runtime's ``Character`` gives them) and the
     per-vertex extras a renderer needs (``texcoords`` or None, ``material_index``).
     ``texcoords`` are what each vertex's base colour texture samples with: the set its
     material names, with KHR_texture_transform applied (see :func:`base_color_sampling`)."""
 
     source: Path
     rig: Rig
-    clips: list
+    clips: dict
     parts: list
     materials: list
     texcoords: np.ndarray
@@ -71,10 +72,9 @@ class Character:
 
     def clip(self, name):
         """The clip called ``name``; the error lists the clips there are."""
-        for clip in self.clips:
-            if clip.name == name:
-                return clip
-        known = ", ".join(c.name for c in self.clips) or "none"
+        if name in self.clips:
+            return self.clips[name]
+        known = ", ".join(self.clips) or "none"
         raise GltfError(self.source, "animations", f"no clip named {name!r} (clips: {known})")
 
     def joint_count(self):
@@ -113,7 +113,7 @@ def load_character(file):
     skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints), dtype=np.int64))  # its root joint too
     clips = _read_clips(doc, skeleton, warnings)
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
-    return Character(Path(file), Rig(skeleton, mesh), clips, parts, materials,
+    return ImportedCharacter(Path(file), Rig(skeleton, mesh), {clip.name: clip for clip in clips}, parts, materials,
                      texcoords, material_index, warnings)
 
 

@@ -2,18 +2,17 @@
 (``runtime.joint_frames``), for a model of joint-frame blocks (FORMAT.md §3.6).
 
 Each vertex lives in the frame of its largest skin weight's palette entry (joints of
-few vertices lend theirs to an ancestor: :func:`frame_entries`). Measured on
-RobotExpressive (the full linear fit; 154 held-out frames and 40 dynamic poses, seed
-0): held-out E 0.092 in the character frame, 0.082 in joint frames; dynamic poses
-0.230 and 0.189. The error metric weighs each band's energy, which a rotation keeps,
-so E is the same in either frame when truth and estimate turn alike.
+few vertices lend theirs to an ancestor: :func:`frame_entries`); what that gains is
+in docs/NOTEBOOK.md, "Joint frames". The error metric weighs each band's energy,
+which a rotation keeps, so E is the same in either frame when truth and estimate turn
+alike.
 """
 
 import numpy as np
 
 from ..runtime.joint_frames import character_to_joint
 from ..runtime.sh import rotate_sh
-from .frames import frame_pose
+from .frames import pose_of
 
 
 SMALL_JOINT = 64  # vertices; a joint that moves fewer lends them to its nearest ancestor's frame
@@ -31,10 +30,7 @@ def frame_entries(rig, smallest=SMALL_JOINT):
     one): a hand's finger bones to the hand.
 
     Every frame costs a light rotation and each joint at least one block, while small
-    joints are stiff parts of their parent's surface. Measured on RobotExpressive (39
-    frames to 17, 81 blocks of 128 to 65): held-out E 0.095 against 0.096, dynamic E
-    0.148 either way, 798 KB against 863 KB (``artprt export`` and ``evaluate --dynamic
-    40`` on the standard split).
+    joints are stiff parts of their parent's surface (docs/NOTEBOOK.md, "Joint frames").
     """
     entries = strongest_entries(rig.mesh)
     nodes, parents = rig.mesh.palette_nodes, rig.skeleton.parents
@@ -54,12 +50,13 @@ def frame_entries(rig, smallest=SMALL_JOINT):
     return owner[entries]
 
 
-def to_joint_frames(character, frames, transfer):
-    """Turn ``transfer`` ``(N, V, n²)`` of ``frames``, baked in the character frame, into
-    each vertex's joint frame, in place."""
+def to_joint_frames(character, frames, transfer, out):
+    """``transfer`` ``(N, V, n²)`` of ``frames``, baked in the character frame, turned
+    into each vertex's joint frame, into ``out`` (which may be ``transfer``: a training
+    set is the largest array of an export, so it is turned where it lies)."""
     for index, turned in enumerate(in_joint_frames(character, frames, transfer)):
-        transfer[index] = turned
-    return transfer
+        out[index] = turned
+    return out
 
 
 def in_joint_frames(character, frames, transfers):
@@ -68,5 +65,5 @@ def in_joint_frames(character, frames, transfers):
     entries = frame_entries(character.rig)
     pose = character.skeleton.rest_pose()
     for frame, transfer in zip(frames, transfers):
-        to_joint = character_to_joint(character.skeleton, character.mesh, frame_pose(character, frame, pose))
+        to_joint = character_to_joint(character.skeleton, character.mesh, pose_of(character, frame, pose))
         yield rotate_sh(transfer, to_joint[entries], int(np.sqrt(transfer.shape[-1])))

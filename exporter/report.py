@@ -13,7 +13,7 @@ from ..format.atomic import write_atomic
 from ..runtime.lighting import Lighting
 from .baselines import LABELS, Model
 from .fit import reduce_vertices, vertex_spectrum
-from .frames import frame_pose
+from .frames import pose_of
 from .metrics import transfer_error
 
 STORAGE_ROWS = ("linear", "pca_15_500", "pca_8_22", "artprt")
@@ -148,8 +148,9 @@ def spectra(report, run):
 def frame_images(run, truths):
     """A held-out frame (else a training one) under the sky preset: the methods over
     their error maps, and the strip of increasing v′."""
+    from ..preview.camera import Camera
+    from ..preview.pictures import ERROR_SCALE_LABEL, Panels, colour_bar, exposure_for, label_grid, png_bytes
     from ..runtime.render import Renderer
-    from ..samples.playback import Camera, colour_bar, error_colours, exposure_for, label_grid, luminance
     from .textures import base_color_images
 
     set_name = "held_out" if truths["held_out"] is not None else "training"
@@ -158,7 +159,7 @@ def frame_images(run, truths):
     truth = truths[set_name][index]
     character = run.runtime
     shaded = character.new_instances()
-    frame_pose(run.character, frame, shaded.poses[0])
+    pose_of(run.character, frame, shaded.poses[0])
     character.evaluate(shaded, Lighting.preset("sky", order=run.order))
     sample = run.set_samples(set_name)[index]
 
@@ -169,47 +170,32 @@ def frame_images(run, truths):
     try:
         view = Camera.around(shaded.positions, IMAGE_SIZE).view_projection(0.0)
         renderer.set_palette(shaded.palette)
-        reference = radiance(truth)
-        scale = float(np.mean(luminance(reference))) + 1e-12
+        panels = Panels(renderer, view, radiance(truth), exposure_for(radiance(truth)))
 
-        def render(transfer, exposure):
-            renderer.exposure = exposure
-            renderer.set_vertex_radiance(radiance(transfer))
-            return renderer.render(view)
+        def render(transfer):
+            return panels.shaded(radiance(transfer))
 
         def error_map(transfer):
-            renderer.exposure = 1.0
-            relative = np.abs(luminance(radiance(transfer)) - luminance(reference)) / scale
-            renderer.set_vertex_radiance(error_colours(relative))
-            return renderer.render(view, textured=False)
+            return panels.error_map(radiance(transfer))
 
-        exposure = exposure_for(reference)
         shown = [n for n in ("artprt", "pca_8_22", "unshadowed") if n in run.methods]
         estimates = {n: run.methods[n].transfer(sample) for n in shown}
-        top = [render(truth, exposure)] + [render(estimates[n], exposure) for n in shown]
+        top = [render(truth)] + [render(estimates[n]) for n in shown]
         bottom = [colour_bar(top[0].shape)] + [error_map(estimates[n]) for n in shown]
         labels = [["ground truth"] + [LABELS[n] for n in shown],
-                  ["|error| / mean: 0 ... 0.5"] + [f"E {transfer_error(estimates[n], truth):.3f}" for n in shown]]
+                  [ERROR_SCALE_LABEL] + [f"E {transfer_error(estimates[n], truth):.3f}" for n in shown]]
         grid = label_grid([top, bottom], labels)
         fit = run.fits(8)
         spectrum = vertex_spectrum(fit)
         sweep = [k for k in SWEEP_COMPONENTS if k <= len(spectrum[1])]
         models = [Model(reduce_vertices(fit, k, spectrum=spectrum).runtime_model()).transfer(sample) for k in sweep]
-        strip = label_grid([[render(m, exposure) for m in models] + [render(truth, exposure)],
+        strip = label_grid([[render(m) for m in models] + [render(truth)],
                             [error_map(m) for m in models] + [colour_bar(top[0].shape)]],
                            [[f"a' 8, v' {k}" for k in sweep] + ["ground truth"],
-                            [f"E {transfer_error(m, truth):.3f}" for m in models] + ["0 ... 0.5"]])
+                            [f"E {transfer_error(m, truth):.3f}" for m in models] + [ERROR_SCALE_LABEL]])
     finally:
         renderer.release()
-    return {"frame": _image_png(grid), "vertex_components": _image_png(strip)}
-
-
-def _image_png(image):
-    from PIL import Image
-
-    buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG", optimize=True)
-    return buffer.getvalue()
+    return {"frame": png_bytes(grid), "vertex_components": png_bytes(strip)}
 
 
 def page(report, pngs):

@@ -13,11 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import __version__
 from .atomic import write_atomic
-from .container import encode, map_file, parse
+from .container import container_bytes, map_file, parse
 from .errors import FormatError
-from .metadata import (CHECKSUM_KEY, DOCUMENT_KEY, HEX64, SCHEMA_VERSION, check_counts,
+from .metadata import (CHECKSUM_KEY, DOCUMENT_KEY, GENERATOR, HEX64, SCHEMA_VERSION, check_counts,
                        check_document, dumps, parse_document, version_problem)
 from .quantize import decode
 from .schema import GROUPS, MODEL_GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, match
@@ -103,7 +102,7 @@ def write_asset(path, tensors, metadata):
     """Check ``tensors`` (name -> array) and ``metadata`` (the document, without
     ``schema_version``, which is set here) against the schema, then write the file
     atomically. Same inputs, same bytes; a failing check leaves ``path`` untouched."""
-    doc = {"generator": f"artprt {__version__}", **metadata, "schema_version": SCHEMA_VERSION}
+    doc = {"generator": GENERATOR, **metadata, "schema_version": SCHEMA_VERSION}
     tensors = {name: np.asarray(a) for name, a in tensors.items()}
     first = next(_structure_problems(tensors, doc, validate=True), None)
     if first:
@@ -114,7 +113,7 @@ def write_asset(path, tensors, metadata):
 def asset_bytes(tensors, doc):
     """The file's bytes, checksum included (see FORMAT.md: the SHA-256 of the whole
     file with the 64 checksum digits set to ``0``)."""
-    data = encode(tensors, {DOCUMENT_KEY: dumps(doc), CHECKSUM_KEY: PLACEHOLDER})
+    data = container_bytes(tensors, {DOCUMENT_KEY: dumps(doc), CHECKSUM_KEY: PLACEHOLDER})
     key = f'"{CHECKSUM_KEY}":"'.encode()
     at = data.index(key + PLACEHOLDER.encode()) + len(key)
     digest = hashlib.sha256(data).hexdigest().encode()

@@ -9,6 +9,7 @@ nothing else: no allocation beyond the header, no read past the end, nothing eva
 """
 
 import errno
+import hashlib
 import json
 import math
 import mmap
@@ -95,7 +96,7 @@ def parse(buffer, file):
     return Container(tensors, metadata, header, data_start)
 
 
-def encode(tensors, metadata):
+def container_bytes(tensors, metadata):
     """Container bytes: tensors ordered by element size (largest first), then name,
     so each starts aligned to its element size; header JSON with sorted keys and no
     spaces, padded with spaces to a multiple of 8. Same inputs, same bytes."""
@@ -209,3 +210,12 @@ def _view(buffer, data_start, spec):
     array = np.frombuffer(buffer, dtype=spec.dtype, count=count // spec.dtype.itemsize,
                           offset=data_start + spec.begin)
     return array.reshape(spec.shape)
+
+
+def file_sha256(path):
+    """The SHA-256 of a regular file (a FIFO is refused, not waited on)."""
+    digest = hashlib.sha256()
+    with os.fdopen(open_regular(path), "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -6,6 +6,7 @@ version can add keys that an older reader passes over.
 
 import json
 import re
+from importlib.metadata import PackageNotFoundError, version
 
 SCHEMA_VERSION = "1.3"
 MAJOR = 1
@@ -15,6 +16,18 @@ SH_CONVENTION = "real orthonormal, no Condon-Shortley phase, k = l*l + l + m"
 POSE_FEATURE_KINDS = ("matrix", "quaternion", "euler")  # FORMAT.md §3.4
 VERSION = re.compile(r"(0|[1-9][0-9]{0,5})\.(0|[1-9][0-9]{0,5})")
 HEX64 = re.compile(r"[0-9a-f]{64}")
+
+
+def _generator():
+    """What writes the files: this package and its installed version (the format package
+    imports nothing of the rest of artprt)."""
+    try:
+        return f"artprt {version('artprt')}"
+    except PackageNotFoundError:
+        return "artprt"
+
+
+GENERATOR = _generator()
 
 
 def parse_document(text):

@@ -1,18 +1,31 @@
-"""The lean side of artprt: posing, skinning, transfer and shading, numpy only.
+"""The lean side of artprt: load a character, pose and light its instances, shade them.
 
-Nothing here imports scipy, trimesh, pygltflib or Embree; moderngl is imported only by
-the GL path. The exporter poses and skins with exactly this code.
+    character = Character.load("hero.prt")          # immutable, shared
+    crowd = character.new_instances(32)             # per-instance state, reused every frame
+    character.sample(crowd, "walk", times)          # or write crowd.poses yourself
+    character.evaluate_weights(crowd, lighting)     # GPU path: palettes and block weights
+    character.evaluate(crowd, lighting)             # CPU path: + positions, normals, radiance
+
+``Lighting`` is SH radiance (presets, images, JSON: ``load_lighting``); ``Renderer``
+draws instances with moderngl, imported only when it is used. Nothing here imports
+scipy, trimesh, pygltflib or Embree; the exporter poses and skins with exactly this code.
 """
 
-from .character import Character, blend_poses
-from .clips import Channel, Clip
-from .features import FEATURE_KINDS, PoseFeatures
+from .character import Character, blend_poses, open_exported
+from .clips import Clip
 from .instances import Instances
-from .lighting import Lighting
-from .rig import Rig
-from .skeleton import Pose, Skeleton
-from .skinning import SkinnedMesh, SkinningWork
-from .transfer_model import BlockTransferModel, TransferModel
+from .light_files import LightSourceError, load_lighting
+from .lighting import Lighting, LightingError
+from .skeleton import Pose
 
-__all__ = ["BlockTransferModel", "Channel", "Character", "Clip", "FEATURE_KINDS", "Instances", "Lighting", "Pose",
-           "PoseFeatures", "Rig", "Skeleton", "SkinnedMesh", "SkinningWork", "TransferModel", "blend_poses"]
+__all__ = ["Character", "Clip", "Instances", "LightSourceError", "Lighting", "LightingError", "Pose", "Renderer",
+           "blend_poses", "load_lighting", "open_exported"]
+
+
+def __getattr__(name):
+    """``Renderer`` on first use, so that importing the runtime never imports moderngl."""
+    if name == "Renderer":
+        from .render import Renderer
+
+        return Renderer
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,9 +4,12 @@ instances into palettes, block weights and shaded vertices."""
 
 from math import isfinite, isqrt, pi
 
+from pathlib import Path
+
 import numpy as np
 
 from ..format import read_asset
+from ..format.container import file_sha256
 from ..format.codec import mesh_arrays, renderer_arrays
 from .clips import Clip, ClipSet, clips_from_tensors
 from .features import PoseFeatures
@@ -108,6 +111,12 @@ class Character:
             if value.shape != (width,):
                 raise ValueError(f"{path} of {key!r} must have {width} numbers, got shape {value.shape}")
             target[node] = value
+
+    def clip(self, name):
+        """The clip called ``name``; the error lists the clips there are."""
+        if name in self.clips:
+            return self.clips[name]
+        raise ValueError(f"{self.name}: no clip named {name!r} (clips: {', '.join(self.clips) or 'none'})")
 
     def node_index(self, key):
         """The skeleton index of a node name or index, or a ValueError naming it."""
@@ -306,3 +315,25 @@ def blend_poses(a, b, weight, out=None):
     np.multiply(a.scale, 1.0 - weight, out=out.scale)
     out.scale += weight * b.scale
     return out
+
+
+def open_exported(source, asset, error=ValueError):
+    """The runtime character of ``asset``, which must hold a model and have been exported
+    from the glTF ``source`` (checked by its SHA-256); ``error`` is raised, with one
+    line naming the file, when it is not."""
+    try:
+        character = Character.load(asset)
+    except (OSError, ValueError) as exc:
+        message = str(exc)
+        raise error(message if message.startswith(str(asset)) else f"{asset}: {message}") from None
+    if character.model is None:
+        raise error(f"{asset}: has no transfer model (export it with artprt export)")
+    try:
+        digest = file_sha256(source)
+    except OSError as exc:
+        raise error(f"{source}: cannot read file ({exc.strerror or exc})") from None
+    recorded = character.metadata.get("source", {}).get("sha256")
+    if recorded and recorded != digest:
+        raise error(f"{source}: is not the file {Path(asset).name} was exported from "
+                    f"({character.metadata['source'].get('file')}, sha256 differs)")
+    return character

@@ -13,7 +13,7 @@ from math import isfinite
 import numpy as np
 
 from .skinning import SkinningWork
-from .transforms import FrameRigidPart
+from .transforms import RigidPartWork
 
 
 class Instances:
@@ -57,7 +57,7 @@ class Instances:
         self.albedo_rows = np.tile(character.albedo_over_pi, (1, count))  # (V, I·3): radiance's layout
         self.character_lights = np.zeros((count, c, 3), np.float32)
         self.skinning = SkinningWork(mesh, count)
-        self.rigid_parts = [FrameRigidPart() for _ in range(count)]
+        self.rigid_parts = [RigidPartWork() for _ in range(count)]
         self.clip_ids = self.clip_plan = None  # the clips sampled last, and their plan (Character.sample)
         self.features = self.block_lights = self.weights = None
         if model is not None:

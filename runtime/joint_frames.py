@@ -21,7 +21,7 @@ from .sh import light_rotations
 DEGENERATE = 1e-12  # a column shorter than this has no direction
 
 
-class FrameAxes:
+class JointAxes:
     """Gram–Schmidt frames of many joint matrices at once (``shape`` of them: a count,
     or instances × joints), as columns: every operand is a row of those values (small
     numpy calls on strided views cost several times more), in buffers reused from
@@ -65,7 +65,7 @@ def joint_rotations(matrices, out):
     (each rotation R transposed: Rᵀ maps scene directions into the joint's frame); the
     identity where a matrix has no frame."""
     columns = np.ascontiguousarray(matrices[:, :3, :2].transpose(2, 1, 0))  # c₀, c₁ as (3, U) each
-    axes = FrameAxes(len(matrices)).compute(columns[0], columns[1], np.empty((9, len(matrices))))
+    axes = JointAxes(len(matrices)).compute(columns[0], columns[1], np.empty((9, len(matrices))))
     out[...] = axes.T.reshape(-1, 3, 3)
     return out
 
@@ -86,7 +86,7 @@ class JointLighting:
     ``frames`` ``(B,)``: the palette entry of each block (None: every block lives in
     the character frame); ``palette_size``: P. Immutable; the buffers are a crowd's
     :class:`LightingWork`. :meth:`update` takes the first two columns of each
-    entry's joint matrix, makes its frame (:class:`FrameAxes`), turns each
+    entry's joint matrix, makes its frame (:class:`JointAxes`), turns each
     instance's world light into its frames and its character frame (which the
     instances report too) in one batched rotation, then gathers it per block: all on
     rotations as columns.
@@ -142,7 +142,7 @@ class LightingWork:
         instance = np.arange(count)[:, None] * (lighting.palette_size * 16)
         self.columns_index = (instance + lighting.entries * 16)[None] + (component * 4 + column)[:, None, None]
         self.columns = np.empty((6, count, turns))
-        self.axes = FrameAxes((count, turns))
+        self.axes = JointAxes((count, turns))
         coefficient, channel = np.arange(size), np.arange(3)[:, None]
         instances = np.arange(count)[:, None, None]
         self.block_index = self.rotation.flat_index(coefficient, channel, lighting._block_turn[:, None, None, None],

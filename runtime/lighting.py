@@ -1,53 +1,12 @@
 """Distant lighting as RGB radiance SH in the world frame, and its conversions.
 
 ``Lighting`` holds L_k, the SH coefficients of the incident radiance L(ω), as an
-``(order², 3)`` float64 array in the project's convention (``sh.py``: real, orthonormal,
-no Condon–Shortley phase, k = l² + l + m, raw x, y, z) and in the world frame (glTF's
-scene frame: right-handed, +y up). With transfer T (cosine-weighted visibility, see
-ARCHITECTURE.md) a vertex of albedo ρ shades as ρ/π · Σ_k T_k L_k; unoccluded, that is
-ρ/π · E(n), with the irradiance E(n) = Σ A_l L_lm Y_lm(n), A_l = π, 2π/3, π/4, 0, …
-
-Equirectangular images (``from_equirect``): row 0 is the top of the image and looks
-up (+y), the last row looks down (−y); the centre column looks along −z (where a glTF
-camera with no rotation looks), the column three quarters across along +x, the quarter
-column along −x and the left and right edges along +z. So the image reads as a panorama
-seen from inside: turning right in the world is moving right in the image. Pixel (i, j)
-of an H × W image covers the polar angle θ ∈ [π i/H, π (i+1)/H] from +y and the azimuth
-φ ∈ [2π j/W − π, 2π (j+1)/W − π] from −z towards +x: ω = (sin φ sin θ, cos θ, −cos φ sin θ).
-
-Other engines' SH (orders above 3 are truncated on export, missing bands are zero on
-import; ``with_order`` does either):
-
-- three.js ``SphericalHarmonics3.coefficients`` (and ``LightProbe.sh``): 9 RGB radiance
-  coefficients in the order L00, L1−1, L10, L11, L2−2, L2−1, L20, L21, L22 with the basis
-  0.282095, 0.488603·(y, z, x), 1.092548·(xy, yz), 0.315392·(3z² − 1), 1.092548·xz,
-  0.546274·(x² − y²) (``getBasisAt`` in three.js src/math/SphericalHarmonics3.js; its
-  ``getIrradianceAt`` applies π, 2π/3, π/4). three.js is right-handed and +y up like
-  glTF: the numbers are ours, with no rescaling and no sign change.
-- Unity ``SphericalHarmonicsL2`` as a ``(3, 9)`` array ``[channel, coefficient]``.
-  Unity is left-handed and +y up; UnityGLTF (``SchemaExtensions.
-  CoordinateSpaceConversionScale = (−1, 1, 1)``) and glTFast import glTF by negating x
-  (UniGLTF negates z instead: pass ``mirror="z"``). Mirroring flips the sign of each
-  coefficient whose polynomial is odd in that axis (x: L11, L2−2, L21). Unity's
-  coefficients are not radiance: its shaders (``ShadeSH9``, with
-  unity_SHAr = (c3, c1, c2, c0 − c6), unity_SHBr = (c4, c5, 3 c6, c7), unity_SHC = c8)
-  evaluate c0 + c1 y + c2 z + c3 x + c4 xy + c5 yz + c6 (3z² − 1) + c7 xz + c8 (x² − y²)
-  and multiply by the albedo, so we assume c_k = Y-constant_k · A_l · L_k / π: the
-  irradiance over π, the outgoing radiance of a white Lambertian surface. The ordering
-  is that of Unity's manual (Light Probes: technical information); the constants as
-  folded in by pema99/SHTools (``RawCoefficientsToUnityConvention``) and by
-  shivaduke28/shader-sh's re-implementation of ``AddDirectionalLight``; with that
-  reading ``AddAmbientLight(c)`` adds c to c0, i.e. uniform radiance c. Unity's own
-  basis carries a Condon–Shortley sign, but the stored numbers multiply the
-  sign-free polynomials above, so no sign change beyond the mirror is needed.
-- glTF ``EXT_lights_image_based`` ``irradianceCoefficients`` (``from_irradiance``): the
-  spec calls them "spherical harmonic coefficients for irradiance up to l=2" citing
-  Ramamoorthi & Hanrahan (whose basis is ours), and its reference loader (Babylon.js)
-  scales them by the light's intensity and divides by π to get Lambertian radiance
-  E/π: so they are E_lm = A_l L_lm, the irradiance's own SH, neither over π nor
-  premultiplied by basis constants. Current Babylon.js evaluates its SH with a
-  Condon–Shortley sign on the m = ±1 terms; files written by it would have L1±1, L2±1
-  negated, which nothing in a file tells apart.
+``(order², 3)`` float64 array in the project's convention (``sh.py``) and in glTF's
+world frame (right-handed, +y up); a vertex of albedo ρ and transfer T shades as
+ρ/π · Σ_k T_k L_k. It converts from equirectangular images and glTF
+``EXT_lights_image_based`` irradiance, and to and from three.js and Unity SH; the
+orientations, bases and signs of each, and the sources they were read from, are in
+docs/LIGHTING.md.
 """
 
 import json

@@ -8,7 +8,7 @@ from .skinning import SkinningWork
 
 
 class Rig:
-    """Poses a :class:`SkinnedMesh` with a :class:`Skeleton`, one pose per call.
+    """Skins a :class:`SkinnedMesh` with a :class:`Skeleton`, one pose per call.
 
     Holds its own scratch, so one rig serves one thread; :meth:`clone` shares the
     immutable data and gives fresh scratch for another.
@@ -27,14 +27,14 @@ class Rig:
         return Rig(self.skeleton, self.mesh)
 
     def empty_vertices(self):
-        """A ``(V, 3)`` float32 buffer for :meth:`pose`'s outputs."""
+        """A ``(V, 3)`` float32 buffer for :meth:`skin`'s outputs."""
         return np.empty((self.mesh.vertex_count, 3), dtype=np.float32)
 
     def global_matrices(self, pose):
         """Scene-space node matrices ``(N, 4, 4)`` of a pose (the rig's buffer: copy to keep)."""
         return self.skeleton.global_matrices(pose[None], out=self._global, scratch=self._local)[0]
 
-    def pose(self, pose, out_positions=None, out_normals=None):
+    def skin(self, pose, out_positions=None, out_normals=None):
         """Scene-space skinned positions and unit normals ``(V, 3)`` float32 of a pose."""
         out_positions = self.empty_vertices() if out_positions is None else out_positions
         out_normals = self.empty_vertices() if out_normals is None else out_normals
@@ -44,7 +44,7 @@ class Rig:
 
     @property
     def joint_matrices(self):
-        """The joint matrices ``(P, 4, 4)`` of the latest :meth:`pose` or :meth:`palette` (the buffer)."""
+        """The joint matrices ``(P, 4, 4)`` of the latest :meth:`skin` or :meth:`palette` (the buffer)."""
         return self._palette[0]
 
     def palette(self, pose):

@@ -3,10 +3,14 @@
 Real, orthonormal, no Condon–Shortley phase (the three.js / Unity convention), index
 k = l² + l + m; order n means bands l = 0 … n − 1 and n² coefficients. The formulas are
 applied to the raw x, y, z of a direction (so Y₁,₋₁ ∝ y, Y₁,₀ ∝ z, Y₁,₁ ∝ x).
+
+Rotation has one public API in three forms: :func:`rotate_sh` turns coefficient rows
+in one call, :func:`sh_rotation` gives the matrix, :func:`light_rotations` turns many
+lights by many rotations in its own buffers, as a runtime does every frame.
 """
 
 from functools import lru_cache
-from math import acos, atan2, factorial, hypot, pi, sqrt
+from math import factorial, pi, sqrt
 
 import numpy as np
 
@@ -110,15 +114,20 @@ def clamped_cosine(normals, order):
     return y
 
 
-def rotate_sh(coefficients, rotations, order):
+def rotate_sh(coefficients, rotations, order, angles=None):
     """Coefficients of f(Rᵀω) from those of f(ω): the function turned by R.
 
     ``coefficients`` ``(V, order²)``; ``rotations`` one proper rotation ``(3, 3)`` for
-    all rows or ``(V, 3, 3)``, one per row. For a transfer vector baked in a local frame
-    F (world = F·local) ``rotate_sh(t, F)`` gives it in the world.
+    all rows or ``(V, 3, 3)``, one per row, or None with ``angles`` (α, β, γ), R =
+    Rz(α)·Ry(β)·Rz(γ), each one per row or one for all. For a transfer vector baked in
+    a local frame F (world = F·local) ``rotate_sh(t, F)`` gives it in the world.
+
+    The one-call form; :func:`sh_rotation` gives the matrix, :func:`light_rotations`
+    the batched, allocation-free form a runtime turns its lights with every frame.
     """
-    r = np.asarray(rotations, dtype=np.float64)
-    return rotate_sh_euler(coefficients, *zyz_angles(r), order)
+    if angles is None:
+        angles = zyz_angles(np.asarray(rotations, dtype=np.float64))
+    return _rotate_zyz(coefficients, *angles, order)
 
 
 def zyz_angles(rotations):
@@ -135,18 +144,7 @@ def zyz_angles(rotations):
     return alpha, beta, gamma
 
 
-def zyz_angle_triple(rotation):
-    """:func:`zyz_angles` of one rotation as three floats, in scalar arithmetic (a
-    runtime turns one light per frame; numpy's per-call cost would dominate)."""
-    r = [[float(v) for v in row] for row in rotation]
-    beta = acos(min(1.0, max(-1.0, r[2][2])))
-    if hypot(r[0][2], r[1][2]) < 1e-9:
-        flip = 1.0 if r[2][2] > 0 else -1.0
-        return atan2(flip * r[1][0], flip * r[0][0]), beta, 0.0
-    return atan2(r[1][2], r[0][2]), beta, atan2(r[2][1], -r[2][0])
-
-
-def rotate_sh_euler(coefficients, alpha, beta, gamma, order):
+def _rotate_zyz(coefficients, alpha, beta, gamma, order):
     """``rotate_sh`` for R = Rz(α)·Ry(β)·Rz(γ), angles one per row or one for all.
 
     Ry(β) = Rx(−90°)·Rz(β)·Rx(90°), so the work is three turns about z, which only mix
@@ -205,7 +203,7 @@ def _quarter_turns(order):
 
 def sh_rotation(rotation, order):
     """The ``(order², order²)`` block-diagonal matrix D with D·c = ``rotate_sh(c, R)``."""
-    return ShRotation(order).matrix(np.asarray(rotation, dtype=np.float64)).copy()
+    return _ZyzRotations(order, 1).matrices(np.asarray(rotation, dtype=np.float64)[None])[0].copy()
 
 
 @lru_cache(maxsize=None)
@@ -226,47 +224,11 @@ def _turn_tables(order):
             np.repeat([0.0, 0.0, -pi / 2, pi / 2], len(pairs)))
 
 
-class ShRotation:
-    """The rotation matrix of one turn at a time, built in its own buffers.
-
-    For a runtime that turns the lighting every frame: D = Z(α)·Qᵀ·Z(β)·Q·Z(γ) with Q
-    the fixed quarter-turn bands and each Z written in place (its entries are
-    cos(mθ − phase)), so a frame costs a few small products and allocates nothing.
-    """
-
-    def __init__(self, order):
-        self.order = check_order(order)
-        count = self.order * self.order
-        self._quarter, self._quarter_t, self._rows, self._cols, self._m, self._phase = _turn_tables(self.order)
-        self._entries = np.empty(len(self._m))
-        self._turn = np.eye(count)
-        self._left, self._right = np.empty((count, count)), np.empty((count, count))
-        self._matrix = np.empty((count, count))
-
-    def matrix(self, rotation):
-        """D for the proper rotation ``rotation`` (3×3): the buffer, valid until the next call."""
-        alpha, beta, gamma = zyz_angle_triple(rotation)
-        np.matmul(self._z_turn(alpha), self._quarter_t, out=self._left)
-        np.matmul(self._left, self._z_turn(beta), out=self._right)
-        np.matmul(self._right, self._quarter, out=self._left)
-        return np.matmul(self._left, self._z_turn(gamma), out=self._matrix)
-
-    def rotate(self, coefficients, rotation, out):
-        """``out = D·coefficients`` for ``(order², …)`` coefficients (columns, e.g. RGB)."""
-        return np.matmul(self.matrix(rotation), coefficients, out=out)
-
-    def _z_turn(self, angle):
-        np.multiply(self._m, angle, out=self._entries)
-        self._entries -= self._phase
-        np.cos(self._entries, out=self._entries)
-        self._turn[self._rows, self._cols] = self._entries
-        return self._turn
-
-
-class ShRotations:
-    """:class:`ShRotation` for ``count`` turns of each of ``lights`` lights at once, in
-    its own buffers: exact at any order, from vectorized Z-Y-Z angles and batched
-    products. :class:`PolynomialShRotations` is the faster one up to order 4.
+class _ZyzRotations:
+    """The SH rotations of ``count`` turns of each of ``lights`` lights at once, in its
+    own buffers, D = Z(α)·Qᵀ·Z(β)·Q·Z(γ) with Q the fixed quarter-turn bands and each Z
+    written in place (its entries are cos(mθ − phase)): exact at any order, from vectorized Z-Y-Z angles and batched
+    products. :class:`_PolynomialRotations` is the faster one up to order 4.
 
     Both take rotations as columns too: write R's entries into ``entries`` ``(9,
     lights·count)`` (row 3a + i holds R[a, i]; light p's turns are columns p·count …
@@ -321,14 +283,14 @@ class ShRotations:
         return _rotate_by_turning(self, coefficients, rotations, out)
 
 
-class PolynomialShRotations:
+class _PolynomialRotations:
     """Band l of D(R) is a polynomial of degree l in the nine entries of R (it is a
     piece of R's l-th symmetric power), so the lights that rotations turn are a few
     products of R's monomials with matrices folded from each light once per call:
     about a dozen numpy calls for all lights and rotations together, no trigonometry.
-    Rotations are columns (:class:`ShRotations` says how), so every operand is a
+    Rotations are columns (:class:`_ZyzRotations` says how), so every operand is a
     contiguous row of ``lights·count`` values, which small numpy calls need to be
-    fast. The polynomials are fitted, exactly, to :class:`ShRotations` on seeded
+    fast. The polynomials are fitted, exactly, to :class:`_ZyzRotations` on seeded
     rotations; order ≤ 4 (165 cubic monomials; degree l has C(l + 8, 8))."""
 
     MAX_ORDER = 4
@@ -419,7 +381,7 @@ def _rotation_polynomials(order):
     monomials = [None, r]
     monomials.append(r[:, pairs[0]] * r[:, pairs[1]])
     monomials.append(monomials[2][:, triples[0]] * r[:, triples[1]])
-    exact = ShRotations(order, count).matrices(turns)
+    exact = _ZyzRotations(order, count).matrices(turns)
     polynomials = [None]
     for l, band in enumerate(band_slices(order)[1:], start=1):
         width = 2 * l + 1
@@ -432,6 +394,6 @@ def light_rotations(order, count, lights=1, dtype=np.float64):
     """The fastest exact batched rotation for ``order`` (``count`` turns of each of
     ``lights`` lights): polynomial up to order 4, evaluated in ``dtype`` (above, the
     Z-Y-Z products always run in float64)."""
-    if check_order(order) <= PolynomialShRotations.MAX_ORDER:
-        return PolynomialShRotations(order, count, lights, dtype)
-    return ShRotations(order, count, lights)
+    if check_order(order) <= _PolynomialRotations.MAX_ORDER:
+        return _PolynomialRotations(order, count, lights, dtype)
+    return _ZyzRotations(order, count, lights)

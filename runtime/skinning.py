@@ -29,8 +29,8 @@ import numpy as np
 class SkinnedMesh:
     """Bind-space geometry and its binding to the skeleton.
 
-    ``positions``/``normals`` ``(V, 3)`` float32 in bind space; ``joints`` ``(V, K)``
-    palette indices and ``weights`` ``(V, K)`` float32 summing to 1; the palette is
+    ``positions``/``normals`` ``(V, 3)`` float32 in bind space; ``joints`` ``(V, I)``
+    palette indices and ``weights`` ``(V, I)`` float32 summing to 1 (I influences); the palette is
     ``palette_nodes (P,)`` skeleton indices with ``inverse_binds (P, 4, 4)``;
     ``triangles (F, 3)`` int32 vertex indices. ``flat_triangles (L,)`` int32 (optional,
     empty when None) lists triangles whose corners belong to no other triangle: they

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..format.codec import model_arrays
 
-FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time (measured: 4 blocks at 32 instances)
+FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time, folded while in cache
 
 
 def model_from_tensors(stored):

@@ -92,7 +92,7 @@ def rigid_part(matrix, out=None):
     The rotation is the polar factor of the 3×3 block (the closest rotation), so it is
     well defined even under non-uniform scale inherited through a rotated parent. It
     is taken from the SVD, whose rounding the bake cache keys depend on (posed
-    vertices in the character frame); a runtime frame uses :class:`FrameRigidPart`.
+    vertices in the character frame); a runtime frame uses :class:`RigidPartWork`.
     """
     out = np.empty((4, 4), dtype=np.float64) if out is None else out
     u, _, vt = np.linalg.svd(matrix[:3, :3])
@@ -132,11 +132,11 @@ def polar_rotation(block):
     return None
 
 
-class FrameRigidPart:
+class RigidPartWork:
     """:func:`rigid_part` once a frame, within about 1e-14 of it: the last result again when
     the 3×3 block repeats (a root that never turns), :func:`polar_rotation` otherwise,
-    the SVD only where that gives up. Inside a frame, with its code out of cache,
-    ``np.linalg.svd`` of one 3×3 costs about 100 µs (15 µs on its own)."""
+    the SVD only where that gives up: an SVD of one 3×3 inside a frame, its code out of
+    cache, costs several times what it costs alone (docs/NOTEBOOK.md, "Rigid parts")."""
 
     def __init__(self):
         self._block = None

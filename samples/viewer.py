@@ -16,7 +16,9 @@ from ..exporter.baselines import ambient_occlusion
 from ..exporter.light_sources import load_lighting
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
-from .playback import Camera, CrowdLayout, PlaybackError, clip_times, exposure_for, open_clip, unshadowed_radiance
+from ..preview.camera import Camera, CrowdLayout
+from ..preview.pictures import exposure_for, unshadowed_radiance
+from .playback import PlaybackError, clip_times, open_clip
 
 MODES = ("artprt", "unshadowed", "static AO")
 

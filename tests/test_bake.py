@@ -7,9 +7,9 @@ from scipy.special import eval_legendre
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, frame_angles, hemisphere_directions,
-                                  tangent_frames, trace_frame)
+                                  tangent_bases, trace_frame)
 from artprt.exporter.bake_cache import BakeCache, frame_key, settings_digest
-from artprt.exporter.frames import ClipSpan, Frame, select_frames
+from artprt.exporter.frames import ClipSpan, PoseSample, select_samples
 from artprt.exporter.metrics import transfer_error
 from artprt.runtime.sh import clamped_cosine, sh_basis, sh_rotation
 from artprt.samples.sample_character import SAMPLE_PATH
@@ -136,7 +136,7 @@ def test_direction_sets_are_cosine_distributed_and_frames_orthonormal():
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     n[0], n[1], n[2] = (0, 0, -1), (0, 0, 1), (0.6, 0.8, 0)
     for azimuths in (None, np.linspace(0, 6, 100)):
-        f = tangent_frames(*frame_angles(n, azimuths))
+        f = tangent_bases(*frame_angles(n, azimuths))
         np.testing.assert_allclose(f.transpose(0, 2, 1) @ f, np.broadcast_to(np.eye(3), f.shape), atol=1e-12)
         np.testing.assert_allclose(f[:, :, 2], n, atol=1e-12)
         np.testing.assert_allclose(np.linalg.det(f), 1, atol=1e-12)
@@ -153,7 +153,7 @@ def sample():
 
 
 def sample_frames(sample, count=2):
-    return select_frames(sample, [ClipSpan("wave", 0.0, 1.0)], fps=30, max_frames=count)  # distinct poses
+    return select_samples(sample, [ClipSpan("wave", 0.0, 1.0)], fps=30, max_frames=count)  # distinct poses
 
 
 def test_error_falls_with_rays(sample):
@@ -255,7 +255,7 @@ def test_saved_bake_has_the_documented_arrays(sample, tmp_path):
 
 
 def test_a_pose_that_comes_back_is_traced_once(sample):
-    loop = [Frame("wave", 0.0), Frame("wave", 1.0), Frame("wave", 2.0)]  # wave ends where it starts
+    loop = [PoseSample("wave", 0.0), PoseSample("wave", 1.0), PoseSample("wave", 2.0)]  # wave ends where it starts
     result = bake(sample, loop, BakeSettings(rays=16), progress=False)
     assert result.repeated_frames == 1 and result.cached_frames == 0
     assert result.rays_traced == 2 * sample.mesh.vertex_count * 16
@@ -264,7 +264,7 @@ def test_a_pose_that_comes_back_is_traced_once(sample):
 
 
 def test_turning_and_moving_the_whole_character_leaves_its_transfer(sample):
-    frames = [Frame("walk", 0.4)]
+    frames = [PoseSample("walk", 0.4)]
     settings = BakeSettings(rays=64, directions="shared")
     upright = bake(sample, frames, settings, progress=False).transfer
     turned = load_character(SAMPLE_PATH)
@@ -276,7 +276,7 @@ def test_turning_and_moving_the_whole_character_leaves_its_transfer(sample):
 
 
 def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
-    positions, normals = _posed(sample, Frame("walk", 0.2))
+    positions, normals = _posed(sample, PoseSample("walk", 0.2))
     triangles = sample.mesh.triangles
     base = BakeSettings()
     key = frame_key(settings_digest(base, triangles), positions, normals)
@@ -293,7 +293,7 @@ def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
 
 
 def test_rotated_sets_turn_with_each_frame_and_shared_sets_do_not(sample):
-    positions, normals = _posed(sample, Frame("walk", 0.2))
+    positions, normals = _posed(sample, PoseSample("walk", 0.2))
     for directions, differs in (("rotated", True), ("shared", False)):
         settings = BakeSettings(rays=8, directions=directions)
         a, b, again = (FrameTracer(positions, normals, sample.mesh.triangles, settings, seed).frames

@@ -5,7 +5,7 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake, posed_frames
-from artprt.exporter.frames import Frame
+from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 from conftest import shared_asset
 from sh_reference import monte_carlo_transfer
@@ -16,7 +16,7 @@ from test_bake import energies
     ("Fox.glb", "Walk", 0.3), ("RobotExpressive.glb", "Dance", 1.0), ("BrainStem.glb", "animation_0", 10.0)])
 def test_transfer_agrees_with_an_independent_baker(name, clip, time):
     character = load_character(shared_asset(name))
-    frame = [Frame(clip, time)]
+    frame = [PoseSample(clip, time)]
     ours = bake(character, frame, BakeSettings(rays=1024), jobs=2, progress=False).transfer[0]
     positions, normals = next(posed_frames(character, frame))
     vertices = np.random.default_rng(0).choice(len(positions), 600, replace=False)

@@ -9,7 +9,7 @@ from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_model, block_quantization_error, block_rows
 from artprt.exporter.export import frame_features
 from artprt.exporter.fit import FitSums, LinearTransferFit, search_reduction
-from artprt.exporter.frames import parse_clip_list, select_frames
+from artprt.exporter.frames import parse_clip_list, select_samples
 from artprt.exporter.metrics import transfer_error, weighted_squares
 from artprt.runtime import Character, Lighting
 from artprt.runtime.features import PoseFeatures
@@ -22,7 +22,7 @@ SIZE = 512
 @pytest.fixture(scope="module")
 def fitted():
     source = load_character(SAMPLE_PATH)
-    frames = select_frames(source, parse_clip_list("walk,wave"), fps=10.0)
+    frames = select_samples(source, parse_clip_list("walk,wave"), fps=10.0)
     features = frame_features(source, PoseFeatures(source.skeleton), frames)
     transfer = bake(source, frames, BakeSettings(rays=16), jobs=2, progress=False).transfer
     sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], 4, components=6)

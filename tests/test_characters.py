@@ -24,9 +24,9 @@ def test_shared_characters_load_and_every_clip_poses(shared_character_path):
     assert skeleton.depth[skeleton.root_joint] == skeleton.depth[skeleton.joints].min()
     positions, normals = c.rig.empty_vertices(), c.rig.empty_vertices()
     pose = c.skeleton.rest_pose()
-    for clip in c.clips:
+    for clip in c.clips.values():
         for t in np.linspace(0, clip.duration, 7):
-            c.rig.pose(clip.sample(t, out=pose), positions, normals)
+            c.rig.skin(clip.sample(t, out=pose), positions, normals)
             assert np.isfinite(positions).all() and np.isfinite(normals).all(), (clip.name, t)
             assert np.allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-5)
 
@@ -36,7 +36,7 @@ def test_shared_characters_load_and_every_clip_poses(shared_character_path):
 def test_posing_agrees_with_an_independent_gltf_implementation(name, clip, time):
     path = shared_asset(name)
     c = load_character(path)
-    ours, _ = c.rig.pose(c.clip(clip).sample(time))
+    ours, _ = c.rig.skin(c.clip(clip).sample(time))
     theirs = Reference(path).posed_positions(clip, time)
     diagonal = np.linalg.norm(theirs.max(0) - theirs.min(0))
     assert np.abs(ours - theirs).max() <= 1e-4 * diagonal
@@ -44,8 +44,8 @@ def test_posing_agrees_with_an_independent_gltf_implementation(name, clip, time)
 
 def test_sample_character_agrees_with_the_reference_too():
     c = load_character(SAMPLE_PATH)
-    for clip in c.clips:
-        ours, _ = c.rig.pose(clip.sample(clip.duration * 0.4))
+    for clip in c.clips.values():
+        ours, _ = c.rig.skin(clip.sample(clip.duration * 0.4))
         theirs = Reference(SAMPLE_PATH).posed_positions(clip.name, clip.duration * 0.4)
         assert np.abs(ours - theirs).max() <= 1e-4 * np.linalg.norm(np.ptp(theirs, axis=0))
 
@@ -65,7 +65,7 @@ def test_rest_pose_skinning_reproduces_the_scene_space_mesh(name):
     path = SAMPLE_PATH if name == "sample" else shared_asset(name)
     c = load_character(path)
     rest = c.skeleton.rest_pose()
-    skinned, _ = c.rig.pose(rest)
+    skinned, _ = c.rig.skin(rest)
     globals_ = c.rig.global_matrices(rest)
     checked = 0
     for part in c.parts:

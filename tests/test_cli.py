@@ -34,7 +34,7 @@ def test_pose_writes_the_skinned_mesh_in_vertex_order(tmp_path, suffix):
     result = artprt("pose", SAMPLE_PATH, "--clip", "wave", "--time", "1.0", "-o", out)
     assert result.returncode == 0, result.stderr
     c = load_character(SAMPLE_PATH)
-    expected, _ = c.rig.pose(c.clip("wave").sample(1.0))
+    expected, _ = c.rig.skin(c.clip("wave").sample(1.0))
     written = trimesh.load(out, process=False, force="mesh")
     assert np.allclose(written.vertices, expected, atol=1e-5)
     assert np.array_equal(written.faces, c.mesh.triangles)

@@ -6,14 +6,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from artprt.exporter.frames import MAX_FRAMES, ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_frames
+from artprt.exporter.frames import MAX_FRAMES, ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
 from artprt.samples.playback import PlaybackError, clip_times
 
 HOSTILE_NAMES = ["Hit,Heavy", "Run@Fast", "a\\b", "ends\\", "\\@,", "x@y@1:2", "tab\there"]
 
 
 def clips(**durations):
-    """A stand-in for a character: clips by name and duration, as select_frames reads them."""
+    """A stand-in for a character: clips by name and duration, as select_samples reads them."""
     found = {name: SimpleNamespace(name=name, duration=d) for name, d in durations.items()}
     return SimpleNamespace(clips=list(found.values()), clip=found.__getitem__)
 
@@ -47,13 +47,13 @@ def test_an_unescaped_at_without_a_span_says_how_to_escape():
 def test_frames_of_a_huge_clip_are_counted_not_made():
     character = clips(long=1e7)
     start = time.perf_counter()
-    frames = select_frames(character, None, fps=30, max_frames=3)
+    frames = select_samples(character, None, fps=30, max_frames=3)
     assert [f.time for f in frames] == pytest.approx([0.0, 5e6, 1e7], rel=1e-5)
     assert time.perf_counter() - start < 0.5
     with pytest.raises(SpanError, match=f"300,000,[0-9,]+ frames at 30 fps, more than the {MAX_FRAMES:,}.*'long'"):
-        select_frames(character, None, fps=30)
+        select_samples(character, None, fps=30)
     with pytest.raises(SpanError, match="too many frames to count"):
-        select_frames(clips(endless=3e38), None, fps=1000, max_frames=2)
+        select_samples(clips(endless=3e38), None, fps=1000, max_frames=2)
 
 
 def test_counted_frames_are_the_frames_the_time_grid_gives():

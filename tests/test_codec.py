@@ -12,7 +12,7 @@ from artprt.samples.sample_character import SAMPLE_PATH
 
 def test_a_character_reads_back_as_it_was_written():
     character = load_character(SAMPLE_PATH)
-    tensors = codec.character_tensors(character.skeleton, character.mesh, character.clips)
+    tensors = codec.character_tensors(character.skeleton, character.mesh, character.clips.values())
     assert all(match(name) for name in tensors)
     mesh = SkinnedMesh(**codec.mesh_arrays(tensors))
     for name in ("positions", "normals", "triangles", "joints", "palette_nodes", "inverse_binds"):
@@ -22,7 +22,7 @@ def test_a_character_reads_back_as_it_was_written():
     np.testing.assert_array_equal(skeleton["parents"], character.skeleton.parents)
     np.testing.assert_allclose(skeleton["rest"]["rotation"], character.skeleton.rest.rotation, atol=1e-7)
     paths = codec.clip_arrays(tensors, 0)
-    group = {g.path: g for g in character.clips[0].groups}
+    group = {g.path: g for g in next(iter(character.clips.values())).groups}
     assert set(paths) == set(group)
     for path, arrays in paths.items():
         np.testing.assert_array_equal(arrays["nodes"], group[path].nodes)

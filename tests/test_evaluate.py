@@ -14,10 +14,11 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
 from artprt.exporter.baselines import ambient_occlusion
-from artprt.exporter.evaluate import EvaluateOptions, EvaluationError, dynamic_frames, evaluate
-from artprt.exporter.frames import Frame, parse_clip_list, select_frames
+from artprt.exporter.evaluate import EvaluateOptions, EvaluationError, dynamic_samples, evaluate
+from artprt.exporter.frames import PoseSample, parse_clip_list, select_samples
 from artprt.exporter.metrics import transfer_error
-from artprt.runtime import Character, PoseFeatures
+from artprt.runtime import Character
+from artprt.runtime.features import PoseFeatures
 from artprt.runtime.sh import clamped_cosine
 from artprt.samples.sample_character import SAMPLE_PATH
 from test_cli import artprt
@@ -38,7 +39,7 @@ def evaluation(sample_asset, tmp_path_factory):
 def test_held_out_error_is_the_asset_transfer_against_its_own_bake(evaluation):
     report, _, asset, cache = evaluation
     source = load_character(SAMPLE_PATH)
-    frames = select_frames(source, parse_clip_list(HELD_OUT))
+    frames = select_samples(source, parse_clip_list(HELD_OUT))
     truth = bake(source, frames, BakeSettings(rays=GT_RAYS), jobs=2, cache=BakeCache(cache), progress=False).transfer
     character = Character.load(asset)
     estimate = np.array([character.transfer(character.clips[f.clip].sample(f.time)) for f in frames])
@@ -49,7 +50,7 @@ def test_held_out_error_is_the_asset_transfer_against_its_own_bake(evaluation):
 def test_noise_is_the_training_bake_against_ground_truth(evaluation):
     report, _, _, cache = evaluation
     source = load_character(SAMPLE_PATH)
-    frames = select_frames(source, parse_clip_list("walk,wave,crouch@0%:50%"))
+    frames = select_samples(source, parse_clip_list("walk,wave,crouch@0%:50%"))
     picked = [frames[i] for i in np.unique(np.round(np.linspace(0, len(frames) - 1, 8)).astype(int))]  # 8, spread
     low, high = (bake(source, picked, BakeSettings(rays=r), jobs=2, cache=BakeCache(cache), progress=False).transfer
                  for r in (32, GT_RAYS))
@@ -79,13 +80,13 @@ def test_ambient_occlusion_of_an_open_vertex_is_one():
 
 def test_dynamic_poses_are_seeded_and_held_by_no_clip():
     source = load_character(SAMPLE_PATH)
-    frames = select_frames(source, parse_clip_list("walk,wave"))
+    frames = select_samples(source, parse_clip_list("walk,wave"))
     features = PoseFeatures(source.skeleton)
 
     def vectors(poses):
         return np.array([features.compute(f.pose) for f in poses])
 
-    first, again, other = (dynamic_frames(source, frames, 8, seed) for seed in (0, 0, 1))
+    first, again, other = (dynamic_samples(source, frames, 8, seed) for seed in (0, 0, 1))
     np.testing.assert_array_equal(vectors(first), vectors(again))
     assert not np.allclose(vectors(first), vectors(other))
     pose = source.skeleton.rest_pose()
@@ -99,9 +100,9 @@ def test_dynamic_poses_are_seeded_and_held_by_no_clip():
 def test_a_frame_with_its_own_pose_bakes_as_its_clip_frame():
     source = load_character(SAMPLE_PATH)
     settings = BakeSettings(rays=16)
-    clip_frame = bake(source, [Frame("walk", 0.3)], settings, progress=False).transfer
+    clip_frame = bake(source, [PoseSample("walk", 0.3)], settings, progress=False).transfer
     pose = source.clip("walk").sample(0.3)
-    posed = bake(source, [Frame("mine", 0.0, pose=pose)], settings, progress=False).transfer
+    posed = bake(source, [PoseSample("mine", 0.0, pose=pose)], settings, progress=False).transfer
     np.testing.assert_array_equal(clip_frame, posed)
 
 
@@ -133,7 +134,7 @@ def test_cli_writes_the_report_and_prints_the_table(sample_asset, tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     (["--baselines", "mean,bogus"], "--baselines mean,bogus: give all, none or some of"),
-    (["--gt-rays", "0"], "--gt-rays: rays must be an integer"),
+    (["--gt-rays", "0"], "--gt-rays must be an integer from 1 to 65536"),
     (["--clips", "nosuch"], "no clip named 'nosuch' (clips: walk, wave, crouch)"),
     ([], "records no held-out clips; give --clips or --dynamic"),
 ])

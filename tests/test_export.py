@@ -9,7 +9,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
 from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, export
-from artprt.exporter.frames import dynamic_frames, frame_pose, parse_clip_list, select_frames
+from artprt.exporter.frames import dynamic_samples, pose_of, parse_clip_list, select_samples
 from artprt.exporter.metrics import transfer_error
 from artprt.format import validate_asset
 from artprt.runtime.character import Character
@@ -44,12 +44,12 @@ def test_the_runtime_reproduces_the_fit_on_training_poses(exported):
     folder, options, report = exported
     character = Character.load(folder / "sample.prt")
     source = load_character(SAMPLE_PATH)
-    frames = select_frames(source, options.train)
-    frames += dynamic_frames(source, frames, character.metadata["bake"]["augment"], AUGMENT_SEED)
+    frames = select_samples(source, options.train)
+    frames += dynamic_samples(source, frames, character.metadata["bake"]["augment"], AUGMENT_SEED)
     baked = bake(source, frames, BakeSettings(order=4, rays=32), cache=BakeCache(folder / "cache"),
                  progress=False).transfer
     pose = character.rest_pose()
-    transfer = np.array([character.transfer(frame_pose(source, f, pose)) for f in frames])
+    transfer = np.array([character.transfer(pose_of(source, f, pose)) for f in frames])
     assert transfer.shape == baked.shape and transfer.dtype == np.float32
     assert transfer_error(transfer, baked) == pytest.approx(report["training_error"], rel=1e-4)
     out = np.empty_like(transfer[0])
@@ -98,19 +98,19 @@ def test_fox_exports_within_the_budget(tmp_path):
 def test_augmented_training_adds_dynamic_poses_that_evaluate_does_not_draw(sample_asset, tmp_path):
     from artprt.exporter.evaluate import EvaluateOptions, EvaluationError, evaluate
     from artprt.exporter.export import AUGMENT_SEED
-    from artprt.exporter.frames import dynamic_frames
+    from artprt.exporter.frames import dynamic_samples
 
     _, cache = sample_asset
     train = parse_clip_list("walk,wave,crouch@0%:50%")
     options = ExportOptions(train=train, rays=32, pca=(8, 32), augment=6)
     report = export(SAMPLE_PATH, tmp_path / "aug.prt", options, jobs=2, cache=BakeCache(cache), progress=False)
     source = load_character(SAMPLE_PATH)
-    clip_frames = select_frames(source, train)
+    clip_frames = select_samples(source, train)
     assert report["training_frames"] == len(clip_frames) + 6
     bake_doc = Character.load(tmp_path / "aug.prt").metadata["bake"]
     assert (bake_doc["augment"], bake_doc["augment_seed"]) == (6, AUGMENT_SEED)
-    trained = np.array([f.pose.rotation for f in dynamic_frames(source, clip_frames, 6, AUGMENT_SEED)])
-    scored = np.array([f.pose.rotation for f in dynamic_frames(source, clip_frames, 6, EvaluateOptions().seed)])
+    trained = np.array([f.pose.rotation for f in dynamic_samples(source, clip_frames, 6, AUGMENT_SEED)])
+    scored = np.array([f.pose.rotation for f in dynamic_samples(source, clip_frames, 6, EvaluateOptions().seed)])
     assert not np.allclose(trained, scored)
     with pytest.raises(EvaluationError, match=f"trained on the dynamic poses of seed {AUGMENT_SEED}"):
         evaluate(SAMPLE_PATH, tmp_path / "aug.prt", tmp_path / "r", EvaluateOptions(dynamic=2, seed=AUGMENT_SEED))

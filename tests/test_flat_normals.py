@@ -98,7 +98,7 @@ def test_synthetic_unindexed_primitive_gets_posed_face_normals(tmp_path):
     mesh = character.mesh
     assert np.array_equal(mesh.flat_triangles, 2 + np.arange(len(strip_triangles()) // 3))  # after the quad's 2
     pose = character.clip("bend").sample(1.0)
-    positions, normals = character.rig.pose(pose)
+    positions, normals = character.rig.skin(pose)
     flat = mesh.triangles[mesh.flat_triangles]
     face = face_normals(positions, flat)
     assert np.max(degrees(normals[flat], face[:, None])) < 1e-3
@@ -110,7 +110,7 @@ def test_synthetic_unindexed_primitive_gets_posed_face_normals(tmp_path):
 def test_synthetic_indexed_primitive_keeps_skinned_rest_normals(tmp_path):
     character = load_character(bend_rig(tmp_path))
     pose = character.clip("bend").sample(0.6)
-    _, normals = character.rig.pose(pose)
+    _, normals = character.rig.skin(pose)
     quad = slice(0, 4)
     np.testing.assert_array_equal(normals[quad], skinned_rest_normals(character, pose)[quad])
     # and those are the rest normals by the inverse transpose of each vertex's blend
@@ -134,7 +134,7 @@ def test_fox_gets_posed_face_normals_for_a_crowd():
     character = load_character(shared_asset("Fox.glb"))
     mesh = character.mesh
     assert np.array_equal(mesh.flat_triangles, np.arange(len(mesh.triangles)))  # unindexed, no NORMAL
-    poses = [clip.sample(t) for clip in character.clips for t in (0.2 * clip.duration, 0.7 * clip.duration)]
+    poses = [clip.sample(t) for clip in character.clips.values() for t in (0.2 * clip.duration, 0.7 * clip.duration)]
     palette = np.array([mesh.palette_matrices(character.rig.global_matrices(p)) for p in poses])
     positions, normals = np.empty((2, len(poses), mesh.vertex_count, 3), np.float32)
     work = SkinningWork(mesh, len(poses))
@@ -144,7 +144,7 @@ def test_fox_gets_posed_face_normals_for_a_crowd():
         face = face_normals(positions[k], mesh.triangles)
         corners = normals[k][mesh.triangles]
         assert np.max(degrees(corners, face[:, None])) < 0.05  # float32 corners of slivers
-        one_positions, one_normals = character.rig.pose(pose)
+        one_positions, one_normals = character.rig.skin(pose)
         np.testing.assert_array_equal(one_normals, normals[k])  # a crowd skins as one instance does
 
 
@@ -215,7 +215,7 @@ def test_flat_triangles_round_trip_through_a_prt(tmp_path):
     crowd.poses[0].assign(pose)
     runtime.joint_matrices(crowd)
     runtime.skin(crowd)
-    _, normals = fox.rig.pose(pose)  # the bake's, from float64 inverse binds and float32 weights
+    _, normals = fox.rig.skin(pose)  # the bake's, from float64 inverse binds and float32 weights
     face = face_normals(crowd.positions[0], fox.mesh.triangles)
     assert np.max(degrees(crowd.normals[0][fox.mesh.triangles], face[:, None])) < 0.05
     assert np.max(degrees(crowd.normals[0], normals)) < 0.05
@@ -262,12 +262,12 @@ def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
     ray count and another seed: the difference is the bake's noise, where skinned rest
     normals differ by their bias (E ≈ 0.14 there)."""
     from artprt.exporter.bake import BakeSettings, bake, posed_frames, trace_frame
-    from artprt.exporter.frames import Frame
+    from artprt.exporter.frames import PoseSample
     from artprt.exporter.metrics import transfer_error
 
     character = load_character(shared_asset("Fox.glb"))
     triangles = character.mesh.triangles
-    frames = [Frame("Walk", 0.3), Frame("Run", 0.5)]
+    frames = [PoseSample("Walk", 0.3), PoseSample("Run", 0.5)]
     baked = bake(character, frames, BakeSettings(rays=256), jobs=2, progress=False).transfer
     reference, skinned_rest = [], []
     reference_settings = BakeSettings(rays=1024, seed=1000)
@@ -286,7 +286,7 @@ def test_the_gpu_gives_flat_corners_the_normals_the_cpu_does():
     """Fox on the GPU path, a mirrored instance among them: transform feedback reads back
     the posed faces' normals the CPU's skinning writes."""
     source = load_character(shared_asset("Fox.glb"))
-    character = Character(source.skeleton, source.mesh, {clip.name: clip for clip in source.clips}, None, None,
+    character = Character(source.skeleton, source.mesh, dict(source.clips), None, None,
                           {"source": {"file": "Fox.glb"}})
     crowd = character.new_instances(3)
     crowd.placements[2, :3, :3] = np.diag([-1.0, 1.0, 1.0])  # mirrored: the faces' winding turns over

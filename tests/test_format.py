@@ -9,7 +9,7 @@ import pytest
 from prt_assets import block_tensors, tiny_metadata, tiny_tensors
 
 from artprt.format import FormatError, asset_bytes, read_asset, validate_asset, write_asset
-from artprt.format.container import encode
+from artprt.format.container import container_bytes
 from artprt.format.metadata import DOCUMENT_KEY, SCHEMA_VERSION, dumps
 
 
@@ -306,14 +306,14 @@ def test_overlapping_tensors_are_refused(tmp_path):
 
 def test_a_file_without_the_document_is_not_an_asset(tmp_path):
     path = tmp_path / "plain.safetensors"
-    path.write_bytes(encode({"x": np.zeros(3, np.float32)}, {"format": "pt"}))
+    path.write_bytes(container_bytes({"x": np.zeros(3, np.float32)}, {"format": "pt"}))
     with pytest.raises(FormatError, match="__metadata__.artprt: is missing: not an artprt asset"):
         read_asset(path)
 
 
 def test_metadata_document_must_be_an_object(tmp_path):
     path = tmp_path / "list.prt"
-    path.write_bytes(encode(tiny_tensors(), {DOCUMENT_KEY: dumps([1, 2])}))
+    path.write_bytes(container_bytes(tiny_tensors(), {DOCUMENT_KEY: dumps([1, 2])}))
     with pytest.raises(FormatError, match="must be a JSON object"):
         read_asset(path)
 

@@ -35,7 +35,7 @@ def assert_character_round_trips(character, asset):
     if character.texcoords is not None:
         np.testing.assert_array_equal(asset["mesh/texcoords"], character.texcoords)
     np.testing.assert_array_equal(asset["mesh/material_index"], character.material_index)
-    for original, rebuilt in zip(character.clips, clips_from_tensors(asset.tensors, asset.metadata, character.skeleton.rest), strict=True):
+    for original, rebuilt in zip(character.clips.values(), clips_from_tensors(asset.tensors, asset.metadata, character.skeleton.rest), strict=True):
         assert rebuilt.name == original.name and rebuilt.duration == pytest.approx(original.duration)
         for t in np.linspace(0, original.duration, 7):
             a, b = original.sample(t), rebuilt.sample(t)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from artprt.exporter import GltfError, load_character
-from artprt.exporter.frames import ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_frames
+from artprt.exporter.frames import ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
 from artprt.samples.sample_character import SAMPLE_PATH
 from conftest import shared_asset
 
@@ -15,7 +15,7 @@ def sample():
 
 
 def times(character, text, **options):
-    return np.array([f.time for f in select_frames(character, parse_clip_list(text), **options)])
+    return np.array([f.time for f in select_samples(character, parse_clip_list(text), **options)])
 
 
 def test_a_whole_clip_is_sampled_at_k_over_fps_with_both_ends(sample):
@@ -33,17 +33,17 @@ def test_percent_spans_split_a_clip_without_gap_or_overlap(sample):
 def test_second_spans_keep_start_up_to_before_end(sample):
     np.testing.assert_allclose(times(sample, "wave@0.5:1.0"), np.arange(15, 30) / 30)
     np.testing.assert_allclose(times(sample, "wave@1.5:"), np.arange(45, 61) / 30)
-    frames = select_frames(sample, parse_clip_list("walk, wave@0:0.1"))
+    frames = select_samples(sample, parse_clip_list("walk, wave@0:0.1"))
     assert [f.clip for f in frames] == ["walk"] * 31 + ["wave"] * 3
 
 
 def test_stride_and_cap(sample):
     np.testing.assert_allclose(times(sample, "wave", stride=10), np.arange(0, 61, 10) / 30)
-    both = select_frames(sample, parse_clip_list("walk,wave"), stride=10)
+    both = select_samples(sample, parse_clip_list("walk,wave"), stride=10)
     assert [f.time for f in both if f.clip == "wave"][:2] == [0.0, 1 / 3]  # counted per clip
     capped = times(sample, "wave", max_frames=5)
     np.testing.assert_allclose(capped, [0, 0.5, 1.0, 1.5, 2.0])
-    assert len(select_frames(sample, None)) == 31 + 61 + 61  # every clip by default
+    assert len(select_samples(sample, None)) == 31 + 61 + 61  # every clip by default
 
 
 @pytest.mark.parametrize("text, message", [
@@ -62,7 +62,7 @@ def test_bad_spans_say_what_is_wrong(text, message):
     ("wave@1.99:1.999", "holds no frame")])
 def test_spans_that_cannot_mean_what_they_say_are_refused(sample, text, message):
     with pytest.raises(SpanError, match=message):
-        select_frames(sample, parse_clip_list(text))
+        select_samples(sample, parse_clip_list(text))
 
 
 @pytest.mark.parametrize("options, message", [
@@ -70,7 +70,7 @@ def test_spans_that_cannot_mean_what_they_say_are_refused(sample, text, message)
     ({"max_frames": 0}, "max-frames must be")])
 def test_frame_options_are_checked(sample, options, message):
     with pytest.raises(SpanError, match=message):
-        select_frames(sample, None, **options)
+        select_samples(sample, None, **options)
 
 
 def test_a_float32_clip_length_keeps_its_last_frame():
@@ -82,7 +82,7 @@ def test_a_float32_clip_length_keeps_its_last_frame():
 
 def test_unknown_clip_lists_the_clips(sample):
     with pytest.raises(GltfError, match="clips: walk, wave, crouch"):
-        select_frames(sample, [ClipSpan("run")])
+        select_samples(sample, [ClipSpan("run")])
 
 
 def test_spans_print_as_written():
@@ -92,8 +92,8 @@ def test_spans_print_as_written():
 
 def test_brainstem_standard_split():
     character = load_character(shared_asset("BrainStem.glb"))
-    train = select_frames(character, parse_clip_list("animation_0@0%:60%"))
-    held_out = select_frames(character, parse_clip_list("animation_0@60%:100%"))
+    train = select_samples(character, parse_clip_list("animation_0@0%:60%"))
+    held_out = select_samples(character, parse_clip_list("animation_0@60%:100%"))
     duration = character.clip("animation_0").duration
     assert len(train) + len(held_out) == int(np.floor(30 * duration)) + 1
     assert max(f.time for f in train) < 0.6 * duration <= min(f.time for f in held_out)
@@ -101,5 +101,5 @@ def test_brainstem_standard_split():
 
 def test_robot_expressive_clips_keep_both_ends():
     character = load_character(shared_asset("RobotExpressive.glb"))
-    dance = select_frames(character, parse_clip_list("Dance"))
+    dance = select_samples(character, parse_clip_list("Dance"))
     assert len(dance) == 101 and dance[-1].time >= character.clip("Dance").duration - 1e-6

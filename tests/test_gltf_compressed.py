@@ -45,7 +45,7 @@ def deviation(original, variant):
 
 
 def posed(character, clip, time):
-    return character.rig.pose(character.clip(clip).sample(time))[0]
+    return character.rig.skin(character.clip(clip).sample(time))[0]
 
 
 def joint_names(character):
@@ -53,7 +53,7 @@ def joint_names(character):
 
 
 def clip_summary(character):
-    return [(clip.name, round(clip.duration, 6)) for clip in character.clips]
+    return [(clip.name, round(clip.duration, 6)) for clip in character.clips.values()]
 
 
 def required_extensions(path):

@@ -207,7 +207,7 @@ def test_wrong_json_types_are_named(tmp_path, mutate, message):
 
 
 def test_the_mutated_document_loads_before_mutation(tmp_path):
-    assert load_character(save(tmp_path, _animated(triangle_gltf()))).clips[0].duration == 1.0
+    assert load_character(save(tmp_path, _animated(triangle_gltf()))).clip("animation_0").duration == 1.0
 
 
 @pytest.mark.parametrize("change, message", [
@@ -237,7 +237,7 @@ def test_a_node_matrix_with_a_zero_scale_axis_imports(tmp_path):
     gltf = triangle_gltf()
     gltf["nodes"][0]["matrix"] = [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]  # y scaled to 0
     character = load_character(save(tmp_path, gltf))
-    positions, _ = character.rig.pose(character.skeleton.rest_pose())
+    positions, _ = character.rig.skin(character.skeleton.rest_pose())
     assert np.allclose(positions, TRIANGLE * [1, 0, 1]) and not character.warnings
 
 

@@ -12,7 +12,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
 from artprt.exporter.blocks import joint_block_rows
-from artprt.exporter.frames import Frame, frame_pose
+from artprt.exporter.frames import PoseSample, pose_of
 from artprt.exporter.joint_frames import frame_entries, strongest_entries, to_joint_frames
 from artprt.exporter.metrics import transfer_error
 from artprt.format import FormatError, read_asset, validate_asset, write_asset
@@ -92,10 +92,10 @@ def test_a_rigid_vertex_lobe_stands_still_in_its_joint_frame(sample):
     lobes, turned = [], []
     for clip, t in (("walk", 0.2), ("wave", 0.9)):
         pose = sample.clip(clip).sample(t)
-        _, normals = rig.pose(pose)
+        _, normals = rig.skin(pose)
         lobe = clamped_cosine(normals @ rig.character_frame(pose)[:3, :3], 4).astype(np.float32)  # Rcᵀ n
         lobes.append(lobe[rigid])
-        turned.append(to_joint_frames(sample, [Frame("posed", 0.0, pose=pose)], lobe[None].copy())[0][rigid])
+        turned.append(to_joint_frames(sample, [PoseSample("posed", 0.0, pose=pose)], lobe[None], np.empty((1,) + lobe.shape))[0][rigid])
     assert len(rigid) > 100 and np.abs(lobes[0] - lobes[1]).max() > 0.3
     np.testing.assert_allclose(turned[0], turned[1], atol=2e-3)
 
@@ -105,14 +105,14 @@ def test_shading_in_joint_frames_is_shading_in_the_character_frame(sample):
     light (JointLighting) cancel: T_joint · L_joint = T_char · L_char, vertex by vertex."""
     pose = sample.clip("wave").sample(0.6)
     pose.rotation[3] = Rotation.from_euler("xz", [40, -70], degrees=True).as_quat()  # a joint the clip never turns so
-    frames = [Frame("posed", 0.0, pose=pose)]
+    frames = [PoseSample("posed", 0.0, pose=pose)]
     baked = bake(sample, frames, BakeSettings(rays=16), progress=False).transfer
-    joint = to_joint_frames(sample, frames, baked.copy())[0]
+    joint = to_joint_frames(sample, frames, baked, np.empty_like(baked))[0]
     assert transfer_error(joint, baked[0]) > 0.1  # the frames do turn the transfer
     world = Lighting.preset("sky", order=4).rotated_about_y(0.8).coefficients
     lighting = JointLighting(frame_entries(sample.rig), 4, sample.mesh.palette_size)  # one "block" per vertex
     rig = sample.rig
-    rig.pose(frame_pose(sample, frames[0], sample.skeleton.rest_pose()))
+    rig.skin(pose_of(sample, frames[0], sample.skeleton.rest_pose()))
     character_frame = rig.character_frame(pose)
     per_vertex, in_character = turned_lights(lighting, rig.joint_matrices, character_frame, world)
     np.testing.assert_allclose(in_character, rotate_sh(world.T, character_frame[:3, :3].T, 4).T, atol=1e-5)
@@ -131,7 +131,7 @@ def turned_lights(lighting, joint_matrices, character_frame, world):
 def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame(sample_blocks_asset, sample_asset):
     character = Character.load(sample_blocks_asset)
     assert character.model.frames is not None and character.metadata["fit"]["blocks"]["joint_frames"]
-    frame = Frame("wave", 0.5)
+    frame = PoseSample("wave", 0.5)
     pose = character.clips["wave"].sample(0.5)
     baked = bake(load_character(SAMPLE_PATH), [frame], BakeSettings(rays=32), cache=BakeCache(sample_asset[1]),
                  progress=False).transfer[0]
@@ -143,13 +143,13 @@ def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame
 def test_the_runtime_reproduces_the_joint_frame_fit_in_the_character_frame(sample_blocks_asset, sample_asset):
     """The export measures its training E in joint frames; the runtime's transfer, turned
     into the character frame, against the character-frame bake gives the same E."""
-    from artprt.exporter.frames import parse_clip_list, select_frames
+    from artprt.exporter.frames import parse_clip_list, select_samples
 
     character, source = Character.load(sample_blocks_asset), load_character(SAMPLE_PATH)
-    frames = select_frames(source, parse_clip_list(",".join(character.metadata["training_clips"])))
+    frames = select_samples(source, parse_clip_list(",".join(character.metadata["training_clips"])))
     baked = bake(source, frames, BakeSettings(rays=32), cache=BakeCache(sample_asset[1]), progress=False).transfer
     pose = character.rest_pose()
-    transfer = np.array([character.transfer(frame_pose(source, f, pose)) for f in frames])
+    transfer = np.array([character.transfer(pose_of(source, f, pose)) for f in frames])
     assert transfer_error(transfer, baked) == pytest.approx(character.metadata["errors"]["training_error"], rel=1e-3)
 
 
@@ -174,7 +174,7 @@ def test_joint_lighting_above_order_four_turns_the_light_exactly(sample):
     """Orders above 4 take the exact batched rotation instead of the polynomials."""
     pose = sample.clip("wave").sample(0.3)
     rig = sample.rig
-    rig.pose(pose)
+    rig.skin(pose)
     frame_matrix = rig.character_frame(pose)
     lighting = JointLighting(np.array([0, 3, 3, 1]), 5, rig.mesh.palette_size)
     world = np.random.default_rng(5).normal(size=(25, 3))

@@ -368,10 +368,15 @@ def test_unity_hand_checked_values():
         delta_light([1, 0, 0], 3).to_unity(mirror="w")
 
 
-def test_runtime_lighting_stays_lean():
-    code = ("import sys, artprt.runtime.lighting; "
-            "print(sorted(m for m in ('scipy', 'imagecodecs', 'OpenEXR', 'trimesh', 'pygltflib') if m in sys.modules))")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+def test_the_runtime_and_its_light_files_stay_lean(tmp_path):
+    """The runtime's public surface loads a character and a JSON light with none of the
+    offline side's libraries, the image codecs or moderngl."""
+    light = tmp_path / "light.json"
+    light.write_text(json.dumps(Lighting.preset("studio").to_dict()))
+    code = ("import sys, artprt.runtime as r; r.load_lighting(sys.argv[1]); "
+            "print(sorted(m for m in ('scipy', 'imagecodecs', 'OpenEXR', 'trimesh', 'pygltflib', 'moderngl', "
+            "'artprt.exporter', 'artprt.preview') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code, str(light)], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "[]"
 
 

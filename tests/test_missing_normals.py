@@ -16,7 +16,7 @@ from conftest import shared_asset
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import posed_frames
-from artprt.exporter.frames import Frame
+from artprt.exporter.frames import PoseSample
 from artprt.exporter.gltf_import import vertex_normals
 from artprt.runtime.rig import Rig
 from artprt.samples.sample_character import SAMPLE_PATH
@@ -49,7 +49,7 @@ def rigid_triangles(mesh):
 
 
 def frames_of(character, count=4):
-    return [Frame(clip.name, t) for clip in character.clips for t in np.linspace(0, clip.duration, count)]
+    return [PoseSample(clip.name, t) for clip in character.clips.values() for t in np.linspace(0, clip.duration, count)]
 
 
 def test_missing_normal_is_area_weighted_rest_normal(tmp_path):

@@ -14,16 +14,16 @@ from scipy.ndimage import label
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.frames import Frame
+from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 from artprt.runtime import Character
 from artprt.runtime.lighting import PRESETS, Lighting
-from artprt.samples.playback import crowd_layout
+from artprt.preview.camera import crowd_layout
 from artprt.samples.sample_character import SAMPLE_PATH
 from conftest import shared_asset
 from test_cli import artprt
 
-HELD_OUT = [Frame("crouch", t) for t in (1.1, 1.4, 1.7, 1.95)]
+HELD_OUT = [PoseSample("crouch", t) for t in (1.1, 1.4, 1.7, 1.95)]
 
 
 @pytest.fixture(scope="module")
@@ -128,14 +128,14 @@ def test_a_crowd_too_large_for_memory_is_refused_before_any_work(sample_asset, t
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--clip", "walk", "--crowd", "0"], "--crowd must be from 1 to 1024, got 0"),
-    (["--clip", "walk", "--crowd", "2", "--compare"], "--crowd and --compare do not go together"),
+    (["--clip", "walk", "--crowd", "2000"], "--crowd must be an integer from 0 to 1024, got 2000"),
+    (["--clip", "walk", "--crowd", "2", "--compare"], "--crowd cannot be used with compare"),
     (["--clip", "jump"], "no clip 'jump' (clips: walk, wave, crouch)"),
-    (["--clip", "walk", "--size", "33x20"], "--size 33x20: width and height must be even"),
+    (["--clip", "walk", "--size", "33x20"], "--size must be an even width and height from 16 to 8192, got (33, 20)"),
     (["--clip", "walk", "--light", "dusk"], "dusk"),
-    (["--clip", "walk", "--fps", "0"], "--fps must be positive"),
-    (["--clip", "walk", "--fps", "inf"], "--fps must be positive and finite"),
-    (["--clip", "walk", "--fps", "1000"], "--fps must be in (0, 240]"),
+    (["--clip", "walk", "--fps", "0"], "--fps must be a number above 0 and at most 240, got 0.0"),
+    (["--clip", "walk", "--fps", "inf"], "--fps must be a number above 0 and at most 240, got inf"),
+    (["--clip", "walk", "--fps", "1000"], "--fps must be a number above 0 and at most 240, got 1000.0"),
 ])
 def test_play_errors_are_one_line(sample_asset, tmp_path, args, message):
     result = artprt("play", SAMPLE_PATH, sample_asset[0], *args, "-o", tmp_path / "x.gif")
@@ -163,7 +163,7 @@ def test_play_refuses_a_gltf_the_asset_was_not_exported_from(sample_asset, tmp_p
 
 
 def test_an_interrupted_video_leaves_the_old_file(sample_asset, tmp_path):
-    from artprt.samples.playback import FrameWriter
+    from artprt.preview.video import FrameWriter
 
     video = tmp_path / "old.gif"
     video.write_bytes(b"old")

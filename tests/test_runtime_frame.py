@@ -10,12 +10,14 @@ import pytest
 from scipy.ndimage import binary_dilation
 from scipy.spatial.transform import Rotation
 
-from artprt.runtime import Character, Rig
+from artprt.runtime import Character
+from artprt.runtime.rig import Rig
 from artprt.runtime.character import blend_poses
 from artprt.runtime.lighting import Lighting
 from artprt.runtime.render import Renderer
-from artprt.runtime.sh import ShRotation, rotate_sh
-from artprt.samples.playback import Camera, unshadowed_radiance
+from artprt.runtime.sh import rotate_sh
+from artprt.preview.camera import Camera
+from artprt.preview.pictures import unshadowed_radiance
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +54,7 @@ def test_radiance_is_the_transfer_times_the_light_in_the_character_frame(charact
     expected = character.albedo / np.pi * (character.transfer(pose).astype(np.float64) @ local)
     radiance = instance.radiance[0]
     np.testing.assert_allclose(radiance, expected, rtol=1e-4, atol=1e-6 * np.abs(expected).max())
-    positions, normals = Rig(character.skeleton, character.mesh).pose(pose)
+    positions, normals = Rig(character.skeleton, character.mesh).skin(pose)
     np.testing.assert_array_equal(instance.positions[0], positions)
     np.testing.assert_array_equal(instance.normals[0], normals)
     assert radiance.min() > -0.1 * radiance.max()  # SH ringing stays small
@@ -215,16 +217,6 @@ def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(characte
         character.pose(rotations={"tail": [0, 0, 0, 1]})
     with pytest.raises(ValueError, match=r"an instance count must be a positive integer"):
         character.new_instances(0)
-
-
-def test_sh_rotation_buffers_match_rotate_sh_at_random_turns_and_the_poles():
-    rotation = ShRotation(5)
-    coefficients = np.random.default_rng(3).normal(size=(25, 3))
-    turns = list(Rotation.random(20, random_state=4).as_matrix()) + [np.eye(3), np.diag([-1.0, 1.0, -1.0])]
-    for turn in turns:
-        out = np.empty_like(coefficients)
-        rotation.rotate(coefficients, turn, out)
-        np.testing.assert_allclose(out, rotate_sh(coefficients.T, turn, 5).T, atol=1e-10)
 
 
 @pytest.mark.parametrize("model", ["global basis", "joint blocks"])

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artprt.runtime.sh import (MAX_ORDER, check_order, clamped_cosine, clamped_cosine_bands,
-                               PolynomialShRotations, light_rotations, rotate_sh, sh_basis, sh_rotation,
+                               light_rotations, rotate_sh, sh_basis, sh_rotation,
                                zyz_angles)
 from sh_reference import scipy_real_sh
 
@@ -127,7 +127,7 @@ def test_batched_light_rotations_match_one_at_a_time(order):
                             [np.eye(3), np.diag([-1.0, -1.0, 1.0]), np.diag([1.0, -1.0, -1.0])]])
     light = np.random.default_rng(order).normal(size=(order * order, 3))
     rotation = light_rotations(order, len(turns))
-    assert isinstance(rotation, PolynomialShRotations) == (order <= PolynomialShRotations.MAX_ORDER)
+    assert (type(rotation).__name__ == "_PolynomialRotations") == (order <= 4)
     out = np.empty((len(turns), order * order, 3))
     rotation.rotate(light, turns, out)
     for turn, turned in zip(turns, out):

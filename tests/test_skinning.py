@@ -10,10 +10,10 @@ from rigs import TWO_BONE_POSITIONS, two_bone_rig, write
 
 def test_two_bone_rig_by_hand(tmp_path):
     c = load_character(write(tmp_path, two_bone_rig(times=(0, 1), angles_deg=(0, 90))))
-    rest, _ = c.rig.pose(c.skeleton.rest_pose())
+    rest, _ = c.rig.skin(c.skeleton.rest_pose())
     # The skinned node's translation (5, 0, 0) is ignored, as glTF requires.
     assert np.allclose(rest, TWO_BONE_POSITIONS, atol=1e-6)
-    bent, normals = c.rig.pose(c.clip("bend").sample(1.0))
+    bent, normals = c.rig.skin(c.clip("bend").sample(1.0))
     expected = [
         [0.0, 0.5, 0.0],      # joint 0 only: unmoved
         [-0.5, 1.0, 0.0],     # joint 1 only: (0, 0.5, 0) about the pivot, turned 90° about Z
@@ -28,7 +28,7 @@ def test_normals_use_the_inverse_transpose_under_nonuniform_scale(tmp_path):
     b = two_bone_rig()
     b.gltf.nodes[0].scale = [4.0, 1.0, 1.0]
     c = load_character(write(tmp_path, b))
-    _, normals = c.rig.pose(c.skeleton.rest_pose())
+    _, normals = c.rig.skin(c.skeleton.rest_pose())
     bind = c.mesh.normals
     expected = bind / np.array([4.0, 1.0, 1.0])
     expected /= np.linalg.norm(expected, axis=1, keepdims=True)
@@ -39,7 +39,7 @@ def test_mirrored_joint_keeps_normals_outward(tmp_path):
     b = two_bone_rig()
     b.gltf.nodes[0].scale = [-1.0, 1.0, 1.0]
     c = load_character(write(tmp_path, b))
-    _, normals = c.rig.pose(c.skeleton.rest_pose())
+    _, normals = c.rig.skin(c.skeleton.rest_pose())
     expected = c.mesh.normals * [-1, 1, 1]
     assert np.allclose(normals[[0, 1]], expected[[0, 1]], atol=1e-6)
 
@@ -53,7 +53,7 @@ def test_rigid_mesh_under_a_joint_follows_it(tmp_path):
     b.gltf.nodes[1].children = [node]
     c = load_character(write(tmp_path, b))
     assert [(p.node, p.skinned) for p in c.parts] == [(2, True), (3, False)]  # by node index
-    positions, _ = c.rig.pose(c.clip("bend").sample(1.0))
+    positions, _ = c.rig.skin(c.clip("bend").sample(1.0))
     prop_vertices = positions[c.parts[1].first_vertex:c.parts[1].first_vertex + 3]
     # tip at (0, 1, 0) turned 90° about Z; the prop sits 0.5 up the tip.
     turn = lambda v: np.array([-v[1], v[0], v[2]])
@@ -80,7 +80,7 @@ def test_several_skins_share_joints_in_one_character(tmp_path):
     b.gltf.scenes[0].nodes.append(node)
     c = load_character(write(tmp_path, b))
     assert c.joint_count() == 2 and c.mesh.palette_size == 4
-    positions, _ = c.rig.pose(c.clip("bend").sample(1.0))
+    positions, _ = c.rig.skin(c.clip("bend").sample(1.0))
     assert np.allclose(positions[:4], positions[4:], atol=1e-6)
 
 
@@ -92,7 +92,7 @@ def test_more_than_four_influences_and_renormalized_weights(tmp_path):
     c = load_character(write(tmp_path, b))
     assert c.mesh.joints.shape[1] == 8
     assert np.allclose(c.mesh.weights.sum(axis=1), 1.0)
-    positions, _ = c.rig.pose(c.clip("bend").sample(1.0))
+    positions, _ = c.rig.skin(c.clip("bend").sample(1.0))
     # vertex 0: half joint 0 at (0, 0.5, 0), half joint 1: (0, -0.5, 0) turned → (0.5, 1, 0)
     assert np.allclose(positions[0], [0.25, 0.75, 0.0], atol=1e-6)
 
@@ -101,9 +101,9 @@ def test_more_than_four_influences_and_renormalized_weights(tmp_path):
 def test_skinning_writes_into_caller_buffers(tmp_path, clip_time):
     c = load_character(write(tmp_path, two_bone_rig()))
     positions, normals = c.rig.empty_vertices(), c.rig.empty_vertices()
-    got = c.rig.pose(c.clip("bend").sample(clip_time), positions, normals)
+    got = c.rig.skin(c.clip("bend").sample(clip_time), positions, normals)
     assert got[0] is positions and got[1] is normals
-    fresh, _ = c.rig.clone().pose(c.clip("bend").sample(clip_time))
+    fresh, _ = c.rig.clone().skin(c.clip("bend").sample(clip_time))
     assert np.array_equal(positions, fresh)
 
 
@@ -113,7 +113,7 @@ def test_blended_normals_are_the_inverse_transpose_of_the_blended_matrix():
     c = load_character(SAMPLE_PATH)
     pose = c.clip("crouch").sample(1.0)
     pose.scale[c.skeleton.root_joint] = (1.3, 0.7, 1.0)  # non-uniform, so rotation alone is wrong
-    positions, normals = c.rig.pose(pose)
+    positions, normals = c.rig.skin(pose)
     palette = c.mesh.palette_matrices(c.rig.global_matrices(pose))
     blended = np.einsum("vk,vkij->vij", c.mesh.weights, palette[c.mesh.joints])
     expected_positions = np.einsum("vij,vj->vi", blended[:, :3, :3], c.mesh.positions) + blended[:, :3, 3]

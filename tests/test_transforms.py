@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation, Slerp
 
-from artprt.runtime.transforms import FrameRigidPart, polar_rotation, quat_slerp, quat_to_matrix, rigid_part, trs_to_matrix
+from artprt.runtime.transforms import RigidPartWork, polar_rotation, quat_slerp, quat_to_matrix, rigid_part, trs_to_matrix
 
 quaternions = arrays(np.float64, (4,), elements=st.floats(-1, 1)).filter(lambda q: np.linalg.norm(q) > 0.1)
 
@@ -45,7 +45,7 @@ def test_rigid_part_removes_scale_and_keeps_translation():
 
 
 def test_a_frame_takes_the_rigid_part_without_the_svd():
-    """FrameRigidPart (the runtime's, once a frame) equals rigid_part (the SVD, which the
+    """RigidPartWork (the runtime's, once a frame) equals rigid_part (the SVD, which the
     bake keys rely on): by Newton's iteration for rotations times any scale or shear,
     by the SVD itself for a mirrored block, and again when the block repeats."""
     rng = np.random.default_rng(4)
@@ -53,7 +53,7 @@ def test_a_frame_takes_the_rigid_part_without_the_svd():
     blocks = [t * s for t, s in zip(turns[:10], np.geomspace(0.01, 100, 10))]  # armatures scale by 100 or 0.01
     blocks += [t @ np.diag(rng.uniform(0.3, 3.0, 3)) @ u for t, u in zip(turns[10:25], turns[25:])]  # shear
     blocks += [turns[0] @ np.diag([1.0, 1.0, -2.0])]  # mirrored: no proper polar factor
-    frame = FrameRigidPart()
+    frame = RigidPartWork()
     for block in blocks:
         matrix = np.eye(4)
         matrix[:3, :3], matrix[:3, 3] = block, rng.normal(size=3)
