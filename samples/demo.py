@@ -4,7 +4,8 @@ Writes (or reuses) the sample character, exports it with a quick bake (64 traini
 rays, held-out crouch at 256), plays the wave clip under a turning sun, and renders
 a still that compares ray-traced truth, artprt and unshadowed on a held-out pose, with
 a caption of how far each is from the truth (``still_figures``). The light is the
-``sun`` preset, a strong sun over a dim sky: under a soft sky the three pictures look
+``sun`` preset, a sun high and a little behind the character, so the camera in front
+sees the side the body shades; with the sky's sun in front of it the three pictures look
 alike and only the error maps tell them apart. All bakes go through a cache in the
 folder, so a second run only fits and renders.
 """

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..exporter import load_character
 from ..exporter.bake import BakeSettings, bake, posed_frames
-from ..exporter.frames import Frame
+from ..exporter.frames import PoseSample
 from ..exporter.light_sources import load_lighting
 from ..exporter.metrics import transfer_error
 from ..runtime.character import Character
@@ -26,7 +26,7 @@ def still_figures(source, asset, clip, time, light, rays=256, cache=None, jobs=1
     (``rays`` per vertex) at ``clip``'s ``time`` under ``light``, seen by the camera of
     ``artprt play`` at ``size``, as a dict."""
     imported = load_character(source)
-    frame = Frame(clip, float(time))
+    frame = PoseSample(clip, float(time))
     truth = bake(imported, [frame], BakeSettings(rays=rays), jobs=jobs, cache=cache, progress=progress).transfer[0]
     _, normals = next(posed_frames(imported, [frame]))
     unshadowed = clamped_cosine(normals.astype(np.float64), 4).astype(np.float32)
@@ -67,7 +67,7 @@ def luminance_pictures(character, instance, clip, time, size, luminances):
     """Each of ``luminances`` (per vertex) rendered, linear, by the camera of ``artprt
     play``; pixels off the body are NaN."""
     from ..runtime.render import Renderer
-    from .playback import Camera, CrowdLayout
+    from ..preview.camera import Camera, CrowdLayout
 
     camera = Camera.framing(character, CrowdLayout.single(character.clips[clip]), np.array([time]), size)
     view = camera.view_projection(0.0)
