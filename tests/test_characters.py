@@ -84,7 +84,7 @@ def test_sample_character_is_committed_deterministic_and_rich_enough():
     assert SAMPLE_PATH.read_bytes() == build_sample_character(), \
         "samples/sample_character.glb is stale: run python -m artprt.samples.sample_character"
     c = load_character(SAMPLE_PATH)
-    assert c.joint_count() >= 12 and [clip.name for clip in c.clips] == ["walk", "wave", "crouch", "reach"]
+    assert c.joint_count() >= 12 and list(c.clips) == ["walk", "wave", "crouch", "reach"]
     assert 3000 <= c.mesh.vertex_count <= 6000  # the test suite and the demo bake it often
     # Welded: no two vertices share a position.
     assert len(np.unique(c.mesh.positions, axis=0)) == c.mesh.vertex_count

@@ -43,7 +43,7 @@ def test_stride_and_cap(sample):
     assert [f.time for f in both if f.clip == "wave"][:2] == [0.0, 1 / 3]  # counted per clip
     capped = times(sample, "wave", max_frames=5)
     np.testing.assert_allclose(capped, [0, 0.5, 1.0, 1.5, 2.0])
-    assert len(select_samples(sample, None)) == 31 + 61 + 61  # every clip by default
+    assert len(select_samples(sample, None)) == 31 + 61 + 61 + 61  # every clip by default
 
 
 @pytest.mark.parametrize("text, message", [

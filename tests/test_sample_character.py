@@ -56,9 +56,9 @@ def test_no_edge_tears_in_any_clip(sample):
     """A vertex bound to the wrong joint would stretch its edges many times over."""
     directed = edges(sample.mesh.triangles)
     rest = np.linalg.norm(np.subtract(*sample.mesh.positions[directed.T]), axis=1)
-    for clip in sample.clips:
+    for clip in sample.clips.values():
         for t in np.linspace(0.0, clip.duration, 9):
-            posed, _ = sample.rig.pose(clip.sample(t))
+            posed, _ = sample.rig.skin(clip.sample(t))
             stretch = np.linalg.norm(np.subtract(*posed[directed.T]), axis=1) / rest
             assert stretch.max() < 10, (clip.name, t)
             assert np.percentile(stretch, 99) < 3, (clip.name, t)
