@@ -2,9 +2,10 @@
 
 Seventeen joints and one closed surface: blended capsules for a pelvis, belly, chest,
 neck, head, arms with mitten hands, legs and feet (``implicit_body``), polygonised by
-marching cubes into about 4,500 vertices, with skin weights that blend across every
-joint. The bind pose is an A-pose, so no two limbs touch at rest; the clips bring the
-arms against the torso, close the legs and crouch, so parts really shadow each other.
+marching cubes into a few thousand vertices (``GRID_SPACING`` sets how many), with skin
+weights that blend across every joint. The bind pose is an A-pose, so no two limbs touch at rest; the clips bring the
+arms against the torso, close the legs and squat with the arms round the knees, so
+parts really shadow each other.
 Four clips, LINEAR keys at 30 per second: ``walk`` (1 s loop), ``wave`` (2 s),
 ``crouch`` (2 s) and ``reach`` (2 s). Run ``python -m artprt.samples.sample_character
 OUT.glb`` (or ``artprt sample -o OUT.glb``) to write it; the committed
@@ -239,8 +240,7 @@ def build_sample_character():
             WEIGHTS_0=b.accessor(weights.astype(np.float32), target=pygltflib.ARRAY_BUFFER)),
         indices=b.accessor(triangles.astype(np.uint32).reshape(-1, 1), target=pygltflib.ELEMENT_ARRAY_BUFFER),
         material=material)
-    primitives = [primitive]
-    mesh = b.add("meshes", pygltflib.Mesh(name="body", primitives=primitives))
+    mesh = b.add("meshes", pygltflib.Mesh(name="body", primitives=[primitive]))
     body_node = b.add("nodes", pygltflib.Node(name="body", mesh=mesh, skin=skin))
     b.add("scenes", pygltflib.Scene(nodes=[0, body_node]))
     g.scene = 0

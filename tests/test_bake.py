@@ -168,7 +168,7 @@ def test_error_falls_with_rays(sample):
 @pytest.mark.parametrize("directions", ["shared", "rotated"])
 def test_same_seed_same_bytes_at_any_thread_count(sample, directions):
     frames = sample_frames(sample)
-    settings = BakeSettings(rays=64, directions=directions)
+    settings = BakeSettings(rays=128, directions=directions)
     assert len(FrameTracer(*_posed(sample, frames[0]), sample.mesh.triangles, settings).chunks) > 1
     one = bake(sample, frames, settings, jobs=1, progress=False)
     two = bake(sample, frames, settings, jobs=2, progress=False)
@@ -285,7 +285,7 @@ def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
     keys = {frame_key(settings_digest(s, triangles), positions, normals) for s in changed}
     moved, turned = positions.copy(), normals.copy()
     moved[1234, 1] += 1e-6
-    turned[4321] = turned[4321, ::-1]
+    turned[3210] = turned[3210, ::-1]
     keys |= {frame_key(settings_digest(base, triangles), moved, normals),
              frame_key(settings_digest(base, triangles), positions, turned),
              frame_key(settings_digest(base, triangles[::-1]), positions, normals)}

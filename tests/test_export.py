@@ -36,7 +36,7 @@ def test_the_asset_validates_and_records_what_was_chosen(exported):
         report["pose_components"], report["vertex_components"])
     assert character.metadata["pose_features"]["kind"] == "matrix"
     assert character.metadata["training_clips"] == ["walk", "crouch@0%:50%"]
-    assert set(character.clips) == {"walk", "wave", "crouch"}  # every clip, trained on or not
+    assert set(character.clips) == {"walk", "wave", "crouch", "reach"}  # every clip, trained on or not
     assert report["model_bytes"] < report["total_bytes"]
 
 

@@ -66,7 +66,7 @@ def test_indexed_choices_agree_where_the_one_ring_moves_rigidly(tmp_path):
     ring_rigid = np.ones(mesh.vertex_count, bool)
     for k in range(3):
         np.logical_and.at(ring_rigid, mesh.triangles[:, k], rigid)
-    assert ring_rigid.mean() > 0.5
+    assert ring_rigid.sum() > 200  # enough rigid one-rings (hands, head, feet, mid-limbs) to test
     for positions, skinned in posed_frames(character, frames_of(character)):
         posed = vertex_normals(positions.astype(np.float64), mesh.triangles)
         assert np.max(degrees(skinned[ring_rigid], posed[ring_rigid])) < 0.05

@@ -121,8 +121,10 @@ def test_play_crowd_draws_each_instance_apart_on_its_own_clip(sample_asset, tmp_
 def test_a_crowd_too_large_for_memory_is_refused_before_any_work(sample_asset, tmp_path, monkeypatch):
     from artprt.samples import playback
 
-    monkeypatch.setattr(playback, "MAX_CROWD_VERTICES", 10 * 5520)
-    with pytest.raises(playback.PlaybackError, match="--crowd 11: 5,520 vertices each make more than 55,200"):
+    vertices = load_character(SAMPLE_PATH).mesh.vertex_count
+    monkeypatch.setattr(playback, "MAX_CROWD_VERTICES", 10 * vertices)
+    with pytest.raises(playback.PlaybackError,
+                       match=f"--crowd 11: {vertices:,} vertices each make more than {10 * vertices:,}"):
         playback.play(SAMPLE_PATH, sample_asset[0], tmp_path / "x.png", playback.PlaybackOptions("walk", crowd=11))
     assert not (tmp_path / "x.png").exists()
 
@@ -130,7 +132,7 @@ def test_a_crowd_too_large_for_memory_is_refused_before_any_work(sample_asset, t
 @pytest.mark.parametrize("args, message", [
     (["--clip", "walk", "--crowd", "2000"], "--crowd must be an integer from 0 to 1024, got 2000"),
     (["--clip", "walk", "--crowd", "2", "--compare"], "--crowd cannot be used with compare"),
-    (["--clip", "jump"], "no clip 'jump' (clips: walk, wave, crouch)"),
+    (["--clip", "jump"], "no clip 'jump' (clips: walk, wave, crouch, reach)"),
     (["--clip", "walk", "--size", "33x20"], "--size must be an even width and height from 16 to 8192, got (33, 20)"),
     (["--clip", "walk", "--light", "dusk"], "dusk"),
     (["--clip", "walk", "--fps", "0"], "--fps must be a number above 0 and at most 240, got 0.0"),

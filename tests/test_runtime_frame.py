@@ -197,7 +197,7 @@ def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(characte
     crowd = character.new_instances(2)
     with pytest.raises(ValueError, match=r"no clip 'fly'"):
         character.sample(crowd, "fly", 0.0)
-    with pytest.raises(ValueError, match=r"clip index 7 is not below the clip count 3"):
+    with pytest.raises(ValueError, match=r"clip index 7 is not below the clip count 4"):
         character.sample(crowd, [0, 7], 0.0)
     with pytest.raises(ValueError, match=r"one per instance \(2\), got shape \(3,\)"):
         character.sample(crowd, "walk", [0.0, 0.1, 0.2])
