@@ -6,9 +6,11 @@ one float32 copy of the training transfer.
 Bakes the training clips and the export's default dynamic poses (one per clip frame;
 no cache, so the bake time is real), then fits each model the export offers: the
 default (vertex blocks in joint frames, best E within 1 MB; the turn into joint frames
-counts as fit time), the paper's PCA (8, 22) and the full linear model. Memory is the
-tracemalloc peak of the fit alone (numpy reports its buffers to tracemalloc). Prints one
-JSON object per model and writes them to benchmarks/results/fit.json.
+counts as fit time), the paper's PCA (8, 22) and the full linear model, with the fit's
+own stages timed as the export report times them (joint frames, sums, ridge fits,
+candidates, build and quantize). Memory is the tracemalloc peak of the fit alone (numpy
+reports its buffers to tracemalloc). Prints one JSON object per model and writes them
+to benchmarks/results/fit.json.
 """
 
 import argparse
@@ -24,6 +26,7 @@ from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, augmented_poses, fitted_model, frame_features,
                                     search_layout)
 from artprt.exporter.frames import dynamic_samples, parse_clip_list, select_samples
+from artprt.exporter.stages import StageTimes
 from artprt.runtime.features import PoseFeatures
 
 MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
@@ -33,9 +36,10 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
     transfer = baked.transfer.copy() if options.joint_frames else baked.transfer  # turned in place
     layout = search_layout(options.layout, character.rig)  # before the bake in an export: not fit time
+    times = StageTimes()
     tracemalloc.start()
     start = time.perf_counter()
-    model = fitted_model(character, frames, features, transfer, options, layout)
+    model = fitted_model(character, frames, features, transfer, options, layout, times)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -45,7 +49,7 @@ def measure(character, frames, features, baked, bake_seconds, name, pca):
         "pose_components": model.pose_components, "vertex_components": model.vertex_components,
         **({"blocks": model.blocks} if model.blocks else {}), "model_bytes": model.bytes, "fit_seconds": seconds,
         "bake_seconds": bake_seconds,
-        "fit_over_bake": seconds / bake_seconds, "fit_peak_bytes": peak,
+        "fit_over_bake": seconds / bake_seconds, "stage_seconds": times.rounded(), "fit_peak_bytes": peak,
         "training_transfer_bytes": baked.transfer.nbytes, "peak_over_training_copy": peak / baked.transfer.nbytes,
     }
 

@@ -665,7 +665,8 @@ def _print_export(report):
                      f"{report['validation_error']:.4f}  (mean transfer: "
                      f"{report['mean_transfer_validation_error']:.4f})"))
     rows += [("model bytes", f"{report['model_bytes']:,}"), ("total bytes", f"{report['total_bytes']:,}"),
-             ("bake / fit seconds", f"{report['bake_seconds']:.1f} / {report['fit_seconds']:.1f}")]
+             ("bake / fit seconds", f"{report['bake_seconds']:.1f} / {report['fit_seconds']:.1f}"),
+             ("seconds by stage", ", ".join(f"{name} {seconds:.1f}" for name, seconds in report["stage_seconds"].items()))]
     width = max(len(name) for name, _ in rows)
     _say(f"wrote {report['output']}")
     for name, value in rows:

@@ -18,6 +18,7 @@ from .gltf_import import load_character
 from .joint_frames import to_joint_frames
 from .metrics import transfer_error, weighted_squares
 from .options import OptionError, one_of, positive, whole
+from .stages import StageTimes, stage_clock
 
 DEFAULT_BUDGET_MB = 1.0
 AUGMENT_SEED = 2007  # of the training's dynamic poses; artprt evaluate draws its own from seed 0
@@ -76,20 +77,23 @@ LAYOUTS = ("joint-blocks", "blocks", "global")
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
     """Write ``output`` (.prt) from the glTF ``source``; returns the report (a dict)."""
-    start = time.perf_counter()
-    character = load_character(source)
-    layout = search_layout(options.layout, character.rig)
-    settings = BakeSettings(order=options.order, rays=options.rays)
-    frames = select_samples(character, options.train, options.fps)
-    augment = augmented_poses(options, len(frames))
-    frames += dynamic_samples(character, frames, augment, AUGMENT_SEED)
-    held = select_samples(character, options.validate, options.fps) if options.validate else None  # fail early
-    features = PoseFeatures(character.skeleton, options.features)
-    train_features = frame_features(character, features, frames)
-    baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
-    mean = None if held is None else baked.transfer.mean(axis=0, dtype=np.float64)  # baseline: character frame
+    start, stage = time.perf_counter(), StageTimes()
+    with stage("import"):
+        character = load_character(source)
+        layout = search_layout(options.layout, character.rig)
+        settings = BakeSettings(order=options.order, rays=options.rays)
+        frames = select_samples(character, options.train, options.fps)
+        augment = augmented_poses(options, len(frames))
+        frames += dynamic_samples(character, frames, augment, AUGMENT_SEED)
+        held = select_samples(character, options.validate, options.fps) if options.validate else None  # fail early
+        features = PoseFeatures(character.skeleton, options.features)
+        train_features = frame_features(character, features, frames)
+    with stage("bake"):
+        baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
+    with stage("mean transfer"):
+        mean = None if held is None else baked.transfer.mean(axis=0, dtype=np.float64)  # baseline: character frame
     fit_start = time.perf_counter()
-    model = fitted_model(character, frames, train_features, baked.transfer, options, layout)
+    model = fitted_model(character, frames, train_features, baked.transfer, options, layout, stage)
     fit_seconds = time.perf_counter() - fit_start
     runtime_model = model.runtime_model()
     # cross-validated and training E are in the model's frames (E is the same in either; the
@@ -100,22 +104,27 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         "bake_seconds": round(baked.seconds, 2), "fit_seconds": round(fit_seconds, 2),
         "rays_per_second": baked.rays_per_second, **model.describe(), "ridge": model.fit.ridge_,
         "cross_validation_error": model.fit.cv_error_, "mean_transfer_cv_error": model.fit.cv_["mean_transfer_error"],
-        "training_error": predicted_error(runtime_model, train_features, baked.transfer),
     }
+    with stage("training error"):
+        report["training_error"] = predicted_error(runtime_model, train_features, baked.transfer)
     if held is not None:
-        truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
-                     jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
-        mean_error = transfer_error(np.broadcast_to(mean, truth.shape), truth)
-        if options.joint_frames:
-            to_joint_frames(character, held, truth, out=truth)
-        report.update(validation_frames=len(held), validation_rays=options.validate_rays,
-                      validation_error=predicted_error(runtime_model, frame_features(character, features, held),
-                                                       truth),
-                      mean_transfer_validation_error=mean_error)
-    metadata = model_metadata(character, options, features, settings, model, report, augment)
-    write_character_asset(character, output, model.stored(), metadata, clips=options.store_clips)
+        with stage("validation bake"):
+            truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
+                         jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
+        with stage("validation error"):
+            mean_error = transfer_error(np.broadcast_to(mean, truth.shape), truth)
+            if options.joint_frames:
+                to_joint_frames(character, held, truth, out=truth)
+            report.update(validation_frames=len(held), validation_rays=options.validate_rays,
+                          validation_error=predicted_error(runtime_model, frame_features(character, features, held),
+                                                           truth),
+                          mean_transfer_validation_error=mean_error)
+    with stage("write"):
+        metadata = model_metadata(character, options, features, settings, model, report, augment)
+        write_character_asset(character, output, model.stored(), metadata, clips=options.store_clips)
     report["total_bytes"] = Path(output).stat().st_size
     report["seconds"] = round(time.perf_counter() - start, 2)
+    report["stage_seconds"] = stage.rounded()
     return report
 
 
@@ -169,28 +178,37 @@ def components_needed(options):
     return max(POSE_GRID if options.layout == "global" else PROJECTED_POSE_GRID)
 
 
-def fitted_model(character, frames, features, transfer, options, layout):
+def fitted_model(character, frames, features, transfer, options, layout, times=None):
     """The stored model of ``frames``' baked ``transfer`` (turned into joint frames, where
-    it lies, when the options ask): the export's fit, and what its fit time measures."""
+    it lies, when the options ask): the export's fit, and what its fit time measures;
+    ``times`` (``stages.StageTimes``) takes each stage's seconds."""
+    stage = stage_clock(times)
     if options.joint_frames:
-        to_joint_frames(character, frames, transfer, out=transfer)
-    return choose_model(training_sums(frames, features, transfer, options), options, layout)
+        with stage("joint frames"):
+            to_joint_frames(character, frames, transfer, out=transfer)
+    with stage("sums"):
+        sums = training_sums(frames, features, transfer, options)
+    return choose_model(sums, options, layout, times)
 
 
-def choose_model(sums, options, layout):
+def choose_model(sums, options, layout, times=None):
     """The stored model (with the fit it came from), as the options ask."""
+    stage = stage_clock(times)
     if options.pca == "none":  # the sums are not needed again: the model takes their memory
-        return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums, consume=True))
+        with stage("ridge fits"):
+            return full_model(LinearTransferFit(ridge=options.ridge, folds=options.folds).fit(sums, consume=True))
     if options.pca is not None:
         a, v = options.pca
-        fit = LinearTransferFit(ridge=options.ridge, pose_components=a, folds=options.folds).fit(sums)
-        return reduce_vertices(fit, v)
+        with stage("ridge fits"):
+            fit = LinearTransferFit(ridge=options.ridge, pose_components=a, folds=options.folds).fit(sums)
+        with stage("build and quantize"):
+            return reduce_vertices(fit, v)
     budget = options.budget_mb
     if budget is None and options.target_error is None:
         budget = DEFAULT_BUDGET_MB
     return search_reduction(sums, budget_bytes=None if budget is None else budget * 1e6,
                             target_error=options.target_error, ridge=options.ridge, folds=options.folds,
-                            layout=layout)
+                            layout=layout, times=times)
 
 
 def search_layout(name, rig):

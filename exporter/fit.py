@@ -24,6 +24,7 @@ import numpy as np
 from ..format.codec import model_tensors, per_block_scales
 from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .metrics import band_weights, coefficient_weights
+from .stages import stage_clock
 
 SKETCH_SIZE = 2048
 RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
@@ -385,17 +386,20 @@ def model_bytes(shapes, encodings):
 class Fits:
     """The fit at each a′ (None: every axis), made when first asked for. With
     ``latest_only`` just the last one is kept, so a search's memory stays one fit's
-    (a request for another a′ then refits)."""
+    (a request for another a′ then refits). ``times`` (``stages.StageTimes``) takes the
+    fits' seconds as ``"ridge fits"``."""
 
-    def __init__(self, sums, ridge="auto", folds="blocks", latest_only=False):
+    def __init__(self, sums, ridge="auto", folds="blocks", latest_only=False, times=None):
         self.sums, self.ridge, self.folds, self.latest_only, self._fits = sums, ridge, folds, latest_only, {}
+        self.stage = stage_clock(times)
 
     def __call__(self, components):
         if components not in self._fits:
             if self.latest_only:
                 self._fits.clear()
-            self._fits[components] = LinearTransferFit(ridge=self.ridge, pose_components=components,
-                                                       folds=self.folds).fit(self.sums)
+            with self.stage("ridge fits"):
+                self._fits[components] = LinearTransferFit(ridge=self.ridge, pose_components=components,
+                                                           folds=self.folds).fit(self.sums)
         return self._fits[components]
 
 
@@ -446,20 +450,31 @@ class GlobalReduction:
         return model
 
 
-def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks", layout=None):
+def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", folds="blocks", layout=None,
+                     times=None):
     """The smallest estimated error within ``budget_bytes``, or the smallest model
     within ``target_error``, over the ``layout``'s grid (default
     :class:`GlobalReduction`; ``blocks.BlockReduction`` for vertex blocks).
 
     The estimate is √(CV error² + truncation error² + quantization error²): the first
     two come from every candidate's cross-validation and singular values, the last is
-    measured, by decoding, on the few best candidates only.
+    measured, by decoding, on the few best candidates only. ``times``
+    (``stages.StageTimes``) takes the seconds of the ridge fits, of the candidates'
+    spectra and of building and quantizing the shortlist.
     """
     if (budget_bytes is None) == (target_error is None):
         raise ValueError("give exactly one of budget_bytes and target_error")
     layout = GlobalReduction() if layout is None else layout
-    fits = Fits(sums, ridge, folds, latest_only=True)
-    candidates = list(layout.candidates(fits))
+    stage = stage_clock(times)
+    fits = Fits(sums, ridge, folds, latest_only=True, times=times)
+    with stage("candidates"):
+        candidates = list(layout.candidates(fits))
+    with stage("build and quantize"):
+        return _chosen(layout, fits, candidates, budget_bytes, target_error)
+
+
+def _chosen(layout, fits, candidates, budget_bytes, target_error):
+    """The best of the ``candidates`` once the shortlist is built and quantized."""
     if budget_bytes is not None:
         ranked = sorted((c for c in candidates if c.bytes <= budget_bytes), key=lambda c: (c.error, c.bytes))
     else:

@@ -95,7 +95,7 @@ class ImportedCharacter:
                 for p in self.parts
             ],
             "influences": int(self.mesh.joints.shape[1]),
-            "clips": [{"name": c.name, "duration": round(c.duration, 6)} for c in self.clips],
+            "clips": [{"name": c.name, "duration": round(c.duration, 6)} for c in self.clips.values()],
             "warnings": list(self.warnings),
         }
 

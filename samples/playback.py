@@ -13,7 +13,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..runtime.character import open_exported
 from ..exporter.bake import MAX_RAYS
 from ..exporter.light_sources import load_lighting
 from ..exporter.options import OptionError, is_whole, positive, whole
@@ -22,6 +21,7 @@ from ..preview import PreviewError
 from ..preview.camera import MAX_CROWD, Camera, CrowdLayout, crowd_layout
 from ..preview.pictures import ERROR_SCALE_LABEL, Panels, colour_bar, exposure_for, label_grid, unshadowed_radiance
 from ..preview.video import MAX_FPS, FrameWriter, check_output
+from ..runtime.character import open_exported
 from ..runtime.render import Renderer
 
 MAX_CROWD_VERTICES = 2 ** 24  # instances × vertices of a --crowd: the instances' buffers hold ~140 B each

@@ -15,7 +15,7 @@ HOSTILE_NAMES = ["Hit,Heavy", "Run@Fast", "a\\b", "ends\\", "\\@,", "x@y@1:2", "
 def clips(**durations):
     """A stand-in for a character: clips by name and duration, as select_samples reads them."""
     found = {name: SimpleNamespace(name=name, duration=d) for name, d in durations.items()}
-    return SimpleNamespace(clips=list(found.values()), clip=found.__getitem__)
+    return SimpleNamespace(clips=found, clip=found.__getitem__)
 
 
 @pytest.mark.parametrize("text, name", [

@@ -38,6 +38,9 @@ def test_the_asset_validates_and_records_what_was_chosen(exported):
     assert character.metadata["training_clips"] == ["walk", "crouch@0%:50%"]
     assert set(character.clips) == {"walk", "wave", "crouch"}  # every clip, trained on or not
     assert report["model_bytes"] < report["total_bytes"]
+    stages = report["stage_seconds"]
+    assert {"import", "bake", "sums", "ridge fits", "build and quantize", "write"} <= set(stages)
+    assert all(seconds >= 0 for seconds in stages.values()) and sum(stages.values()) <= report["seconds"] + 0.01
 
 
 def test_the_runtime_reproduces_the_fit_on_training_poses(exported):
@@ -73,7 +76,8 @@ def test_the_cli_exports_the_full_model_without_clips_and_writes_the_report(tmp_
 def test_export_errors_are_one_line(tmp_path):
     cases = [(("--pca", "8"), "write A,V"), (("--lambda", "much"), "give auto or a number"),
              (("--budget-mb", "0.0001"), "no reduction fits"), (("--train", "run"), "no clip named 'run'"),
-             (("--rays", "0"), "--rays/--validate-rays must be"), (("--budget-mb", "-1"), "must be positive")]
+             (("--rays", "0"), "--rays must be"), (("--validate-rays", "0"), "--validate-rays must be"),
+             (("--budget-mb", "-1"), "--budget-mb must be a number above 0")]
     for extra, message in cases:
         result = artprt("export", SAMPLE_PATH, "-o", tmp_path / "x.prt", "--rays", "8", "--train", "walk@0:0.2",
                         *extra, "--cache", tmp_path / "cache")
