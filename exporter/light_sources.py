@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime import light_files
-from ..runtime.light_files import LightSourceError, read_equirect
+from ..runtime.light_files import LightSourceError
 from ..runtime.lighting import Lighting, LightingError, rgb_triplets
 from ..runtime.transforms import quat_normalize, quat_to_matrix
 from .gltf_document import Document, GltfError
@@ -110,4 +110,4 @@ def _irradiance_coefficients(doc, entry, where):
         raise doc.error(f"{path}{exc.field}", exc.problem) from None
 
 
-__all__ = ["GltfError", "LightSourceError", "load_lighting", "read_equirect"]
+__all__ = ["GltfError", "LightSourceError", "load_lighting"]
