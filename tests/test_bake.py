@@ -173,9 +173,9 @@ def test_same_seed_same_bytes_at_any_thread_count(sample, directions):
     one = bake(sample, frames, settings, jobs=1, progress=False)
     two = bake(sample, frames, settings, jobs=2, progress=False)
     assert one.transfer.tobytes() == two.transfer.tobytes()
-    other_seed = bake(sample, frames, BakeSettings(rays=64, seed=1, directions=directions), progress=False)
+    other_seed = bake(sample, frames, BakeSettings(rays=128, seed=1, directions=directions), progress=False)
     assert one.transfer.tobytes() != other_seed.transfer.tobytes()
-    assert one.rays_traced == len(frames) * sample.mesh.vertex_count * 64
+    assert one.rays_traced == len(frames) * sample.mesh.vertex_count * 128
 
 
 def _posed(character, frame):
