@@ -235,6 +235,14 @@ def _parser():
     evaluate.add_argument("-o", "--output", type=Path, required=True, help="report folder")
     evaluate.set_defaults(run=run_evaluate)
 
+    web = commands.add_parser("web", help="serve the three.js sample page playing the character on 127.0.0.1")
+    _add_exported_inputs(web)
+    web.add_argument("--clip", help="clip to start with (default: the glTF's first)")
+    web.add_argument("--light", default="sky", help="as for play (default sky)")
+    web.add_argument("--port", type=int, default=8000, help="port on 127.0.0.1 (default 8000, 0: any free one)")
+    web.add_argument("--no-browser", action="store_true", help="print the URL only, open no browser")
+    web.set_defaults(run=run_web)
+
     demo = commands.add_parser("demo", help="export the sample character and play it under a moving light")
     demo.add_argument("-o", "--output", type=Path, default=Path("out/demo"), help="folder (default out/demo)")
     demo.add_argument("--jobs", type=int, help="bake threads (default: the cores)")
@@ -574,6 +582,18 @@ def run_view(args):
     from .samples.viewer import view
 
     view(args.file, args.asset, args.clip, args.light)
+
+
+def run_web(args):
+    from .samples.web_server import WebError, serve
+
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port must be from 0 to 65535, got {args.port}")
+    try:
+        serve(args.file, args.asset, args.light, args.clip, args.port, not args.no_browser,
+              say=lambda text: (_say(text), sys.stdout.flush()))
+    except WebError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run_evaluate(args):

@@ -333,6 +333,12 @@ function* schemaProblems(tensors, order, dims) {
       }
     }
   }
+  for (const name of [...names].sort()) {  // a companion without its tensor
+    const dot = name.lastIndexOf('.');
+    if (dot > 0 && ['.scale', '.offset'].includes(name.slice(dot)) && !tensors.has(name.slice(0, dot)) && match(name.slice(0, dot))) {
+      yield [name, `is a quantization companion of ${name.slice(0, dot)}, which is missing`];
+    }
+  }
   const rename = {};
   for (const [name, [symbol, alias]] of Object.entries(IDENTITY)) if (!tensors.has(name)) rename[symbol] = alias;
   if (order) dims.set('C', '', order * order, 'metadata sh.order');
@@ -348,12 +354,6 @@ function* schemaProblems(tensors, order, dims) {
     const problem = dims.check(name, f, scope, t.shape, groupOf(name) === 'model' ? rename : {});
     if (problem) yield [name, problem];
     if (f.dtypes === MODEL) yield* companionProblems(name, f, t, tensors);
-  }
-  for (const name of names) {  // a companion without its tensor
-    const dot = name.lastIndexOf('.');
-    if (dot > 0 && ['.scale', '.offset'].includes(name.slice(dot)) && !tensors.has(name.slice(0, dot)) && match(name.slice(0, dot))) {
-      yield [name, `is a quantization companion of ${name.slice(0, dot)}, which is missing`];
-    }
   }
 }
 
@@ -451,9 +451,32 @@ function* valueProblems(tensors) {
       if (Math.abs(total / unorm - 1) > 1e-3 || negative) { yield ['skin/weights', `vertex ${row}'s weights sum to ${(total / unorm).toPrecision(6)}, not 1 (or are negative)`]; break; }
     }
   }
+  const flat = tensors.get('mesh/flat_triangles'), triangles = tensors.get('mesh/triangles');
+  const largest = (a) => a.reduce((m, x) => (x > m ? x : m), 0);
+  if (flat && triangles && flat.data.length && largest(flat.data) < triangles.shape[0]) {
+    const uses = new Uint32Array(largest(triangles.data) + 1);
+    for (const v of triangles.data) uses[v]++;
+    const shared = Array.from(flat.data).find((t) => [0, 1, 2].some((i) => uses[triangles.data[3 * t + i]] > 1));
+    if (shared !== undefined) yield ['mesh/flat_triangles', `triangle ${shared} shares a corner with another triangle, or repeats one`];
+  }
   for (const group of BLOCK_GROUPS) {
     const rows = tensors.get(`${group}/rows`);
     if (rows && new Set(rows.data).size !== rows.data.length) yield [`${group}/rows`, 'two vertices share a block slot'];
+  }
+  for (const scope of clipScopes(tensors.keys())) {
+    const interpolation = tensors.get(`${scope}/interpolation`), offsets = tensors.get(`${scope}/key_offsets`);
+    const times = tensors.get(`${scope}/times`);
+    if (!interpolation || !offsets || !times) continue;
+    if (interpolation.data.includes(2)) {
+      for (const side of ['in_tangents', 'out_tangents']) {
+        if (!tensors.has(`${scope}/${side}`)) yield [`${scope}/${side}`, 'is required: a channel is CUBICSPLINE'];
+      }
+    }
+    const starts = new Set(offsets.data);
+    const t = times.data;
+    if (t.some((x, i) => x < 0 || (i > 0 && !starts.has(i) && x < t[i - 1]))) {
+      yield [`${scope}/times`, 'key times must be non-negative and increase within each channel'];
+    }
   }
 }
 
@@ -462,20 +485,38 @@ function* valueProblems(tensors) {
 const isObject = (v) => v !== null && typeof v === 'object' && !Array.isArray(v);
 const isCount = (v) => Number.isInteger(v) && v >= 0;
 const isStrings = (v) => Array.isArray(v) && v.every((s) => typeof s === 'string');
-const DOCUMENT_KEYS = [
+const isNumber = (v) => typeof v === 'number' && Number.isFinite(v);
+const DOCUMENT_KEYS = [  // key, required (when its parent is there), test, what it must be
   ['generator', true, (v) => typeof v === 'string', 'a string'],
+  ['source', false, isObject, 'an object'],
+  ['source.file', false, (v) => typeof v === 'string', 'a string'],
+  ['source.sha256', false, (v) => typeof v === 'string' && /^[0-9a-f]{64}$/.test(v), '64 lowercase hex digits'],
   ['sh', false, isObject, 'an object'],
   ['sh.order', true, (v) => Number.isInteger(v) && v >= 1 && v <= 16, 'an integer 1 .. 16'],
-  ['sh.convention', true, (v) => v === SH_CONVENTION, JSON.stringify(SH_CONVENTION)],
+  ['sh.convention', true, (v) => v === SH_CONVENTION, `'${SH_CONVENTION}'`],
+  ['character_frame', false, isObject, 'an object'],
+  ['character_frame.definition', false, (v) => typeof v === 'string', 'a string'],
+  ['character_frame.root_node', false, isCount, 'a node index'],
   ['pose_features', false, isObject, 'an object'],
   ['pose_features.kind', true, (v) => ['matrix', 'quaternion', 'euler'].includes(v), 'one of matrix, quaternion, euler'],
   ['pose_features.count', false, isCount, 'a non-negative integer'],
-  ['character_frame', false, isObject, 'an object'],
-  ['character_frame.root_node', false, isCount, 'a node index'],
+  ['fit', false, isObject, 'an object'],
+  ['bake', false, isObject, 'an object'],
+  ['bake.order', false, (v) => Number.isInteger(v) && v >= 1 && v <= 16, 'an integer 1 .. 16'],
+  ['bake.rays', false, (v) => Number.isInteger(v) && v >= 1 && v <= 2 ** 16, 'an integer 1 .. 65536'],
+  ['bake.seed', false, isCount, 'a non-negative integer'],
+  ['bake.directions', false, (v) => v === 'rotated' || v === 'shared', 'rotated or shared'],
+  ['bake.offset', false, (v) => isNumber(v) && v >= 0 && v < 0.01, 'a number in [0, 0.01)'],
+  ['bake.fps', false, (v) => isNumber(v) && v > 0 && v <= 1000, 'a number above 0 and at most 1000'],
+  ['bake.augment', false, isCount, 'a non-negative integer'],
+  ['bake.augment_seed', false, isCount, 'a non-negative integer'],
+  ['errors', false, isObject, 'an object'],
+  ['training_clips', false, isStrings, 'a list of strings'],
+  ['validation_clips', false, isStrings, 'a list of strings'],
   ['skeleton', true, isObject, 'an object'],
   ['skeleton.names', true, isStrings, 'a list of strings'],
   ['animation', false, (v) => Array.isArray(v) && v.every((c) => isObject(c) && typeof c.name === 'string'
-    && typeof c.duration === 'number' && Number.isFinite(c.duration)), 'a list of {name, duration}'],
+    && isNumber(c.duration)), 'a list of {name, duration}'],
   ['materials', false, (v) => Array.isArray(v) && v.every((m) => isObject(m) && typeof m.name === 'string'), 'a list of {name, ...}'],
 ];
 
@@ -495,7 +536,7 @@ function documentOf(container, file) {
   return doc;
 }
 
-function* documentProblems(doc, dims, tensors) {
+function* documentProblems(doc) {
   for (const [key, required, test, what] of DOCUMENT_KEYS) {
     const dot = key.lastIndexOf('.');
     const holder = dot < 0 ? doc : doc[key.slice(0, dot)];
@@ -504,6 +545,14 @@ function* documentProblems(doc, dims, tensors) {
     if (!Object.hasOwn(holder, leaf)) { if (required) yield [`metadata.${key}`, 'is required but missing']; }
     else if (!test(holder[leaf])) yield [`metadata.${key}`, `must be ${what}`];
   }
+}
+
+function modelGroups(tensors) {
+  return MODEL_GROUPS.filter((g) => [...tensors.keys()].some((n) => groupOf(n) === g));
+}
+
+// metadata lists that must agree with the tensors' shapes
+function* countProblems(doc, dims, tensors) {
   const names = doc.skeleton?.names;
   if (Array.isArray(names) && dims.get('N') !== undefined && names.length !== dims.get('N')) {
     yield ['metadata.skeleton.names', `has ${names.length} names for ${dims.get('N')} skeleton nodes`];
@@ -514,8 +563,7 @@ function* documentProblems(doc, dims, tensors) {
   if (Array.isArray(doc.materials) && dims.get('M') !== undefined && doc.materials.length !== dims.get('M')) {
     yield ['metadata.materials', `has ${doc.materials.length} materials, mesh/base_color_factor has ${dims.get('M')}`];
   }
-  const models = MODEL_GROUPS.filter((g) => [...tensors.keys()].some((n) => groupOf(n) === g));
-  if (models.length > 1) yield [models[0], `an asset holds one transfer model, got ${models.map((g) => g + '/').join(', ')}`];
+  const models = modelGroups(tensors);
   if (models.length && !isObject(doc.sh)) yield ['metadata.sh', 'is required with a model'];
   if (models.length && !isObject(doc.pose_features)) yield ['metadata.pose_features', 'is required with a model'];
   const count = doc.pose_features?.count;
@@ -693,9 +741,12 @@ export async function readPrt(buffer, file = 'asset.prt', { verify = true } = {}
   const order = Number.isInteger(doc.sh?.order) && doc.sh.order > 0 && doc.sh.order <= 16 ? doc.sh.order : null;
   const dims = new Dims();
   const first = (problems) => { const next = problems.next(); if (!next.done) throw new PrtError(file, ...next.value); };
+  first(documentProblems(doc));  // in format/asset.py's order, so both readers name the same field first
+  const models = modelGroups(container.tensors);
+  if (models.length > 1) throw new PrtError(file, models[0], `an asset holds one transfer model, got ${models.map((g) => g + '/').join(', ')}`);
   first(schemaProblems(container.tensors, order, dims));
   first(indexProblems(container.tensors, dims));
-  first(documentProblems(doc, dims, container.tensors));
+  first(countProblems(doc, dims, container.tensors));
   if (verify) {
     first(valueProblems(container.tensors));
     const problem = await checksumProblem(buffer, container);

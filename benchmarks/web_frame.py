@@ -1,0 +1,109 @@
+"""The web sample's frame time in headless Chromium (WebGL on SwiftShader, the CPU).
+
+    python benchmarks/web_frame.py [--glb FILE.glb --asset ASSET.prt] [--frames 500] [--size 1280x720] [--cache DIR]
+
+With no files, exports RobotExpressive with the default 1 MB model at a quick 64-ray,
+10 fps training bake (as ``benchmarks/runtime.py``: speed depends on the model's
+sizes, not its accuracy). Serves the page (``artprt web``'s server), plays the first
+clip, and times frames back to back with ``window.artprt.benchmark``: each frame is the
+mixer's update, the artprt CPU work (pose features, lights into the joint frames, block
+weights, their upload into a texture), three.js's draw and ``gl.finish()``. The same
+frames with unshadowed shading (the same shader, no transfer sum, no CPU work) run in
+alternating rounds after a warm-up. Reports medians and 99th percentiles in ms, and
+writes benchmarks/results/web_frame.json. SwiftShader draws on the same two cores that
+run the page, so the absolute numbers say little about a GPU: the ratio and the CPU
+part do.
+"""
+
+import argparse
+import json
+import shutil
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from common import SHARED, context, write_results  # benchmarks/ is on sys.path
+
+FLAGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--disable-quic", "--use-angle=swiftshader",
+         "--enable-unsafe-swiftshader"]
+ROUNDS = 5
+WARM_UP = 60
+
+
+def measure(source, asset, frames, size):
+    from playwright.sync_api import sync_playwright
+
+    from artprt.samples.web_server import THREE, make_server
+
+    server = make_server(source, asset, port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=shutil.which("chromium"), args=FLAGS, headless=True)
+            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.goto(server.url)
+            page.wait_for_function("document.body.dataset.ready", timeout=300_000)
+            if page.evaluate("document.body.dataset.ready") != "true":
+                raise SystemExit(f"the page failed: {page.evaluate('window.artprtError')}")
+            renderer = page.evaluate("""() => { const gl = artprt.renderer.getContext();
+                const info = gl.getExtension('WEBGL_debug_renderer_info');
+                return info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER); }""")
+            shape = page.evaluate("artprt.state().shape")
+            times = {"artprt": [], "unshadowed": []}
+            cpu = []
+            for mode in times:
+                page.evaluate(f"artprt.benchmark({WARM_UP}, {json.dumps(mode)})")
+            for _ in range(ROUNDS):  # alternating rounds: the machine's drift falls on both
+                for mode in times:
+                    result = page.evaluate(f"artprt.benchmark({max(frames // ROUNDS, 1)}, {json.dumps(mode)})")
+                    times[mode] += result["total"]
+                    if mode == "artprt":
+                        cpu += result["cpu"]
+            version = browser.version
+            browser.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+    three = json.loads((THREE / "package.json").read_text())["version"]
+
+    def stats(values):
+        return float(np.median(values)), float(np.percentile(values, 99))
+
+    (frame, frame99), (plain, plain99), (work, work99) = stats(times["artprt"]), stats(times["unshadowed"]), stats(cpu)
+    return {"name": "web_frame", "asset": Path(asset).name, "frames": len(times["artprt"]), "size": list(size),
+            "blocks": shape[0], "vertex_components": shape[2],
+            "frame_ms": frame, "frame_p99_ms": frame99, "fps": 1000.0 / frame,
+            "unshadowed_frame_ms": plain, "unshadowed_frame_p99_ms": plain99, "frame_ratio": frame / plain,
+            "artprt_cpu_ms": work, "artprt_cpu_p99_ms": work99,
+            "webgl_renderer": renderer, "browser": f"Chromium {version}", "three": three}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--glb", type=Path, help="the glTF (default: ../shared/assets/RobotExpressive.glb)")
+    parser.add_argument("--asset", type=Path, help="its .prt (default: exported here)")
+    parser.add_argument("--frames", type=int, default=500, help="timed frames per mode (default 500)")
+    parser.add_argument("--size", default="1280x720", help="the page's size (default 1280x720)")
+    parser.add_argument("--cache", type=Path, help="bake cache for the default export (default: the user's)")
+    args = parser.parse_args()
+    size = tuple(int(v) for v in args.size.lower().split("x"))
+    source = args.glb or SHARED / "RobotExpressive.glb"
+    with tempfile.TemporaryDirectory() as folder:
+        asset = args.asset
+        if asset is None:
+            from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+            from artprt.exporter.export import ExportOptions, export
+
+            asset = Path(folder) / f"{source.stem}.prt"
+            export(source, asset, ExportOptions(rays=64, fps=10.0), jobs=2,
+                   cache=BakeCache(args.cache or default_cache_folder()))
+        result = {**measure(source, asset, args.frames, size), **context()}
+    print(json.dumps(result), flush=True)
+    write_results("web_frame", [result])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,365 @@
+"""The web sample (samples/web) in headless Chromium: prt.js reads what artprt writes and
+refuses what the Python reader refuses, naming the same field; the page's per-frame
+numbers equal the Python runtime's; its picture equals the moderngl renderer's; and
+``artprt web`` serves it.
+
+The browser tests need Debian's ``chromium``, Python's ``playwright`` (which drives it;
+no browser of its own) and ``npm ci`` in samples/web: ``.ci/run`` installs all three.
+Without them they skip, except in CI (``CI=true`` or ``ARTPRT_REQUIRE_SHARED=1``),
+where they fail.
+"""
+
+import base64
+import io
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import urllib.error
+import urllib.request
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+from conftest import shared_asset
+from prt_mutations import flip, inflate_number, set_header_length, splice, truncate
+
+from artprt.format import FormatError, read_asset
+from artprt.format.asset import asset_bytes
+from artprt.runtime import Character
+from artprt.runtime.lighting import Lighting
+from artprt.runtime.render import Renderer, look_at, perspective
+from artprt.runtime.skeleton import Pose
+from artprt.samples import web_server
+from artprt.samples.sample_character import SAMPLE_PATH
+
+CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--disable-quic", "--use-angle=swiftshader",
+                  "--enable-unsafe-swiftshader"]
+SIZE = (480, 360)
+LIGHT_ANGLE = 0.7  # radians about +y: the page turns the light itself, as Lighting.rotated_about_y
+RELATIVE = 1e-4  # JS numbers against the Python runtime's
+# the screenshot against the moderngl image: 8-bit sRGB luminance, character pixels only
+MASK_IOU = 0.99  # the pixels either image covers, shared by both
+MEAN_LUMINANCE_DIFFERENCE = 1.5  # mean |Δ luminance| (of 255) over the pixels both cover
+BACKGROUND = np.array([20, 20, 26])  # (0.08, 0.08, 0.1) as 8-bit
+
+
+def _required():
+    return os.environ.get("CI") == "true" or os.environ.get("ARTPRT_REQUIRE_SHARED") == "1"
+
+
+def _missing(what):
+    if _required():
+        pytest.fail(f"{what} is required in CI (.ci/run installs it)")
+    pytest.skip(f"{what} is missing: the browser tests need it (.ci/run installs it)")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        _missing("Python's playwright (pip install -e '.[test]')")
+    executable = shutil.which("chromium") or shutil.which("chromium-browser")
+    if executable is None:
+        _missing("Debian's chromium (apt-get install chromium)")
+    if not web_server.THREE.joinpath("build", "three.module.js").is_file():
+        _missing(f"three.js (npm ci in {web_server.WEB_ROOT})")
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS, headless=True)
+        yield chromium
+        chromium.close()
+
+
+@pytest.fixture(scope="module")
+def robot_asset(tmp_path_factory):
+    """RobotExpressive exported quickly (16 rays, two clips at 5 fps, 0.3 MB budget: the
+    default joint-block layout), with its glTF."""
+    from artprt.exporter.bake_cache import BakeCache
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.exporter.frames import parse_clip_list
+
+    source = shared_asset("RobotExpressive.glb")
+    folder = tmp_path_factory.mktemp("robot_web")
+    options = ExportOptions(train=parse_clip_list("Wave,Dance@0%:30%"), rays=16, fps=5, augment=0, budget_mb=0.3)
+    export(source, folder / "robot.prt", options, jobs=2, cache=BakeCache(folder / "cache"), progress=False)
+    return source, folder / "robot.prt"
+
+
+@contextmanager
+def served(source, asset):
+    """``artprt web``'s server for a pair of files, on a free port, in a thread."""
+    server = web_server.make_server(source, asset, port=0)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield server.url
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+@contextmanager
+def page_for(browser, source, asset):
+    """The sample page for a pair of files, loaded (its error, if it has one, fails the test)."""
+    with served(source, asset) as url:
+        page = browser.new_page(viewport={"width": SIZE[0], "height": SIZE[1]})
+        try:
+            page.goto(url)
+            page.wait_for_function("document.body.dataset.ready", timeout=120_000)
+            if page.evaluate("document.body.dataset.ready") != "true":
+                pytest.fail(f"the page failed: {page.evaluate('window.artprtError')}")
+            yield page
+        finally:
+            page.close()
+
+
+CASES = {  # name: (the fixture giving the files, clip, time)
+    "sample joint blocks": ("sample_blocks_asset", "wave", 0.4),
+    "sample global basis": ("sample_asset", "crouch", 1.3),
+    "RobotExpressive": ("robot_asset", "Wave", 0.8),
+}
+
+
+def case_files(request, name):
+    fixture, clip, time = CASES[name]
+    value = request.getfixturevalue(fixture)
+    source, asset = value if fixture == "robot_asset" else (SAMPLE_PATH, value[0] if fixture == "sample_asset" else value)
+    return source, asset, clip, time
+
+
+def pose_the_page(page, clip, time, mode="artprt"):
+    """Stop the page's clock at ``clip`` at ``time`` under the turned light; its numbers."""
+    page.evaluate(f"artprt.pose({json.dumps(clip)}, {time}, {LIGHT_ANGLE}, {json.dumps(mode)})")
+    return page.evaluate("artprt.state()")
+
+
+def python_frame(character, state):
+    """The Python runtime's frame at the page's pose (its local TRS, node by node) and light."""
+    n = character.skeleton.node_count
+    instances = character.new_instances()
+    instances.poses[0].assign(Pose(*(np.reshape(state[key], (n, width)) for key, width in
+                                     (("translations", 3), ("rotations", 4), ("scales", 3)))))
+    character.evaluate(instances, Lighting.preset("sky").rotated_about_y(LIGHT_ANGLE))
+    return instances
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, request, name):
+    source, asset, clip, time = case_files(request, name)
+    character = Character.load(asset)
+    with page_for(browser, source, asset) as page:
+        state = pose_the_page(page, clip, time)
+    # three.js's AnimationMixer poses the character as the asset's clip does
+    expected = character.clips[clip].sample(time)
+    rotations = np.reshape(state["rotations"], (-1, 4))
+    assert np.abs(np.abs(np.sum(rotations * expected.rotation, axis=1)) - 1).max() < 1e-6
+    np.testing.assert_allclose(np.reshape(state["translations"], (-1, 3)), expected.translation, atol=1e-6)
+    instances = python_frame(character, state)
+    np.testing.assert_allclose(state["features"], instances.features[0], atol=1e-9)
+    np.testing.assert_allclose(np.reshape(state["worldLight"], (-1, 3)), instances.world_lights[0], atol=1e-9)
+    # block weights (B, 3, K) and every vertex's radiance, to 1e-4 of their size
+    weights = instances.weights[:, 0]
+    np.testing.assert_allclose(np.reshape(state["weights"], weights.shape), weights, rtol=RELATIVE,
+                               atol=RELATIVE * np.abs(weights).max())
+    radiance = instances.radiance[0]
+    np.testing.assert_allclose(np.reshape(state["radiance"], radiance.shape), radiance, rtol=RELATIVE,
+                               atol=RELATIVE * np.abs(radiance).mean())
+
+
+def moderngl_image(character, source, clip, time, mode):
+    """The moderngl renderer's picture of the frame, its view and projection, and the exposure."""
+    from artprt.exporter.textures import base_color_images
+
+    instances = character.new_instances()
+    character.sample(instances, clip, time)
+    character.evaluate(instances, Lighting.preset("sky").rotated_about_y(LIGHT_ANGLE))
+    points = instances.positions[0]
+    low, high = points.min(axis=0), points.max(axis=0)
+    target, radius = (low + high) / 2, np.linalg.norm(high - low) / 2
+    distance = 3.2 * radius  # a little from the side, so the light's turn and the shadows show
+    view = look_at(target + np.array([0.4 * distance, 0.25 * radius, distance]), target)
+    projection = perspective(np.radians(35.0), SIZE[0] / SIZE[1], distance / 100, distance + 4 * radius)
+    exposure = 0.85 / np.percentile(instances.radiance[0] @ np.array([0.2126, 0.7152, 0.0722]), 99)
+    renderer = Renderer(character, SIZE, textures=base_color_images(source))
+    try:
+        renderer.set_palette(instances.palette)
+        if mode == "artprt":
+            renderer.set_weights(instances.weights)
+        else:
+            renderer.set_unshadowed(instances.world_lights)
+        renderer.exposure = exposure
+        image = renderer.render(projection @ view).copy()
+    finally:
+        renderer.release()
+    return image, view, projection, exposure
+
+
+def page_image(page, clip, time, mode, view, projection, exposure):
+    from PIL import Image
+
+    pose_the_page(page, clip, time, mode)
+    page.evaluate(f"artprt.setSize({SIZE[0]}, {SIZE[1]})")
+    page.evaluate(f"artprt.setCamera({json.dumps(view.ravel().tolist())}, {json.dumps(projection.ravel().tolist())})")
+    page.evaluate(f"artprt.setExposure({exposure})")
+    data = page.evaluate("artprt.capture()").split(",", 1)[1]
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB"))
+
+
+def image_difference(a, b):
+    """(mask IoU, mean |Δ luminance| over the pixels both images cover) of two 8-bit sRGB images."""
+    covered = [np.abs(image.astype(int) - BACKGROUND).max(axis=-1) > 6 for image in (a, b)]
+    both, either = covered[0] & covered[1], covered[0] | covered[1]
+    luminance = [image.astype(float) @ np.array([0.2126, 0.7152, 0.0722]) for image in (a, b)]
+    return both.sum() / either.sum(), float(np.abs(luminance[0] - luminance[1])[both].mean())
+
+
+@pytest.mark.parametrize("name", ["sample joint blocks", "RobotExpressive"])
+def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp_path):
+    source, asset, clip, time = case_files(request, name)
+    character = Character.load(asset)
+    with page_for(browser, source, asset) as page:
+        results = {}
+        for mode in ("artprt", "unshadowed"):
+            reference, view, projection, exposure = moderngl_image(character, source, clip, time, mode)
+            results[mode] = reference, page_image(page, clip, time, mode, view, projection, exposure)
+    for mode, (reference, shown) in results.items():
+        iou, difference = image_difference(shown, reference)
+        assert iou >= MASK_IOU and difference <= MEAN_LUMINANCE_DIFFERENCE, (mode, iou, difference)
+    # the metric tells shadows apart: artprt's page against unshadowed moderngl is far off
+    _, shadows = image_difference(results["artprt"][1], results["unshadowed"][0])
+    assert shadows > 2 * MEAN_LUMINANCE_DIFFERENCE, shadows
+
+
+# -- prt.js against the Python reader ----------------------------------------------------
+
+
+def js_read(page, data):
+    """prt.js's verdict on bytes: ``{"ok": True}`` or ``{"ok": False, "field", "message"}``."""
+    encoded = base64.b64encode(data).decode()
+    return page.evaluate("""async (encoded) => {
+        const { readPrt } = await import('./prt.js');
+        const bytes = Uint8Array.from(atob(encoded), (c) => c.charCodeAt(0));
+        try { await readPrt(bytes, 'bad.prt'); return { ok: true }; }
+        catch (error) { return { ok: false, name: error.name, field: error.field, message: error.message }; }
+    }""", encoded)
+
+
+def python_read(path, data):
+    path.write_bytes(data)
+    try:
+        read_asset(path, verify=True)
+    except FormatError as error:
+        return {"ok": False, "field": error.field}
+    return {"ok": True}
+
+
+def rebuilt(asset, tensors=None, **doc):
+    """The asset's bytes written again with tensors replaced (None: removed) and metadata keys changed."""
+    stored = {name: np.asarray(a) for name, a in asset.tensors.items()}
+    for name, value in (tensors or {}).items():
+        if value is None:
+            stored.pop(name)
+        else:
+            stored[name] = value
+    return asset_bytes(stored, {**asset.metadata, **doc})
+
+
+def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_asset, tmp_path):
+    data = sample_blocks_asset.read_bytes()
+    asset = read_asset(sample_blocks_asset)
+    rows = asset["joint_blocks/rows"].copy()
+    rows[3] = 2 ** 16 - 1
+    named = {  # bytes: the field both readers must name
+        truncate(data, 5): "header",
+        set_header_length(data, 2 ** 40): "header",
+        flip(data, [8 * (len(data) - 3)]): "checksum",
+        rebuilt(asset, schema_version="2.0"): "metadata.schema_version",
+        rebuilt(asset, {"joint_blocks/frames": None}): "joint_blocks/frames",
+        rebuilt(asset, {"joint_blocks/rows": rows}): "joint_blocks/rows",
+        rebuilt(asset, {"joint_blocks/basis.scale": None}): "joint_blocks/basis.scale",
+        rebuilt(asset, {"skin/palette_nodes": asset["skin/palette_nodes"].astype(np.float32)}): "skin/palette_nodes",
+    }
+    rng = np.random.default_rng(20)
+    fuzzed = [flip(data, rng.integers(0, 8 * len(data), 3)) for _ in range(8)]
+    fuzzed += [inflate_number(data, int(rng.integers(0, 1000)), int(value)) for value in (0, 7, 2 ** 31, 2 ** 53, 10 ** 30)]
+    fuzzed += [truncate(data, int(rng.integers(8, len(data)))) for _ in range(4)]
+    fuzzed += [splice(data, int(rng.integers(0, 400)), bytes(rng.integers(0, 256, 12, dtype=np.uint8))) for _ in range(4)]
+    with page_for(browser, SAMPLE_PATH, sample_blocks_asset) as page:
+        assert js_read(page, data) == {"ok": True}
+        for bad, field in named.items():
+            verdict = js_read(page, bad)
+            assert verdict["name"] == "PrtError" and verdict["field"] == field, verdict
+            assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
+            assert python_read(tmp_path / "bad.prt", bad)["field"] == field
+            if field == "metadata.schema_version":
+                assert "file has schema version 2.0; this reader reads version 1.3" in verdict["message"]
+        for bad in fuzzed:
+            verdict, expected = js_read(page, bad), python_read(tmp_path / "fuzzed.prt", bad)
+            assert verdict["ok"] == expected["ok"] and verdict.get("field") == expected.get("field"), (verdict, expected)
+
+
+# -- artprt web --------------------------------------------------------------------------
+
+
+def fetch(url):
+    with urllib.request.urlopen(url, timeout=30) as response:
+        return response.headers.get("Content-Type"), response.read()
+
+
+def test_artprt_web_serves_the_page_the_modules_and_the_files(sample_blocks_asset):
+    if not web_server.THREE.joinpath("build", "three.module.js").is_file():
+        _missing(f"three.js (npm ci in {web_server.WEB_ROOT})")
+    with served(SAMPLE_PATH, sample_blocks_asset) as url:
+        kind, page = fetch(url)
+        assert kind == "text/html" and b'type="importmap"' in page
+        config = json.loads(fetch(url + "config.json")[1])
+        np.testing.assert_allclose(config["light"], Lighting.preset("sky").coefficients)
+        assert fetch(url + config["prt"])[1] == sample_blocks_asset.read_bytes()
+        assert fetch(url + config["glb"]) == ("model/gltf-binary", SAMPLE_PATH.read_bytes())
+        for module in ("main.js", "prt.js", "node_modules/three/build/three.module.js",
+                       "node_modules/three/examples/jsm/loaders/GLTFLoader.js"):
+            assert fetch(url + module)[0] == "text/javascript"  # module scripts need a JavaScript type
+        for outside in ("../web_server.py", "%2e%2e/%2e%2e/pyproject.toml", "asset/../../pyproject.toml",
+                        "node_modules/.package-lock.json", "asset/cache", "package-lock.json/x"):
+            with pytest.raises(urllib.error.HTTPError) as refused:
+                fetch(url + outside)
+            assert refused.value.code == 404, outside
+
+
+def test_the_cli_prints_the_url_and_serves_until_terminated(sample_blocks_asset):
+    command = [sys.executable, "-m", "artprt", "web", SAMPLE_PATH, sample_blocks_asset, "--port", "0", "--no-browser"]
+    process = subprocess.Popen(list(map(str, command)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = process.stdout.readline()
+        url = line.split(" at ", 1)[1].split()[0]
+        assert url.startswith("http://127.0.0.1:") and "sample_blocks.prt" in line
+        assert json.loads(fetch(url + "config.json")[1])["prt"] == "asset/sample_blocks.prt"
+    finally:
+        process.send_signal(signal.SIGTERM)
+        _, errors = process.communicate(timeout=30)
+    assert process.returncode == 128 + signal.SIGTERM and "Traceback" not in errors
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["missing.glb", "{asset}"], "missing.glb: cannot read file"),
+    (["{glb}", "missing.prt"], "missing.prt: cannot read file"),
+    (["{not_the_source}", "{asset}"], "not_the_source.glb: is not the file sample_blocks.prt was exported from"),
+    (["{asset}", "{asset}"], "sample_blocks.prt: the page loads a .glb or .gltf file"),
+    (["{glb}", "{asset}", "--clip", "fly"], "sample_blocks.prt: no clip 'fly'"),
+    (["{glb}", "{asset}", "--light", "moon"], "moon: is neither a preset"),
+    (["{glb}", "{asset}", "--port", "70000"], "--port must be from 0 to 65535"),
+])
+def test_the_cli_refuses_bad_input_in_one_line(sample_blocks_asset, tmp_path, arguments, message):
+    not_the_source = tmp_path / "not_the_source.glb"
+    not_the_source.write_bytes(b"glTF" + bytes(60))
+    values = {"asset": sample_blocks_asset, "glb": SAMPLE_PATH, "not_the_source": not_the_source}
+    result = subprocess.run([sys.executable, "-m", "artprt", "web", *(a.format(**values) for a in arguments),
+                             "--no-browser"], capture_output=True, text=True, timeout=120)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
