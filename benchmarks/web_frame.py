@@ -7,9 +7,10 @@ With no files, exports RobotExpressive with the default 1 MB model at a quick 64
 sizes, not its accuracy). Serves the page (``artprt web``'s server), plays the first
 clip, and times frames back to back with ``window.artprt.benchmark``: each frame is the
 mixer's update, the artprt CPU work (pose features, lights into the joint frames, block
-weights, their upload into a texture), three.js's draw and ``gl.finish()``. The same
-frames with unshadowed shading (the same shader, no transfer sum, no CPU work) run in
-alternating rounds after a warm-up. Reports medians and 99th percentiles in ms, and
+weights, their upload into a texture), three.js's draw, and one pixel read back (which
+waits for the draw; Chromium's ``gl.finish()`` does not). The same frames with
+unshadowed shading (the same shader, no transfer sum, no CPU work) run in alternating
+rounds after a warm-up. Reports medians and 99th percentiles in ms, and
 writes benchmarks/results/web_frame.json. SwiftShader draws on the same two cores that
 run the page, so the absolute numbers say little about a GPU: the ratio and the CPU
 part do.

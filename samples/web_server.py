@@ -121,6 +121,10 @@ class _Handler(SimpleHTTPRequestHandler):
         self.send_header("Content-Type", kind)
         self.send_header("Content-Length", str(len(data)))
         self.send_header("Cache-Control", "no-store")
+        # cross-origin isolated (everything is same-origin), so performance.now() has
+        # microseconds for the frame times, not 0.1 ms
+        self.send_header("Cross-Origin-Opener-Policy", "same-origin")
+        self.send_header("Cross-Origin-Embedder-Policy", "require-corp")
         self.end_headers()
         return BytesIO(data)
 

@@ -27,11 +27,13 @@ import pytest
 from conftest import shared_asset
 from prt_mutations import flip, inflate_number, set_header_length, splice, truncate
 
+from artprt.exporter.baselines import ambient_occlusion
 from artprt.format import FormatError, read_asset
 from artprt.format.asset import asset_bytes
 from artprt.runtime import Character
 from artprt.runtime.lighting import Lighting
 from artprt.runtime.render import Renderer, look_at, perspective
+from artprt.runtime.sh import clamped_cosine
 from artprt.runtime.skeleton import Pose
 from artprt.samples import web_server
 from artprt.samples.sample_character import SAMPLE_PATH
@@ -169,6 +171,9 @@ def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, req
     radiance = instances.radiance[0]
     np.testing.assert_allclose(np.reshape(state["radiance"], radiance.shape), radiance, rtol=RELATIVE,
                                atol=RELATIVE * np.abs(radiance).mean())
+    # static AO's occlusion: the rest pose's transfer, l = 0 over the open lobe's
+    occlusion = np.clip(ambient_occlusion(character.transfer(character.rest_pose())), 0.0, 1.0)
+    np.testing.assert_allclose(state["occlusion"], occlusion, rtol=RELATIVE, atol=RELATIVE)
 
 
 def moderngl_image(character, source, clip, time, mode):
@@ -190,8 +195,13 @@ def moderngl_image(character, source, clip, time, mode):
         renderer.set_palette(instances.palette)
         if mode == "artprt":
             renderer.set_weights(instances.weights)
-        else:
+        elif mode == "unshadowed":
             renderer.set_unshadowed(instances.world_lights)
+        else:  # static AO: the rest pose's occlusion times unshadowed light, as artprt view draws it
+            occlusion = np.clip(ambient_occlusion(character.transfer(character.rest_pose())), 0.0, 1.0)
+            lobes = clamped_cosine(instances.normals[0].astype(np.float64), character.sh_order)
+            renderer.set_vertex_radiance(character.albedo_over_pi * (lobes @ instances.world_lights[0])
+                                         * occlusion[:, None])
         renderer.exposure = exposure
         image = renderer.render(projection @ view).copy()
     finally:
@@ -224,7 +234,7 @@ def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp
     character = Character.load(asset)
     with page_for(browser, source, asset) as page:
         results = {}
-        for mode in ("artprt", "unshadowed"):
+        for mode in ("artprt", "unshadowed", "static AO"):
             reference, view, projection, exposure = moderngl_image(character, source, clip, time, mode)
             results[mode] = reference, page_image(page, clip, time, mode, view, projection, exposure)
     for mode, (reference, shown) in results.items():

@@ -182,7 +182,7 @@ class PrtCharacter {
       for (let v = 0; v < V; v++) data.set(rows.basis.subarray(v * K, v * K + K), v * groups * 4);
     }
     this.weightsTexture = dataTexture(this.perVertex ? V : model.B * 3 * groups);
-    const occlusion = this.frame.restOcclusion();
+    const occlusion = this.occlusion = this.frame.restOcclusion();
     this.uniforms = {
       prtBasis: { value: this.basisTexture }, prtWeights: { value: this.weightsTexture },
       prtMode: { value: 0 }, prtExposure: { value: 1 },
@@ -423,6 +423,7 @@ async function main() {
         scales: character.nodes.flatMap((n) => n.scale.toArray()),
         features: Array.from(f.features), worldLight: Array.from(f.worldLight),
         weights: Array.from(f.weights), radiance: Array.from(f.radiance(character.radiance)),
+        occlusion: Array.from(character.occlusion),
         shape: [f.model.B, 3, f.model.K],
       };
     },
@@ -431,17 +432,18 @@ async function main() {
       renderer.render(scene, camera);
       return renderer.domElement.toDataURL('image/png');
     },
-    // `frames` frames back to back, each drawn and finished: milliseconds per frame
-    // (the whole frame, and the artprt CPU part of it)
+    // `frames` frames back to back, each drawn and waited for (reading one pixel back waits
+    // for the draw, where Chromium's gl.finish does not): milliseconds per frame, the
+    // whole frame and the artprt CPU part of it
     benchmark(frames = 300, mode = 'artprt') {
       state.manual = true;
       state.paused = false;
       setMode(mode);
-      const gl = renderer.getContext(), total = [], cpu = [];
+      const gl = renderer.getContext(), total = [], cpu = [], pixel = new Uint8Array(4);
       for (let i = 0; i < frames; i++) {
         const before = performance.now();
         cpu.push(step(1 / 60));
-        gl.finish();
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
         total.push(performance.now() - before);
       }
       return { total, cpu };
