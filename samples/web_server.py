@@ -33,8 +33,8 @@ def page_config(source, asset, light="sky", clip=None):
     """What the page loads (``config.json``) and the files it may fetch, after checking
     that ``asset`` was exported from ``source`` and holds ``clip``: ``(config, files)``
     with ``files`` mapping each URL path under ``/asset/`` to a file."""
-    from ..exporter.asset_content import open_exported
     from ..exporter.light_sources import load_lighting
+    from ..runtime.character import open_exported
 
     source, asset = Path(source), Path(asset)
     if not THREE.joinpath("build", "three.module.js").is_file():
