@@ -234,7 +234,9 @@ function gramSchmidt(a) {
 }
 
 // the polar factor (closest rotation) of a 3×3 block, nine numbers row by row, by Newton's
-// iteration X ← (γX + (γX)⁻ᵀ)/2 with γ = |det X|^(−1/3), as runtime/transforms.py
+// iteration X ← (γX + (γX)⁻ᵀ)/2 with γ = |det X|^(−1/3), as runtime/transforms.py. A
+// mirrored root (det < 0), which the Python runtime turns into a rotation by the SVD,
+// gets a reflection here (not handled)
 function polarRotation(block) {
   let x = block.slice();
   for (let step = 0; step < 20; step++) {

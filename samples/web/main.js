@@ -141,12 +141,13 @@ function meshesInAssetOrder(gltf, asset) {
     throw new Error(`${asset.file}: holds ${asset.rig.vertexCount} vertices, the glTF's scene ${first}: not the file it was exported from`);
   }
   const positions = asset.tensor('mesh/positions').data;
+  const size = new THREE.Box3().setFromArray(positions).getSize(new THREE.Vector3()).length();
   for (const { object, first: at } of meshes) {  // bind-space positions agree where glTF defines them
     if (!object.isSkinnedMesh) continue;
     const p = object.geometry.attributes.position;
     for (let i = 0; i < p.count; i += Math.max(1, Math.floor(p.count / 16))) {
       const d = Math.hypot(p.getX(i) - positions[3 * (at + i)], p.getY(i) - positions[3 * (at + i) + 1], p.getZ(i) - positions[3 * (at + i) + 2]);
-      if (!(d < 1e-3)) throw new Error(`${asset.file}: vertex ${at + i} is not where the glTF puts it: not the file it was exported from`);
+      if (!(d <= 1e-4 * size)) throw new Error(`${asset.file}: vertex ${at + i} is not where the glTF puts it: not the file it was exported from`);
     }
   }
   return meshes;
