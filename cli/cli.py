@@ -88,9 +88,10 @@ def _input_errors():
 
 def _message(exc):
     """The error's line; an options field is spelled as its flag."""
-    field = getattr(exc, "field", None)
-    if type(exc).__name__ == "OptionError":
-        return f"{FLAGS.get(field, '--' + field.replace('_', '-'))} {exc.problem}"
+    from .exporter.options import OptionError  # imported already by _input_errors
+
+    if isinstance(exc, OptionError):
+        return f"{FLAGS.get(exc.field, '--' + exc.field.replace('_', '-'))} {exc.problem}"
     return str(exc)
 
 

@@ -12,12 +12,12 @@ import numpy as np
 
 from .container import DTYPE_NAMES
 from .quantize import decode, encode, skin_weights, weights_to_unorm16
-from .schema import BLOCK_GROUPS, BY_NAME, match
+from .schema import BLOCK_GROUPS, BY_NAME, PATH_WIDTH, match
 
 STORED_DTYPES = {name: dtype for dtype, name in DTYPE_NAMES.items()}
 MESH_FIELDS = ("positions", "normals", "triangles", "flat_triangles")
 SKIN_FIELDS = ("joints", "weights", "palette_nodes", "inverse_binds")
-REST_FIELDS = ("translation", "rotation", "scale")  # skeleton/rest_<path>
+PATHS = tuple(PATH_WIDTH)  # translation, rotation, scale: skeleton/rest_<path> and a clip's paths
 CLIP_FIELDS = ("nodes", "interpolation", "key_offsets", "times", "values", "in_tangents", "out_tangents")
 BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames")
 MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis")
@@ -82,7 +82,7 @@ def skeleton_tensors(skeleton):
     """The ``skeleton/`` tensors."""
     nodes = len(skeleton.parents)
     tensors = {"skeleton/parents": stored("skeleton/parents", skeleton.parents)}
-    for path in REST_FIELDS:
+    for path in PATHS:
         tensors[f"skeleton/rest_{path}"] = stored(f"skeleton/rest_{path}", getattr(skeleton.rest, path))
     tensors["skeleton/joints"] = stored("skeleton/joints", skeleton.joints, nodes)
     tensors["skeleton/node_ids"] = stored("skeleton/node_ids", skeleton.node_ids)
@@ -146,7 +146,7 @@ def skeleton_arrays(tensors):
     and the rest pose's ``translation``, ``rotation`` and ``scale`` (float64)."""
     parents = tensors["skeleton/parents"].astype(np.int64)
     node_ids = tensors["skeleton/node_ids"] if "skeleton/node_ids" in tensors else np.arange(len(parents))
-    rest = {path: tensors[f"skeleton/rest_{path}"].astype(np.float64) for path in REST_FIELDS}
+    rest = {path: tensors[f"skeleton/rest_{path}"].astype(np.float64) for path in PATHS}
     return {"parents": parents, "joints": tensors["skeleton/joints"].astype(np.int64),
             "node_ids": np.asarray(node_ids, dtype=np.int64), "rest": rest}
 
@@ -155,7 +155,7 @@ def clip_arrays(tensors, index):
     """``{path: {name: array}}`` of clip ``index``'s stored paths (names of CLIP_FIELDS;
     the tangents only where stored)."""
     paths = {}
-    for path in REST_FIELDS:
+    for path in PATHS:
         prefix = f"clips/{index}/{path}"
         if f"{prefix}/nodes" in tensors:
             paths[path] = {name: tensors[f"{prefix}/{name}"] for name in CLIP_FIELDS if f"{prefix}/{name}" in tensors}
