@@ -89,7 +89,12 @@ def _joint_order(mesh, joint_of):
 
 @dataclass
 class BlockSpectra:
-    """Each block's pose SVD for one fit and partition: what every (R, K) needs."""
+    """Each block's pose directions for one fit and partition: what every (R, K) needs.
+
+    A block's weighted slopes X ``(V_b·C, A)`` are tall and thin, so their directions
+    come from the A × A Gram matrix; the scores X·v (not the left vectors, which a small
+    singular value makes unstable) are kept for R ≤ ``most_directions``.
+    """
 
     fit: object
     rows: np.ndarray
@@ -108,57 +113,86 @@ class BlockSpectra:
         order = np.argsort(self.rows)
         blocks = self.rows[order] // self.block_size
         self.members = [order[blocks == b] for b in range(int(blocks[-1]) + 1)]  # by slot
-        self.pose_svds = [self._pose_svd(vertices) for vertices in self.members]
+        self.pose_bases = [self._pose_basis(vertices) for vertices in self.members]
+        self._vertex_svds = {}  # R -> each block's SVD of its model at R pose directions
 
     @property
     def block_count(self):
         return len(self.members)
 
-    def _pose_svd(self, vertices):
-        """The block's weighted slopes' SVD, its left vectors kept for R ≤ ``most_directions``."""
+    def _pose_basis(self, vertices):
+        """The block's scores ``(V_b·C, R)``, squared singular values (descending) and
+        right singular vectors (rows) of its weighted slopes."""
         slopes = self.fit.coefficients_[vertices, :, 1:] * self.root_weights[None, :, None]  # weighted for E
-        u, s, vt = np.linalg.svd(slopes.reshape(-1, len(self.spread)) * self.spread, full_matrices=False)
-        return u[:, :self.most_directions], s, vt
+        weighted = slopes.reshape(-1, len(self.spread)).astype(np.float64) * self.spread
+        squared, vectors = np.linalg.eigh(weighted.T @ weighted)
+        squared, vectors = np.clip(squared[::-1], 0.0, None), vectors[:, ::-1]
+        return weighted @ vectors[:, :self.most_directions], squared, vectors.T
 
     def block_model(self, block, pose_directions):
         """A block's weighted model ``(V_b, C·(R+1))`` on R unit-spread pose directions,
         the directions ``(A, R)`` and the pose truncation (weighted squared error)."""
-        u, s, vt = self.pose_svds[block]
+        scores, squared, vt = self.pose_bases[block]
         vertices, c = self.members[block], self.fit.shape_[1]
-        r = min(pose_directions, len(s), self.most_directions)
+        r = min(pose_directions, len(squared), self.most_directions)
         safe_spread = np.where(self.spread > 0, self.spread, np.inf)
         projection = np.zeros((len(self.spread), pose_directions))
         projection[:, :r] = vt[:r].T / safe_spread[:, None]
         reduced = np.zeros((len(vertices), c, pose_directions))
-        reduced[:, :, :r] = (u[:, :r] * s[:r]).reshape(len(vertices), c, r)
+        reduced[:, :, :r] = scores[:, :r].reshape(len(vertices), c, r)
         constant = self.fit.coefficients_[vertices, :, 0] * self.root_weights * np.sqrt(self.fit.frames_)
         model = np.concatenate([constant[:, :, None], reduced], axis=2).reshape(len(vertices), -1)
-        return model, projection, float(np.sum(s[r:] ** 2))
+        return model, projection, float(np.sum(squared[r:]))
+
+    def pose_tail(self, block, pose_directions):
+        """What dropping all but R pose directions costs the block (weighted squared error)."""
+        return float(np.sum(self.pose_bases[block][1][min(pose_directions, self.most_directions):]))
+
+    def vertex_svd(self, block, pose_directions, components=max(BLOCK_VERTEX_GRID)):
+        """The SVD of a block's model at R pose directions, its leading ``components``
+        kept (at least the grid's largest K; with that model's projection and pose
+        truncation), made once for every K and quantization that asks."""
+        components = max(components, max(BLOCK_VERTEX_GRID))
+        if pose_directions not in self._vertex_svds:
+            self._vertex_svds = {pose_directions: [None] * self.block_count}  # one R at a time: memory
+        svds = self._vertex_svds[pose_directions]
+        if svds[block] is None or svds[block][0][2].shape[0] < min(components, len(svds[block][0][1])):
+            model, projection, pose_tail = self.block_model(block, pose_directions)
+            left, sigma, right = np.linalg.svd(model, full_matrices=False)
+            svds[block] = (left[:, :components], sigma, right[:components]), projection, pose_tail
+        return svds[block]
+
+    def _vertex_tails(self, model, most):
+        """A model's truncation (weighted squared error) at K = 0 … ``most``, from the
+        eigenvalues of its Gram matrix on the smaller side."""
+        gram = model.T @ model if model.shape[1] <= len(model) else model @ model.T
+        sigma2 = np.clip(np.linalg.eigvalsh(gram)[::-1], 0.0, None)
+        return np.concatenate([np.cumsum(sigma2[::-1])[::-1], np.zeros(most + 1)])[:most + 1]
 
     def tails(self, pose_grid, most=max(BLOCK_VERTEX_GRID)):
         """Truncation (weighted squared error, summed over blocks) at K = 0 … ``most``,
-        for each R of ``pose_grid`` (R → array). A block's model at a smaller R is a
-        subset of its columns at the largest, so one model per block serves all; its
-        squared singular values come from the Gram matrix of the smaller side (a block
-        of 128 vertices has at most 128, against C·(R+1) = 400 columns)."""
-        pose_grid = sorted(set(pose_grid))
-        largest, c = max(pose_grid), self.fit.shape_[1]
+        for each R of ``pose_grid`` (R → array): exact, one eigen decomposition per block
+        and R."""
+        totals = {}
+        for r in sorted(set(pose_grid)):
+            totals[r] = np.zeros(most + 1)
+            for block in range(self.block_count):
+                model, _, pose_tail = self.block_model(block, r)
+                totals[r] += self._vertex_tails(model, most) + pose_tail
+        return totals
+
+    def tail_bounds(self, pose_grid, most=max(BLOCK_VERTEX_GRID)):
+        """Lower bounds of :meth:`tails` (R → array over K) from one decomposition per
+        block, at the largest R: a block's model at fewer directions is a subset of its
+        columns there, so it keeps no more of its energy in K components (Ky Fan), and
+        it loses at least its pose truncation."""
+        largest = max(pose_grid)
         totals = {r: np.zeros(most + 1) for r in pose_grid}
         for block in range(self.block_count):
-            model, _, _ = self.block_model(block, largest)
-            by_column = model.shape[1] <= len(model)
-            gram = model.T @ model if by_column else None
-            s = self.pose_svds[block][1]
+            model, _, pose_tail = self.block_model(block, largest)
+            at_largest = self._vertex_tails(model, most) + pose_tail
             for r in pose_grid:
-                columns = (np.arange(c)[:, None] * (largest + 1) + np.arange(r + 1)).reshape(-1)
-                if by_column:
-                    small = gram[np.ix_(columns, columns)]
-                else:
-                    kept = model[:, columns]
-                    small = kept @ kept.T
-                sigma2 = np.clip(np.linalg.eigvalsh(small)[::-1], 0.0, None)
-                tail = np.concatenate([np.cumsum(sigma2[::-1])[::-1], np.zeros(most + 1)])[:most + 1]
-                totals[r] += tail + float(np.sum(s[min(r, len(s), self.most_directions):] ** 2))
+                totals[r] += np.maximum(at_largest, self.pose_tail(block, r))
         return totals
 
 
@@ -166,7 +200,12 @@ class BlockReduction:
     """The search layout of vertex blocks (for ``fit.search_reduction``): a′ × block size
     × R × K × quantization. ``partitions`` maps a block size to the rows and the frame of
     each block: :func:`joint_block_rows`, or :func:`block_rows` and None (the character
-    frame)."""
+    frame).
+
+    Its candidates carry lower bounds of their errors (:meth:`BlockSpectra.tail_bounds`);
+    :meth:`refine` makes them exact, one decomposition per block for each (a′, size, R)
+    that the search cannot rule out by its bound.
+    """
 
     def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
                  block_vertex_grid=BLOCK_VERTEX_GRID):
@@ -175,6 +214,7 @@ class BlockReduction:
         self.encodings = block_encodings(JOINT_BLOCKS if in_joints else BLOCKS)
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size
+        self._tails = {}  # (a′, size, R) -> exact tails over K, for the search under way
 
     def spectra(self, fit, block_size):
         if self._spectra[0] is not fit:
@@ -186,9 +226,10 @@ class BlockReduction:
         return cache[block_size]
 
     def candidates(self, fits):
-        """The :class:`fit.Candidate` of every model of the grid."""
-        sums = fits.sums
+        """The :class:`fit.Candidate` of every model of the grid, its error a lower bound."""
+        sums, self._tails = fits.sums, {}
         c, f = sums.order ** 2, sums.feature_count
+        most = max(self.block_vertex_grid)
         for a in sorted({min(a, sums.components) for a in self.pose_grid}):  # every axis, when fewer vary
             fit = fits(a)
             for size in self.partitions:
@@ -198,14 +239,27 @@ class BlockReduction:
                 if not pose_grid:
                     continue
                 indices = spectra.rows.nbytes + (0 if spectra.frames is None else spectra.frames.nbytes)
-                for r, tails in spectra.tails(pose_grid, max(self.block_vertex_grid)).items():
+                for r, bounds in spectra.tail_bounds(pose_grid, most).items():
                     for k in self.block_vertex_grid:
-                        error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
+                        error = _error(fit, bounds[k])
                         shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
                                   f"{group}/basis": (b, size, k)}
                         for choice in self.encodings:
                             yield Candidate(error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice)
+
+    def refine(self, fits, candidates):
+        """The ``candidates`` (in their order) with their exact errors: a′ by a′, so that
+        each fit is made once."""
+        exact = {}
+        for a in sorted({c.key[0] for c in candidates}):
+            fit = fits(a)
+            for candidate in (c for c in candidates if c.key[0] == a):
+                _, size, r, k = candidate.key
+                if (a, size, r) not in self._tails:
+                    self._tails[a, size, r] = self.spectra(fit, size).tails([r], max(self.block_vertex_grid))[r]
+                exact[candidate.key] = _error(fit, self._tails[a, size, r][k])
+        return [c._replace(error=exact[c.key]) for c in candidates]
 
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""
@@ -214,6 +268,11 @@ class BlockReduction:
         model = block_model(spectra, r, k, choice)
         model.estimated_error = float(np.hypot(model.estimated_error, block_quantization_error(model, spectra)))
         return model
+
+
+def _error(fit, tail):
+    """A candidate's estimated error from the fit's CV error and a truncation tail."""
+    return float(np.hypot(fit.cv_error_, np.sqrt(tail / fit.training_energy_)))
 
 
 def block_model(spectra, pose_directions, vertex_components, encodings):
@@ -237,8 +296,7 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
     basis = np.zeros((b, s, k))
     squared = 0.0
     for block in range(b):
-        model, projection[block], pose_tail = spectra.block_model(block, r)
-        left, sigma, right = np.linalg.svd(model, full_matrices=False)
+        (left, sigma, right), projection[block], pose_tail = spectra.vertex_svd(block, r, k)
         kept = min(k, len(sigma))
         columns = left[:, :kept] * sigma[:kept]
         norms = np.linalg.norm(columns, axis=0)

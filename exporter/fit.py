@@ -438,6 +438,10 @@ class GlobalReduction:
                 for choice in self.encodings:
                     yield Candidate(error, model_bytes(shapes, choice), (a, k), choice)
 
+    def refine(self, fits, candidates):
+        """The candidates with their exact errors: these are exact already."""
+        return list(candidates)
+
     def build(self, fits, key, choice):
         """The model of a candidate, its quantization error measured."""
         a, k = key
@@ -458,9 +462,11 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
 
     The estimate is √(CV error² + truncation error² + quantization error²): the first
     two come from every candidate's cross-validation and singular values, the last is
-    measured, by decoding, on the few best candidates only. ``times``
-    (``stages.StageTimes``) takes the seconds of the ridge fits, of the candidates'
-    spectra and of building and quantizing the shortlist.
+    measured, by decoding, on the few best candidates only. A layout may give lower
+    bounds of the truncation first; only the candidates that their bounds cannot rule
+    out are made exact (``layout.refine``), so the choice is the one an exact search
+    makes. ``times`` (``stages.StageTimes``) takes the seconds of the ridge fits, of the
+    candidates' spectra and of building and quantizing the shortlist.
     """
     if (budget_bytes is None) == (target_error is None):
         raise ValueError("give exactly one of budget_bytes and target_error")
@@ -469,32 +475,75 @@ def search_reduction(sums, budget_bytes=None, target_error=None, ridge="auto", f
     fits = Fits(sums, ridge, folds, latest_only=True, times=times)
     with stage("candidates"):
         candidates = list(layout.candidates(fits))
+        if budget_bytes is not None:
+            shortlist = _best_within(layout, fits, [c for c in candidates if c.bytes <= budget_bytes])
+    if budget_bytes is not None:
+        if not shortlist:
+            raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model")
+        with stage("build and quantize"):
+            return _most_accurate_built(layout, fits, shortlist)
+    within = _smallest_within(layout, fits, [c for c in candidates if c.error <= target_error], target_error, stage)
     with stage("build and quantize"):
-        return _chosen(layout, fits, candidates, budget_bytes, target_error)
+        return _smallest_built(layout, fits, within, target_error)
 
 
-def _chosen(layout, fits, candidates, budget_bytes, target_error):
-    """The best of the ``candidates`` once the shortlist is built and quantized."""
-    if budget_bytes is not None:
-        ranked = sorted((c for c in candidates if c.bytes <= budget_bytes), key=lambda c: (c.error, c.bytes))
-    else:
-        ranked = sorted((c for c in candidates if c.error <= target_error), key=lambda c: (c.bytes, c.error))
-    if not ranked:
-        raise ValueError(f"no reduction fits {budget_bytes:,.0f} bytes of model" if budget_bytes is not None
-                         else f"no reduction reaches E = {target_error}")
-    best = None  # measure quantization on the shortlist (budget) or down the ranked list (target)
-    if budget_bytes is not None:
-        for candidate in sorted(ranked[:SHORTLIST], key=lambda c: c.key[0]):  # one fit per a′
-            best = _more_accurate(best, layout.build(fits, candidate.key, candidate.encodings))
-        return best
-    for evaluated, candidate in enumerate(ranked):
+def _best_within(layout, fits, candidates):
+    """The SHORTLIST candidates of least exact error (then fewest bytes), in that order.
+
+    The candidates' errors are lower bounds: the best SHORTLIST by bound are made exact,
+    then every other whose bound does not exceed the SHORTLIST-th exact error; nothing
+    left can be better."""
+    by_bound = sorted(candidates, key=lambda c: (c.error, c.bytes))
+    exact = layout.refine(fits, by_bound[:SHORTLIST])
+    if len(exact) == SHORTLIST:
+        threshold = sorted(c.error for c in exact)[-1]
+        exact += layout.refine(fits, [c for c in by_bound[SHORTLIST:] if c.error <= threshold])
+    return sorted(exact, key=lambda c: (c.error, c.bytes))[:SHORTLIST]
+
+
+def _smallest_within(layout, fits, candidates, target_error, stage, batch=4 * SHORTLIST):
+    """The candidates whose exact error is within ``target_error``, fewest bytes first
+    (then least error), made exact a batch at a time as the caller walks down them (a
+    batch ends with all of its last byte count, so ties are ordered as a whole)."""
+    by_bytes = sorted(candidates, key=lambda c: (c.bytes, c.error))
+    start = 0
+    while start < len(by_bytes):
+        end = min(start + batch, len(by_bytes))
+        while end < len(by_bytes) and by_bytes[end].bytes == by_bytes[end - 1].bytes:
+            end += 1
+        with stage("candidates"):
+            exact = layout.refine(fits, by_bytes[start:end])
+        yield from sorted((c for c in exact if c.error <= target_error), key=lambda c: (c.bytes, c.error))
+        start = end
+
+
+def _most_accurate_built(layout, fits, shortlist):
+    """The most accurate of the shortlist once built and quantized (the smaller within
+    0.5 %). Built a′ by a′ and (for blocks) R by R, so fits and spectra are made once;
+    compared in the shortlist's order."""
+    built = {}
+    for i in sorted(range(len(shortlist)), key=lambda i: shortlist[i].key):
+        built[i] = layout.build(fits, shortlist[i].key, shortlist[i].encodings)
+    best = None
+    for i in sorted(range(len(shortlist)), key=lambda i: shortlist[i].key[0]):
+        best = _more_accurate(best, built[i])
+    return best
+
+
+def _smallest_built(layout, fits, within, target_error):
+    """The smallest model within ``target_error`` once quantized, down the candidates
+    within it (fewest bytes first) until SHORTLIST have been built after one met it."""
+    best, evaluated = None, 0
+    for candidate in within:
         if best is not None and evaluated >= SHORTLIST:
             break
         model = layout.build(fits, candidate.key, candidate.encodings)
+        evaluated += 1
         if model.estimated_error <= target_error:
             best = _smaller(best, model)
     if best is None:
-        raise ValueError(f"no reduction reaches E = {target_error} once quantized")
+        raise ValueError(f"no reduction reaches E = {target_error}" if evaluated == 0
+                         else f"no reduction reaches E = {target_error} once quantized")
     return best
 
 

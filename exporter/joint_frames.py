@@ -11,7 +11,7 @@ alike.
 import numpy as np
 
 from ..runtime.joint_frames import character_to_joint
-from ..runtime.sh import rotate_sh
+from ..runtime.sh import sh_rotation
 from .frames import pose_of
 
 
@@ -61,9 +61,18 @@ def to_joint_frames(character, frames, transfer, out):
 
 def in_joint_frames(character, frames, transfers):
     """Each frame's transfer ``(V, n²)`` of ``transfers`` (any iterable, in the order of
-    ``frames``) turned into each vertex's joint frame, one frame at a time."""
+    ``frames``) turned into each vertex's joint frame, one frame at a time.
+
+    A frame's vertices share few rotations (one per frame entry), so each entry's SH
+    rotation matrix turns its vertices in one product."""
     entries = frame_entries(character.rig)
+    used = np.unique(entries)
+    members = [np.flatnonzero(entries == entry) for entry in used]
     pose = character.skeleton.rest_pose()
     for frame, transfer in zip(frames, transfers):
         to_joint = character_to_joint(character.skeleton, character.mesh, pose_of(character, frame, pose))
-        yield rotate_sh(transfer, to_joint[entries], int(np.sqrt(transfer.shape[-1])))
+        turns = sh_rotation(to_joint[used], int(np.sqrt(transfer.shape[-1])))
+        turned = np.empty(transfer.shape, dtype=np.float64)
+        for vertices, turn in zip(members, turns):
+            turned[vertices] = transfer[vertices] @ turn.T
+        yield turned

@@ -202,8 +202,12 @@ def _quarter_turns(order):
 
 
 def sh_rotation(rotation, order):
-    """The ``(order², order²)`` block-diagonal matrix D with D·c = ``rotate_sh(c, R)``."""
-    return _ZyzRotations(order, 1).matrices(np.asarray(rotation, dtype=np.float64)[None])[0].copy()
+    """The ``(order², order²)`` block-diagonal matrix D with D·c = ``rotate_sh(c, R)``
+    (or a stack ``(N, order², order²)`` of them for rotations ``(N, 3, 3)``)."""
+    r = np.asarray(rotation, dtype=np.float64)
+    stack = r.reshape(-1, 3, 3)
+    matrices = _ZyzRotations(order, len(stack)).matrices(stack).copy()
+    return matrices[0] if r.ndim == 2 else matrices
 
 
 @lru_cache(maxsize=None)

@@ -96,6 +96,33 @@ def test_the_search_keeps_its_budget_and_measures_quantization(fitted):
     assert measured < chosen.estimated_error
 
 
+def test_tail_bounds_are_lower_bounds_of_the_exact_tails(fitted):
+    _, _, _, spectra = fitted
+    grid = [1, 2, 4, 6]
+    bounds, exact = spectra.tail_bounds(grid, 12), spectra.tails(grid, 12)
+    for r in grid:
+        assert np.all(bounds[r] <= exact[r] * (1 + 1e-9) + 1e-12)
+    assert np.allclose(bounds[6], exact[6])  # at the largest R the bound is the tail
+    assert np.any(bounds[1] < exact[1] * 0.999)  # and below it, a bound
+
+
+class _Exhaustive(BlockReduction):
+    """Every candidate made exact up front: the search as it was before its bounds."""
+
+    def candidates(self, fits):
+        return self.refine(fits, list(super().candidates(fits)))
+
+
+@pytest.mark.parametrize("ask", [{"budget_bytes": 40_000}, {"budget_bytes": 90_000}, {"target_error": 0.2}])
+def test_pruning_by_bounds_chooses_what_an_exhaustive_search_chooses(fitted, ask):
+    _, _, sums, spectra = fitted
+    grids = dict(pose_grid=(4, 6), block_pose_grid=(1, 2, 3, 4, 6), block_vertex_grid=(2, 4, 6, 8, 12))
+    partitions = {SIZE: (spectra.rows, None), 256: (block_rows(fitted[0].mesh, 256), None)}
+    pruned = search_reduction(sums, layout=BlockReduction(partitions, **grids), **ask)
+    exhaustive = search_reduction(sums, layout=_Exhaustive(partitions, **grids), **ask)
+    assert pruned.describe() == exhaustive.describe()
+
+
 def test_block_runtime_paths_agree(fitted):
     """evaluate, evaluate_batch, and a crowd's folded weights (what the GPU reads) and radiance."""
     _, features, _, spectra = fitted
