@@ -34,12 +34,11 @@ MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full lin
 
 def measure(character, frames, features, baked, bake_seconds, name, pca):
     options = ExportOptions(pca=pca)
-    transfer = baked.transfer.copy() if options.joint_frames else baked.transfer  # turned in place
     layout = search_layout(options.layout, character.rig)  # before the bake in an export: not fit time
     times = StageTimes()
     tracemalloc.start()
     start = time.perf_counter()
-    model = fitted_model(character, frames, features, transfer, options, layout, times)
+    model = fitted_model(character, frames, features, baked.transfer, options, layout, times)
     seconds = time.perf_counter() - start
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()

@@ -188,7 +188,7 @@ def trace_frame(positions, normals, triangles, settings, frame_seed=0):
     return tracer.assemble([tracer.trace(chunk) for chunk in tracer.chunks])
 
 
-def _frame_seed(key):
+def key_seed(key):
     return int(key[:16], 16)
 
 
@@ -233,60 +233,101 @@ def posed_frames(character, frames):
 
 
 def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True):
-    """Bake ``frames`` of ``character``, reusing and filling ``cache`` (a BakeCache).
+    """Bake ``frames`` of ``character``, reusing and filling ``cache`` (a BakeCache):
+    every frame's transfer in one array (:func:`baked_frames` streams them instead).
 
     Local threads (``jobs``) trace the chunks of a few frames at a time; an ``executor``
     (a ``concurrent.futures.Executor``, a Dask client's included) bakes whole frames
     instead. Both give the same bytes. Interrupting keeps every frame already stored.
     """
-    start = time.perf_counter()
-    triangles = np.ascontiguousarray(character.mesh.triangles, dtype=np.int32)
-    vertex_count = character.mesh.vertex_count
-    shape = (vertex_count, settings.coefficients)
-    digest = settings_digest(settings, triangles)
-    transfer = np.empty((len(frames),) + shape, dtype=np.float32)
-    result = BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings)
-    runner = (_ExecutorFrames(executor, triangles, settings) if executor is not None
-              else _ThreadedFrames(jobs, triangles, settings))
-    bar = tqdm(total=len(frames), unit="frame", desc="bake", disable=not progress)
-
-    def finish(index, key, frame_transfer):
+    shape = (len(frames), character.mesh.vertex_count, settings.coefficients)
+    transfer = np.empty(shape, dtype=np.float32)
+    stream = baked_frames(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
+                          recall=lambda index: transfer[index])
+    for index, frame_transfer in stream:
         transfer[index] = frame_transfer
-        if cache is not None:
-            cache.store(key, frame_transfer)
-        result.rays_traced += vertex_count * settings.rays
-        bar.update()
-        bar.set_postfix_str(f"{result.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
+    return BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings,
+                      stream.rays_traced, stream.seconds, stream.cached_frames, stream.repeated_frames)
 
-    # the projections are small BLAS products: BLAS threads would only fight the tracers
-    with threadpool_limits(limits=1, user_api="blas"):
-        try:
-            first_of, repeats = {}, []  # a pose that comes back (a looped clip) is traced once
-            for index, (positions, normals) in enumerate(posed_frames(character, frames)):
-                key = frame_key(digest, positions, normals)
-                if key in first_of:
-                    repeats.append((index, first_of[key]))
-                    result.repeated_frames += 1
-                else:
-                    first_of[key] = index
-                    stored = cache.load(key, shape) if cache is not None else None
+
+class baked_frames:
+    """The frames of a bake one at a time, in their order, as ``(index, transfer (V, n²))``:
+    what needs every frame once (the fit's sums) never holds them all.
+
+    Iterate once; the counts (``rays_traced``, ``cached_frames``, ``repeated_frames``)
+    and ``seconds`` are the bake's when it ends. A pose that comes back (a looped clip)
+    is traced once while it is in flight, in the cache or ``recall``-ed (index of its
+    first frame -> transfer, or None), and traced again otherwise (to the same bytes:
+    its rays are seeded by its key).
+    """
+
+    def __init__(self, character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True,
+                 recall=None):
+        self.character, self.frames, self.settings = character, frames, settings
+        self.jobs, self.executor, self.cache, self.progress, self.recall = jobs, executor, cache, progress, recall
+        self.rays_traced = self.cached_frames = self.repeated_frames = 0
+        self.seconds = 0.0
+
+    def __iter__(self):
+        start = time.perf_counter()
+        settings, cache = self.settings, self.cache
+        triangles = np.ascontiguousarray(self.character.mesh.triangles, dtype=np.int32)
+        vertex_count = self.character.mesh.vertex_count
+        shape = (vertex_count, settings.coefficients)
+        digest = settings_digest(settings, triangles)
+        runner = (_ExecutorFrames(self.executor, triangles, settings) if self.executor is not None
+                  else _ThreadedFrames(self.jobs, triangles, settings))
+        bar = tqdm(total=len(self.frames), unit="frame", desc="bake", disable=not self.progress)
+        done, first_of, following = {}, {}, {}  # finished, not yet given; each key's first frame; repeats in flight
+
+        def finish(index, key, frame_transfer):
+            if cache is not None:
+                cache.store(key, frame_transfer)
+            self.rays_traced += vertex_count * settings.rays
+            for frame in [index] + following.pop(key, []):
+                done[frame] = frame_transfer
+                bar.update()
+            bar.set_postfix_str(f"{self.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
+
+        # the projections are small BLAS products: BLAS threads would only fight the tracers
+        with threadpool_limits(limits=1, user_api="blas"):
+            try:
+                given = 0
+                for index, (positions, normals) in enumerate(posed_frames(self.character, self.frames)):
+                    key = frame_key(digest, positions, normals)
+                    stored = None
+                    if key in first_of:
+                        self.repeated_frames += 1
+                        if key in following:
+                            following[key].append(index)
+                            continue
+                        stored = self.recall(first_of[key]) if self.recall is not None else None
+                        if stored is None and cache is not None:
+                            stored = cache.load(key, shape)
+                    else:
+                        first_of[key] = index
+                        stored = cache.load(key, shape) if cache is not None else None
+                        self.cached_frames += stored is not None
                     if stored is None:
                         while runner.full():
                             finish(*runner.next_done())
                         runner.submit(index, key, positions, normals)
-                        continue
-                    transfer[index] = stored
-                    result.cached_frames += 1
-                bar.update()
-            while runner.pending():
-                finish(*runner.next_done())
-        finally:
-            runner.close()
-            bar.close()
-    for index, first in repeats:
-        transfer[index] = transfer[first]
-    result.seconds = time.perf_counter() - start
-    return result
+                        following[key] = []
+                    else:
+                        done[index] = stored
+                        bar.update()
+                    while given in done:
+                        yield given, done.pop(given)
+                        given += 1
+                while runner.pending():
+                    finish(*runner.next_done())
+                    while given in done:
+                        yield given, done.pop(given)
+                        given += 1
+            finally:
+                runner.close()
+                bar.close()
+        self.seconds = time.perf_counter() - start
 
 
 class _ThreadedFrames:
@@ -308,7 +349,7 @@ class _ThreadedFrames:
         return bool(self.frames)
 
     def submit(self, index, key, positions, normals):
-        tracer = FrameTracer(positions, normals, self.triangles, self.settings, _frame_seed(key))
+        tracer = FrameTracer(positions, normals, self.triangles, self.settings, key_seed(key))
         self.frames[index] = key, tracer, [self.pool.submit(tracer.trace, c) for c in tracer.chunks]
 
     def next_done(self):
@@ -335,7 +376,7 @@ class _ExecutorFrames:
 
     def submit(self, index, key, positions, normals):
         future = self.executor.submit(trace_frame, positions, normals, self.triangles,
-                                      self.settings, _frame_seed(key))
+                                      self.settings, key_seed(key))
         self.futures[future] = index, key
 
     def next_done(self):

@@ -10,15 +10,17 @@ from ..format import SH_CONVENTION
 from ..runtime.features import FEATURE_KINDS, PoseFeatures
 from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
-from .bake import MAX_RAYS, BakeSettings, bake
+from .bake import MAX_RAYS, BakeSettings, baked_frames
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
-from .fit import FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices, search_reduction
+from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
+                  search_reduction, sketched_error)
 from .frames import MAX_FPS, MAX_FRAMES, ClipSpan, dynamic_samples, pose_of, select_samples
 from .gltf_import import load_character
-from .joint_frames import to_joint_frames
-from .metrics import transfer_error, weighted_squares
+from .joint_frames import JointFrameTurn
+from .metrics import weighted_squares
 from .options import OptionError, one_of, positive, whole
 from .stages import StageTimes, stage_clock
+from .training import FOLD_FRAMES, fold_run, fold_training
 
 DEFAULT_BUDGET_MB = 1.0
 AUGMENT_SEED = 2007  # of the training's dynamic poses; artprt evaluate draws its own from seed 0
@@ -88,37 +90,32 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         held = select_samples(character, options.validate, options.fps) if options.validate else None  # fail early
         features = PoseFeatures(character.skeleton, options.features)
         train_features = frame_features(character, features, frames)
-    with stage("bake"):
-        baked = bake(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress)
-    with stage("mean transfer"):
-        mean = None if held is None else baked.transfer.mean(axis=0, dtype=np.float64)  # baseline: character frame
     fit_start = time.perf_counter()
-    model = fitted_model(character, frames, train_features, baked.transfer, options, layout, stage)
-    fit_seconds = time.perf_counter() - fit_start
+    sums = FitSums(train_features, [f.clip for f in frames], character.mesh.vertex_count, options.order,
+                   components=components_needed(options))
+    fold = fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
+                         executor=executor, cache=cache, progress=progress, times=stage)
+    model = choose_model(sums, options, layout, stage)
+    bake_seconds = stage.seconds["bake"]  # its own time: the folding between its frames is the fit's
+    fit_seconds = time.perf_counter() - fit_start - bake_seconds
     runtime_model = model.runtime_model()
     # cross-validated and training E are in the model's frames (E is the same in either; the
     # mean transfer of joint frames is a better baseline than the character frame's, which
     # the held-out "mean_transfer_validation_error" keeps)
     report = {
         "source": str(source), "output": str(output), "training_frames": len(frames),
-        "bake_seconds": round(baked.seconds, 2), "fit_seconds": round(fit_seconds, 2),
-        "rays_per_second": baked.rays_per_second, **model.describe(), "ridge": model.fit.ridge_,
+        "bake_seconds": round(bake_seconds, 2), "fit_seconds": round(fit_seconds, 2),
+        "rays_per_second": fold.rays_traced / bake_seconds if bake_seconds > 0 else 0.0,
+        **model.describe(), "ridge": model.fit.ridge_,
         "cross_validation_error": model.fit.cv_error_, "mean_transfer_cv_error": model.fit.cv_["mean_transfer_error"],
     }
     with stage("training error"):
-        report["training_error"] = predicted_error(runtime_model, train_features, baked.transfer)
+        report["training_error"] = sketched_error(runtime_model, sums)
     if held is not None:
-        with stage("validation bake"):
-            truth = bake(character, held, BakeSettings(order=options.order, rays=options.validate_rays),
-                         jobs=jobs, executor=executor, cache=cache, progress=progress).transfer
-        with stage("validation error"):
-            mean_error = transfer_error(np.broadcast_to(mean, truth.shape), truth)
-            if options.joint_frames:
-                to_joint_frames(character, held, truth, out=truth)
-            report.update(validation_frames=len(held), validation_rays=options.validate_rays,
-                          validation_error=predicted_error(runtime_model, frame_features(character, features, held),
-                                                           truth),
-                          mean_transfer_validation_error=mean_error)
+        with stage("validation"):
+            validation = validation_errors(character, held, runtime_model, features, fold.mean_transfer, options,
+                                           jobs=jobs, executor=executor, cache=cache, progress=progress)
+        report.update(validation_frames=len(held), validation_rays=options.validate_rays, **validation)
     with stage("write"):
         metadata = model_metadata(character, options, features, settings, model, report, augment)
         write_character_asset(character, output, model.stored(), metadata, clips=options.store_clips)
@@ -150,16 +147,6 @@ def model_metadata(character, options, features, settings, model, report, augmen
     }
 
 
-def training_sums(frames, features, transfer, options):
-    """The fit's sums over the training frames (``features`` and ``transfer`` row by row),
-    keeping as many feature axes as the model asked for needs."""
-    sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], options.order,
-                   components=components_needed(options))
-    for index, frame_transfer in enumerate(transfer):
-        sums.add(index, frame_transfer)
-    return sums
-
-
 def frame_features(character, features, frames):
     """Pose features ``(N, F)`` of each frame."""
     pose = character.skeleton.rest_pose()
@@ -179,15 +166,17 @@ def components_needed(options):
 
 
 def fitted_model(character, frames, features, transfer, options, layout, times=None):
-    """The stored model of ``frames``' baked ``transfer`` (turned into joint frames, where
-    it lies, when the options ask): the export's fit, and what its fit time measures;
-    ``times`` (``stages.StageTimes``) takes each stage's seconds."""
-    stage = stage_clock(times)
-    if options.joint_frames:
-        with stage("joint frames"):
-            to_joint_frames(character, frames, transfer, out=transfer)
-    with stage("sums"):
-        sums = training_sums(frames, features, transfer, options)
+    """The stored model of ``frames``' baked ``transfer`` (in the character frame, in
+    memory): what an export fits from a bake it folds as it goes, and what its fit time
+    measures; ``times`` (``stages.StageTimes``) takes each stage's seconds."""
+    sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], options.order,
+                   components=components_needed(options))
+    for lo in range(0, len(frames), FOLD_FRAMES):
+        run = np.arange(lo, min(lo + FOLD_FRAMES, len(frames)))
+        part, _ = fold_run(character, frames[lo:run[-1] + 1], sums.part(run), transfer[run], options.joint_frames,
+                           times)
+        with stage_clock(times)("sums"):
+            sums.merge(part)
     return choose_model(sums, options, layout, times)
 
 
@@ -220,10 +209,19 @@ def search_layout(name, rig):
     return BlockReduction({size: joint_block_rows(rig, size) for size in JOINT_BLOCK_SIZES})
 
 
-def predicted_error(model, features, truth, batch=32):
-    """E of ``model`` on frames with these features against their baked transfer,
-    a batch of frames at a time."""
-    sums = [weighted_squares(model.evaluate_batch(features[lo:lo + batch]), truth[lo:lo + batch])
-            for lo in range(0, len(features), batch)]
-    squared, energy = np.sum(sums, axis=0)
-    return float(np.sqrt(squared / energy))
+def validation_errors(character, held, model, features, mean, options, *, jobs=1, executor=None, cache=None,
+                      progress=True):
+    """E of ``model`` and of the ``mean`` transfer (character frame) on the ``held``
+    frames, baked at the validation rays one frame at a time."""
+    settings = BakeSettings(order=options.order, rays=options.validate_rays)
+    held_features = frame_features(character, features, held)
+    turn = JointFrameTurn(character) if options.joint_frames else None
+    model_sums, mean_sums = np.zeros(2), np.zeros(2)
+    estimate = np.empty((character.mesh.vertex_count, settings.coefficients), dtype=np.float32)
+    for index, truth in baked_frames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
+                                     progress=progress):
+        mean_sums += weighted_squares(mean, truth)
+        model.evaluate(held_features[index], out=estimate)
+        model_sums += weighted_squares(estimate, truth if turn is None else turn(held[index], truth))
+    return {"validation_error": float(np.sqrt(model_sums[0] / max(model_sums[1], 1e-300))),
+            "mean_transfer_validation_error": float(np.sqrt(mean_sums[0] / max(mean_sums[1], 1e-300)))}

@@ -17,6 +17,7 @@ Errors are EVALUATION.md's E: band weights w_l = 1/(l + 1)², relative to Σ w T
 """
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -35,6 +36,88 @@ BLOCK_FOLDS = 4
 _BATCH = 32
 
 
+class FrameSums:
+    """What some training frames (``indices``, rows of the features) add to the fit's
+    sums: Σ y aᵀ on the principal coordinates ``coords`` of those frames, Σ y, Σ w y²
+    and each frame's CountSketch. Made by :meth:`FitSums.part` and folded wherever the
+    frames were baked (it pickles without its hashing, which its seed remakes), then
+    merged into the whole in a fixed order, so every machine count gives the same sums.
+    """
+
+    def __init__(self, indices, coords, vertex_count, order, sketch_size=SKETCH_SIZE, seed=0):
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.coords = np.asarray(coords, dtype=np.float32)
+        self.vertex_count, self.order, self.sketch_size, self.seed = vertex_count, order, sketch_size, seed
+        self.size = vertex_count * order * order
+        self.moments = None  # (V, n², 1 + components) float32, made by the first frame
+        self.sum_y = np.zeros(self.size)
+        self.sum_yy = 0.0  # Σ w y²
+        self.sketches = np.zeros((len(self.indices), sketch_size))
+        self.added = np.zeros(len(self.indices), dtype=bool)
+        self._row = {int(index): row for row, index in enumerate(self.indices)}
+        self._pending = []
+
+    def add(self, index, transfer):
+        """Frame ``index`` has this transfer ``(V, n²)``."""
+        y = np.asarray(transfer, dtype=np.float32).reshape(-1)
+        if y.shape != self.sum_y.shape:
+            raise ValueError(f"a frame's transfer must be {self.vertex_count} × {self.order ** 2} values")
+        row = self._row.get(int(index))
+        if row is None:
+            raise ValueError(f"frame {index} is not one of these sums' frames")
+        if self.added[row]:
+            raise ValueError(f"frame {index} was added already")
+        weights, _, _ = self.hashing()
+        self.added[row] = True
+        self.sum_y += y
+        self.sum_yy += float(np.dot(weights, y.astype(np.float64) ** 2))
+        self.sketches[row] = self.sketch(y)
+        if not self._pending:
+            self._batch = np.empty((_BATCH, self.size), dtype=np.float32)  # frames waiting for one product
+        self._batch[len(self._pending)] = y
+        self._pending.append(row)
+        if len(self._pending) == _BATCH:
+            self.flush()
+
+    def sketch(self, transfer):
+        """The CountSketch ``(sketch_size,)`` of one frame's weighted transfer."""
+        _, bucket, sign = self.hashing()
+        return np.bincount(bucket, weights=sign * np.asarray(transfer).reshape(-1), minlength=self.sketch_size)
+
+    def hashing(self):
+        """Band weights, buckets and signs of the sketch, remade from the seed when needed."""
+        return _hashing(self.vertex_count, self.order, self.sketch_size, self.seed)
+
+    def flush(self, block=2048):
+        """Fold the frames waiting in the batch into Σ y aᵀ."""
+        if not self._pending:
+            return self
+        if self.moments is None:
+            self.moments = np.zeros((self.vertex_count, self.order ** 2, self.coords.shape[1] + 1), dtype=np.float32)
+        coords = self.coords[self._pending]
+        frames = self._batch[:len(self._pending)]
+        c = self.order * self.order
+        for lo in range(0, self.vertex_count, block):  # vertex blocks: no full-size temporary
+            hi = min(lo + block, self.vertex_count)
+            self.moments[lo:hi, :, 1:] += (frames[:, lo * c:hi * c].T @ coords).reshape(hi - lo, c, -1)
+        self._pending, self._batch = [], None
+        return self
+
+    def __getstate__(self):
+        self.flush()
+        return {k: v for k, v in self.__dict__.items() if k != "_batch"}
+
+
+@lru_cache(maxsize=4)
+def _hashing(vertex_count, order, sketch_size, seed):
+    size = vertex_count * order * order
+    rng = np.random.default_rng(seed)
+    weights = np.tile(band_weights(order), vertex_count)
+    bucket = rng.integers(0, sketch_size, size)
+    sign = rng.choice([-1.0, 1.0], size) * np.sqrt(weights)
+    return weights, bucket, sign
+
+
 class FitSums:
     """Sufficient statistics of the training frames for the fit and its cross-validation.
 
@@ -46,7 +129,8 @@ class FitSums:
     layout of the model's coefficients, column 0 free for the intercept, so the full
     model can be made in place (``LinearTransferFit.fit(sums, consume=True)``); besides
     it, a CountSketch of 2048 numbers per frame serves cross-validation. Frames may come
-    in any order; ``merge`` adds the sums of other frames made elsewhere.
+    in any order (``add``), or as :class:`FrameSums` of runs of frames folded elsewhere
+    (``part``, then ``merge`` in a fixed order).
     """
 
     def __init__(self, features, groups, vertex_count, order, components=None, sketch_size=SKETCH_SIZE, seed=0):
@@ -62,74 +146,66 @@ class FitSums:
         kept = rank if components is None else min(components, rank)
         self.variances, self.axes = variances[:kept], axes[:, :kept]
         self.scale = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
-        size = vertex_count * order * order
-        self.sum_y = np.zeros(size)
-        self.moments = np.zeros((vertex_count, order * order, kept + 1), dtype=np.float32)
+        self.coords = ((self.features - self.feature_mean) @ self.axes).astype(np.float32)
+        self.sketch_size, self.seed = sketch_size, seed
+        self.whole = self.part(np.arange(len(self.features)))
         self.consumed = False
-        self.sum_yy = 0.0  # Σ w y²
-        self.sketches = np.zeros((len(self.features), sketch_size))
-        self.added = np.zeros(len(self.features), dtype=bool)
-        rng = np.random.default_rng(seed)
-        self._weights = np.tile(band_weights(order), vertex_count)
-        self._bucket = rng.integers(0, sketch_size, size)
-        self._sign = rng.choice([-1.0, 1.0], size) * np.sqrt(self._weights)
-        self._batch = np.empty((_BATCH, size), dtype=np.float32)  # frames waiting for one product
-        self._pending = []
+
+    def part(self, indices):
+        """Empty :class:`FrameSums` for these frames, to fold and ``merge`` back."""
+        return FrameSums(indices, self.coords[np.asarray(indices, dtype=np.int64)], self.vertex_count, self.order,
+                         self.sketch_size, self.seed)
+
+    components = property(lambda self: self.axes.shape[1])
+    count = property(lambda self: int(self.whole.added.sum()))
+    added = property(lambda self: self.whole.added)
+    sketches = property(lambda self: self.whole.sketches)
+    sum_y = property(lambda self: self.whole.sum_y)
+    sum_yy = property(lambda self: self.whole.sum_yy)
 
     @property
-    def components(self):
-        return self.axes.shape[1]
-
-    @property
-    def count(self):
-        return int(self.added.sum())
+    def moments(self):
+        whole = self.whole.flush()
+        if whole.moments is None:
+            whole.moments = np.zeros((self.vertex_count, self.order ** 2, self.components + 1), dtype=np.float32)
+        return whole.moments
 
     def add(self, index, transfer):
         """Frame ``index`` (a row of the features) has this transfer ``(V, n²)``."""
-        y = np.asarray(transfer, dtype=np.float32).reshape(-1)
-        if y.shape != self.sum_y.shape:
-            raise ValueError(f"a frame's transfer must be {self.vertex_count} × {self.order ** 2} values")
-        if self.added[index]:
-            raise ValueError(f"frame {index} was added already")
-        self.added[index] = True
-        self.sum_y += y
-        self.sum_yy += float(np.dot(self._weights, y.astype(np.float64) ** 2))
-        self.sketches[index] = np.bincount(self._bucket, weights=self._sign * y, minlength=self.sketches.shape[1])
-        self._batch[len(self._pending)] = y
-        self._pending.append(index)
-        if len(self._pending) == _BATCH:
-            self._flush()
+        self.whole.add(index, transfer)
 
-    def _flush(self, block=2048):
-        if self._pending:
-            coords = ((self.features[self._pending] - self.feature_mean) @ self.axes).astype(np.float32)
-            frames = self._batch[:len(self._pending)]
-            c = self.order * self.order
-            for lo in range(0, self.vertex_count, block):  # vertex blocks: no full-size temporary
-                hi = min(lo + block, self.vertex_count)
-                self.moments[lo:hi, :, 1:] += (frames[:, lo * c:hi * c].T @ coords).reshape(hi - lo, c, -1)
-            self._pending = []
+    def sketch(self, transfer):
+        return self.whole.sketch(transfer)
 
     def merge(self, other):
-        """Add ``other``'s frames (other rows of the same features) to these sums."""
-        if not np.array_equal(other.features, self.features) or other.components != self.components:
+        """Add ``other``'s frames (a :class:`FrameSums` of these sums, or sums of other
+        rows of the same features) to these sums."""
+        if isinstance(other, FitSums):
+            if not np.array_equal(other.features, self.features) or other.components != self.components:
+                raise ValueError("sums to merge must come from the same features and components")
+            other = other.whole
+        whole, part = self.whole.flush(), other.flush()
+        if part.coords.shape[1] != self.components or part.vertex_count != self.vertex_count:
             raise ValueError("sums to merge must come from the same features and components")
-        if np.any(self.added & other.added):
+        rows = part.indices[part.added]
+        if np.any(whole.added[rows]):
             raise ValueError("sums to merge must hold different frames")
-        self._flush()
-        other._flush()
-        self.sum_y += other.sum_y
-        self.moments += other.moments
-        self.sum_yy += other.sum_yy
-        self.sketches[other.added] = other.sketches[other.added]
-        self.added |= other.added
+        if part.moments is not None:
+            if whole.moments is None:
+                whole.moments = part.moments  # 0 + x is x: the first part is taken as it is
+            else:
+                whole.moments += part.moments
+        whole.sum_y += part.sum_y
+        whole.sum_yy += part.sum_yy
+        whole.sketches[rows] = part.sketches[part.added]
+        whole.added[rows] = True
         return self
 
     def finished(self):
         """The sums, once every frame is in."""
         if self.consumed:
             raise ValueError("these sums were consumed by a full-model fit")
-        self._flush()
+        self.whole.flush()
         if not self.added.all():
             raise ValueError(f"{int((~self.added).sum())} training frames were never added")
         return self
@@ -201,6 +277,18 @@ class LinearTransferFit:
     def predict(self, features):
         """Transfer ``(N, V, C)`` of pose features ``(N, F)``."""
         return self.model().evaluate_batch(features)
+
+
+def sketched_error(model, sums, batch=32):
+    """E of a runtime ``model`` on the training frames of ``sums``, measured on their
+    sketches as the cross-validation is (the frames themselves are not kept)."""
+    squared = energy = 0.0
+    for lo in range(0, len(sums.features), batch):
+        for row, estimate in enumerate(model.evaluate_batch(sums.features[lo:lo + batch]), start=lo):
+            truth = sums.sketches[row]
+            squared += float(np.sum((sums.sketch(estimate) - truth) ** 2))
+            energy += float(np.sum(truth ** 2))
+    return float(np.sqrt(squared / max(energy, 1e-300)))
 
 
 def _principal_axes(centred):

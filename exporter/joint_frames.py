@@ -52,27 +52,40 @@ def frame_entries(rig, smallest=SMALL_JOINT):
 
 def to_joint_frames(character, frames, transfer, out):
     """``transfer`` ``(N, V, n²)`` of ``frames``, baked in the character frame, turned
-    into each vertex's joint frame, into ``out`` (which may be ``transfer``: a training
-    set is the largest array of an export, so it is turned where it lies)."""
-    for index, turned in enumerate(in_joint_frames(character, frames, transfer)):
-        out[index] = turned
+    into each vertex's joint frame, into ``out`` (which may be ``transfer``)."""
+    turn = JointFrameTurn(character)
+    for index, frame in enumerate(frames):
+        out[index] = turn(frame, transfer[index])
     return out
 
 
 def in_joint_frames(character, frames, transfers):
     """Each frame's transfer ``(V, n²)`` of ``transfers`` (any iterable, in the order of
-    ``frames``) turned into each vertex's joint frame, one frame at a time.
+    ``frames``) turned into each vertex's joint frame, one frame at a time."""
+    turn = JointFrameTurn(character)
+    for frame, transfer in zip(frames, transfers):
+        yield turn(frame, transfer)
+
+
+class JointFrameTurn:
+    """``turn(frame, transfer)``: one frame's transfer ``(V, n²)`` turned from the
+    character frame into each vertex's joint frame (float64).
 
     A frame's vertices share few rotations (one per frame entry), so each entry's SH
     rotation matrix turns its vertices in one product."""
-    entries = frame_entries(character.rig)
-    used = np.unique(entries)
-    members = [np.flatnonzero(entries == entry) for entry in used]
-    pose = character.skeleton.rest_pose()
-    for frame, transfer in zip(frames, transfers):
-        to_joint = character_to_joint(character.skeleton, character.mesh, pose_of(character, frame, pose))
-        turns = sh_rotation(to_joint[used], int(np.sqrt(transfer.shape[-1])))
+
+    def __init__(self, character):
+        self.character = character
+        entries = frame_entries(character.rig)
+        self.entries = np.unique(entries)
+        self.members = [np.flatnonzero(entries == entry) for entry in self.entries]
+        self.pose = character.skeleton.rest_pose()
+
+    def __call__(self, frame, transfer):
+        character = self.character
+        to_joint = character_to_joint(character.skeleton, character.mesh, pose_of(character, frame, self.pose))
+        turns = sh_rotation(to_joint[self.entries], int(np.sqrt(transfer.shape[-1])))
         turned = np.empty(transfer.shape, dtype=np.float64)
-        for vertices, turn in zip(members, turns):
+        for vertices, turn in zip(self.members, turns):
             turned[vertices] = transfer[vertices] @ turn.T
-        yield turned
+        return turned

@@ -106,10 +106,10 @@ def body_parts():
     return parts
 
 
-def body():
+def body(spacing=GRID_SPACING):
     """Positions, outward triangles, normals, joints and weights of the one body mesh."""
     parts = body_parts()
-    positions, triangles = body_mesh(parts, GRID_SPACING, BLEND)
+    positions, triangles = body_mesh(parts, spacing, BLEND)
     normals = surface_normals(parts, positions, BLEND)
     joints, weights = skin_weights(parts, positions, skeleton_neighbours(), WEIGHT_FALLOFF)
     return positions, triangles, normals, joints, weights
@@ -216,8 +216,9 @@ def _reach():
 # -- the file ---------------------------------------------------------------------------
 
 
-def build_sample_character():
-    """The sample character as GLB bytes (identical bytes on every run)."""
+def build_sample_character(spacing=GRID_SPACING):
+    """The sample character as GLB bytes (identical bytes on every run); a finer
+    ``spacing`` makes the same character of more vertices (benchmarks/scale.py)."""
     b = GltfBuilder()
     g = b.gltf
     g.asset.extras = {"sample_character_version": SAMPLE_VERSION}
@@ -231,7 +232,7 @@ def build_sample_character():
     skin = b.add("skins", pygltflib.Skin(joints=list(range(len(NAMES))), skeleton=0,
                                          inverseBindMatrices=b.accessor(inverse_binds)))
     material = b.add("materials", _material("clay", [0.8, 0.7, 0.6, 1.0]))
-    positions, triangles, normals, joints, weights = body()
+    positions, triangles, normals, joints, weights = body(spacing)
     primitive = pygltflib.Primitive(
         attributes=pygltflib.Attributes(
             POSITION=b.accessor(positions.astype(np.float32), target=pygltflib.ARRAY_BUFFER, bounds=True),

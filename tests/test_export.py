@@ -54,7 +54,8 @@ def test_the_runtime_reproduces_the_fit_on_training_poses(exported):
     pose = character.rest_pose()
     transfer = np.array([character.transfer(pose_of(source, f, pose)) for f in frames])
     assert transfer.shape == baked.shape and transfer.dtype == np.float32
-    assert transfer_error(transfer, baked) == pytest.approx(report["training_error"], rel=1e-4)
+    # the export keeps no frame: its training error is measured on their sketches, to a few percent
+    assert transfer_error(transfer, baked) == pytest.approx(report["training_error"], rel=0.03)
     out = np.empty_like(transfer[0])
     assert character.transfer(character.rest_pose(), out=out) is out
 

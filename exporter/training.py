@@ -1,0 +1,150 @@
+"""The training frames baked and folded into the fit's sums as they come, so that no
+stage holds every frame's transfer: an export's memory does not grow with its frames,
+and a cluster's workers fold the frames where they bake them.
+
+Frames are folded in runs of ``FOLD_FRAMES``, each run into sums of its own from zero,
+and the runs are merged in their order: the same sums to the bit, and so the same
+asset, on one machine or on a cluster of any size.
+"""
+
+from dataclasses import dataclass
+from concurrent.futures import FIRST_COMPLETED, wait
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from .bake import baked_frames, key_seed, posed_frames, trace_frame
+from .bake_cache import frame_key, settings_digest
+from .joint_frames import JointFrameTurn
+from .stages import stage_clock
+
+FOLD_FRAMES = 128  # frames per run: a run's sums weigh what 65 frames do, so runs are larger
+IN_FLIGHT = 8  # runs a cluster bakes at once (their sums wait here to be merged in order)
+
+
+@dataclass
+class TrainingFold:
+    """What the training frames gave: the fit's sums, their transfer summed in the
+    character frame (for the mean-transfer baseline) and the bake's counts."""
+
+    sums: object
+    character_sum: np.ndarray
+    rays_traced: int = 0
+    cached_frames: int = 0
+
+    @property
+    def mean_transfer(self):
+        return self.character_sum / max(self.sums.count, 1)
+
+
+def fold_run(character, frames, part, transfers, joint_frames, times=None):
+    """Fold one run's transfers (in the order of ``frames``, the run's) into ``part``
+    (``fit.FrameSums``); returns it and the run's transfer summed in the character frame."""
+    stage = stage_clock(times)
+    turn = JointFrameTurn(character) if joint_frames else None
+    total = np.zeros((character.mesh.vertex_count, part.order ** 2))
+    with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread: the same bytes on every machine
+        for index, frame, transfer in zip(part.indices, frames, transfers):
+            with stage("sums"):
+                total += transfer
+            if turn is not None:
+                with stage("joint frames"):
+                    transfer = turn(frame, transfer)
+            with stage("sums"):
+                part.add(index, transfer)
+        with stage("sums"):
+            return part.flush(), total
+
+
+def bake_and_fold_run(character, frames, part, settings, joint_frames):
+    """A worker's task: bake a run's frames and fold them (a plain function of its
+    arguments, so that a cluster can run it); only the sums come back."""
+    triangles = np.ascontiguousarray(character.mesh.triangles, dtype=np.int32)
+    digest = settings_digest(settings, triangles)
+    transfers = (trace_frame(positions, normals, triangles, settings,
+                             key_seed(frame_key(digest, positions, normals)))
+                 for positions, normals in posed_frames(character, frames))
+    return fold_run(character, frames, part, transfers, joint_frames)
+
+
+def fold_training(character, frames, sums, settings, *, joint_frames, jobs=1, executor=None, cache=None,
+                  progress=True, times=None):
+    """Bake ``frames`` and fold them into ``sums`` (``fit.FitSums``, empty), run by run:
+    here through the threaded bake and the cache, or with an ``executor`` on its workers
+    (a run whose frames are all in the cache is folded here). Returns a TrainingFold."""
+    runs = [np.arange(lo, min(lo + FOLD_FRAMES, len(frames))) for lo in range(0, len(frames), FOLD_FRAMES)]
+    fold = TrainingFold(sums, np.zeros((character.mesh.vertex_count, settings.coefficients)))
+    if executor is None:
+        _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times)
+    else:
+        _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times)
+    return fold
+
+
+def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times):
+    stage = stage_clock(times)
+    stream = baked_frames(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
+    transfers = (transfer for _, transfer in stream)
+    with stage("bake"):
+        for run in runs:
+            run_frames = [frames[i] for i in run]
+            part, total = fold_run(character, run_frames, fold.sums.part(run),
+                                   (next(transfers) for _ in run), joint_frames, times)
+            with stage("sums"):
+                fold.sums.merge(part)
+                fold.character_sum += total
+        for _ in transfers:  # the stream's end: its counts
+            pass
+    fold.rays_traced, fold.cached_frames = stream.rays_traced, stream.cached_frames
+
+
+def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times):
+    stage = stage_clock(times)
+    shape = (character.mesh.vertex_count, settings.coefficients)
+    digest = settings_digest(settings, np.ascontiguousarray(character.mesh.triangles, dtype=np.int32))
+    keys = [frame_key(digest, p, n) for p, n in posed_frames(character, frames)] if cache is not None else None
+    bar = tqdm(total=len(frames), unit="frame", desc="bake and fold", disable=not progress)
+    results, futures, merged = {}, {}, 0
+
+    def merge_ready():
+        nonlocal merged
+        while merged in results:
+            part, total = results.pop(merged)
+            with stage("sums"):
+                fold.sums.merge(part)
+                fold.character_sum += total
+            merged += 1
+
+    try:
+        with stage("bake"):
+            for number, run in enumerate(runs):
+                run_frames = [frames[i] for i in run]
+                stored = [cache.load(keys[i], shape) for i in run] if cache is not None else [None]
+                if all(t is not None for t in stored):  # every frame cached: no tracing to send away
+                    results[number] = fold_run(character, run_frames, fold.sums.part(run), stored, joint_frames, times)
+                    fold.cached_frames += len(run)
+                    bar.update(len(run))
+                else:
+                    while len(futures) >= IN_FLIGHT:
+                        _collect(futures, results, bar)
+                    futures[executor.submit(bake_and_fold_run, character, run_frames, fold.sums.part(run), settings,
+                                            joint_frames)] = number, len(run)
+                    fold.rays_traced += len(run) * shape[0] * settings.rays
+                merge_ready()
+            while futures:
+                _collect(futures, results, bar)
+                merge_ready()
+    finally:
+        for future in futures:
+            future.cancel()
+        bar.close()
+
+
+def _collect(futures, results, bar):
+    """Wait for one run of the cluster's and keep its sums."""
+    done, _ = wait(futures, return_when=FIRST_COMPLETED)
+    for future in done:
+        number, frames = futures.pop(future)
+        results[number] = future.result()
+        bar.update(frames)
