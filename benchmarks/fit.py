@@ -5,12 +5,13 @@ one float32 copy of the training transfer.
 
 Bakes the training clips and the export's default dynamic poses (one per clip frame;
 no cache, so the bake time is real), then fits each model the export offers: the
-default (vertex blocks in joint frames, best E within 1 MB; the turn into joint frames
-counts as fit time), the paper's PCA (8, 22) and the full linear model, with the fit's
-own stages timed as the export report times them (joint frames, sums, ridge fits,
-candidates, build and quantize). Memory is the tracemalloc peak of the fit alone (numpy
-reports its buffers to tracemalloc). Prints one JSON object per model and writes them
-to benchmarks/results/fit.json.
+default (vertex blocks in joint frames, best E within 1 MB), the same within one mesh's
+raw transfer (0.4618 MB), the paper's PCA (8, 22) and the full linear model. The fit
+folds the frames into its sums run by run, as an export does (the turn into joint
+frames counts as fit time), and its own stages are timed as the export report times
+them (joint frames, sums, ridge fits, candidates, build and quantize). Memory is the
+tracemalloc peak of the fit alone (numpy reports its buffers to tracemalloc). Prints
+one JSON object per model and writes them to benchmarks/results/fit.json.
 """
 
 import argparse
@@ -29,11 +30,12 @@ from artprt.exporter.frames import dynamic_samples, parse_clip_list, select_samp
 from artprt.exporter.stages import StageTimes
 from artprt.runtime.features import PoseFeatures
 
-MODELS = {"default (1 MB budget)": None, "paper PCA (8, 22)": (8, 22), "full linear": "none"}
+MODELS = {"default (1 MB budget)": {}, "one mesh's raw transfer (0.4618 MB budget)": {"budget_mb": 0.4618},
+          "paper PCA (8, 22)": {"pca": (8, 22)}, "full linear": {"pca": "none"}}
 
 
-def measure(character, frames, features, baked, bake_seconds, name, pca):
-    options = ExportOptions(pca=pca)
+def measure(character, frames, features, baked, bake_seconds, name, asked):
+    options = ExportOptions(**asked)
     layout = search_layout(options.layout, character.rig)  # before the bake in an export: not fit time
     times = StageTimes()
     tracemalloc.start()
@@ -66,8 +68,8 @@ def main():
     features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
     baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
     run, results = context(), []
-    for name, pca in MODELS.items():
-        result = {**measure(character, frames, features, baked, baked.seconds, name, pca), **run}
+    for name, asked in MODELS.items():
+        result = {**measure(character, frames, features, baked, baked.seconds, name, asked), **run}
         print(json.dumps(result))
         results.append(result)
     write_results("fit", results)

@@ -234,7 +234,7 @@ def posed_frames(character, frames):
 
 def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True):
     """Bake ``frames`` of ``character``, reusing and filling ``cache`` (a BakeCache):
-    every frame's transfer in one array (:func:`baked_frames` streams them instead).
+    every frame's transfer in one array (:class:`BakedFrames` streams them instead).
 
     Local threads (``jobs``) trace the chunks of a few frames at a time; an ``executor``
     (a ``concurrent.futures.Executor``, a Dask client's included) bakes whole frames
@@ -242,15 +242,15 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
     """
     shape = (len(frames), character.mesh.vertex_count, settings.coefficients)
     transfer = np.empty(shape, dtype=np.float32)
-    stream = baked_frames(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
-                          recall=lambda index: transfer[index])
+    stream = BakedFrames(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
+                         recall=lambda index: transfer[index])
     for index, frame_transfer in stream:
         transfer[index] = frame_transfer
     return BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings,
                       stream.rays_traced, stream.seconds, stream.cached_frames, stream.repeated_frames)
 
 
-class baked_frames:
+class BakedFrames:
     """The frames of a bake one at a time, in their order, as ``(index, transfer (V, n²))``:
     what needs every frame once (the fit's sums) never holds them all.
 

@@ -10,7 +10,7 @@ from ..format import SH_CONVENTION
 from ..runtime.features import FEATURE_KINDS, PoseFeatures
 from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
-from .bake import MAX_RAYS, BakeSettings, baked_frames
+from .bake import MAX_RAYS, BakedFrames, BakeSettings
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
                   search_reduction, sketched_error)
@@ -218,7 +218,7 @@ def validation_errors(character, held, model, features, mean, options, *, jobs=1
     turn = JointFrameTurn(character) if options.joint_frames else None
     model_sums, mean_sums = np.zeros(2), np.zeros(2)
     estimate = np.empty((character.mesh.vertex_count, settings.coefficients), dtype=np.float32)
-    for index, truth in baked_frames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
+    for index, truth in BakedFrames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
                                      progress=progress):
         mean_sums += weighted_squares(mean, truth)
         model.evaluate(held_features[index], out=estimate)

@@ -14,7 +14,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from .bake import baked_frames, key_seed, posed_frames, trace_frame
+from .bake import BakedFrames, key_seed, posed_frames, trace_frame
 from .bake_cache import frame_key, settings_digest
 from .joint_frames import JointFrameTurn
 from .stages import stage_clock
@@ -84,7 +84,7 @@ def fold_training(character, frames, sums, settings, *, joint_frames, jobs=1, ex
 
 def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times):
     stage = stage_clock(times)
-    stream = baked_frames(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
+    stream = BakedFrames(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
     transfers = (transfer for _, transfer in stream)
     with stage("bake"):
         for run in runs:

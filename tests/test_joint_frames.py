@@ -141,8 +141,9 @@ def test_an_exported_joint_model_gives_the_baked_transfer_in_the_character_frame
 
 
 def test_the_runtime_reproduces_the_joint_frame_fit_in_the_character_frame(sample_blocks_asset, sample_asset):
-    """The export measures its training E in joint frames; the runtime's transfer, turned
-    into the character frame, against the character-frame bake gives the same E."""
+    """The export measures its training E in joint frames (on the frames' sketches); the
+    runtime's transfer, turned into the character frame, against the character-frame bake
+    gives the same E (to the sketch's few percent)."""
     from artprt.exporter.frames import parse_clip_list, select_samples
 
     character, source = Character.load(sample_blocks_asset), load_character(SAMPLE_PATH)
@@ -150,7 +151,7 @@ def test_the_runtime_reproduces_the_joint_frame_fit_in_the_character_frame(sampl
     baked = bake(source, frames, BakeSettings(rays=32), cache=BakeCache(sample_asset[1]), progress=False).transfer
     pose = character.rest_pose()
     transfer = np.array([character.transfer(pose_of(source, f, pose)) for f in frames])
-    assert transfer_error(transfer, baked) == pytest.approx(character.metadata["errors"]["training_error"], rel=1e-3)
+    assert transfer_error(transfer, baked) == pytest.approx(character.metadata["errors"]["training_error"], rel=0.03)
 
 
 def test_a_joint_block_model_round_trips_and_needs_its_frames_in_the_palette(tmp_path):
