@@ -231,7 +231,9 @@ def _parser():
     evaluate.add_argument("--clips", help="held-out clips, as --clips of bake (default: the asset's validation clips)")
     evaluate.add_argument("--train", help="training clips (default: those the asset records)")
     evaluate.add_argument("--dynamic", type=int, default=0,
-                          help="add N seeded poses no clip holds: blends of two clips, joints moved apart")
+                          help="add N seeded poses no clip holds of each of two families: 'dynamic' (blends of two "
+                               "clips, joints moved apart: what the export augments with) and 'walks' (every joint "
+                               "on a random walk within its observed range: a family no export trains on)")
     evaluate.add_argument("--gt-rays", type=int, default=1024, help="rays of the ground truth (default 1024)")
     evaluate.add_argument("--baselines", default="all",
                           help="all (default), none, or some of unshadowed,static_ao,dynamic_ao,mean,linear,"
@@ -618,7 +620,7 @@ def _baselines(text):
 
 
 def _print_evaluation(report, folder):
-    sets = [name for name in ("training", "held_out", "dynamic") if report["frames"][name]]
+    sets = [name for name in ("training", "held_out", "dynamic", "walks") if report["frames"].get(name)]
     _say(f"wrote {Path(folder) / 'report.html'} and report.json")
     width = max(len(row["label"]) for row in report["methods"].values())
     _say(f"  {'method':<{width}}" + "".join(f"{'E ' + s.replace('_', '-'):>14}" for s in sets) + f"{'model bytes':>14}")

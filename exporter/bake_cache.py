@@ -43,7 +43,7 @@ def frame_key(bake_digest, positions, normals):
 
 
 class BakeCache:
-    """A folder of finished frames: ``load(key, shape)`` and ``store(key, transfer)``."""
+    """A folder of finished frames: ``has(key)``, ``load(key, shape)`` and ``store(key, transfer)``."""
 
     def __init__(self, folder):
         self.folder = Path(folder)
@@ -51,6 +51,10 @@ class BakeCache:
 
     def _path(self, key):
         return self.folder / f"{key}.npy"
+
+    def has(self, key):
+        """Whether a frame of this key is stored (``load`` still checks what it holds)."""
+        return self._path(key).is_file()
 
     def load(self, key, shape):
         """The stored transfer, or None when absent or not what was stored (recomputed)."""

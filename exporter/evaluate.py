@@ -1,8 +1,11 @@
 """``artprt evaluate``: an asset and EVALUATION.md's baselines against ray-traced truth.
 
-Three sets of frames are scored: training frames (a spread of them), held-out clips,
-and dynamic poses that no clip holds (blends of two training clips, and training poses
-whose joints each move on their own, as under IK or a ragdoll). Ground truth is baked
+Four sets of frames are scored: training frames (a spread of them), held-out clips, and
+two families of poses that no clip holds: ``dynamic``, the family the export augments
+its training with (blends of two training clips, and training poses whose joints each
+move part of the way to another frame's, as under IK or a ragdoll), and ``walks``, a
+family no export trains on (every joint on its own random walk within the box of
+rotations it takes in the training clips). Ground truth is baked
 at ``gt_rays`` through the bake cache. The fitted baselines learn from the training
 clips the asset records, baked at its rays and rate (not from any augmented poses it
 also trained on, which the report counts).
@@ -21,13 +24,14 @@ from .bake import MAX_RAYS, BakeSettings, bake, posed_frames
 from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, AssetModel, Sample, fitted_baselines
 from .export import frame_features
 from .fit import FOLD_SCHEMES, Fits, FitSums
-from .frames import MAX_FRAMES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples
+from .frames import (MAX_FRAMES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples,
+                     walk_samples)
 from .gltf_import import load_character
 from .metrics import coefficient_weights, transfer_error
 from .options import one_of, some_of, whole
 from .speed import frame_timings
 
-SETS = ("training", "held_out", "dynamic")
+SETS = ("training", "held_out", "dynamic", "walks")
 
 
 class EvaluationError(ValueError):
@@ -38,7 +42,7 @@ class EvaluationError(ValueError):
 class EvaluateOptions:
     held_out: list = None  # clip spans; None: the asset's validation clips
     train: list = None  # clip spans; None: the asset's training clips
-    dynamic: int = 0  # dynamic poses to add
+    dynamic: int = 0  # poses of each family no clip holds (dynamic, walks) to add
     gt_rays: int = 1024
     baselines: tuple = BASELINES
     train_frames: int = 64  # training frames scored against ground truth (evenly spread)
@@ -157,7 +161,8 @@ class Evaluation:
         self.frame_sets = {"training": [self.train_frames[i] for i in self.scored_training],
                            "held_out": select_samples(self.character, held_spans, 30.0, max_frames=options.max_frames)
                            if held_spans else [],
-                           "dynamic": dynamic_samples(self.character, self.train_frames, options.dynamic, options.seed)}
+                           "dynamic": dynamic_samples(self.character, self.train_frames, options.dynamic, options.seed),
+                           "walks": walk_samples(self.character, self.train_frames, options.dynamic, options.seed)}
         self.features = PoseFeatures(self.character.skeleton, "matrix")
         self.weights = coefficient_weights(self.order ** 2)
         v, c = self.runtime.mesh.vertex_count, self.order ** 2

@@ -338,9 +338,9 @@ def cross_validate(features, sketches, held_out, components, grid):
         variances, axes = _principal_axes(features[train] - mu)
         scale = max(float(variances.sum()) / max(len(variances), 1), 1e-12)
         axes, variances = axes[:, :components], variances[:components]
-        coords_train = (features[train] - mu) @ axes
-        mean_sketch = sketches[train].mean(axis=0)
-        z = coords_train.T @ (sketches[train] - mean_sketch)  # (A, r)
+        coords_train = np.where(train[:, None], (features - mu) @ axes, 0.0)  # held rows weigh nothing
+        mean_sketch = train.astype(np.float64) @ sketches / train.sum()
+        z = coords_train.T @ sketches  # (A, r); the coordinates are centred over the training rows
         coords_held = (features[held] - mu) @ axes
         residual = sketches[held] - mean_sketch
         gram = coords_held.T @ coords_held

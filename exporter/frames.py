@@ -159,6 +159,9 @@ class PoseSample:
 
 
 DYNAMIC = "dynamic"  # the clip name of poses made by dynamic_samples
+WALKS = "walks"  # the clip name of poses made by walk_samples
+WALK_STEP = 0.15  # of each axis's observed range, per step of a walk
+WALK_STEPS = 12  # steps between two poses of a walk: far enough apart to be poses of their own
 
 
 def pose_of(character, sample, out):
@@ -242,3 +245,40 @@ def dynamic_samples(character, frames, count, seed=0):
             quat_slerp(poses[base].rotation, targets, rng.uniform(0.0, 1.0, len(targets)), out=pose.rotation)
             out.append(PoseSample(DYNAMIC, float(k), pose=pose, label=f"joints of {clips[base]} moved apart"))
     return out
+
+
+def walk_samples(character, frames, count, seed=0):
+    """``count`` poses of a family other than :func:`dynamic_samples`' (clip ``"walks"``),
+    to score a model trained on those: every joint walks on its own, at random, within the
+    box of rotations it takes in ``frames`` (rotation vectors about its mean rotation,
+    axis by axis; steps of ``WALK_STEP`` of each axis's range, reflected at its ends).
+    The walks start at a random frame's pose (which also gives the root's translation)
+    and a pose is kept every ``WALK_STEPS`` steps, so the joints' combinations are ones no
+    frame and no blend of frames holds."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    poses = [pose_of(character, f, character.skeleton.rest_pose()) for f in frames]
+    rotations = np.stack([p.rotation for p in poses], axis=1)  # (joints, frames, 4)
+    means = [Rotation.from_quat(r).mean() for r in rotations]
+    vectors = np.stack([(mean.inv() * Rotation.from_quat(r)).as_rotvec() for mean, r in zip(means, rotations)])
+    low, high = vectors.min(axis=1), vectors.max(axis=1)  # (joints, 3): each joint's observed box
+    start = poses[int(rng.integers(len(poses)))]
+    walk = vectors[:, int(rng.integers(len(poses)))].copy()
+    out = []
+    for k in range(count):
+        for _ in range(WALK_STEPS):
+            walk = _reflected(walk + rng.normal(0.0, WALK_STEP, walk.shape) * (high - low), low, high)
+        pose = start.copy()
+        for joint, mean in enumerate(means):
+            pose.rotation[joint] = (mean * Rotation.from_rotvec(walk[joint])).as_quat()
+        out.append(PoseSample(WALKS, float(k), pose=pose, label=f"joints on random walks ({k * WALK_STEPS} steps)"))
+    return out
+
+
+def _reflected(values, low, high):
+    """``values`` folded back into [low, high] at both ends (a point interval stays put)."""
+    span = high - low
+    safe = np.where(span > 0, span, 1.0)
+    folded = np.mod(values - low, 2 * safe)
+    return np.where(span > 0, low + np.where(folded > safe, 2 * safe - folded, folded), low)

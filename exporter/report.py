@@ -12,6 +12,7 @@ import numpy as np
 from ..format.atomic import write_atomic
 from ..runtime.lighting import Lighting
 from .baselines import LABELS, Model
+from .evaluate import SETS
 from .fit import reduce_vertices, vertex_spectrum
 from .frames import pose_of
 from .metrics import transfer_error
@@ -52,7 +53,7 @@ def _png(figure):
 
 
 def _sets(report):
-    return [name for name in ("training", "held_out", "dynamic")
+    return [name for name in SETS
             if any(name in row for row in report["methods"].values())]
 
 
@@ -235,7 +236,8 @@ def _caveats(report):
                      "not a result.")
     if report["asset_augmented_poses"]:
         notes.append(f" The asset also trained on {report['asset_augmented_poses']} dynamic poses of its own "
-                     f"seed; the dynamic set here (seed {report['seed']}) is made the same way.")
+                     f"seed; the dynamic set here (seed {report['seed']}) is made the same way, the walks are "
+                     "a family it never saw.")
     return "".join(notes)
 
 

@@ -7,8 +7,8 @@ and the runs are merged in their order: the same sums to the bit, and so the sam
 asset, on one machine or on a cluster of any size.
 """
 
+from collections import deque
 from dataclasses import dataclass
-from concurrent.futures import FIRST_COMPLETED, wait
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -19,8 +19,8 @@ from .bake_cache import frame_key, settings_digest
 from .joint_frames import JointFrameTurn
 from .stages import stage_clock
 
-FOLD_FRAMES = 128  # frames per run: a run's sums weigh what 65 frames do, so runs are larger
-IN_FLIGHT = 8  # runs a cluster bakes at once (their sums wait here to be merged in order)
+FOLD_FRAMES = 128  # frames per run: a run's sums weigh what (components + 1) frames do, so runs are larger
+IN_FLIGHT = 8  # runs a cluster bakes at once (their sums wait on the workers to be merged in order)
 
 
 @dataclass
@@ -100,51 +100,44 @@ def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cach
 
 
 def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times):
+    """Runs to the executor's workers, a few in flight, merged oldest first, so that this
+    machine holds one run's sums at a time (the others wait on the workers). A run whose
+    frames are all in the cache is folded here, from the cache, when its turn comes."""
     stage = stage_clock(times)
-    shape = (character.mesh.vertex_count, settings.coefficients)
     digest = settings_digest(settings, np.ascontiguousarray(character.mesh.triangles, dtype=np.int32))
     keys = [frame_key(digest, p, n) for p, n in posed_frames(character, frames)] if cache is not None else None
     bar = tqdm(total=len(frames), unit="frame", desc="bake and fold", disable=not progress)
-    results, futures, merged = {}, {}, 0
+    queue = deque()  # (run, its future on the cluster, or None: folded here)
 
-    def merge_ready():
-        nonlocal merged
-        while merged in results:
-            part, total = results.pop(merged)
-            with stage("sums"):
-                fold.sums.merge(part)
-                fold.character_sum += total
-            merged += 1
+    def merge_oldest():
+        run, future = queue.popleft()
+        if future is None:
+            cached = BakedFrames(character, [frames[i] for i in run], settings, cache=cache, progress=False)
+            part, total = fold_run(character, [frames[i] for i in run], fold.sums.part(run),
+                                   (transfer for _, transfer in cached), joint_frames, times)
+            fold.cached_frames += cached.cached_frames
+        else:
+            part, total = future.result()
+        with stage("sums"):
+            fold.sums.merge(part)
+            fold.character_sum += total
+        bar.update(len(run))
 
     try:
         with stage("bake"):
-            for number, run in enumerate(runs):
-                run_frames = [frames[i] for i in run]
-                stored = [cache.load(keys[i], shape) for i in run] if cache is not None else [None]
-                if all(t is not None for t in stored):  # every frame cached: no tracing to send away
-                    results[number] = fold_run(character, run_frames, fold.sums.part(run), stored, joint_frames, times)
-                    fold.cached_frames += len(run)
-                    bar.update(len(run))
+            for run in runs:
+                if cache is not None and all(cache.has(keys[i]) for i in run):  # nothing to send away
+                    queue.append((run, None))
                 else:
-                    while len(futures) >= IN_FLIGHT:
-                        _collect(futures, results, bar)
-                    futures[executor.submit(bake_and_fold_run, character, run_frames, fold.sums.part(run), settings,
-                                            joint_frames)] = number, len(run)
-                    fold.rays_traced += len(run) * shape[0] * settings.rays
-                merge_ready()
-            while futures:
-                _collect(futures, results, bar)
-                merge_ready()
+                    queue.append((run, executor.submit(bake_and_fold_run, character, [frames[i] for i in run],
+                                                       fold.sums.part(run), settings, joint_frames)))
+                    fold.rays_traced += len(run) * character.mesh.vertex_count * settings.rays
+                while len(queue) > IN_FLIGHT or (queue and queue[0][1] is None):
+                    merge_oldest()
+            while queue:
+                merge_oldest()
     finally:
-        for future in futures:
-            future.cancel()
+        for _, future in queue:
+            if future is not None:
+                future.cancel()
         bar.close()
-
-
-def _collect(futures, results, bar):
-    """Wait for one run of the cluster's and keep its sums."""
-    done, _ = wait(futures, return_when=FIRST_COMPLETED)
-    for future in done:
-        number, frames = futures.pop(future)
-        results[number] = future.result()
-        bar.update(frames)

@@ -97,6 +97,38 @@ def test_dynamic_poses_are_seeded_and_held_by_no_clip():
     assert {f.clip for f in first} == {"dynamic"}
 
 
+def test_walks_stay_within_each_joints_observed_range_and_are_not_the_augmenters_poses():
+    from scipy.spatial.transform import Rotation
+
+    from artprt.exporter.frames import walk_samples
+
+    source = load_character(SAMPLE_PATH)
+    frames = select_samples(source, parse_clip_list("walk,wave"))
+    walks, again = walk_samples(source, frames, 12, 3), walk_samples(source, frames, 12, 3)
+    np.testing.assert_array_equal([w.pose.rotation for w in walks], [w.pose.rotation for w in again])
+    seen = np.stack([source.clip(f.clip).sample(f.time).rotation for f in frames], axis=1)  # (joints, frames, 4)
+    walked = np.stack([w.pose.rotation for w in walks], axis=1)
+    for joint in range(len(seen)):
+        mean = Rotation.from_quat(seen[joint]).mean()
+        observed = (mean.inv() * Rotation.from_quat(seen[joint])).as_rotvec()
+        visited = (mean.inv() * Rotation.from_quat(walked[joint])).as_rotvec()
+        assert np.all(visited >= observed.min(axis=0) - 1e-9) and np.all(visited <= observed.max(axis=0) + 1e-9)
+    features = PoseFeatures(source.skeleton)
+    walk_features = np.array([features.compute(w.pose) for w in walks])
+    clip_features = np.array([features.compute(source.clip(f.clip).sample(f.time)) for f in frames])
+    assert np.min(np.linalg.norm(walk_features[:, None] - clip_features[None], axis=2)) > 1e-2
+    steps = np.linalg.norm(np.diff(walk_features, axis=0), axis=1)
+    assert np.all(steps > 1e-3)  # poses of their own, not one pose repeated
+    assert {w.clip for w in walks} == {"walks"}
+
+
+def test_the_report_scores_both_families_of_poses_no_clip_holds(evaluation):
+    report = evaluation[0]
+    assert report["frames"]["dynamic"] == report["frames"]["walks"] == 6
+    assert {"dynamic", "walks"} <= set(report["methods"]["artprt"])
+    assert report["methods"]["artprt"]["walks"]["error"] != report["methods"]["artprt"]["dynamic"]["error"]
+
+
 def test_a_frame_with_its_own_pose_bakes_as_its_clip_frame():
     source = load_character(SAMPLE_PATH)
     settings = BakeSettings(rays=16)
