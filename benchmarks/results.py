@@ -52,19 +52,21 @@ def error_of(row, set_name):
 
 
 def error_table(report):
-    lines = ["| method | E held-out | E training | E dynamic | vertex E held-out (median / p90 / p99) | model bytes "
-             "| % of training data | % of one mesh's transfer |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| method | E held-out | E training | E dynamic | E walks | vertex E held-out (median / p90 / p99) "
+             "| model bytes | % of training data | % of one mesh's transfer |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in report["methods"].values():
         held = row["held_out"]
         sizes = (f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
                  f"{row['percent_of_mesh_transfer']:.0f}")
-        errors = " | ".join(f"{error_of(row, s):.3f}" for s in ("held_out", "training", "dynamic"))
+        errors = " | ".join(f"{error_of(row, s):.3f}" if s in row else "—"
+                            for s in ("held_out", "training", "dynamic", "walks"))
         lines.append(f"| {row['label']} | {errors} "
                      f"| {held['vertex_error_median']:.3f} / {held['vertex_error_p90']:.3f} / "
                      f"{held['vertex_error_p99']:.3f} | " + " | ".join(sizes) + " |")
     noise = report["noise"]
     lines.append(f"| *baker noise, {noise['rays']} against {report['ground_truth_rays']} rays* | | {noise['error']:.3f} "
-                 "| | | | | |")
+                 "| | | | | | |")
     return "\n".join(lines)
 
 
@@ -92,6 +94,13 @@ def verdicts(report):
         where = f"{below} % below" if below >= 0 else f"{-below} % above"
         out.append(f"- Dynamic poses: artprt's E is {where} the full linear model's "
                    f"({'meets' if below >= 30 else 'short of'} issue 8's 30 % below).")
+    if "walks" in a:  # a family no export trains on (issue 21)
+        for name in ("linear", "mean", "dynamic_ao"):
+            compare(name, "walks", "Walks (poses of a family it never trained on)")
+        below = round(100 * (1 - error_of(a, "walks") / error_of(m["linear"], "walks")))
+        where = f"{below} % below" if below >= 0 else f"{-below} % above"
+        out.append(f"- Walks: artprt's E is {where} the full linear model's "
+                   f"({'meets' if below >= 30 else 'short of'} issue 21's 30 % below).")
     out.append(f"- Size: the default asset holds {a['model_bytes']:,} model bytes, "
                f"{a['model_bytes'] / report['mesh_transfer_bytes']:.2f}× one mesh's raw transfer "
                f"({report['mesh_transfer_bytes']:,} bytes); the best model within that is in the size–accuracy section.")
@@ -177,8 +186,10 @@ def document(reports, run_context):
              "do not edit by hand. Every figure follows `../shared/design/EVALUATION.md`: E is the relative RMS "
              f"shading error under random ordinary lighting, against {first['ground_truth_rays']}-ray ground truth, "
              f"on training frames ({first['frames']['training']}, evenly spread), held-out clips and "
-             f"{first['frames']['dynamic']} seeded dynamic poses (blends of two training clips, and training poses "
-             "whose joints each move on their own). artprt is the default export (no model options: the best "
+             f"{first['frames']['dynamic']} seeded dynamic poses of each of two families: `dynamic` (blends of two "
+             "training clips, and training poses whose joints each move on their own: the family the default also "
+             "trains on, another seed) and `walks` (every joint on its own random walk within its observed range: "
+             "a family no export trains on). artprt is the default export (no model options: the best "
              f"estimated E within a 1 MB model, trained on the clips and on as many dynamic poses of its own seed) at "
              f"{first['training_rays']} training rays; the baselines learn from the clips alone.", ""]
     robot = reports.get("RobotExpressive")
@@ -187,8 +198,11 @@ def document(reports, run_context):
     for name, report in reports.items():
         parts += [f"## {name}", "",
                   f"{report['vertices']:,} vertices, {report['training_frames']} training frames; scored "
-                  f"{report['frames']['training']} training, {report['frames']['held_out']} held-out and "
-                  f"{report['frames']['dynamic']} dynamic frames. Full report: `out/results/{name}/report.html`.", "",
+                  f"{report['frames']['training']} training, {report['frames']['held_out']} held-out, "
+                  f"{report['frames']['dynamic']} dynamic frames (the family the default trains on too, another "
+                  f"seed) and {report['frames'].get('walks', 0)} walks (every joint on its own random walk within "
+                  "its observed range: a family no export trains on). "
+                  f"Full report: `out/results/{name}/report.html`.", "",
                   error_table(report), "", "The seed paper's storage table:", "", storage_table(report), "",
                   "Where artprt stands:", "", verdicts(report), "",
                   f"![errors](images/results/{name}_errors.png)", "",

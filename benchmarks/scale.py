@@ -114,7 +114,7 @@ def main():
     with tempfile.TemporaryDirectory() as folder:
         for vertices in (int(v) for v in args.vertices.split(",")):
             for frames in (int(f) for f in args.frames.split(",")):
-                point = {"name": "scale", **measure(folder, vertices, frames, args.rays), **run}
+                point = {"name": args.name, **measure(folder, vertices, frames, args.rays), **run}
                 print(json.dumps(point), flush=True)
                 results.append(point)
     write_results(args.name, results)

@@ -32,6 +32,7 @@ from .options import OptionError, one_of, whole
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
 MAX_RAYS = 1 << 16  # so that a chunk always holds whole vertices
+AHEAD = 32  # finished frames a stream holds at most while an earlier one is traced
 _NOT_OCCLUDED = -1  # embreex's OCCLUDED answer for a ray that reaches the environment
 _GOLDEN = (sqrt(5.0) - 1.0) / 2.0
 
@@ -244,21 +245,29 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
     transfer = np.empty(shape, dtype=np.float32)
     stream = BakedFrames(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
                          recall=lambda index: transfer[index])
-    for index, frame_transfer in stream:
-        transfer[index] = frame_transfer
+    with one_blas_thread():
+        for index, frame_transfer in stream:
+            transfer[index] = frame_transfer
     return BakeResult(transfer, np.array([f.time for f in frames]), [f.clip for f in frames], settings,
                       stream.rays_traced, stream.seconds, stream.cached_frames, stream.repeated_frames)
+
+
+def one_blas_thread():
+    """The context a bake runs in: its projections are small BLAS products, and BLAS
+    threads would only fight the tracers (and a fold gets the same bytes everywhere)."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 class BakedFrames:
     """The frames of a bake one at a time, in their order, as ``(index, transfer (V, n²))``:
     what needs every frame once (the fit's sums) never holds them all.
 
-    Iterate once; the counts (``rays_traced``, ``cached_frames``, ``repeated_frames``)
-    and ``seconds`` are the bake's when it ends. A pose that comes back (a looped clip)
-    is traced once while it is in flight, in the cache or ``recall``-ed (index of its
-    first frame -> transfer, or None), and traced again otherwise (to the same bytes:
-    its rays are seeded by its key).
+    Iterate once, inside :func:`one_blas_thread`; the counts (``rays_traced``,
+    ``cached_frames``, ``repeated_frames``) and ``seconds`` are the bake's when it ends.
+    At most ``AHEAD`` finished frames wait for an earlier one. A pose that comes back (a
+    looped clip) is traced once while it is in flight, waiting, in the cache or
+    ``recall``-ed (index of an earlier frame already given -> transfer), and traced again
+    otherwise (to the same bytes: its rays are seeded by its key).
     """
 
     def __init__(self, character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True,
@@ -289,44 +298,47 @@ class BakedFrames:
                 bar.update()
             bar.set_postfix_str(f"{self.rays_traced / (time.perf_counter() - start) / 1e6:.2f} Mrays/s")
 
-        # the projections are small BLAS products: BLAS threads would only fight the tracers
-        with threadpool_limits(limits=1, user_api="blas"):
-            try:
-                given = 0
-                for index, (positions, normals) in enumerate(posed_frames(self.character, self.frames)):
-                    key = frame_key(digest, positions, normals)
-                    stored = None
-                    if key in first_of:
-                        self.repeated_frames += 1
-                        if key in following:
-                            following[key].append(index)
-                            continue
-                        stored = self.recall(first_of[key]) if self.recall is not None else None
-                        if stored is None and cache is not None:
-                            stored = cache.load(key, shape)
-                    else:
-                        first_of[key] = index
-                        stored = cache.load(key, shape) if cache is not None else None
-                        self.cached_frames += stored is not None
-                    if stored is None:
-                        while runner.full():
-                            finish(*runner.next_done())
-                        runner.submit(index, key, positions, normals)
-                        following[key] = []
-                    else:
-                        done[index] = stored
-                        bar.update()
-                    while given in done:
-                        yield given, done.pop(given)
-                        given += 1
-                while runner.pending():
+        try:
+            given = 0
+            for index, (positions, normals) in enumerate(posed_frames(self.character, self.frames)):
+                key = frame_key(digest, positions, normals)
+                stored = None
+                if key in first_of:
+                    self.repeated_frames += 1
+                    if key in following:
+                        following[key].append(index)
+                        continue
+                    first = first_of[key]
+                    stored = done.get(first)  # finished, not yet given
+                    if stored is None and self.recall is not None and first < given:
+                        stored = self.recall(first)
+                    if stored is None and cache is not None:
+                        stored = cache.load(key, shape)
+                else:
+                    first_of[key] = index
+                    stored = cache.load(key, shape) if cache is not None else None
+                    self.cached_frames += stored is not None
+                if stored is None:
+                    while runner.full():
+                        finish(*runner.next_done())
+                    runner.submit(index, key, positions, normals)
+                    following[key] = []
+                else:
+                    done[index] = stored
+                    bar.update()
+                while given not in done and len(done) >= AHEAD and runner.pending():  # hold few frames
                     finish(*runner.next_done())
-                    while given in done:
-                        yield given, done.pop(given)
-                        given += 1
-            finally:
-                runner.close()
-                bar.close()
+                while given in done:
+                    yield given, done.pop(given)
+                    given += 1
+            while runner.pending():
+                finish(*runner.next_done())
+                while given in done:
+                    yield given, done.pop(given)
+                    given += 1
+        finally:
+            runner.close()
+            bar.close()
         self.seconds = time.perf_counter() - start
 
 

@@ -193,7 +193,7 @@ class BlockSpectra:
             at_largest = self._vertex_tails(model, most) + pose_tail
             for r in pose_grid:
                 totals[r] += np.maximum(at_largest, self.pose_tail(block, r))
-        return totals
+        return {r: total * (1 - 1e-9) for r, total in totals.items()}  # a hair below: rounding never prunes
 
 
 class BlockReduction:
@@ -252,7 +252,7 @@ class BlockReduction:
         """The ``candidates`` (in their order) with their exact errors: a′ by a′, so that
         each fit is made once."""
         exact = {}
-        for a in sorted({c.key[0] for c in candidates}):
+        for a in sorted({c.key[0] for c in candidates}, key=lambda a: (a not in fits.held, a)):  # the held fit first
             fit = fits(a)
             for candidate in (c for c in candidates if c.key[0] == a):
                 _, size, r, k = candidate.key

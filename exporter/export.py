@@ -10,7 +10,7 @@ from ..format import SH_CONVENTION
 from ..runtime.features import FEATURE_KINDS, PoseFeatures
 from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
-from .bake import MAX_RAYS, BakedFrames, BakeSettings
+from .bake import MAX_RAYS, BakedFrames, BakeSettings, one_blas_thread
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
                   search_reduction, sketched_error)
@@ -20,7 +20,7 @@ from .joint_frames import JointFrameTurn
 from .metrics import weighted_squares
 from .options import OptionError, one_of, positive, whole
 from .stages import StageTimes, stage_clock
-from .training import FOLD_FRAMES, fold_run, fold_training
+from .training import fold_training, fold_transfer
 
 DEFAULT_BUDGET_MB = 1.0
 AUGMENT_SEED = 2007  # of the training's dynamic poses; artprt evaluate draws its own from seed 0
@@ -167,16 +167,11 @@ def components_needed(options):
 
 def fitted_model(character, frames, features, transfer, options, layout, times=None):
     """The stored model of ``frames``' baked ``transfer`` (in the character frame, in
-    memory): what an export fits from a bake it folds as it goes, and what its fit time
-    measures; ``times`` (``stages.StageTimes``) takes each stage's seconds."""
+    memory), folded run by run as an export folds its bake: what its fit time measures;
+    ``times`` (``stages.StageTimes``) takes each stage's seconds."""
     sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], options.order,
                    components=components_needed(options))
-    for lo in range(0, len(frames), FOLD_FRAMES):
-        run = np.arange(lo, min(lo + FOLD_FRAMES, len(frames)))
-        part, _ = fold_run(character, frames[lo:run[-1] + 1], sums.part(run), transfer[run], options.joint_frames,
-                           times)
-        with stage_clock(times)("sums"):
-            sums.merge(part)
+    fold_transfer(character, frames, transfer, sums, joint_frames=options.joint_frames, times=times)
     return choose_model(sums, options, layout, times)
 
 
@@ -218,10 +213,11 @@ def validation_errors(character, held, model, features, mean, options, *, jobs=1
     turn = JointFrameTurn(character) if options.joint_frames else None
     model_sums, mean_sums = np.zeros(2), np.zeros(2)
     estimate = np.empty((character.mesh.vertex_count, settings.coefficients), dtype=np.float32)
-    for index, truth in BakedFrames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
-                                     progress=progress):
-        mean_sums += weighted_squares(mean, truth)
-        model.evaluate(held_features[index], out=estimate)
-        model_sums += weighted_squares(estimate, truth if turn is None else turn(held[index], truth))
+    with one_blas_thread():
+        for index, truth in BakedFrames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
+                                         progress=progress):
+            mean_sums += weighted_squares(mean, truth)
+            model.evaluate(held_features[index], out=estimate)
+            model_sums += weighted_squares(estimate, truth if turn is None else turn(held[index], truth))
     return {"validation_error": float(np.sqrt(model_sums[0] / max(model_sums[1], 1e-300))),
             "mean_transfer_validation_error": float(np.sqrt(mean_sums[0] / max(mean_sums[1], 1e-300)))}

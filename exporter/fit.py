@@ -180,7 +180,8 @@ class FitSums:
     def merge(self, other):
         """Add ``other``'s frames (a :class:`FrameSums` of these sums, or sums of other
         rows of the same features) to these sums."""
-        if isinstance(other, FitSums):
+        adopt = not isinstance(other, FitSums)  # a part's moments may be taken as they are, not the sums'
+        if not adopt:
             if not np.array_equal(other.features, self.features) or other.components != self.components:
                 raise ValueError("sums to merge must come from the same features and components")
             other = other.whole
@@ -191,8 +192,8 @@ class FitSums:
         if np.any(whole.added[rows]):
             raise ValueError("sums to merge must hold different frames")
         if part.moments is not None:
-            if whole.moments is None:
-                whole.moments = part.moments  # 0 + x is x: the first part is taken as it is
+            if whole.moments is None:  # 0 + x is x: the first part is taken as it is
+                whole.moments = part.moments if adopt else part.moments.copy()
             else:
                 whole.moments += part.moments
         whole.sum_y += part.sum_y
@@ -481,6 +482,11 @@ class Fits:
         self.sums, self.ridge, self.folds, self.latest_only, self._fits = sums, ridge, folds, latest_only, {}
         self.stage = stage_clock(times)
 
+    @property
+    def held(self):
+        """The a′ whose fits are kept now (no refit for them)."""
+        return set(self._fits)
+
     def __call__(self, components):
         if components not in self._fits:
             if self.latest_only:
@@ -620,7 +626,7 @@ def _most_accurate_built(layout, fits, shortlist):
 
 def _smallest_built(layout, fits, within, target_error):
     """The smallest model within ``target_error`` once quantized, down the candidates
-    within it (fewest bytes first) until SHORTLIST have been built after one met it."""
+    within it (fewest bytes first), until one has met it and SHORTLIST are built."""
     best, evaluated = None, 0
     for candidate in within:
         if best is not None and evaluated >= SHORTLIST:

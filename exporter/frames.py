@@ -252,19 +252,21 @@ def walk_samples(character, frames, count, seed=0):
     to score a model trained on those: every joint walks on its own, at random, within the
     box of rotations it takes in ``frames`` (rotation vectors about its mean rotation,
     axis by axis; steps of ``WALK_STEP`` of each axis's range, reflected at its ends).
-    The walks start at a random frame's pose (which also gives the root's translation)
-    and a pose is kept every ``WALK_STEPS`` steps, so the joints' combinations are ones no
+    The walks start at one random frame's pose (which also gives the root's translation
+    and scale) and a pose is kept every ``WALK_STEPS`` steps, so the joints' combinations are ones no
     frame and no blend of frames holds."""
     from scipy.spatial.transform import Rotation
 
+    if count == 0:
+        return []
     rng = np.random.default_rng(seed)
     poses = [pose_of(character, f, character.skeleton.rest_pose()) for f in frames]
     rotations = np.stack([p.rotation for p in poses], axis=1)  # (joints, frames, 4)
     means = [Rotation.from_quat(r).mean() for r in rotations]
     vectors = np.stack([(mean.inv() * Rotation.from_quat(r)).as_rotvec() for mean, r in zip(means, rotations)])
     low, high = vectors.min(axis=1), vectors.max(axis=1)  # (joints, 3): each joint's observed box
-    start = poses[int(rng.integers(len(poses)))]
-    walk = vectors[:, int(rng.integers(len(poses)))].copy()
+    first = int(rng.integers(len(poses)))
+    start, walk = poses[first], vectors[:, first].copy()
     out = []
     for k in range(count):
         for _ in range(WALK_STEPS):
@@ -272,7 +274,7 @@ def walk_samples(character, frames, count, seed=0):
         pose = start.copy()
         for joint, mean in enumerate(means):
             pose.rotation[joint] = (mean * Rotation.from_rotvec(walk[joint])).as_quat()
-        out.append(PoseSample(WALKS, float(k), pose=pose, label=f"joints on random walks ({k * WALK_STEPS} steps)"))
+        out.append(PoseSample(WALKS, float(k), pose=pose, label=f"joints on random walks ({(k + 1) * WALK_STEPS} steps)"))
     return out
 
 

@@ -11,16 +11,15 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from .bake import BakedFrames, key_seed, posed_frames, trace_frame
+from .bake import BakedFrames, key_seed, one_blas_thread, posed_frames, trace_frame
 from .bake_cache import frame_key, settings_digest
 from .joint_frames import JointFrameTurn
 from .stages import stage_clock
 
 FOLD_FRAMES = 128  # frames per run: a run's sums weigh what (components + 1) frames do, so runs are larger
-IN_FLIGHT = 8  # runs a cluster bakes at once (their sums wait on the workers to be merged in order)
+IN_FLIGHT = 32  # runs out on a cluster at once (a Dask cluster keeps their sums until they are merged)
 
 
 @dataclass
@@ -44,7 +43,7 @@ def fold_run(character, frames, part, transfers, joint_frames, times=None):
     stage = stage_clock(times)
     turn = JointFrameTurn(character) if joint_frames else None
     total = np.zeros((character.mesh.vertex_count, part.order ** 2))
-    with threadpool_limits(limits=1, user_api="blas"):  # one BLAS thread: the same bytes on every machine
+    with one_blas_thread():  # the same bytes on every machine
         for index, frame, transfer in zip(part.indices, frames, transfers):
             with stage("sums"):
                 total += transfer
@@ -73,13 +72,31 @@ def fold_training(character, frames, sums, settings, *, joint_frames, jobs=1, ex
     """Bake ``frames`` and fold them into ``sums`` (``fit.FitSums``, empty), run by run:
     here through the threaded bake and the cache, or with an ``executor`` on its workers
     (a run whose frames are all in the cache is folded here). Returns a TrainingFold."""
-    runs = [np.arange(lo, min(lo + FOLD_FRAMES, len(frames))) for lo in range(0, len(frames), FOLD_FRAMES)]
+    runs = _runs(len(frames))
     fold = TrainingFold(sums, np.zeros((character.mesh.vertex_count, settings.coefficients)))
-    if executor is None:
-        _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times)
-    else:
-        _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times)
+    with one_blas_thread():
+        if executor is None:
+            _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times)
+        else:
+            _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times)
     return fold
+
+
+def fold_transfer(character, frames, transfer, sums, *, joint_frames, times=None):
+    """Fold ``transfer`` ``(N, V, n²)``, baked already and in memory, into ``sums`` as
+    :func:`fold_training` folds a bake (the same runs, the same sums)."""
+    with one_blas_thread():
+        for run in _runs(len(frames)):
+            part, _ = fold_run(character, [frames[i] for i in run], sums.part(run), transfer[run[0]:run[-1] + 1],
+                               joint_frames, times)
+            with stage_clock(times)("sums"):
+                sums.merge(part)
+    return sums
+
+
+def _runs(count):
+    """The runs of frame indices that are folded into sums of their own."""
+    return [np.arange(lo, min(lo + FOLD_FRAMES, count)) for lo in range(0, count, FOLD_FRAMES)]
 
 
 def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times):
@@ -100,9 +117,10 @@ def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cach
 
 
 def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, executor, cache, progress, times):
-    """Runs to the executor's workers, a few in flight, merged oldest first, so that this
-    machine holds one run's sums at a time (the others wait on the workers). A run whose
-    frames are all in the cache is folded here, from the cache, when its turn comes."""
+    """Runs to the executor's workers, up to IN_FLIGHT at once, merged oldest first: with
+    a Dask client this machine holds one run's sums at a time, the others waiting on the
+    workers (a local executor brings each back when it ends). A run whose frames are all
+    in the cache is folded here, from the cache, when its turn comes."""
     stage = stage_clock(times)
     digest = settings_digest(settings, np.ascontiguousarray(character.mesh.triangles, dtype=np.int32))
     keys = [frame_key(digest, p, n) for p, n in posed_frames(character, frames)] if cache is not None else None
@@ -113,8 +131,10 @@ def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, exec
         run, future = queue.popleft()
         if future is None:
             cached = BakedFrames(character, [frames[i] for i in run], settings, cache=cache, progress=False)
+            transfers = iter(cached)
             part, total = fold_run(character, [frames[i] for i in run], fold.sums.part(run),
-                                   (transfer for _, transfer in cached), joint_frames, times)
+                                   (transfer for _, transfer in transfers), joint_frames, times)
+            transfers.close()
             fold.cached_frames += cached.cached_frames
         else:
             part, total = future.result()

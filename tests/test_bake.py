@@ -263,6 +263,34 @@ def test_a_pose_that_comes_back_is_traced_once(sample):
     assert result.transfer[1].tobytes() != result.transfer[0].tobytes()
 
 
+def test_a_cached_pose_that_comes_back_behind_a_frame_still_tracing_is_its_own_bake(sample, tmp_path):
+    """The repeat's first frame is finished (from the cache) but not yet given out."""
+    settings, cache = BakeSettings(rays=16), BakeCache(tmp_path / "cache")
+    held = PoseSample("wave", 0.5)
+    alone = bake(sample, [held], settings, cache=cache, progress=False).transfer[0]
+    result = bake(sample, [PoseSample("walk", 0.3), held, held], settings, jobs=1, cache=cache, progress=False)
+    assert result.cached_frames == 1 and result.repeated_frames == 1
+    assert result.transfer[2].tobytes() == result.transfer[1].tobytes() == alone.tobytes()
+
+
+def test_a_stream_holds_few_finished_frames_behind_one_still_tracing(sample, tmp_path, monkeypatch):
+    from artprt.exporter import bake as bake_module
+
+    settings, cache = BakeSettings(rays=16), BakeCache(tmp_path / "cache")
+    frames = sample_frames(sample, 12)
+    bake(sample, frames[1:], settings, cache=cache, progress=False)  # all but the first are cached
+    monkeypatch.setattr(bake_module, "AHEAD", 4)
+    loads, load = [], cache.load
+    monkeypatch.setattr(cache, "load", lambda key, shape: loads.append(key) or load(key, shape))
+    given, loaded_before_first = [], None
+    for index, _ in bake_module.BakedFrames(sample, frames, settings, jobs=1, cache=cache, progress=False):
+        if not given:
+            loaded_before_first = len(loads) - 1  # the first frame's own look
+        given.append(index)
+    assert given == list(range(len(frames)))
+    assert loaded_before_first <= 4 < len(frames) - 1
+
+
 def test_turning_and_moving_the_whole_character_leaves_its_transfer(sample):
     frames = [PoseSample("walk", 0.4)]
     settings = BakeSettings(rays=64, directions="shared")

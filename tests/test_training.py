@@ -25,6 +25,12 @@ def sample():
     return character, frames, features
 
 
+def _blas_threads():
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
 def _sums(character, frames, features):
     return FitSums(features, [f.clip for f in frames], character.mesh.vertex_count, 4, components=8)
 
@@ -34,7 +40,9 @@ def test_folding_runs_as_they_are_baked_gives_the_sums_of_the_whole_transfer(sam
     monkeypatch.setattr(training, "FOLD_FRAMES", 7)  # several runs, the last one short
     baked = bake(character, frames, SETTINGS, jobs=2, progress=False).transfer
     folded = _sums(character, frames, features)
+    threads = _blas_threads()
     fold = training.fold_training(character, frames, folded, SETTINGS, joint_frames=True, jobs=2, progress=False)
+    assert _blas_threads() == threads  # the bake's one BLAS thread ends with it
     whole = _sums(character, frames, features)
     for index, transfer in enumerate(to_joint_frames(character, frames, baked, np.empty(baked.shape))):
         whole.add(index, transfer)
