@@ -76,16 +76,21 @@ def plot(points, path):
     import matplotlib.pyplot as plt
 
     points = sorted(points, key=lambda p: p["vertices"] * p["frames"])
-    work = [p["vertices"] * p["frames"] for p in points]
     stages = sorted({s for p in points for s in p["stage_seconds"]},
                     key=lambda s: -max(p["stage_seconds"].get(s, 0) for p in points))
+    meshes = sorted({p["vertices"] for p in points})
     figure, (times, memory) = plt.subplots(1, 2, figsize=(12, 4.8))
-    for stage in stages[:8]:
-        times.plot(work, [max(p["stage_seconds"].get(stage, 0.0), 1e-3) for p in points], "o-", label=stage)
+    for colour, stage in enumerate(stages[:8]):  # one colour a stage, one line (frames) per mesh
+        for marker, vertices in zip("osD^v", meshes):
+            mine = [p for p in points if p["vertices"] == vertices]
+            times.plot([p["vertices"] * p["frames"] for p in mine],
+                       [max(p["stage_seconds"].get(stage, 0.0), 1e-3) for p in mine], f"{marker}-",
+                       color=f"C{colour}", label=stage if vertices == meshes[0] else None)
     times.set(xscale="log", yscale="log", xlabel="vertices × training frames", ylabel="seconds",
-              title="export time by stage")
+              title="export time by stage (" + ", ".join(f"{m} {v:,}" for m, v in zip("○□◇△▽", meshes))
+              + " vertices)")
     times.legend(fontsize=8)
-    for vertices in sorted({p["vertices"] for p in points}):
+    for vertices in meshes:
         mine = [p for p in points if p["vertices"] == vertices]
         memory.plot([p["vertices"] * p["frames"] for p in mine], [p["peak_bytes"] / 2**20 for p in mine], "o-",
                     label=f"{vertices:,} vertices")

@@ -73,7 +73,7 @@ class DynamicAO:
         sums = FitSums(features, groups, transfer.shape[1], 1)
         for index, frame in enumerate(transfer):
             sums.add(index, ambient_occlusion(frame)[:, None])
-        stored = full_model(LinearTransferFit(folds=folds).fit(sums, consume=True))
+        stored = full_model(LinearTransferFit(folds=folds).fit(sums, consume=True), clamped=False)
         self.model, self.model_bytes = stored.fit.model(), stored.bytes
         self.components = (stored.pose_components, None)
 
@@ -131,11 +131,11 @@ def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
         elif name == "mean":
             methods[name] = Constant((sums.sum_y / sums.count).reshape(transfer.shape[1:]).astype(np.float32))
         elif name == "linear":
-            full = full_model(fit(None))
+            full = full_model(fit(None), clamped=False)
             methods[name] = Model(full.fit.model(), model_bytes=full.bytes, components=(full.pose_components, None))
         elif name in PAPER_REDUCTIONS:
             a, v = PAPER_REDUCTIONS[name]
-            reduced = reduce_vertices(fit(a), v)
+            reduced = reduce_vertices(fit(a), v, clamped=False)
             methods[name] = Model(reduced.runtime_model(), model_bytes=reduced.bytes,
                                   components=(reduced.pose_components, reduced.vertex_components))
         else:

@@ -244,7 +244,7 @@ class BlockReduction:
                         error = _error(fit, bounds[k])
                         shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
-                                  f"{group}/basis": (b, size, k)}
+                                  f"{group}/basis": (b, size, k), f"{group}/coordinate_range": (2, a)}
                         for choice in self.encodings:
                             yield Candidate(error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice)
 

@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..format.codec import model_tensors, per_block_scales
+from ..format.quantize import decode
 from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .metrics import band_weights, coefficient_weights
 from .stages import stage_clock
@@ -252,6 +253,7 @@ class LinearTransferFit:
         self.shape_ = (sums.vertex_count, sums.order ** 2)
         self.training_energy_ = sums.sum_yy
         self.frames_ = sums.count
+        self.training_features_ = sums.features  # (N, F), shared with the sums: the coordinate box
         return self
 
     @property
@@ -371,17 +373,30 @@ class ReducedModel:
     truncation_error: float
     fit: object = None  # the LinearTransferFit it came from
     blocks: dict = None
+    clamped: bool = True  # stores the box of its training poses' coordinates (FORMAT.md §3.4)
     _stored: dict = field(default=None, repr=False, compare=False)
 
+    @property
+    def group(self):
+        """The asset's group of the model: ``model``, ``blocks`` or ``joint_blocks``."""
+        return next(iter(self.arrays)).split("/", 1)[0]
+
     def stored(self):
-        """The tensors as the asset stores them (encoded once; index tensors as they are)."""
+        """The tensors as the asset stores them (encoded once; index tensors as they are),
+        with the training poses' coordinate box when ``clamped``."""
         if self._stored is None:
-            self._stored = model_tensors(self.arrays, self.encodings)
+            tensors = model_tensors(self.arrays, self.encodings)
+            if self.clamped:
+                tensors[f"{self.group}/coordinate_range"] = coordinate_range(tensors, self.group,
+                                                                             self.fit.training_features_)
+            self._stored = tensors
         return self._stored
 
     @property
     def bytes(self):
         floats = {name: a.shape for name, a in self.arrays.items() if a.dtype.kind not in "iu"}
+        if self.clamped:
+            floats[f"{self.group}/coordinate_range"] = (2, self.pose_components)
         return model_bytes(floats, self.encodings) + sum(
             a.nbytes for a in self.arrays.values() if a.dtype.kind in "iu")
 
@@ -396,13 +411,30 @@ class ReducedModel:
         return model_from_tensors(self.stored())
 
 
-def full_model(fit, encoding="F32"):
+def coordinate_range(tensors, group, features):
+    """The box ``(2, A)`` float32 (lows, highs) of the training poses' principal
+    coordinates, computed as the runtime computes a pose's (float32, from the stored
+    mean and basis as decoded), so that no training pose is clamped: the runtime answers
+    a pose outside it as the nearest pose of the box instead of extrapolating linearly
+    (docs/NOTEBOOK.md, "Extrapolation")."""
+    def decoded(name):
+        name = f"{group}/{name}"
+        return decode(tensors[name], tensors.get(f"{name}.scale"), tensors.get(f"{name}.offset"))
+
+    coordinates = np.asarray(features, dtype=np.float32) - decoded("feature_mean")
+    if f"{group}/pose_basis" in tensors:
+        coordinates = coordinates @ decoded("pose_basis")
+    return np.stack([coordinates.min(axis=0), coordinates.max(axis=0)])
+
+
+def full_model(fit, encoding="F32", clamped=True):
     """The seed paper's full linear model: coefficients (V, C, A+1) on every principal
-    coordinate along which the features vary, no vertex basis."""
+    coordinate along which the features vary, no vertex basis (and, as the paper's, no
+    coordinate box unless ``clamped``)."""
     arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
               "model/coefficients": fit.coefficients_}
     return ReducedModel(arrays, {"model/coefficients": encoding}, fit.components_, fit.shape_[0],
-                        fit.cv_error_, 0.0, fit)
+                        fit.cv_error_, 0.0, fit, clamped=clamped)
 
 
 def vertex_spectrum(fit):
@@ -427,9 +459,10 @@ def vertex_spectrum(fit):
     return matrix, sigma, right, column
 
 
-def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None):
+def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None, clamped=True):
     """The paper's PCA over vertices: ``vertex_basis (V, K)`` and ``coefficients
-    (K, C, A+1)``, one shared basis for all vertices."""
+    (K, C, A+1)``, one shared basis for all vertices (``clamped``: with the box of its
+    training coordinates, which the paper's has not)."""
     matrix, sigma, right, column = spectrum or vertex_spectrum(fit)
     k = min(vertex_components, len(sigma))
     v, c = fit.shape_
@@ -444,7 +477,8 @@ def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None):
     arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
               "model/coefficients": coefficients, "model/vertex_basis": basis}
     estimated = float(np.hypot(fit.cv_error_, truncation))
-    return ReducedModel(arrays, dict(encodings or {}), fit.components_, k, estimated, float(truncation), fit)
+    return ReducedModel(arrays, dict(encodings or {}), fit.components_, k, estimated, float(truncation), fit,
+                        clamped=clamped)
 
 
 POSE_GRID = (4, 6, 8, 12, 16, 24, 32)
@@ -528,7 +562,7 @@ class GlobalReduction:
                 error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
                 shapes = {"model/feature_mean": (sums.feature_count,), "model/pose_basis": (sums.feature_count, a),
                           "model/vertex_basis": (sums.vertex_count, k),
-                          "model/coefficients": (k, sums.order ** 2, a + 1)}
+                          "model/coefficients": (k, sums.order ** 2, a + 1), "model/coordinate_range": (2, a)}
                 for choice in self.encodings:
                     yield Candidate(error, model_bytes(shapes, choice), (a, k), choice)
 

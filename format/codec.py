@@ -19,8 +19,9 @@ MESH_FIELDS = ("positions", "normals", "triangles", "flat_triangles")
 SKIN_FIELDS = ("joints", "weights", "palette_nodes", "inverse_binds")
 PATHS = tuple(PATH_WIDTH)  # translation, rotation, scale: skeleton/rest_<path> and a clip's paths
 CLIP_FIELDS = ("nodes", "interpolation", "key_offsets", "times", "values", "in_tangents", "out_tangents")
-BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames")
-MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis")
+BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames",
+                      "coordinate_range")
+MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis", "coordinate_range")
 
 
 def field_of(name):

@@ -8,7 +8,7 @@ import json
 import re
 from importlib.metadata import PackageNotFoundError, version
 
-SCHEMA_VERSION = "1.3"
+SCHEMA_VERSION = "1.4"
 MAJOR = 1
 DOCUMENT_KEY = "artprt"
 CHECKSUM_KEY = "artprt_sha256"

@@ -14,6 +14,11 @@ in the caller's :class:`ModelWork`:
   is gathered into vertex order a whole row (every instance's RGB) at a time.
 
 A global basis is one block (B = 1) whose slots are the vertices.
+
+A model with a ``coordinate_range`` (FORMAT.md §3.4) clamps a pose's principal
+coordinates to the box of its training poses before anything else: a pose outside the
+poses it was fitted on is answered as the nearest pose of that box, not by extending
+the linear model past where it was measured (docs/NOTEBOOK.md, "Extrapolation").
 """
 
 from dataclasses import dataclass
@@ -41,15 +46,17 @@ class TransferModel:
 
     ``coefficients`` ``(K, C, A+1)``; ``feature_mean`` ``(F,)`` (None: zeros);
     ``pose_basis`` ``(F, A)`` (None: identity, A = F); ``vertex_basis`` ``(V, K)``
-    (None: identity, K = V). All float32 once decoded.
+    (None: identity, K = V); ``coordinate_range`` ``(2, A)`` (None: no clamping). All
+    float32 once decoded.
     """
 
     frames = None  # transfer in the character frame
     block_count = 1
 
-    def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None):
+    def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None, coordinate_range=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)
         k, c, a1 = self.coefficients.shape
+        self.coordinate_range = _box(coordinate_range, a1 - 1)
         self.pose_basis = None if pose_basis is None else np.asarray(pose_basis, dtype=np.float32)
         features = a1 - 1 if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
@@ -87,6 +94,8 @@ class TransferModel:
         features = np.asarray(features, dtype=np.float32)
         centred = features - self.feature_mean
         coordinates = centred if self.pose_basis is None else centred @ self.pose_basis
+        if self.coordinate_range is not None:
+            coordinates = np.clip(coordinates, *self.coordinate_range)
         return np.concatenate([np.ones(coordinates.shape[:-1] + (1,), np.float32), coordinates], axis=-1)
 
     def new_work(self, count):
@@ -103,6 +112,8 @@ class TransferModel:
             work.pose[:, 1:] = work.centred
         else:
             np.matmul(work.centred, self.pose_basis, out=work.pose[:, 1:])
+        if self.coordinate_range is not None:
+            np.clip(work.pose[:, 1:], *self.coordinate_range, out=work.pose[:, 1:])
         np.matmul(work.pose, self._coefficient_rows, out=work.reduced)
         k, c, _ = self.coefficients.shape
         np.matmul(lights[0], work.reduced.reshape(len(work.reduced), c, k), out=out[0])
@@ -143,10 +154,12 @@ class BlockTransferModel:
 
     ``frames`` ``(B,)`` (§3.6): the palette entry in whose frame each block's transfer
     lives (None: the character frame). Lighting is then one light per block, turned
-    into that frame (``joint_frames.JointLighting``).
+    into that frame (``joint_frames.JointLighting``). ``coordinate_range`` ``(2, A)``
+    clamps a before the blocks see it (None: no clamping).
     """
 
-    def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows, frames=None):
+    def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows, frames=None,
+                 coordinate_range=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)  # (B, K, C, R+1)
         b, k, c, r1 = self.coefficients.shape
         self.feature_mean = np.asarray(feature_mean, dtype=np.float32)
@@ -158,6 +171,7 @@ class BlockTransferModel:
         if self.frames is not None and self.frames.shape != (b,):
             raise ValueError(f"block frames must be one palette entry per block ({b}), got shape {self.frames.shape}")
         self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
+        self.coordinate_range = _box(coordinate_range, self.pose_basis.shape[1])
         slots = self.basis.shape[1]
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
             raise ValueError(f"block rows must be slots below B·W = {b * slots}")
@@ -204,6 +218,8 @@ class BlockTransferModel:
         character frame for a model without joint frames (see the module)."""
         np.subtract(features, self.feature_mean, out=work.centred)
         np.matmul(work.centred, self.pose_basis, out=work.coordinates)
+        if self.coordinate_range is not None:
+            np.clip(work.coordinates, *self.coordinate_range, out=work.coordinates)
         np.matmul(work.coordinates, self._projection_columns, out=work.directions)
         count, (b, k, c, r1) = len(features), self.coefficients.shape
         work.pose[:, :, 1:] = work.directions.reshape(count, b, r1 - 1).transpose(1, 0, 2)
@@ -233,6 +249,8 @@ class BlockTransferModel:
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, in the blocks' frames."""
         features = np.atleast_2d(np.asarray(features, dtype=np.float32))
         coordinates = (features - self.feature_mean) @ self.pose_basis  # (N, A)
+        if self.coordinate_range is not None:
+            coordinates = np.clip(coordinates, *self.coordinate_range)
         block_pose = np.einsum("na,bar->nbr", coordinates, self.projection)
         pose = np.concatenate([np.ones(block_pose.shape[:2] + (1,), np.float32), block_pose], axis=2)
         reduced = np.einsum("bkcr,nbr->nbkc", self.coefficients, pose)
@@ -253,6 +271,17 @@ class ModelWork:
     coordinates: np.ndarray = None
     directions: np.ndarray = None
     planes: np.ndarray = None
+
+
+def _box(coordinate_range, coordinates):
+    """A clamping box as float32 lows and highs ``(2, A)`` (None: none)."""
+    if coordinate_range is None:
+        return None
+    box = np.asarray(coordinate_range, dtype=np.float32)
+    if box.shape != (2, coordinates):
+        raise ValueError(f"a coordinate range must be lows and highs of the {coordinates} pose coordinates, "
+                         f"got shape {box.shape}")
+    return box
 
 
 def _written(out, values):

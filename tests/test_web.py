@@ -122,7 +122,7 @@ def page_for(browser, source, asset):
 
 CASES = {  # name: (the fixture giving the files, clip, time)
     "sample joint blocks": ("sample_blocks_asset", "wave", 0.4),
-    "sample global basis": ("sample_asset", "crouch", 1.3),
+    "sample global basis": ("sample_asset", "crouch", 1.0),  # the crouch's bottom: beyond its training box
     "RobotExpressive": ("robot_asset", "Wave", 0.8),
 }
 
@@ -307,7 +307,7 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
             assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
             assert python_read(tmp_path / "bad.prt", bad)["field"] == field
             if field == "metadata.schema_version":
-                assert "file has schema version 2.0; this reader reads version 1.3" in verdict["message"]
+                assert "file has schema version 2.0; this reader reads version 1.4" in verdict["message"]
         for bad in fuzzed:
             verdict, expected = js_read(page, bad), python_read(tmp_path / "fuzzed.prt", bad)
             assert verdict["ok"] == expected["ok"] and verdict.get("field") == expected.get("field"), (verdict, expected)

@@ -102,7 +102,8 @@ export class PrtFrame {
         const centred = f[i] - (m.featureMean ? m.featureMean[i] : 0);
         s += m.poseBasis ? m.poseBasis[i * m.A + j] * centred : (i === j ? centred : 0);
       }
-      a[j] = s;
+      // a pose outside the training poses' box is answered as the box's nearest (§3.4)
+      a[j] = m.coordinateRange ? Math.min(Math.max(s, m.coordinateRange[j]), m.coordinateRange[m.A + j]) : s;
     }
     const x = this._x, z = this._reduced;
     x[0] = 1;

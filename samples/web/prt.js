@@ -13,7 +13,7 @@
 // A bad file raises PrtError, whose message is one line "FILE: FIELD: problem".
 
 export const SCHEMA_MAJOR = 1;
-export const SCHEMA_VERSION = '1.3';
+export const SCHEMA_VERSION = '1.4';
 export const SH_CONVENTION = 'real orthonormal, no Condon-Shortley phase, k = l*l + l + m';
 const HEADER_LIMIT = 100 * 2 ** 20;
 const MAX_DIMS = 8;
@@ -66,6 +66,7 @@ function blockFields(group) {
     field(`${group}/coefficients`, MODEL, ['B', 'K', 'C', 'R+1'], true, true),
     field(`${group}/basis`, MODEL, ['B', 'W', 'K'], true, true),
     field(`${group}/rows`, INDEX, ['V'], true),
+    field(`${group}/coordinate_range`, ['F32'], [2, 'A'], false),
   ];
 }
 
@@ -91,6 +92,7 @@ const FIELDS = [
   field('model/pose_basis', MODEL, ['F', 'A'], false),
   field('model/coefficients', MODEL, ['K', 'C', 'A+1'], true),
   field('model/vertex_basis', MODEL, ['V', 'K'], false),
+  field('model/coordinate_range', ['F32'], [2, 'A'], false),
   ...blockFields('blocks'),
   ...blockFields('joint_blocks'),
   field('joint_blocks/frames', INDEX, ['B'], true),
@@ -463,6 +465,12 @@ function* valueProblems(tensors) {
     const rows = tensors.get(`${group}/rows`);
     if (rows && new Set(rows.data).size !== rows.data.length) yield [`${group}/rows`, 'two vertices share a block slot'];
   }
+  for (const group of ['model', ...BLOCK_GROUPS]) {  // a clamping box's lows not above its highs
+    const box = tensors.get(`${group}/coordinate_range`);
+    if (!box || box.shape.length !== 2 || box.shape[0] !== 2) continue;
+    const a = box.shape[1], j = Array.from(box.data.subarray(0, a)).findIndex((low, i) => low > box.data[a + i]);
+    if (j >= 0) yield [`${group}/coordinate_range`, `coordinate ${j}'s low ${box.data[j].toPrecision(6)} is above its high ${box.data[a + j].toPrecision(6)}`];
+  }
   for (const scope of clipScopes(tensors.keys())) {
     const interpolation = tensors.get(`${scope}/interpolation`), offsets = tensors.get(`${scope}/key_offsets`);
     const times = tensors.get(`${scope}/times`);
@@ -693,6 +701,7 @@ export class PrtAsset {
         basis: this.float32(`${group}/basis`),  // (B, W, K)
         rows: this.tensor(`${group}/rows`).data,  // (V,)
         frames: group === 'joint_blocks' ? this.tensor('joint_blocks/frames').data : null,  // (B,)
+        coordinateRange: this.has(`${group}/coordinate_range`) ? this.tensor(`${group}/coordinate_range`).data : null,  // (2, A)
       };
     }
     if (!this.has('model/coefficients')) return null;
@@ -704,6 +713,7 @@ export class PrtAsset {
       poseBasis: optional('model/pose_basis'),  // (F, A); null: identity
       coefficients: this.float32('model/coefficients'),  // (K, C, A+1)
       vertexBasis: optional('model/vertex_basis'),  // (V, K); null: identity, K = V
+      coordinateRange: this.has('model/coordinate_range') ? this.tensor('model/coordinate_range').data : null,  // (2, A)
     };
   }
 
