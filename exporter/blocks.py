@@ -25,7 +25,7 @@ import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
 from ..format.codec import index_dtype
-from .fit import Candidate, ReducedModel, model_bytes
+from .fit import Candidate, ReducedModel, model_bytes, range_shapes
 from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights
 
@@ -244,7 +244,7 @@ class BlockReduction:
                         error = _error(fit, bounds[k])
                         shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
                                   f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
-                                  f"{group}/basis": (b, size, k), f"{group}/coordinate_range": (2, a)}
+                                  f"{group}/basis": (b, size, k), **range_shapes(group, f, a)}
                         for choice in self.encodings:
                             yield Candidate(error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice)
 

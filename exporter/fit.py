@@ -373,7 +373,7 @@ class ReducedModel:
     truncation_error: float
     fit: object = None  # the LinearTransferFit it came from
     blocks: dict = None
-    clamped: bool = True  # stores the box of its training poses' coordinates (FORMAT.md §3.4)
+    clamped: bool = True  # stores the boxes of its training poses' features and coordinates (FORMAT.md §3.4)
     _stored: dict = field(default=None, repr=False, compare=False)
 
     @property
@@ -383,12 +383,11 @@ class ReducedModel:
 
     def stored(self):
         """The tensors as the asset stores them (encoded once; index tensors as they are),
-        with the training poses' coordinate box when ``clamped``."""
+        with the training poses' boxes when ``clamped``."""
         if self._stored is None:
             tensors = model_tensors(self.arrays, self.encodings)
             if self.clamped:
-                tensors[f"{self.group}/coordinate_range"] = coordinate_range(tensors, self.group,
-                                                                             self.fit.training_features_)
+                tensors.update(training_ranges(tensors, self.group, self.fit.training_features_))
             self._stored = tensors
         return self._stored
 
@@ -396,7 +395,7 @@ class ReducedModel:
     def bytes(self):
         floats = {name: a.shape for name, a in self.arrays.items() if a.dtype.kind not in "iu"}
         if self.clamped:
-            floats[f"{self.group}/coordinate_range"] = (2, self.pose_components)
+            floats.update(range_shapes(self.group, self.fit.training_features_.shape[1], self.pose_components))
         return model_bytes(floats, self.encodings) + sum(
             a.nbytes for a in self.arrays.values() if a.dtype.kind in "iu")
 
@@ -411,20 +410,30 @@ class ReducedModel:
         return model_from_tensors(self.stored())
 
 
-def coordinate_range(tensors, group, features):
-    """The box ``(2, A)`` float32 (lows, highs) of the training poses' principal
-    coordinates, computed as the runtime computes a pose's (float32, from the stored
-    mean and basis as decoded), so that no training pose is clamped: the runtime answers
-    a pose outside it as the nearest pose of the box instead of extrapolating linearly
-    (docs/NOTEBOOK.md, "Extrapolation")."""
+def training_ranges(tensors, group, features):
+    """The boxes (lows, highs) float32 of the training poses' features ``(2, F)`` and
+    principal coordinates ``(2, A)``, the coordinates computed as the runtime computes a
+    pose's (float32, from the stored mean and basis as decoded), so that no training pose
+    is clamped. The runtime answers a pose outside them as a pose within them instead of
+    extrapolating linearly (docs/NOTEBOOK.md, "Extrapolation")."""
     def decoded(name):
         name = f"{group}/{name}"
         return decode(tensors[name], tensors.get(f"{name}.scale"), tensors.get(f"{name}.offset"))
 
-    coordinates = np.asarray(features, dtype=np.float32) - decoded("feature_mean")
+    features = np.asarray(features, dtype=np.float32)
+    coordinates = features - decoded("feature_mean")
     if f"{group}/pose_basis" in tensors:
         coordinates = coordinates @ decoded("pose_basis")
-    return np.stack([coordinates.min(axis=0), coordinates.max(axis=0)])
+    return {f"{group}/feature_range": _box(features), f"{group}/coordinate_range": _box(coordinates)}
+
+
+def range_shapes(group, features, coordinates):
+    """The shapes of the boxes :func:`training_ranges` stores, for counting bytes."""
+    return {f"{group}/feature_range": (2, features), f"{group}/coordinate_range": (2, coordinates)}
+
+
+def _box(rows):
+    return np.stack([rows.min(axis=0), rows.max(axis=0)])
 
 
 def full_model(fit, encoding="F32", clamped=True):
@@ -562,7 +571,8 @@ class GlobalReduction:
                 error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
                 shapes = {"model/feature_mean": (sums.feature_count,), "model/pose_basis": (sums.feature_count, a),
                           "model/vertex_basis": (sums.vertex_count, k),
-                          "model/coefficients": (k, sums.order ** 2, a + 1), "model/coordinate_range": (2, a)}
+                          "model/coefficients": (k, sums.order ** 2, a + 1),
+                          **range_shapes("model", sums.feature_count, a)}
                 for choice in self.encodings:
                     yield Candidate(error, model_bytes(shapes, choice), (a, k), choice)
 

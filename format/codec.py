@@ -19,9 +19,10 @@ MESH_FIELDS = ("positions", "normals", "triangles", "flat_triangles")
 SKIN_FIELDS = ("joints", "weights", "palette_nodes", "inverse_binds")
 PATHS = tuple(PATH_WIDTH)  # translation, rotation, scale: skeleton/rest_<path> and a clip's paths
 CLIP_FIELDS = ("nodes", "interpolation", "key_offsets", "times", "values", "in_tangents", "out_tangents")
+RANGE_FIELDS = ("feature_range", "coordinate_range")
 BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames",
-                      "coordinate_range")
-MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis", "coordinate_range")
+                      *RANGE_FIELDS)
+MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis", *RANGE_FIELDS)
 
 
 def field_of(name):

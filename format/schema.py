@@ -54,14 +54,17 @@ def _block_fields(group):
         Field(f"{group}/basis", MODEL_DTYPES, ("B", "W", "K"), True, "each block's vertex components, a row per "
               "block slot", block_scales=True),
         Field(f"{group}/rows", ("U16", "U32"), ("V",), True, "the slot b·W + s of each vertex"),
-        _range_field(group),
+        *_range_fields(group),
     ]
 
 
-def _range_field(group):
-    """The box a runtime clamps a pose's principal coordinates to (FORMAT.md §3.4)."""
-    return Field(f"{group}/coordinate_range", ("F32",), (2, "A"), False, "lowest and highest training value "
-                 "of each pose coordinate (absent: no clamping)")
+def _range_fields(group):
+    """The boxes a runtime clamps a pose's features, then its principal coordinates, to
+    (FORMAT.md §3.4)."""
+    return [Field(f"{group}/feature_range", ("F32",), (2, "F"), False, "lowest and highest training value "
+                  "of each pose feature (absent: no clamping)"),
+            Field(f"{group}/coordinate_range", ("F32",), (2, "A"), False, "lowest and highest training value "
+                  "of each pose coordinate (absent: no clamping)")]
 
 
 FIELDS = [
@@ -88,7 +91,7 @@ FIELDS = [
     Field("model/coefficients", MODEL_DTYPES, ("K", "C", "A+1"), True, "transfer per vertex component, "
           "SH coefficient and [1, pose component]"),
     Field("model/vertex_basis", MODEL_DTYPES, ("V", "K"), False, "vertex components (absent: identity, K = V)"),
-    _range_field("model"),
+    *_range_fields("model"),
     *(field for group in BLOCK_GROUPS for field in _block_fields(group)),
     Field("joint_blocks/frames", ("U16", "U32"), ("B",), True, "palette entry in whose frame each block's "
           "transfer lives"),
@@ -322,8 +325,8 @@ def check_values(tensors, dims):
         if abs(total[worst] - 1) > 1e-3 or (weights.dtype.kind == "f" and weights.min() < 0):
             yield "skin/weights", f"vertex {worst}'s weights sum to {total[worst]:.6g}, not 1 (or are negative)"
     yield from _flat_corners_unshared(tensors)
-    for group in MODEL_GROUPS:
-        yield from _ordered_range(f"{group}/coordinate_range", tensors)
+    for name in (f"{group}/{box}" for group in MODEL_GROUPS for box in ("feature_range", "coordinate_range")):
+        yield from _ordered_range(name, tensors)
     for group in BLOCK_GROUPS:
         rows = tensors.get(f"{group}/rows")
         if rows is not None and len(np.unique(rows)) != len(rows):
@@ -353,8 +356,8 @@ def _ordered_range(name, tensors):
         return
     crossed = np.flatnonzero(box[0] > box[1])
     if len(crossed):
-        j = int(crossed[0])
-        yield name, f"coordinate {j}'s low {box[0, j]:.6g} is above its high {box[1, j]:.6g}"
+        j, what = int(crossed[0]), name.rsplit("/", 1)[1].split("_")[0]
+        yield name, f"{what} {j}'s low {box[0, j]:.6g} is above its high {box[1, j]:.6g}"
 
 
 def _finite(a):

@@ -15,10 +15,11 @@ in the caller's :class:`ModelWork`:
 
 A global basis is one block (B = 1) whose slots are the vertices.
 
-A model with a ``coordinate_range`` (FORMAT.md §3.4) clamps a pose's principal
-coordinates to the box of its training poses before anything else: a pose outside the
-poses it was fitted on is answered as the nearest pose of that box, not by extending
-the linear model past where it was measured (docs/NOTEBOOK.md, "Extrapolation").
+A model with a ``feature_range`` and a ``coordinate_range`` (FORMAT.md §3.4) clamps a
+pose's features, then its principal coordinates, to the boxes of its training poses'
+before anything else: a pose outside the poses it was fitted on is answered as a
+nearby pose within them, not by extending the linear model past where it was measured
+(docs/NOTEBOOK.md, "Extrapolation")
 """
 
 from dataclasses import dataclass
@@ -46,17 +47,18 @@ class TransferModel:
 
     ``coefficients`` ``(K, C, A+1)``; ``feature_mean`` ``(F,)`` (None: zeros);
     ``pose_basis`` ``(F, A)`` (None: identity, A = F); ``vertex_basis`` ``(V, K)``
-    (None: identity, K = V); ``coordinate_range`` ``(2, A)`` (None: no clamping). All
-    float32 once decoded.
+    (None: identity, K = V); ``feature_range`` ``(2, F)`` and ``coordinate_range``
+    ``(2, A)``: lows and highs (None: no clamping). All float32 once decoded.
     """
 
     frames = None  # transfer in the character frame
     block_count = 1
 
-    def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None, coordinate_range=None):
+    def __init__(self, coefficients, feature_mean=None, pose_basis=None, vertex_basis=None, feature_range=None,
+                 coordinate_range=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)
         k, c, a1 = self.coefficients.shape
-        self.coordinate_range = _box(coordinate_range, a1 - 1)
+        self.coordinate_range = _box(coordinate_range, a1 - 1, "coordinate")
         self.pose_basis = None if pose_basis is None else np.asarray(pose_basis, dtype=np.float32)
         features = a1 - 1 if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
@@ -65,6 +67,7 @@ class TransferModel:
         self._coefficient_rows = np.ascontiguousarray(self.coefficients.transpose(2, 1, 0).reshape(a1, c * k))
         self.vertex_basis = None if vertex_basis is None else np.ascontiguousarray(vertex_basis, dtype=np.float32)
         self.feature_count = features
+        self.feature_range = _box(feature_range, features, "feature")
 
     @property
     def vertex_components(self):
@@ -89,13 +92,11 @@ class TransferModel:
         return self.vertex_basis, np.zeros(len(self.vertex_basis), np.uint32)
 
     def pose_coordinates(self, features):
-        """[1, a] ``(…, A+1)`` with a = pose_basisᵀ (f − feature_mean): what the
-        coefficients multiply (an analysis call: it allocates)."""
-        features = np.asarray(features, dtype=np.float32)
-        centred = features - self.feature_mean
+        """[1, a] ``(…, A+1)`` with a = pose_basisᵀ (f − feature_mean), f and a clamped to
+        their boxes: what the coefficients multiply (an analysis call: it allocates)."""
+        centred = _clamped(np.asarray(features, dtype=np.float32), self.feature_range) - self.feature_mean
         coordinates = centred if self.pose_basis is None else centred @ self.pose_basis
-        if self.coordinate_range is not None:
-            coordinates = np.clip(coordinates, *self.coordinate_range)
+        coordinates = _clamped(coordinates, self.coordinate_range)
         return np.concatenate([np.ones(coordinates.shape[:-1] + (1,), np.float32), coordinates], axis=-1)
 
     def new_work(self, count):
@@ -107,13 +108,12 @@ class TransferModel:
     def fold(self, features, lights, out, work):
         """Block weights ``out`` ``(1, I, 3, K)`` for features ``(I, F)`` and character-frame
         lights ``(1, I, 3, C)`` float32 (see the module)."""
-        np.subtract(features, self.feature_mean, out=work.centred)
+        _centre(features, self.feature_range, self.feature_mean, work.centred)
         if self.pose_basis is None:
             work.pose[:, 1:] = work.centred
         else:
             np.matmul(work.centred, self.pose_basis, out=work.pose[:, 1:])
-        if self.coordinate_range is not None:
-            np.clip(work.pose[:, 1:], *self.coordinate_range, out=work.pose[:, 1:])
+        _clamp(work.pose[:, 1:], self.coordinate_range)
         np.matmul(work.pose, self._coefficient_rows, out=work.reduced)
         k, c, _ = self.coefficients.shape
         np.matmul(lights[0], work.reduced.reshape(len(work.reduced), c, k), out=out[0])
@@ -154,12 +154,13 @@ class BlockTransferModel:
 
     ``frames`` ``(B,)`` (§3.6): the palette entry in whose frame each block's transfer
     lives (None: the character frame). Lighting is then one light per block, turned
-    into that frame (``joint_frames.JointLighting``). ``coordinate_range`` ``(2, A)``
-    clamps a before the blocks see it (None: no clamping).
+    into that frame (``joint_frames.JointLighting``). ``feature_range`` ``(2, F)`` clamps
+    f, and ``coordinate_range`` ``(2, A)`` a, before the blocks see them (None: no
+    clamping).
     """
 
     def __init__(self, coefficients, feature_mean, pose_basis, projection, basis, rows, frames=None,
-                 coordinate_range=None):
+                 feature_range=None, coordinate_range=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)  # (B, K, C, R+1)
         b, k, c, r1 = self.coefficients.shape
         self.feature_mean = np.asarray(feature_mean, dtype=np.float32)
@@ -171,7 +172,8 @@ class BlockTransferModel:
         if self.frames is not None and self.frames.shape != (b,):
             raise ValueError(f"block frames must be one palette entry per block ({b}), got shape {self.frames.shape}")
         self.feature_count, self.block_count, self.vertex_components = len(self.feature_mean), b, k
-        self.coordinate_range = _box(coordinate_range, self.pose_basis.shape[1])
+        self.feature_range = _box(feature_range, self.feature_count, "feature")
+        self.coordinate_range = _box(coordinate_range, self.pose_basis.shape[1], "coordinate")
         slots = self.basis.shape[1]
         if len(self.rows) and (self.rows.min() < 0 or self.rows.max() >= b * slots):
             raise ValueError(f"block rows must be slots below B·W = {b * slots}")
@@ -216,10 +218,9 @@ class BlockTransferModel:
         """Block weights ``out`` ``(B, I, 3, K)`` for features ``(I, F)`` and block lights
         ``(B, I, 3, C)`` (each in its block's frame), or ``(1, I, 3, C)`` in the
         character frame for a model without joint frames (see the module)."""
-        np.subtract(features, self.feature_mean, out=work.centred)
+        _centre(features, self.feature_range, self.feature_mean, work.centred)
         np.matmul(work.centred, self.pose_basis, out=work.coordinates)
-        if self.coordinate_range is not None:
-            np.clip(work.coordinates, *self.coordinate_range, out=work.coordinates)
+        _clamp(work.coordinates, self.coordinate_range)
         np.matmul(work.coordinates, self._projection_columns, out=work.directions)
         count, (b, k, c, r1) = len(features), self.coefficients.shape
         work.pose[:, :, 1:] = work.directions.reshape(count, b, r1 - 1).transpose(1, 0, 2)
@@ -247,10 +248,8 @@ class BlockTransferModel:
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, in the blocks' frames."""
-        features = np.atleast_2d(np.asarray(features, dtype=np.float32))
-        coordinates = (features - self.feature_mean) @ self.pose_basis  # (N, A)
-        if self.coordinate_range is not None:
-            coordinates = np.clip(coordinates, *self.coordinate_range)
+        features = _clamped(np.atleast_2d(np.asarray(features, dtype=np.float32)), self.feature_range)
+        coordinates = _clamped((features - self.feature_mean) @ self.pose_basis, self.coordinate_range)  # (N, A)
         block_pose = np.einsum("na,bar->nbr", coordinates, self.projection)
         pose = np.concatenate([np.ones(block_pose.shape[:2] + (1,), np.float32), block_pose], axis=2)
         reduced = np.einsum("bkcr,nbr->nbkc", self.coefficients, pose)
@@ -273,15 +272,32 @@ class ModelWork:
     planes: np.ndarray = None
 
 
-def _box(coordinate_range, coordinates):
-    """A clamping box as float32 lows and highs ``(2, A)`` (None: none)."""
-    if coordinate_range is None:
+def _box(values, count, what):
+    """A clamping box as float32 lows and highs ``(2, count)`` (None: none)."""
+    if values is None:
         return None
-    box = np.asarray(coordinate_range, dtype=np.float32)
-    if box.shape != (2, coordinates):
-        raise ValueError(f"a coordinate range must be lows and highs of the {coordinates} pose coordinates, "
-                         f"got shape {box.shape}")
+    box = np.asarray(values, dtype=np.float32)
+    if box.shape != (2, count):
+        raise ValueError(f"a {what} range must be lows and highs of the {count} pose {what}s, got shape {box.shape}")
     return box
+
+
+def _clamped(values, box):
+    """``values`` clamped to ``box`` (a new array; the same one without a box)."""
+    return values if box is None else np.clip(values, box[0], box[1])
+
+
+def _clamp(values, box):
+    """``values`` clamped to ``box`` in place."""
+    if box is not None:
+        np.clip(values, box[0], box[1], out=values)
+
+
+def _centre(features, box, mean, out):
+    """f − feature_mean into ``out``, f clamped to its box first (no allocation)."""
+    if box is not None:
+        features = np.clip(features, box[0], box[1], out=out)
+    return np.subtract(features, mean, out=out)
 
 
 def _written(out, values):

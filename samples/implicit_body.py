@@ -80,8 +80,11 @@ def body_mesh(parts, spacing, blend, relax_rounds=6):
 
 
 def surface_normals(parts, positions, blend, step=1e-4):
-    """Unit outward normals at ``positions``: the field's gradient, by central differences."""
+    """Unit outward normals at ``positions``: the field's gradient, by central differences.
+    A component at rounding noise (a vertex on the mirror plane) is made zero, so that
+    the file's bytes do not depend on the order a machine's numpy sums in."""
     gradient = _gradient(parts, positions, blend, step)
+    gradient[np.abs(gradient) < 1e-9 * np.abs(gradient).max(axis=1, keepdims=True)] = 0.0
     return gradient / np.linalg.norm(gradient, axis=1, keepdims=True)
 
 

@@ -1,7 +1,8 @@
-"""Poses beyond the training poses: an asset's model clamps a pose's principal
-coordinates to the box of its training poses (FORMAT.md §3.4, ``coordinate_range``), in
-the crowd path (fold) and the analysis path (evaluate) alike; no training pose is
-clamped; a crossed or misshapen box is refused by name."""
+"""Poses beyond the training poses: an asset's model clamps a pose's features, then its
+principal coordinates, to the boxes of its training poses (FORMAT.md §3.4,
+``feature_range`` and ``coordinate_range``), in the crowd path (fold) and the analysis
+path (evaluate) alike; no training pose is clamped; a crossed or misshapen box is
+refused by name."""
 
 import re
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 from prt_assets import block_tensors, tiny_metadata
 
-from artprt.exporter.fit import coordinate_range
+from artprt.exporter.fit import training_ranges
 from artprt.format import FormatError, asset_bytes, validate_asset, write_asset
 from artprt.format.codec import model_tensors
 from artprt.format.metadata import SCHEMA_VERSION
@@ -30,6 +31,11 @@ def coordinates_of(model, features):
     return (np.asarray(features, np.float32) - model.feature_mean) @ model.pose_basis
 
 
+def clamped_coordinates(model, features):
+    """a of the features clamped to their box, clamped to the coordinates' box."""
+    return np.clip(coordinates_of(model, np.clip(features, *model.feature_range)), *model.coordinate_range)
+
+
 def on_coordinates(model):
     """The same model taking its principal coordinates as its features, without a box:
     the reference of what a clamped model must give."""
@@ -40,18 +46,18 @@ def on_coordinates(model):
                               model.projection, model.basis, model.rows, model.frames)
 
 
-def test_a_pose_beyond_the_box_is_answered_as_the_boxs_nearest_pose(character):
+def test_a_pose_beyond_the_boxes_is_answered_as_the_clamped_pose(character):
     model, light = character.model, Lighting.preset("sky", order=4)
     crowd = character.new_instances(2)
     character.sample(crowd, "crouch", [0.3, BOTTOM])
     character.evaluate(crowd, light)
-    low, high = model.coordinate_range
-    inside, beyond = coordinates_of(model, crowd.features)
-    assert np.all((inside >= low) & (inside <= high))
-    outside = (beyond < low) | (beyond > high)
-    assert outside.any(), "the crouch's bottom should leave the training box"
+    for box, (inside, beyond) in ((model.feature_range, crowd.features),
+                                  (model.coordinate_range, coordinates_of(model, crowd.features))):
+        assert np.all((inside >= box[0]) & (inside <= box[1]))
+        assert np.any((beyond < box[0]) | (beyond > box[1])), "the crouch's bottom should leave the training boxes"
     reference = on_coordinates(model)
-    clamped = np.clip(np.stack([inside, beyond]), low, high)
+    clamped = clamped_coordinates(model, crowd.features)
+    beyond = coordinates_of(model, crowd.features[1])
     # the analysis path: the transfer is the unclamped model's at the clamped coordinates
     expected = reference.evaluate_batch(clamped)
     np.testing.assert_allclose(model.evaluate_batch(crowd.features), expected, rtol=1e-4,
@@ -66,9 +72,9 @@ def test_a_pose_beyond_the_box_is_answered_as_the_boxs_nearest_pose(character):
 
 @pytest.mark.parametrize("encoding", ["F32", "F16", "I8"])
 def test_no_training_pose_is_clamped_whatever_the_pose_basis_encoding(encoding):
-    """The box is made from the stored (decoded) mean and basis in the runtime's float32
-    arithmetic, so the training poses give the model's answer to the bit, and reach
-    every side of it."""
+    """The coordinates' box is made from the stored (decoded) mean and basis in the
+    runtime's float32 arithmetic, so the training poses give the model's answer to the
+    bit, and reach every side of both boxes."""
     rng = np.random.default_rng(3)
     features = rng.normal(size=(200, 12)) * rng.uniform(0.1, 2.0, size=12)
     mean = features.mean(axis=0)
@@ -76,24 +82,29 @@ def test_no_training_pose_is_clamped_whatever_the_pose_basis_encoding(encoding):
     arrays = {"model/feature_mean": mean, "model/pose_basis": axes,
               "model/coefficients": rng.normal(size=(4, 9, 6)), "model/vertex_basis": rng.normal(size=(30, 4))}
     tensors = model_tensors(arrays, {"model/pose_basis": encoding, "model/feature_mean": encoding})
-    box = coordinate_range(tensors, "model", features)
+    boxes = training_ranges(tensors, "model", features)
     plain = model_from_tensors(tensors)
-    boxed = model_from_tensors({**tensors, "model/coordinate_range": box})
+    boxed = model_from_tensors({**tensors, **boxes})
     np.testing.assert_array_equal(boxed.evaluate_batch(features), plain.evaluate_batch(features))
-    coordinates = coordinates_of(plain, features)
-    np.testing.assert_array_equal(box, np.stack([coordinates.min(axis=0), coordinates.max(axis=0)]))
+    for name, rows in (("feature_range", features.astype(np.float32)), ("coordinate_range", coordinates_of(plain, features))):
+        np.testing.assert_array_equal(boxes[f"model/{name}"], np.stack([rows.min(axis=0), rows.max(axis=0)]))
     beyond = features[:1] + 10 * (features.max(axis=0) - features.min(axis=0))
     assert np.abs(boxed.evaluate(beyond) - plain.evaluate(beyond)).max() > 0
 
 
-def test_the_exported_box_holds_the_training_poses(sample_asset):
-    """The asset's box is its training poses': clip poses it trained on are inside it."""
+def test_the_exported_boxes_hold_the_training_poses(sample_asset):
+    """The asset's boxes are its training poses': poses of the clips it trained on are
+    inside them (between training frames, to rounding: a joint the clips never turn has
+    a box of width 0)."""
     character = Character.load(sample_asset[0])
     crowd = character.new_instances(3)
     character.sample(crowd, ["walk", "wave", "crouch"], [0.5, 0.9, 0.2])
-    coordinates = coordinates_of(character.model, crowd.features)
-    low, high = character.model.coordinate_range
-    assert np.all(low <= high) and np.all((coordinates >= low) & (coordinates <= high))
+    character.evaluate(crowd, Lighting.preset("sky", order=4))  # which computes the features
+    model = character.model
+    assert np.abs(crowd.features).max() > 0.1
+    for (low, high), rows in ((model.feature_range, crowd.features),
+                              (model.coordinate_range, coordinates_of(model, crowd.features))):
+        assert np.all(low <= high) and np.all((rows >= low - 1e-6) & (rows <= high + 1e-6))
 
 
 def test_a_crossed_or_misshapen_box_is_refused_by_name(tmp_path):
@@ -109,3 +120,7 @@ def test_a_crossed_or_misshapen_box_is_refused_by_name(tmp_path):
     path.write_bytes(asset_bytes({**tensors, "blocks/coordinate_range": crossed},
                                  {**tiny_metadata(), "schema_version": SCHEMA_VERSION}))
     assert validate_asset(path) == [f"{path}: blocks/coordinate_range: coordinate 1's low 0.5 is above its high -0.5"]
+    f = tensors["blocks/feature_mean"].shape[0]
+    path.write_bytes(asset_bytes({**tensors, "blocks/feature_range": np.array([[1.0] * f, [0.0] * f], np.float32)},
+                                 {**tiny_metadata(), "schema_version": SCHEMA_VERSION}))
+    assert validate_asset(path) == [f"{path}: blocks/feature_range: feature 0's low 1 is above its high 0"]

@@ -99,11 +99,10 @@ export class PrtFrame {
     for (let j = 0; j < m.A; j++) {
       let s = 0;
       for (let i = 0; i < m.F; i++) {
-        const centred = f[i] - (m.featureMean ? m.featureMean[i] : 0);
+        const centred = clampTo(m.featureRange, i, m.F, f[i]) - (m.featureMean ? m.featureMean[i] : 0);
         s += m.poseBasis ? m.poseBasis[i * m.A + j] * centred : (i === j ? centred : 0);
       }
-      // a pose outside the training poses' box is answered as the box's nearest (§3.4)
-      a[j] = m.coordinateRange ? Math.min(Math.max(s, m.coordinateRange[j]), m.coordinateRange[m.A + j]) : s;
+      a[j] = clampTo(m.coordinateRange, j, m.A, s);  // a pose beyond the training poses: clamped to their boxes (§3.4)
     }
     const x = this._x, z = this._reduced;
     x[0] = 1;
@@ -203,6 +202,11 @@ export function vertexAlbedo(asset) {
   const factors = asset.tensor('mesh/base_color_factor').data, material = asset.tensor('mesh/material_index').data;
   for (let v = 0; v < V; v++) if (material[v] >= 0) for (let c = 0; c < 3; c++) out[3 * v + c] = factors[4 * material[v] + c];
   return out;
+}
+
+// x clamped to [lows[at], highs[at]] of a (2, count) box (lows, then highs); x itself without one
+function clampTo(box, at, count, x) {
+  return box ? Math.min(Math.max(x, box[at]), box[count + at]) : x;
 }
 
 function quatMultiply(ax, ay, az, aw, bx, by, bz, bw) {

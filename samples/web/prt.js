@@ -66,6 +66,7 @@ function blockFields(group) {
     field(`${group}/coefficients`, MODEL, ['B', 'K', 'C', 'R+1'], true, true),
     field(`${group}/basis`, MODEL, ['B', 'W', 'K'], true, true),
     field(`${group}/rows`, INDEX, ['V'], true),
+    field(`${group}/feature_range`, ['F32'], [2, 'F'], false),
     field(`${group}/coordinate_range`, ['F32'], [2, 'A'], false),
   ];
 }
@@ -92,6 +93,7 @@ const FIELDS = [
   field('model/pose_basis', MODEL, ['F', 'A'], false),
   field('model/coefficients', MODEL, ['K', 'C', 'A+1'], true),
   field('model/vertex_basis', MODEL, ['V', 'K'], false),
+  field('model/feature_range', ['F32'], [2, 'F'], false),
   field('model/coordinate_range', ['F32'], [2, 'A'], false),
   ...blockFields('blocks'),
   ...blockFields('joint_blocks'),
@@ -466,10 +468,12 @@ function* valueProblems(tensors) {
     if (rows && new Set(rows.data).size !== rows.data.length) yield [`${group}/rows`, 'two vertices share a block slot'];
   }
   for (const group of ['model', ...BLOCK_GROUPS]) {  // a clamping box's lows not above its highs
-    const box = tensors.get(`${group}/coordinate_range`);
-    if (!box || box.shape.length !== 2 || box.shape[0] !== 2) continue;
-    const a = box.shape[1], j = Array.from(box.data.subarray(0, a)).findIndex((low, i) => low > box.data[a + i]);
-    if (j >= 0) yield [`${group}/coordinate_range`, `coordinate ${j}'s low ${box.data[j].toPrecision(6)} is above its high ${box.data[a + j].toPrecision(6)}`];
+    for (const what of ['feature', 'coordinate']) {
+      const box = tensors.get(`${group}/${what}_range`);
+      if (!box || box.shape.length !== 2 || box.shape[0] !== 2) continue;
+      const n = box.shape[1], j = Array.from(box.data.subarray(0, n)).findIndex((low, i) => low > box.data[n + i]);
+      if (j >= 0) yield [`${group}/${what}_range`, `${what} ${j}'s low ${box.data[j].toPrecision(6)} is above its high ${box.data[n + j].toPrecision(6)}`];
+    }
   }
   for (const scope of clipScopes(tensors.keys())) {
     const interpolation = tensors.get(`${scope}/interpolation`), offsets = tensors.get(`${scope}/key_offsets`);
@@ -701,7 +705,7 @@ export class PrtAsset {
         basis: this.float32(`${group}/basis`),  // (B, W, K)
         rows: this.tensor(`${group}/rows`).data,  // (V,)
         frames: group === 'joint_blocks' ? this.tensor('joint_blocks/frames').data : null,  // (B,)
-        coordinateRange: this.has(`${group}/coordinate_range`) ? this.tensor(`${group}/coordinate_range`).data : null,  // (2, A)
+        ...this._ranges(group),
       };
     }
     if (!this.has('model/coefficients')) return null;
@@ -713,8 +717,14 @@ export class PrtAsset {
       poseBasis: optional('model/pose_basis'),  // (F, A); null: identity
       coefficients: this.float32('model/coefficients'),  // (K, C, A+1)
       vertexBasis: optional('model/vertex_basis'),  // (V, K); null: identity, K = V
-      coordinateRange: this.has('model/coordinate_range') ? this.tensor('model/coordinate_range').data : null,  // (2, A)
+      ...this._ranges('model'),
     };
+  }
+
+  // the boxes a pose's features (2, F) and coordinates (2, A) are clamped to (§3.4); null: none
+  _ranges(group) {
+    const box = (name) => (this.has(`${group}/${name}`) ? this.tensor(`${group}/${name}`).data : null);
+    return { featureRange: box('feature_range'), coordinateRange: box('coordinate_range') };
   }
 
   // the asset's clips (§3.7), channel by channel, as stored
