@@ -25,6 +25,7 @@ import numpy as np
 from ..format.codec import model_tensors, per_block_scales
 from ..format.quantize import decode
 from ..runtime.transfer_model import TransferModel, model_from_tensors
+from .frames import DYNAMIC
 from .metrics import band_weights, coefficient_weights
 from .stages import stage_clock
 
@@ -310,14 +311,18 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
     frames' neighbours. ``"clips"``: one fold per clip (contiguous blocks when there
     are fewer than three clips). Whole clips can be so unlike each other that they pick
     a λ far too smooth (docs/NOTEBOOK.md, "Cross-validation folds").
+
+    The augmenter's poses (clip ``frames.DYNAMIC``) are trained on in every fold and
+    held out in none: λ is chosen for poses of the clips, which is what the clips a user
+    plays are, with the augmented poses as data (docs/NOTEBOOK.md, "Extrapolation").
     """
     if scheme not in FOLD_SCHEMES:
         raise ValueError(f"cross-validation folds must be one of {', '.join(FOLD_SCHEMES)}, got {scheme!r}")
     groups = np.asarray(groups)
-    names = list(dict.fromkeys(groups.tolist()))
+    names = [name for name in dict.fromkeys(groups.tolist()) if name != DYNAMIC]
     if scheme == "clips" and len(names) >= MIN_FOLDS:
         return [groups == name for name in names]
-    block = np.zeros(len(groups), dtype=np.int64)
+    block = np.full(len(groups), -1, dtype=np.int64)
     for name in names:
         members = np.flatnonzero(groups == name)
         block[members] = np.arange(len(members)) * blocks // max(len(members), 1)

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from artprt.exporter.fit import (FitSums, GlobalReduction, LinearTransferFit, full_model, held_out_sets,
-                                 reduce_vertices, search_reduction)
+from artprt.exporter.fit import (FOLD_SCHEMES, FitSums, GlobalReduction, LinearTransferFit, full_model,
+                                 held_out_sets, reduce_vertices, search_reduction)
+from artprt.exporter.frames import DYNAMIC
 
 V, ORDER = 40, 2
 C = ORDER * ORDER
@@ -139,6 +140,16 @@ def test_held_out_sets_are_time_blocks_of_every_clip_or_whole_clips():
     clips = held_out_sets(groups, "clips")
     assert [int(c.sum()) for c in clips] == [8, 4, 12]
     assert len(held_out_sets(["a"] * 10, "clips")) == 4  # one clip: contiguous blocks
+
+
+@pytest.mark.parametrize("scheme", FOLD_SCHEMES)
+def test_the_augmenters_poses_train_in_every_fold_and_are_held_out_in_none(scheme):
+    groups = ["a"] * 8 + [DYNAMIC] * 10 + ["b"] * 4 + ["c"] * 12
+    folds = held_out_sets(groups, scheme)
+    counts = np.sum(folds, axis=0)
+    augmented = np.asarray(groups) == DYNAMIC
+    assert np.all(counts[augmented] == 0) and np.all(counts[~augmented] == 1)
+    assert len(folds) == (3 if scheme == "clips" else 4)
 
 
 def test_rank_deficient_features_are_clamped_not_divided_by_zero():
