@@ -70,6 +70,24 @@ def error_table(report):
     return "\n".join(lines)
 
 
+def issue_21_bound(methods, set_name, what):
+    """Issue 21's bound on one set: artprt at or below every baseline but the full linear
+    model, whatever its size, and (held out) within 5 % of that one."""
+    mine = error_of(methods["artprt"], set_name)
+    if mine != mine:  # the set was not scored
+        return []
+    others = {name: error_of(row, set_name) for name, row in methods.items() if name not in ("artprt", "linear")}
+    best = min(others, key=others.get)
+    verdict = "at or below" if mine <= others[best] else "**above**"
+    lines = [f"- {what}: artprt's E is {verdict} every baseline's but the full linear model's (the best of them: "
+             f"{methods[best]['label']}, {others[best]:.5f}; artprt {mine:.5f}; issue 21)."]
+    if set_name == "held_out":
+        ratio = mine / error_of(methods["linear"], set_name)
+        lines.append(f"- Held-out clips: artprt's E is {ratio:.3f}× the full linear model's "
+                     f"({'within' if ratio <= 1.05 else '**beyond**'} the 5 % issue 21 allows).")
+    return lines
+
+
 def verdicts(report):
     """What artprt beats and what it does not, in sentences computed from the report."""
     m, out = report["methods"], []
@@ -81,7 +99,8 @@ def verdicts(report):
         size = ""
         if "model_bytes" in m[name]:
             size = f", at {a['model_bytes'] / m[name]['model_bytes']:.2g}× its model bytes"
-        out.append(f"- {what}: artprt {verb} {m[name]['label']} ({mine:.3f} against {theirs:.3f}){size}.")
+        digits = 3 if f"{mine:.3f}" != f"{theirs:.3f}" else 5  # a near tie shows the digits that decide it
+        out.append(f"- {what}: artprt {verb} {m[name]['label']} ({mine:.{digits}f} against {theirs:.{digits}f}){size}.")
 
     compare("pca_8_22", "held_out", "Held-out clips")
     compare("linear", "held_out", "Held-out clips")
@@ -101,6 +120,8 @@ def verdicts(report):
         where = f"{below} % below" if below >= 0 else f"{-below} % above"
         out.append(f"- Walks: artprt's E is {where} the full linear model's "
                    f"({'meets' if below >= 30 else 'short of'} issue 21's 30 % below).")
+    for set_name, what in (("held_out", "Held-out clips"), ("dynamic", "Dynamic poses"), ("walks", "Walks")):
+        out.extend(issue_21_bound(m, set_name, what))
     out.append(f"- Size: the default asset holds {a['model_bytes']:,} model bytes, "
                f"{a['model_bytes'] / report['mesh_transfer_bytes']:.2f}× one mesh's raw transfer "
                f"({report['mesh_transfer_bytes']:,} bytes); the best model within that is in the size–accuracy section.")
