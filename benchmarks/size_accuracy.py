@@ -65,7 +65,7 @@ def paper_sweep(run, truth):
         models = {}
         for k in (k for k in VERTEX_GRID if k <= len(spectrum[1])):
             for choice in ENCODING_CHOICES:
-                reduced = reduce_vertices(fit, k, choice, spectrum)
+                reduced = reduce_vertices(fit, k, choice, spectrum, clamped=False)  # the paper's, as its points
                 models[(a, k, encoding_label(choice))] = (Model(reduced.runtime_model()), reduced.bytes)
         scores = run.score("held_out", truth, {key: model for key, (model, _) in models.items()})
         points += [{"pose_components": a, "vertex_components": k, "encoding": label, "model_bytes": size,

@@ -14,7 +14,7 @@ from .bake import MAX_RAYS, BakedFrames, BakeSettings, one_blas_thread
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
                   search_reduction, sketched_error)
-from .frames import MAX_FPS, MAX_FRAMES, ClipSpan, dynamic_samples, pose_of, select_samples
+from .frames import MAX_FPS, MAX_FRAMES, ClipSpan, dynamic_samples, fold_group, pose_of, select_samples
 from .gltf_import import load_character
 from .joint_frames import JointFrameTurn
 from .metrics import weighted_squares
@@ -91,7 +91,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         features = PoseFeatures(character.skeleton, options.features)
         train_features = frame_features(character, features, frames)
     fit_start = time.perf_counter()
-    sums = FitSums(train_features, [f.clip for f in frames], character.mesh.vertex_count, options.order,
+    sums = FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
                    components=components_needed(options))
     fold = fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
                          executor=executor, cache=cache, progress=progress, times=stage)
@@ -169,7 +169,7 @@ def fitted_model(character, frames, features, transfer, options, layout, times=N
     """The stored model of ``frames``' baked ``transfer`` (in the character frame, in
     memory), folded run by run as an export folds its bake: what its fit time measures;
     ``times`` (``stages.StageTimes``) takes each stage's seconds."""
-    sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], options.order,
+    sums = FitSums(features, [fold_group(f) for f in frames], transfer.shape[1], options.order,
                    components=components_needed(options))
     fold_transfer(character, frames, transfer, sums, joint_frames=options.joint_frames, times=times)
     return choose_model(sums, options, layout, times)

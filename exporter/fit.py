@@ -25,11 +25,11 @@ import numpy as np
 from ..format.codec import model_tensors, per_block_scales
 from ..format.quantize import decode
 from ..runtime.transfer_model import TransferModel, model_from_tensors
-from .frames import DYNAMIC
 from .metrics import band_weights, coefficient_weights
 from .stages import stage_clock
 
 SKETCH_SIZE = 2048
+BOX_MARGIN = 1e-5  # of a training box's width and size, beyond float32's rounding in any batch order
 RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
 RIDGE_GRID = np.logspace(-6, 1, 29)  # λ in units of the mean pose-feature variance
 MIN_FOLDS = 3
@@ -312,14 +312,15 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
     are fewer than three clips). Whole clips can be so unlike each other that they pick
     a λ far too smooth (docs/NOTEBOOK.md, "Cross-validation folds").
 
-    The augmenter's poses (clip ``frames.DYNAMIC``) are trained on in every fold and
-    held out in none: λ is chosen for poses of the clips, which is what the clips a user
-    plays are, with the augmented poses as data (docs/NOTEBOOK.md, "Extrapolation").
+    Frames of group None (the augmenter's poses, ``frames.fold_group``) are trained on
+    in every fold and held out in none: λ is chosen for poses of the clips, which is what
+    the clips a user plays are, with the augmented poses as data (docs/NOTEBOOK.md,
+    "Extrapolation"). Without any clip frame, they are held out like a clip's.
     """
     if scheme not in FOLD_SCHEMES:
         raise ValueError(f"cross-validation folds must be one of {', '.join(FOLD_SCHEMES)}, got {scheme!r}")
-    groups = np.asarray(groups)
-    names = [name for name in dict.fromkeys(groups.tolist()) if name != DYNAMIC]
+    groups = np.asarray(groups, dtype=object)
+    names = [name for name in dict.fromkeys(groups.tolist()) if name is not None] or [None]
     if scheme == "clips" and len(names) >= MIN_FOLDS:
         return [groups == name for name in names]
     block = np.full(len(groups), -1, dtype=np.int64)
@@ -437,8 +438,12 @@ def range_shapes(group, features, coordinates):
     return {f"{group}/feature_range": (2, features), f"{group}/coordinate_range": (2, coordinates)}
 
 
-def _box(rows):
-    return np.stack([rows.min(axis=0), rows.max(axis=0)])
+def _box(rows, margin=BOX_MARGIN):
+    """Lows and highs of ``rows``, widened by ``margin`` of each one's width and size, so
+    that the float32 rounding of another batch order never clamps a training pose."""
+    low, high = rows.min(axis=0), rows.max(axis=0)
+    widen = margin * ((high - low) + np.maximum(np.abs(low), np.abs(high)))
+    return np.stack([low - widen, high + widen]).astype(np.float32)
 
 
 def full_model(fit, encoding="F32", clamped=True):

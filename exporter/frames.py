@@ -159,6 +159,12 @@ class PoseSample:
 
 
 DYNAMIC = "dynamic"  # the clip name of poses made by dynamic_samples
+
+
+def fold_group(frame):
+    """A training frame's cross-validation group: its clip's name, or None for a pose of
+    its own (the augmenter's), which no fold holds out (``fit.held_out_sets``)."""
+    return frame.clip if frame.pose is None else None
 WALKS = "walks"  # the clip name of poses made by walk_samples
 WALK_STEP = 0.15  # of each axis's observed range, per step of a walk
 WALK_STEPS = 12  # steps between two poses of a walk: far enough apart to be poses of their own

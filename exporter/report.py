@@ -189,7 +189,8 @@ def frame_images(run, truths):
         fit = run.fits(8)
         spectrum = vertex_spectrum(fit)
         sweep = [k for k in SWEEP_COMPONENTS if k <= len(spectrum[1])]
-        models = [Model(reduce_vertices(fit, k, spectrum=spectrum).runtime_model()).transfer(sample) for k in sweep]
+        models = [Model(reduce_vertices(fit, k, spectrum=spectrum, clamped=False).runtime_model()).transfer(sample)
+                  for k in sweep]
         strip = label_grid([[render(m) for m in models] + [render(truth)],
                             [error_map(m) for m in models] + [colour_bar(top[0].shape)]],
                            [[f"a' 8, v' {k}" for k in sweep] + ["ground truth"],

@@ -70,24 +70,36 @@ def test_a_pose_beyond_the_boxes_is_answered_as_the_clamped_pose(character):
     np.testing.assert_allclose(crowd.weights, weights, rtol=1e-4, atol=1e-4 * np.abs(weights).max())
 
 
+def in_batches(model, rows, batch):
+    """The model's transfer of ``rows``, evaluated ``batch`` rows at a time."""
+    return np.concatenate([model.evaluate_batch(rows[i:i + batch]) for i in range(0, len(rows), batch)])
+
+
 @pytest.mark.parametrize("encoding", ["F32", "F16", "I8"])
-def test_no_training_pose_is_clamped_whatever_the_pose_basis_encoding(encoding):
+def test_no_training_pose_is_clamped_whatever_the_encoding_and_batch(encoding):
     """The coordinates' box is made from the stored (decoded) mean and basis in the
-    runtime's float32 arithmetic, so the training poses give the model's answer to the
-    bit, and reach every side of both boxes."""
+    runtime's float32 arithmetic and widened by a hair, so the training poses give the
+    unclamped model's answer to the bit in any batch, and the boxes hug them."""
     rng = np.random.default_rng(3)
-    features = rng.normal(size=(200, 12)) * rng.uniform(0.1, 2.0, size=12)
+    features = rng.normal(size=(2000, 90)) * rng.uniform(0.1, 2.0, size=90)
     mean = features.mean(axis=0)
-    axes = np.linalg.svd(features - mean, full_matrices=False)[2][:5].T
+    axes = np.linalg.svd(features - mean, full_matrices=False)[2][:24].T
     arrays = {"model/feature_mean": mean, "model/pose_basis": axes,
-              "model/coefficients": rng.normal(size=(4, 9, 6)), "model/vertex_basis": rng.normal(size=(30, 4))}
+              "model/coefficients": rng.normal(size=(4, 9, 25)), "model/vertex_basis": rng.normal(size=(30, 4))}
     tensors = model_tensors(arrays, {"model/pose_basis": encoding, "model/feature_mean": encoding})
     boxes = training_ranges(tensors, "model", features)
     plain = model_from_tensors(tensors)
     boxed = model_from_tensors({**tensors, **boxes})
-    np.testing.assert_array_equal(boxed.evaluate_batch(features), plain.evaluate_batch(features))
+    for batch in (1, 7, 32, len(features)):
+        rows = features[:max(batch, 64)]
+        # float32 products round differently in another batch shape: compare like with like
+        np.testing.assert_array_equal(in_batches(boxed, rows, batch), in_batches(plain, rows, batch),
+                                      err_msg=f"batch {batch}")
     for name, rows in (("feature_range", features.astype(np.float32)), ("coordinate_range", coordinates_of(plain, features))):
-        np.testing.assert_array_equal(boxes[f"model/{name}"], np.stack([rows.min(axis=0), rows.max(axis=0)]))
+        low, high = boxes[f"model/{name}"]
+        width = rows.max(axis=0) - rows.min(axis=0)
+        assert np.all((low <= rows.min(axis=0)) & (high >= rows.max(axis=0)))
+        assert np.all((rows.min(axis=0) - low <= 1e-4 * width) & (high - rows.max(axis=0) <= 1e-4 * width))
     beyond = features[:1] + 10 * (features.max(axis=0) - features.min(axis=0))
     assert np.abs(boxed.evaluate(beyond) - plain.evaluate(beyond)).max() > 0
 

@@ -5,7 +5,7 @@ import pytest
 
 from artprt.exporter.fit import (FOLD_SCHEMES, FitSums, GlobalReduction, LinearTransferFit, full_model,
                                  held_out_sets, reduce_vertices, search_reduction)
-from artprt.exporter.frames import DYNAMIC
+from artprt.exporter.frames import DYNAMIC, PoseSample, fold_group
 
 V, ORDER = 40, 2
 C = ORDER * ORDER
@@ -144,12 +144,16 @@ def test_held_out_sets_are_time_blocks_of_every_clip_or_whole_clips():
 
 @pytest.mark.parametrize("scheme", FOLD_SCHEMES)
 def test_the_augmenters_poses_train_in_every_fold_and_are_held_out_in_none(scheme):
-    groups = ["a"] * 8 + [DYNAMIC] * 10 + ["b"] * 4 + ["c"] * 12
+    """Even beside a clip that happens to be called what the augmenter calls its poses."""
+    clip, pose = PoseSample(DYNAMIC, 0.5), PoseSample(DYNAMIC, 3.0, pose=object())
+    groups = ["a"] * 8 + [fold_group(pose)] * 10 + [fold_group(clip)] * 4 + ["c"] * 12
     folds = held_out_sets(groups, scheme)
     counts = np.sum(folds, axis=0)
-    augmented = np.asarray(groups) == DYNAMIC
+    augmented = np.array([g is None for g in groups])
     assert np.all(counts[augmented] == 0) and np.all(counts[~augmented] == 1)
     assert len(folds) == (3 if scheme == "clips" else 4)
+    only = held_out_sets([None] * 12, scheme)  # no clip frame at all: the poses are held out after all
+    assert len(only) == 4 and np.all(np.sum(only, axis=0) == 1)
 
 
 def test_rank_deficient_features_are_clamped_not_divided_by_zero():
