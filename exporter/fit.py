@@ -419,8 +419,8 @@ class ReducedModel:
 def training_ranges(tensors, group, features):
     """The boxes (lows, highs) float32 of the training poses' features ``(2, F)`` and
     principal coordinates ``(2, A)``, the coordinates computed as the runtime computes a
-    pose's (float32, from the stored mean and basis as decoded), so that no training pose
-    is clamped. The runtime answers a pose outside them as a pose within them instead of
+    pose's (float32, from the stored mean and basis as decoded) and both widened by a
+    hair (:func:`_box`), so that no training pose is clamped. The runtime answers a pose outside them as a pose within them instead of
     extrapolating linearly (docs/NOTEBOOK.md, "Extrapolation")."""
     def decoded(name):
         name = f"{group}/{name}"
@@ -448,8 +448,8 @@ def _box(rows, margin=BOX_MARGIN):
 
 def full_model(fit, encoding="F32", clamped=True):
     """The seed paper's full linear model: coefficients (V, C, A+1) on every principal
-    coordinate along which the features vary, no vertex basis (and, as the paper's, no
-    coordinate box unless ``clamped``)."""
+    coordinate along which the features vary, no vertex basis; with the training poses'
+    boxes when ``clamped`` (the paper's has none)."""
     arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
               "model/coefficients": fit.coefficients_}
     return ReducedModel(arrays, {"model/coefficients": encoding}, fit.components_, fit.shape_[0],
@@ -480,8 +480,8 @@ def vertex_spectrum(fit):
 
 def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None, clamped=True):
     """The paper's PCA over vertices: ``vertex_basis (V, K)`` and ``coefficients
-    (K, C, A+1)``, one shared basis for all vertices (``clamped``: with the box of its
-    training coordinates, which the paper's has not)."""
+    (K, C, A+1)``, one shared basis for all vertices; with the training poses' boxes
+    when ``clamped`` (the paper's has none)."""
     matrix, sigma, right, column = spectrum or vertex_spectrum(fit)
     k = min(vertex_components, len(sigma))
     v, c = fit.shape_

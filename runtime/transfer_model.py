@@ -16,10 +16,10 @@ in the caller's :class:`ModelWork`:
 A global basis is one block (B = 1) whose slots are the vertices.
 
 A model with a ``feature_range`` and a ``coordinate_range`` (FORMAT.md §3.4) clamps a
-pose's features, then its principal coordinates, to the boxes of its training poses'
+pose's features, then its principal coordinates, to the boxes of its training poses
 before anything else: a pose outside the poses it was fitted on is answered as a
 nearby pose within them, not by extending the linear model past where it was measured
-(docs/NOTEBOOK.md, "Extrapolation")
+(docs/NOTEBOOK.md, "Extrapolation").
 """
 
 from dataclasses import dataclass
@@ -58,7 +58,6 @@ class TransferModel:
                  coordinate_range=None):
         self.coefficients = np.asarray(coefficients, dtype=np.float32)
         k, c, a1 = self.coefficients.shape
-        self.coordinate_range = _box(coordinate_range, a1 - 1, "coordinate")
         self.pose_basis = None if pose_basis is None else np.asarray(pose_basis, dtype=np.float32)
         features = a1 - 1 if self.pose_basis is None else self.pose_basis.shape[0]
         self.feature_mean = (np.zeros(features, np.float32) if feature_mean is None
@@ -68,6 +67,7 @@ class TransferModel:
         self.vertex_basis = None if vertex_basis is None else np.ascontiguousarray(vertex_basis, dtype=np.float32)
         self.feature_count = features
         self.feature_range = _box(feature_range, features, "feature")
+        self.coordinate_range = _box(coordinate_range, a1 - 1, "coordinate")
 
     @property
     def vertex_components(self):
