@@ -25,10 +25,12 @@ import numpy as np
 from ..format.codec import model_tensors, per_block_scales
 from ..format.quantize import decode
 from ..runtime.transfer_model import TransferModel, model_from_tensors
+from .frames import evenly_spread
 from .metrics import band_weights, coefficient_weights
 from .stages import stage_clock
 
 SKETCH_SIZE = 2048
+TRAINING_ERROR_FRAMES = 512  # training frames the export's training E is measured on, at most
 BOX_MARGIN = 1e-5  # of a training box's width and size, beyond float32's rounding in any batch order
 RANK_TOLERANCE = 1e-10  # feature axes with less variance than this × the largest do not vary
 RIDGE_GRID = np.logspace(-6, 1, 29)  # λ in units of the mean pose-feature variance
@@ -283,12 +285,16 @@ class LinearTransferFit:
         return self.model().evaluate_batch(features)
 
 
-def sketched_error(model, sums, batch=32):
+def sketched_error(model, sums, batch=32, most=TRAINING_ERROR_FRAMES):
     """E of a runtime ``model`` on the training frames of ``sums``, measured on their
-    sketches as the cross-validation is (the frames themselves are not kept)."""
+    sketches as the cross-validation is (the frames themselves are not kept), on at most
+    ``most`` of them evenly spread: the pass costs V work per frame, and more frames
+    than a few hundred no longer move the figure (docs/NOTEBOOK.md, "Fit cost")."""
+    rows = evenly_spread(len(sums.features), most)
     squared = energy = 0.0
-    for lo in range(0, len(sums.features), batch):
-        for row, estimate in enumerate(model.evaluate_batch(sums.features[lo:lo + batch]), start=lo):
+    for lo in range(0, len(rows), batch):
+        chosen = rows[lo:lo + batch]
+        for row, estimate in zip(chosen, model.evaluate_batch(sums.features[chosen])):
             truth = sums.sketches[row]
             squared += float(np.sum((sums.sketch(estimate) - truth) ** 2))
             energy += float(np.sum(truth ** 2))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from artprt.exporter.fit import (FOLD_SCHEMES, FitSums, GlobalReduction, LinearTransferFit, full_model,
-                                 held_out_sets, reduce_vertices, search_reduction)
+                                 held_out_sets, reduce_vertices, search_reduction, sketched_error)
 from artprt.exporter.frames import DYNAMIC, PoseSample, fold_group
 
 V, ORDER = 40, 2
@@ -198,3 +198,15 @@ def test_sketched_cross_validation_matches_brute_force_held_out_fits():
         squared += np.sum(w * residual**2)
         energy += np.sum(w * flat[held] ** 2)
     assert fit.cv_error_ == pytest.approx(np.sqrt(squared / energy), rel=0.03)
+
+
+def test_the_training_error_on_spread_frames_is_the_whole_sets():
+    """The export's training E on at most ``most`` evenly spread frames: the same figure,
+    within a few percent, as on every frame (and exactly it when there are fewer)."""
+    x, y, groups, _ = linear_data(frames=600, features=8, noise=0.3)
+    sums = sums_of(x, y, groups)
+    model = LinearTransferFit(ridge=0.1).fit(sums).model()
+    whole = sketched_error(model, sums, most=None)
+    assert sketched_error(model, sums, most=600) == whole
+    assert abs(sketched_error(model, sums, most=200) / whole - 1) < 0.05
+    assert sketched_error(model, sums, most=2) != whole  # it does measure on fewer
