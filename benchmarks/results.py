@@ -14,6 +14,7 @@ character after it changes), each marked with the commit it came from, and keeps
 
 import argparse
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -74,7 +75,7 @@ def issue_21_bound(methods, set_name, what):
     """Issue 21's bound on one set: artprt at or below every baseline but the full linear
     model, whatever its size, and (held out) within 5 % of that one."""
     mine = error_of(methods["artprt"], set_name)
-    if mine != mine:  # the set was not scored
+    if math.isnan(mine):  # the set was not scored
         return []
     others = {name: error_of(row, set_name) for name, row in methods.items() if name not in ("artprt", "linear")}
     best = min(others, key=others.get)

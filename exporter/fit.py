@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..format.codec import model_tensors, per_block_scales
-from ..format.quantize import decode
+from ..format.quantize import decoded
 from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .frames import evenly_spread
 from .metrics import band_weights, coefficient_weights
@@ -407,7 +407,8 @@ class ReducedModel:
     def bytes(self):
         floats = {name: a.shape for name, a in self.arrays.items() if a.dtype.kind not in "iu"}
         if self.clamped:
-            floats.update(range_shapes(self.group, self.fit.training_features_.shape[1], self.pose_components))
+            features = len(self.arrays[f"{self.group}/feature_mean"])
+            floats.update(range_shapes(self.group, features, self.pose_components))
         return model_bytes(floats, self.encodings) + sum(
             a.nbytes for a in self.arrays.values() if a.dtype.kind in "iu")
 
@@ -425,18 +426,15 @@ class ReducedModel:
 def training_ranges(tensors, group, features):
     """The boxes (lows, highs) float32 of the training poses' features ``(2, F)`` and
     principal coordinates ``(2, A)``, the coordinates computed as the runtime computes a
-    pose's (float32, from the stored mean and basis as decoded) and both widened by a
-    hair (:func:`_box`), so that no training pose is clamped. The runtime answers a pose outside them as a pose within them instead of
-    extrapolating linearly (docs/NOTEBOOK.md, "Extrapolation")."""
-    def decoded(name):
-        name = f"{group}/{name}"
-        return decode(tensors[name], tensors.get(f"{name}.scale"), tensors.get(f"{name}.offset"))
-
+    pose's (float32, from the stored mean and basis as decoded), both widened by a hair
+    (:func:`_widened_box`) so that no training pose is clamped. The runtime answers a pose
+    outside them as a pose within them instead of extrapolating linearly
+    (docs/NOTEBOOK.md, "Extrapolation")."""
     features = np.asarray(features, dtype=np.float32)
-    coordinates = features - decoded("feature_mean")
+    coordinates = features - decoded(tensors, f"{group}/feature_mean")
     if f"{group}/pose_basis" in tensors:
-        coordinates = coordinates @ decoded("pose_basis")
-    return {f"{group}/feature_range": _box(features), f"{group}/coordinate_range": _box(coordinates)}
+        coordinates = coordinates @ decoded(tensors, f"{group}/pose_basis")
+    return {f"{group}/feature_range": _widened_box(features), f"{group}/coordinate_range": _widened_box(coordinates)}
 
 
 def range_shapes(group, features, coordinates):
@@ -444,7 +442,7 @@ def range_shapes(group, features, coordinates):
     return {f"{group}/feature_range": (2, features), f"{group}/coordinate_range": (2, coordinates)}
 
 
-def _box(rows, margin=BOX_MARGIN):
+def _widened_box(rows, margin=BOX_MARGIN):
     """Lows and highs of ``rows``, widened by ``margin`` of each one's width and size, so
     that the float32 rounding of another batch order never clamps a training pose."""
     low, high = rows.min(axis=0), rows.max(axis=0)

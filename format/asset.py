@@ -18,7 +18,7 @@ from .container import container_bytes, map_file, parse
 from .errors import FormatError
 from .metadata import (CHECKSUM_KEY, DOCUMENT_KEY, GENERATOR, HEX64, SCHEMA_VERSION, check_counts,
                        check_document, dumps, parse_document, version_problem)
-from .quantize import decode
+from .quantize import decoded
 from .schema import GROUPS, MODEL_GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, match
 
 PLACEHOLDER = "0" * 64
@@ -48,8 +48,7 @@ class Asset:
 
     def float32(self, name):
         """A model tensor decoded to float32, whatever its stored encoding."""
-        stored = self.tensors[name]
-        return decode(stored, self.tensors.get(f"{name}.scale"), self.tensors.get(f"{name}.offset"))
+        return decoded(self.tensors, name)
 
     @property
     def model_bytes(self):

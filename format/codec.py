@@ -11,15 +11,14 @@ unsigned type the schema allows that holds them; skin weights as 16-bit unorms.
 import numpy as np
 
 from .container import DTYPE_NAMES
-from .quantize import decode, encode, skin_weights, weights_to_unorm16
-from .schema import BLOCK_GROUPS, BY_NAME, PATH_WIDTH, match
+from .quantize import decoded, encode, skin_weights, weights_to_unorm16
+from .schema import BLOCK_GROUPS, BY_NAME, PATH_WIDTH, RANGE_FIELDS, match
 
 STORED_DTYPES = {name: dtype for dtype, name in DTYPE_NAMES.items()}
 MESH_FIELDS = ("positions", "normals", "triangles", "flat_triangles")
 SKIN_FIELDS = ("joints", "weights", "palette_nodes", "inverse_binds")
 PATHS = tuple(PATH_WIDTH)  # translation, rotation, scale: skeleton/rest_<path> and a clip's paths
 CLIP_FIELDS = ("nodes", "interpolation", "key_offsets", "times", "values", "in_tangents", "out_tangents")
-RANGE_FIELDS = ("feature_range", "coordinate_range")
 BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames",
                       *RANGE_FIELDS)
 MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis", *RANGE_FIELDS)
@@ -175,9 +174,7 @@ def model_arrays(tensors):
         for name in names:
             full = f"{group}/{name}"
             if full in tensors:
-                values = tensors[full]
-                arrays[name] = decode(values, tensors.get(f"{full}.scale"), tensors.get(f"{full}.offset")) \
-                    if field_of(full).quantizable else values
+                arrays[name] = decoded(tensors, full) if field_of(full).quantizable else tensors[full]
         return group, arrays
     return None
 

@@ -74,6 +74,12 @@ def decode(stored, scale=None, offset=None):
     return stored.astype(np.float32)
 
 
+def decoded(tensors, name):
+    """Float32 values of tensor ``name`` of ``tensors`` (name → array): an int8 one with
+    its ``.scale`` and ``.offset`` companions."""
+    return decode(tensors[name], tensors.get(f"{name}.scale"), tensors.get(f"{name}.offset"))
+
+
 def weights_to_unorm16(weights):
     """Skin weights as uint16 ``k / 65535`` with each row summing to exactly 65535
     (largest remainders round up), so |w - k / 65535| < 1 / 65535."""

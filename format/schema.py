@@ -22,6 +22,7 @@ REQUIRED_GROUPS = ("mesh", "skin", "skeleton")
 MODEL_DTYPES = ("F32", "F16", "I8")
 QUANT_SUFFIXES = (".scale", ".offset")
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
+RANGE_FIELDS = ("feature_range", "coordinate_range")  # of every model group: the training poses' boxes
 UNIT_QUATERNION = 1e-3  # how far from 1 a rotation's squared length may be: the runtime's pose tolerance
 CLIP_NAME = re.compile(r"clips/(0|[1-9][0-9]{0,8})/(translation|rotation|scale)/([a-z_]+)")
 
@@ -61,10 +62,8 @@ def _block_fields(group):
 def _range_fields(group):
     """The boxes a runtime clamps a pose's features, then its principal coordinates, to
     (FORMAT.md §3.4)."""
-    return [Field(f"{group}/feature_range", ("F32",), (2, "F"), False, "lowest and highest training value "
-                  "of each pose feature (absent: no clamping)"),
-            Field(f"{group}/coordinate_range", ("F32",), (2, "A"), False, "lowest and highest training value "
-                  "of each pose coordinate (absent: no clamping)")]
+    return [Field(f"{group}/{name}", ("F32",), (2, symbol), False, f"lowest and highest training value of each "
+                  f"pose {name.split('_')[0]} (absent: no clamping)") for name, symbol in zip(RANGE_FIELDS, "FA")]
 
 
 FIELDS = [
@@ -325,7 +324,7 @@ def check_values(tensors, dims):
         if abs(total[worst] - 1) > 1e-3 or (weights.dtype.kind == "f" and weights.min() < 0):
             yield "skin/weights", f"vertex {worst}'s weights sum to {total[worst]:.6g}, not 1 (or are negative)"
     yield from _flat_corners_unshared(tensors)
-    for name in (f"{group}/{box}" for group in MODEL_GROUPS for box in ("feature_range", "coordinate_range")):
+    for name in (f"{group}/{box}" for group in MODEL_GROUPS for box in RANGE_FIELDS):
         yield from _ordered_range(name, tensors)
     for group in BLOCK_GROUPS:
         rows = tensors.get(f"{group}/rows")

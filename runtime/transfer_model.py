@@ -94,9 +94,7 @@ class TransferModel:
     def pose_coordinates(self, features):
         """[1, a] ``(…, A+1)`` with a = pose_basisᵀ (f − feature_mean), f and a clamped to
         their boxes: what the coefficients multiply (an analysis call: it allocates)."""
-        centred = _clamped(np.asarray(features, dtype=np.float32), self.feature_range) - self.feature_mean
-        coordinates = centred if self.pose_basis is None else centred @ self.pose_basis
-        coordinates = _clamped(coordinates, self.coordinate_range)
+        coordinates = _principal_coordinates(self, features)
         return np.concatenate([np.ones(coordinates.shape[:-1] + (1,), np.float32), coordinates], axis=-1)
 
     def new_work(self, count):
@@ -248,13 +246,12 @@ class BlockTransferModel:
 
     def evaluate_batch(self, features):
         """Transfer ``(N, V, C)`` float32 for ``(N, F)`` pose features, in the blocks' frames."""
-        features = _clamped(np.atleast_2d(np.asarray(features, dtype=np.float32)), self.feature_range)
-        coordinates = _clamped((features - self.feature_mean) @ self.pose_basis, self.coordinate_range)  # (N, A)
+        coordinates = _principal_coordinates(self, np.atleast_2d(features))  # (N, A)
         block_pose = np.einsum("na,bar->nbr", coordinates, self.projection)
         pose = np.concatenate([np.ones(block_pose.shape[:2] + (1,), np.float32), block_pose], axis=2)
         reduced = np.einsum("bkcr,nbr->nbkc", self.coefficients, pose)
         transfer = np.einsum("bsk,nbkc->nbsc", self.basis, reduced)
-        return np.ascontiguousarray(transfer.reshape(len(features), -1, transfer.shape[3])[:, self.rows])
+        return np.ascontiguousarray(transfer.reshape(len(coordinates), -1, transfer.shape[3])[:, self.rows])
 
 
 @dataclass
@@ -282,6 +279,14 @@ def _box(values, count, what):
     return box
 
 
+def _principal_coordinates(model, features):
+    """a = pose_basisᵀ (f − feature_mean) ``(…, A)`` float32 of a model's features, f and
+    a clamped to their boxes (the analysis paths; ``fold`` does it in its buffers)."""
+    features = _clamped(np.asarray(features, dtype=np.float32), model.feature_range)
+    centred = features - model.feature_mean
+    return _clamped(centred if model.pose_basis is None else centred @ model.pose_basis, model.coordinate_range)
+
+
 def _clamped(values, box):
     """``values`` clamped to ``box`` (a new array; the same one without a box)."""
     return values if box is None else np.clip(values, box[0], box[1])
@@ -294,10 +299,11 @@ def _clamp(values, box):
 
 
 def _centre(features, box, mean, out):
-    """f − feature_mean into ``out``, f clamped to its box first (no allocation)."""
-    if box is not None:
-        features = np.clip(features, box[0], box[1], out=out)
-    return np.subtract(features, mean, out=out)
+    """f − feature_mean into ``out``, f clamped to its box first: the features are cast
+    into ``out`` before anything else, so no step needs a buffer of its own."""
+    out[...] = features
+    _clamp(out, box)
+    return np.subtract(out, mean, out=out)
 
 
 def _written(out, values):

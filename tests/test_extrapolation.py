@@ -95,7 +95,8 @@ def test_no_training_pose_is_clamped_whatever_the_encoding_and_batch(encoding):
         # float32 products round differently in another batch shape: compare like with like
         np.testing.assert_array_equal(in_batches(boxed, rows, batch), in_batches(plain, rows, batch),
                                       err_msg=f"batch {batch}")
-    for name, rows in (("feature_range", features.astype(np.float32)), ("coordinate_range", coordinates_of(plain, features))):
+    for name, rows in (("feature_range", features.astype(np.float32)),
+                       ("coordinate_range", coordinates_of(plain, features))):
         low, high = boxes[f"model/{name}"]
         width = rows.max(axis=0) - rows.min(axis=0)
         assert np.all((low <= rows.min(axis=0)) & (high >= rows.max(axis=0)))
