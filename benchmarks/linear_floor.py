@@ -1,0 +1,193 @@
+"""How low a linear model of the pose features goes on held-out clips: the floor under
+issue 21's "within one mesh" bound.
+
+    python benchmarks/linear_floor.py [NAME.glb ...] [--cache DIR] [--jobs 2]
+
+For each character (default RobotExpressive) on its standard split, in joint frames
+(the default's), the full linear model's held-out E at every λ of a grid, trained:
+
+- ``default``: as the export trains, on the clips and one dynamic pose per clip frame;
+- ``clips``: on the clips alone;
+- ``dynamic weighted 0.1``: the dynamic poses weigh a tenth of a clip frame in the sums;
+- ``chained features``: each joint's rotation composed with its parent's added to the
+  features (pose features that see two joints at once), trained as the default;
+- ``joints within 3 bones``: each joint frame's vertices fitted on the features of the
+  joints at most three bones from its joint (per-vertex joint locality), as the default;
+- ``oracle``: as the default, with the held-out frames themselves (their 1024-ray truth)
+  added to the training: no honest model of these features does better.
+
+Beside them, the exported default (1 MB) and the export within one mesh's raw transfer,
+as ``artprt export --budget-mb`` makes them, with their validation E. λ is in units of
+the mean feature variance, as the export's. The training bake is cached
+(``exporter/bake_cache.py``); prints one JSON object per character, writes
+benchmarks/results/linear_floor.json and linear_floor.png.
+"""
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from common import ROOT, SHARED, STANDARD_SPLITS, context, write_results  # benchmarks/ is on sys.path
+
+from artprt.exporter import load_character
+from artprt.exporter.bake import BakeSettings, bake
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export, frame_features
+from artprt.exporter.frames import dynamic_samples, parse_clip_list, pose_of, select_samples
+from artprt.exporter.joint_frames import frame_entries, to_joint_frames
+from artprt.exporter.metrics import coefficient_weights
+from artprt.runtime.features import PoseFeatures
+from artprt.runtime.transforms import quat_multiply, quat_to_matrix
+
+RIDGES = np.logspace(-5, 1, 13)
+DYNAMIC_WEIGHT = 0.1
+LOCAL_HOPS = 3
+TARGET = 0.07  # issue 21: held-out E within one mesh's raw transfer, on RobotExpressive
+
+
+def baked(character, frames, rays, cache, jobs):
+    """Joint-frame transfer ``(N, V·n²)`` float32 of ``frames``, each coefficient scaled
+    by the square root of its band weight, so a squared norm is E's numerator."""
+    transfer = bake(character, frames, BakeSettings(rays=rays), jobs=jobs, cache=cache).transfer
+    to_joint_frames(character, frames, transfer, transfer)
+    transfer *= np.sqrt(coefficient_weights(transfer.shape[2])).astype(np.float32)
+    return transfer.reshape(len(frames), -1)
+
+
+def chained_features(character, features, frames):
+    """Each skin joint's rotation composed with its parent's (a child of the root: its
+    own), relative to the same composition at rest, as matrix features ``(N, 9J)``."""
+    skeleton, pose = character.skeleton, character.skeleton.rest_pose()
+    joints = features.joints
+    parents = np.array([p if p not in (-1, skeleton.root_joint) else -1 for p in skeleton.parents[joints]])
+    chained = parents >= 0
+
+    def composed(rotation):
+        out = rotation[..., joints, :].copy()
+        out[..., chained, :] = quat_multiply(rotation[..., parents[chained], :], out[..., chained, :])
+        return out
+
+    rest = composed(skeleton.rest.rotation) * (-1.0, -1.0, -1.0, 1.0)  # inverses
+    rotations = np.stack([pose_of(character, frame, pose).rotation.copy() for frame in frames])
+    relative = quat_to_matrix(quat_multiply(np.broadcast_to(rest, (len(frames),) + rest.shape), composed(rotations)))
+    return (relative - np.eye(3)).reshape(len(frames), -1)
+
+
+def ridge_squares(features, transfer, weights, held_features, held_transfer):
+    """Held-out squared error at every λ of RIDGES of the weighted ridge regression of
+    ``transfer`` on ``features`` (closed form, one eigendecomposition for the grid)."""
+    weights = weights / weights.sum()
+    mean_features, mean_transfer = weights @ features, weights @ transfer
+    centred = features - mean_features
+    weighted = centred * weights[:, None]
+    scale = float(np.sum(weights @ centred ** 2)) / features.shape[1]
+    variances, axes = np.linalg.eigh(weighted.T @ centred)
+    projected = axes.T @ (weighted.T @ (transfer - mean_transfer))
+    held, residual = (held_features - mean_features) @ axes, held_transfer - mean_transfer
+    return np.array([np.sum(((held / (variances + ridge * scale)) @ projected - residual) ** 2) for ridge in RIDGES])
+
+
+def local_squares(character, features, x, transfer, x_held, held_transfer, hops):
+    """:func:`ridge_squares` summed over the vertices of each joint frame, each fitted on
+    the features of the joints at most ``hops`` bones from its own: per-vertex joint
+    locality (λ in units of those features' mean variance)."""
+    entries = frame_entries(character.rig)
+    nodes, parents = character.rig.mesh.palette_nodes, character.skeleton.parents
+    column = {int(joint): 9 * k for k, joint in enumerate(features.joints)}
+    coefficients = transfer.shape[1] // character.mesh.vertex_count
+    total = np.zeros(len(RIDGES))
+    for entry in np.unique(entries):
+        near = {int(nodes[entry])}
+        for _ in range(hops):
+            near |= {int(parents[n]) for n in near if parents[n] >= 0} | {
+                j for j, p in enumerate(parents) if int(p) in near}
+        columns = np.array(sorted(column[j] + k for j in near if j in column for k in range(9)), dtype=np.int64)
+        rows = (np.flatnonzero(entries == entry)[:, None] * coefficients + np.arange(coefficients)).ravel()
+        total += ridge_squares(x[:, columns], transfer[:, rows], np.ones(len(x)), x_held[:, columns],
+                               held_transfer[:, rows])
+    return total
+
+
+def exported_error(source, train, held, budget_mb, cache, jobs):
+    with tempfile.TemporaryDirectory() as folder:
+        options = ExportOptions(train=parse_clip_list(train), validate=parse_clip_list(held), budget_mb=budget_mb)
+        report = export(source, Path(folder) / "model.prt", options, jobs=jobs, cache=cache)
+    return {"budget_mb": budget_mb, "model_bytes": report["model_bytes"], "held_out_error": report["validation_error"]}
+
+
+def measure(name, cache, jobs):
+    source = SHARED / name
+    train, held = STANDARD_SPLITS[name]
+    character = load_character(source)
+    clips = select_samples(character, parse_clip_list(train), 30.0)
+    frames = clips + dynamic_samples(character, clips, len(clips), AUGMENT_SEED)
+    held_frames = select_samples(character, parse_clip_list(held), 30.0)
+    transfer, held_transfer = baked(character, frames, 256, cache, jobs), baked(character, held_frames, 1024, cache, jobs)
+    features = PoseFeatures(character.skeleton, "matrix")
+    x, x_held = frame_features(character, features, frames), frame_features(character, features, held_frames)
+    chained = np.hstack([x, chained_features(character, features, frames)])
+    chained_held = np.hstack([x_held, chained_features(character, features, held_frames)])
+    ones, clip = np.ones(len(frames)), np.arange(len(frames)) < len(clips)
+    variants = {
+        "default": (x, transfer, ones, x_held),
+        "clips": (x[clip], transfer[clip], ones[clip], x_held),
+        f"dynamic weighted {DYNAMIC_WEIGHT:g}": (x, transfer, np.where(clip, 1.0, DYNAMIC_WEIGHT), x_held),
+        "chained features": (chained, transfer, ones, chained_held),
+        "oracle": (np.vstack([x, x_held]), np.vstack([transfer, held_transfer]), np.ones(len(x) + len(x_held)), x_held),
+    }
+    squares = {label: ridge_squares(f, t, w, h, held_transfer) for label, (f, t, w, h) in variants.items()}
+    squares[f"joints within {LOCAL_HOPS} bones"] = local_squares(character, features, x, transfer, x_held, held_transfer,
+                                                                 LOCAL_HOPS)
+    energy = float(np.sum(held_transfer.astype(np.float64) ** 2))
+    curves = {label: np.sqrt(s / energy).tolist() for label, s in squares.items()}
+    mesh_mb = character.mesh.vertex_count * 16 * 4 / 1e6
+    return {"name": "linear_floor", "character": name, "vertices": character.mesh.vertex_count,
+            "training_frames": len(frames), "clip_frames": len(clips), "held_out_frames": len(held_frames),
+            "features": x.shape[1], "ridges": RIDGES.tolist(), "curves": curves,
+            "best": {label: min(curve) for label, curve in curves.items()},
+            "exported": [exported_error(source, train, held, budget, cache, jobs)
+                         for budget in (1.0, mesh_mb)]}
+
+
+def plot(results, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2), squeeze=False)
+    for ax, result in zip(axes[0], results):
+        for label, curve in result["curves"].items():
+            ax.plot(result["ridges"], curve, marker="o", markersize=3, label=f"full linear, {label}",
+                    linestyle="--" if label == "oracle" else "-")
+        for point, style in zip(result["exported"], ("-.", (0, (5, 1)))):
+            ax.axhline(point["held_out_error"], color="#444444", linestyle=style, linewidth=1,
+                       label=f"artprt export, {point['model_bytes'] / 1e3:.0f} KB")
+        ax.axhline(TARGET, color="k", linestyle=":", linewidth=1, label=f"issue 21's {TARGET:g} within one mesh")
+        ax.set(xscale="log", xlabel="λ (× mean feature variance)", ylabel="held-out E",
+               title=f"{Path(result['character']).stem} ({result['held_out_frames']} held-out frames)")
+        ax.legend(fontsize=7)
+    figure.savefig(path, dpi=110, bbox_inches="tight")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("characters", nargs="*", default=["RobotExpressive.glb"], help="file names in ../shared/assets")
+    parser.add_argument("--cache", type=Path, help="bake cache (default: the user's)")
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    cache = BakeCache(args.cache or default_cache_folder())
+    results = []
+    for name in args.characters:
+        result = {**measure(name, cache, args.jobs), **context()}
+        print(json.dumps({k: v for k, v in result.items() if k != "curves"}), flush=True)
+        results.append(result)
+    write_results("linear_floor", results)
+    plot(results, ROOT / "benchmarks" / "results" / "linear_floor.png")
+
+
+if __name__ == "__main__":
+    main()
