@@ -11,8 +11,8 @@ For each character (default RobotExpressive) on its standard split, in joint fra
 - ``dynamic weighted 0.1``: the dynamic poses weigh a tenth of a clip frame in the sums;
 - ``chained features``: each joint's rotation composed with its parent's added to the
   features (pose features that see two joints at once), trained as the default;
-- ``joints within 3 bones``: each joint frame's vertices fitted on the features of the
-  joints at most three bones from its joint (per-vertex joint locality), as the default;
+- ``joints within H bones``: each joint frame's vertices fitted on the features of the
+  joints at most H bones from its joint (per-vertex joint locality), as the default;
 - ``oracle``: as the default, with the held-out frames themselves (their 1024-ray truth)
   added to the training: no honest model of these features does better.
 
@@ -44,7 +44,7 @@ from artprt.runtime.transforms import quat_multiply, quat_to_matrix
 
 RIDGES = np.logspace(-5, 1, 13)
 DYNAMIC_WEIGHT = 0.1
-LOCAL_HOPS = 3
+LOCAL_HOPS = (1, 2, 3, 4, 6)
 TARGET = 0.07  # issue 21: held-out E within one mesh's raw transfer, on RobotExpressive
 
 
@@ -106,6 +106,9 @@ def local_squares(character, features, x, transfer, x_held, held_transfer, hops)
                 j for j, p in enumerate(parents) if int(p) in near}
         columns = np.array(sorted(column[j] + k for j in near if j in column for k in range(9)), dtype=np.int64)
         rows = (np.flatnonzero(entries == entry)[:, None] * coefficients + np.arange(coefficients)).ravel()
+        if len(columns) == 0:  # no joint near enough: the mean
+            total += np.sum((held_transfer[:, rows] - transfer[:, rows].mean(axis=0)) ** 2)
+            continue
         total += ridge_squares(x[:, columns], transfer[:, rows], np.ones(len(x)), x_held[:, columns],
                                held_transfer[:, rows])
     return total
@@ -139,8 +142,9 @@ def measure(name, cache, jobs):
         "oracle": (np.vstack([x, x_held]), np.vstack([transfer, held_transfer]), np.ones(len(x) + len(x_held)), x_held),
     }
     squares = {label: ridge_squares(f, t, w, h, held_transfer) for label, (f, t, w, h) in variants.items()}
-    squares[f"joints within {LOCAL_HOPS} bones"] = local_squares(character, features, x, transfer, x_held, held_transfer,
-                                                                 LOCAL_HOPS)
+    for hops in LOCAL_HOPS:
+        squares[f"joints within {hops} bone{'s' if hops > 1 else ''}"] = local_squares(character, features, x, transfer, x_held, held_transfer,
+                                                               hops)
     energy = float(np.sum(held_transfer.astype(np.float64) ** 2))
     curves = {label: np.sqrt(s / energy).tolist() for label, s in squares.items()}
     mesh_mb = character.mesh.vertex_count * 16 * 4 / 1e6
@@ -161,8 +165,9 @@ def plot(results, path):
     figure, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2), squeeze=False)
     for ax, result in zip(axes[0], results):
         for label, curve in result["curves"].items():
-            ax.plot(result["ridges"], curve, marker="o", markersize=3, label=f"full linear, {label}",
-                    linestyle="--" if label == "oracle" else "-")
+            local = label.startswith("joints within")
+            ax.plot(result["ridges"], curve, marker="" if local else "o", markersize=3, label=f"full linear, {label}",
+                    linestyle="--" if label == "oracle" else "-", linewidth=0.8 if local else 1.5)
         for point, style in zip(result["exported"], ("-.", (0, (5, 1)))):
             ax.axhline(point["held_out_error"], color="#444444", linestyle=style, linewidth=1,
                        label=f"artprt export, {point['model_bytes'] / 1e3:.0f} KB")
