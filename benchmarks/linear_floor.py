@@ -3,22 +3,25 @@ issue 21's "within one mesh" bound.
 
     python benchmarks/linear_floor.py [NAME.glb ...] [--cache DIR] [--jobs 2]
 
-For each character (default RobotExpressive) on its standard split, in joint frames
-(the default's), the full linear model's held-out E at every λ of a grid, trained:
+For each character (default RobotExpressive and Fox) on its standard split, in joint
+frames (the default's), the full linear model's held-out E at every λ of the export's
+grid (none of them chosen by cross-validation: the curve shows the best λ for the
+held-out clips themselves), trained:
 
 - ``default``: as the export trains, on the clips and one dynamic pose per clip frame;
 - ``clips``: on the clips alone;
 - ``dynamic weighted 0.1``: the dynamic poses weigh a tenth of a clip frame in the sums;
 - ``chained features``: each joint's rotation composed with its parent's added to the
-  features (pose features that see two joints at once), trained as the default;
+  features (features that see two joints at once), trained as the default;
 - ``joints within H bones``: each joint frame's vertices fitted on the features of the
   joints at most H bones from its joint (per-vertex joint locality), as the default;
 - ``oracle``: as the default, with the held-out frames themselves (their 1024-ray truth)
-  added to the training: no honest model of these features does better.
+  added to the training: what the default's fit would reach had it seen those poses.
 
 Beside them, the exported default (1 MB) and the export within one mesh's raw transfer,
-as ``artprt export --budget-mb`` makes them, with their validation E. λ is in units of
-the mean feature variance, as the export's. The training bake is cached
+as ``artprt export --budget-mb`` makes them, with their validation E, and the ratio of
+the second to the ``default`` curve's best. λ is in units of the mean feature variance,
+as the export's. The training bake is cached
 (``exporter/bake_cache.py``); prints one JSON object per character, writes
 benchmarks/results/linear_floor.json and linear_floor.png.
 """
@@ -36,13 +39,14 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export, frame_features
+from artprt.exporter.fit import RIDGE_GRID
 from artprt.exporter.frames import dynamic_samples, parse_clip_list, pose_of, select_samples
 from artprt.exporter.joint_frames import frame_entries, to_joint_frames
 from artprt.exporter.metrics import coefficient_weights
 from artprt.runtime.features import PoseFeatures
 from artprt.runtime.transforms import quat_multiply, quat_to_matrix
 
-RIDGES = np.logspace(-5, 1, 13)
+RIDGES = RIDGE_GRID  # the export's grid of λ
 DYNAMIC_WEIGHT = 0.1
 LOCAL_HOPS = (1, 2, 3, 4, 6)
 TARGET = 0.07  # issue 21: held-out E within one mesh's raw transfer, on RobotExpressive
@@ -58,32 +62,33 @@ def baked(character, frames, rays, cache, jobs):
 
 
 def chained_features(character, features, frames):
-    """Each skin joint's rotation composed with its parent's (a child of the root: its
-    own), relative to the same composition at rest, as matrix features ``(N, 9J)``."""
+    """Each skin joint's rotation composed with its parent's, relative to the same
+    composition at rest, as matrix features ``(N, 9·J′)``, for the J′ joints whose parent
+    is a joint other than the root (for the others it would repeat their own features)."""
     skeleton, pose = character.skeleton, character.skeleton.rest_pose()
-    joints = features.joints
-    parents = np.array([p if p not in (-1, skeleton.root_joint) else -1 for p in skeleton.parents[joints]])
-    chained = parents >= 0
+    parents = skeleton.parents[features.joints]
+    chained = (parents >= 0) & (parents != skeleton.root_joint)
+    joints, parents = features.joints[chained], parents[chained]
 
     def composed(rotation):
-        out = rotation[..., joints, :].copy()
-        out[..., chained, :] = quat_multiply(rotation[..., parents[chained], :], out[..., chained, :])
-        return out
+        return quat_multiply(rotation[..., parents, :], rotation[..., joints, :])
 
-    rest = composed(skeleton.rest.rotation) * (-1.0, -1.0, -1.0, 1.0)  # inverses
-    rotations = np.stack([pose_of(character, frame, pose).rotation.copy() for frame in frames])
-    relative = quat_to_matrix(quat_multiply(np.broadcast_to(rest, (len(frames),) + rest.shape), composed(rotations)))
+    rest_inverse = composed(skeleton.rest.rotation) * (-1.0, -1.0, -1.0, 1.0)
+    rotations = np.stack([pose_of(character, frame, pose).rotation.copy() for frame in frames])  # one pose, reused
+    relative = quat_to_matrix(quat_multiply(rest_inverse, composed(rotations)))
     return (relative - np.eye(3)).reshape(len(frames), -1)
 
 
-def ridge_squares(features, transfer, weights, held_features, held_transfer):
-    """Held-out squared error at every λ of RIDGES of the weighted ridge regression of
-    ``transfer`` on ``features`` (closed form, one eigendecomposition for the grid)."""
+def ridge_squares(features, transfer, held_features, held_transfer, weights=None):
+    """Held-out squared error at every λ of RIDGES of the ridge regression of ``transfer``
+    on ``features``, each training frame weighing ``weights`` (default: alike), in closed
+    form with one eigendecomposition for the grid. The exporter's fit has no frame weights."""
+    weights = np.ones(len(features)) if weights is None else weights
     weights = weights / weights.sum()
     mean_features, mean_transfer = weights @ features, weights @ transfer
     centred = features - mean_features
     weighted = centred * weights[:, None]
-    scale = float(np.sum(weights @ centred ** 2)) / features.shape[1]
+    scale = max(float(np.sum(weights @ centred ** 2)) / features.shape[1], 1e-12)
     variances, axes = np.linalg.eigh(weighted.T @ centred)
     projected = axes.T @ (weighted.T @ (transfer - mean_transfer))
     held, residual = (held_features - mean_features) @ axes, held_transfer - mean_transfer
@@ -109,12 +114,12 @@ def local_squares(character, features, x, transfer, x_held, held_transfer, hops)
         if len(columns) == 0:  # no joint near enough: the mean
             total += np.sum((held_transfer[:, rows] - transfer[:, rows].mean(axis=0)) ** 2)
             continue
-        total += ridge_squares(x[:, columns], transfer[:, rows], np.ones(len(x)), x_held[:, columns],
-                               held_transfer[:, rows])
+        total += ridge_squares(x[:, columns], transfer[:, rows], x_held[:, columns], held_transfer[:, rows])
     return total
 
 
 def exported_error(source, train, held, budget_mb, cache, jobs):
+    """``artprt export`` within ``budget_mb`` on the split: its model bytes and validation E."""
     with tempfile.TemporaryDirectory() as folder:
         options = ExportOptions(train=parse_clip_list(train), validate=parse_clip_list(held), budget_mb=budget_mb)
         report = export(source, Path(folder) / "model.prt", options, jobs=jobs, cache=cache)
@@ -133,30 +138,32 @@ def measure(name, cache, jobs):
     x, x_held = frame_features(character, features, frames), frame_features(character, features, held_frames)
     chained = np.hstack([x, chained_features(character, features, frames)])
     chained_held = np.hstack([x_held, chained_features(character, features, held_frames)])
-    ones, clip = np.ones(len(frames)), np.arange(len(frames)) < len(clips)
+    clip = np.arange(len(frames)) < len(clips)
     variants = {
-        "default": (x, transfer, ones, x_held),
-        "clips": (x[clip], transfer[clip], ones[clip], x_held),
-        f"dynamic weighted {DYNAMIC_WEIGHT:g}": (x, transfer, np.where(clip, 1.0, DYNAMIC_WEIGHT), x_held),
-        "chained features": (chained, transfer, ones, chained_held),
-        "oracle": (np.vstack([x, x_held]), np.vstack([transfer, held_transfer]), np.ones(len(x) + len(x_held)), x_held),
+        "default": (x, transfer, x_held, None),
+        "clips": (x[clip], transfer[clip], x_held, None),
+        f"dynamic weighted {DYNAMIC_WEIGHT:g}": (x, transfer, x_held, np.where(clip, 1.0, DYNAMIC_WEIGHT)),
+        "chained features": (chained, transfer, chained_held, None),
+        "oracle": (np.vstack([x, x_held]), np.vstack([transfer, held_transfer]), x_held, None),
     }
-    squares = {label: ridge_squares(f, t, w, h, held_transfer) for label, (f, t, w, h) in variants.items()}
+    squares = {label: ridge_squares(f, t, h, held_transfer, w) for label, (f, t, h, w) in variants.items()}
     for hops in LOCAL_HOPS:
-        squares[f"joints within {hops} bone{'s' if hops > 1 else ''}"] = local_squares(character, features, x, transfer, x_held, held_transfer,
-                                                               hops)
+        label = f"joints within {hops} bone{'s' if hops > 1 else ''}"
+        squares[label] = local_squares(character, features, x, transfer, x_held, held_transfer, hops)
     energy = float(np.sum(held_transfer.astype(np.float64) ** 2))
     curves = {label: np.sqrt(s / energy).tolist() for label, s in squares.items()}
-    mesh_mb = character.mesh.vertex_count * 16 * 4 / 1e6
+    best = {label: min(curve) for label, curve in curves.items()}
+    mesh_mb = transfer.shape[1] * 4 / 1e6  # one mesh's raw transfer, float32
+    exported = [exported_error(source, train, held, budget, cache, jobs) for budget in (1.0, mesh_mb)]
     return {"name": "linear_floor", "character": name, "vertices": character.mesh.vertex_count,
             "training_frames": len(frames), "clip_frames": len(clips), "held_out_frames": len(held_frames),
-            "features": x.shape[1], "ridges": RIDGES.tolist(), "curves": curves,
-            "best": {label: min(curve) for label, curve in curves.items()},
-            "exported": [exported_error(source, train, held, budget, cache, jobs)
-                         for budget in (1.0, mesh_mb)]}
+            "features": x.shape[1], "ridges": RIDGES.tolist(), "curves": curves, "best": best, "exported": exported,
+            # the proposed bound: the reduction's loss, against the full linear model on the same frames
+            "within_mesh_over_full_linear": exported[1]["held_out_error"] / best["default"]}
 
 
 def plot(results, path):
+    """One panel per character: each variant's E over λ, the exports and the target."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -180,7 +187,7 @@ def plot(results, path):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("characters", nargs="*", default=["RobotExpressive.glb"], help="file names in ../shared/assets")
+    parser.add_argument("characters", nargs="*", default=["RobotExpressive.glb", "Fox.glb"], help="file names in ../shared/assets")
     parser.add_argument("--cache", type=Path, help="bake cache (default: the user's)")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
