@@ -49,7 +49,7 @@ from artprt.runtime.transforms import quat_multiply, quat_to_matrix
 RIDGES = RIDGE_GRID  # the export's grid of λ
 DYNAMIC_WEIGHT = 0.1
 LOCAL_HOPS = (1, 2, 3, 4, 6)
-TARGET = 0.07  # issue 21: held-out E within one mesh's raw transfer, on RobotExpressive
+TARGET, TARGET_CHARACTER = 0.07, "RobotExpressive"  # issue 21: held-out E within one mesh's raw transfer
 
 
 def baked(character, frames, rays, cache, jobs):
@@ -178,10 +178,18 @@ def plot(results, path):
         for point, style in zip(result["exported"], ("-.", (0, (5, 1)))):
             ax.axhline(point["held_out_error"], color="#444444", linestyle=style, linewidth=1,
                        label=f"artprt export, {point['model_bytes'] / 1e3:.0f} KB")
-        ax.axhline(TARGET, color="k", linestyle=":", linewidth=1, label=f"issue 21's {TARGET:g} within one mesh")
-        ax.set(xscale="log", xlabel="λ (× mean feature variance)", ylabel="held-out E",
+        if Path(result["character"]).stem == TARGET_CHARACTER:
+            ax.axhline(TARGET, color="k", linestyle=":", linewidth=1, label=f"issue 21's {TARGET:g} within one mesh")
+        top = 1.5 * max(max(result["best"].values()), *(p["held_out_error"] for p in result["exported"]))
+        ax.set(xscale="log", xlabel="λ (× mean feature variance)", ylabel="held-out E", ylim=(0, top),
                title=f"{Path(result['character']).stem} ({result['held_out_frames']} held-out frames)")
-        ax.legend(fontsize=7)
+        handles, labels = ax.get_legend_handles_labels()
+        lines = len(result["curves"])  # the curves' legend is the figure's; the lines' the panel's
+        ax.legend(handles[lines:], labels[lines:], fontsize=7)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    curves = len(results[0]["curves"])
+    figure.legend(handles[:curves], labels[:curves], loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4,
+                  fontsize=8, frameon=False)
     figure.savefig(path, dpi=110, bbox_inches="tight")
 
 
