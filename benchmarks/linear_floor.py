@@ -46,7 +46,6 @@ from artprt.exporter.metrics import coefficient_weights
 from artprt.runtime.features import PoseFeatures
 from artprt.runtime.transforms import quat_multiply, quat_to_matrix
 
-RIDGES = RIDGE_GRID  # the export's grid of λ
 DYNAMIC_WEIGHT = 0.1
 LOCAL_HOPS = (1, 2, 3, 4, 6)
 TARGET, TARGET_CHARACTER = 0.07, "RobotExpressive"  # issue 21: held-out E within one mesh's raw transfer
@@ -80,7 +79,7 @@ def chained_features(character, features, frames):
 
 
 def ridge_squares(features, transfer, held_features, held_transfer, weights=None):
-    """Held-out squared error at every λ of RIDGES of the ridge regression of ``transfer``
+    """Held-out squared error at every λ of RIDGE_GRID of the ridge regression of ``transfer``
     on ``features``, each training frame weighing ``weights`` (default: alike), in closed
     form with one eigendecomposition for the grid. The exporter's fit has no frame weights."""
     weights = np.ones(len(features)) if weights is None else weights
@@ -92,7 +91,7 @@ def ridge_squares(features, transfer, held_features, held_transfer, weights=None
     variances, axes = np.linalg.eigh(weighted.T @ centred)
     projected = axes.T @ (weighted.T @ (transfer - mean_transfer))
     held, residual = (held_features - mean_features) @ axes, held_transfer - mean_transfer
-    return np.array([np.sum(((held / (variances + ridge * scale)) @ projected - residual) ** 2) for ridge in RIDGES])
+    return np.array([np.sum(((held / (variances + ridge * scale)) @ projected - residual) ** 2) for ridge in RIDGE_GRID])
 
 
 def local_squares(character, features, x, transfer, x_held, held_transfer, hops):
@@ -103,7 +102,7 @@ def local_squares(character, features, x, transfer, x_held, held_transfer, hops)
     nodes, parents = character.rig.mesh.palette_nodes, character.skeleton.parents
     column = {int(joint): 9 * k for k, joint in enumerate(features.joints)}
     coefficients = transfer.shape[1] // character.mesh.vertex_count
-    total = np.zeros(len(RIDGES))
+    total = np.zeros(len(RIDGE_GRID))
     for entry in np.unique(entries):
         near = {int(nodes[entry])}
         for _ in range(hops):
@@ -157,7 +156,7 @@ def measure(name, cache, jobs):
     exported = [exported_error(source, train, held, budget, cache, jobs) for budget in (1.0, mesh_mb)]
     return {"name": "linear_floor", "character": name, "vertices": character.mesh.vertex_count,
             "training_frames": len(frames), "clip_frames": len(clips), "held_out_frames": len(held_frames),
-            "features": x.shape[1], "ridges": RIDGES.tolist(), "curves": curves, "best": best, "exported": exported,
+            "features": x.shape[1], "ridges": RIDGE_GRID.tolist(), "curves": curves, "best": best, "exported": exported,
             # the proposed bound: the reduction's loss, against the full linear model on the same frames
             "within_mesh_over_full_linear": exported[1]["held_out_error"] / best["default"]}
 
