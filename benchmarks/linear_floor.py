@@ -91,7 +91,8 @@ def ridge_squares(features, transfer, held_features, held_transfer, weights=None
     variances, axes = np.linalg.eigh(weighted.T @ centred)
     projected = axes.T @ (weighted.T @ (transfer - mean_transfer))
     held, residual = (held_features - mean_features) @ axes, held_transfer - mean_transfer
-    return np.array([np.sum(((held / (variances + ridge * scale)) @ projected - residual) ** 2) for ridge in RIDGE_GRID])
+    return np.array([np.sum(((held / (variances + ridge * scale)) @ projected - residual) ** 2)
+                     for ridge in RIDGE_GRID])
 
 
 def local_squares(character, features, x, transfer, x_held, held_transfer, hops):
@@ -132,7 +133,8 @@ def measure(name, cache, jobs):
     clips = select_samples(character, parse_clip_list(train), 30.0)
     frames = clips + dynamic_samples(character, clips, len(clips), AUGMENT_SEED)
     held_frames = select_samples(character, parse_clip_list(held), 30.0)
-    transfer, held_transfer = baked(character, frames, 256, cache, jobs), baked(character, held_frames, 1024, cache, jobs)
+    transfer = baked(character, frames, 256, cache, jobs)
+    held_transfer = baked(character, held_frames, 1024, cache, jobs)
     features = PoseFeatures(character.skeleton, "matrix")
     x, x_held = frame_features(character, features, frames), frame_features(character, features, held_frames)
     chained = np.hstack([x, chained_features(character, features, frames)])
@@ -194,7 +196,8 @@ def plot(results, path):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("characters", nargs="*", default=["RobotExpressive.glb", "Fox.glb"], help="file names in ../shared/assets")
+    parser.add_argument("characters", nargs="*", default=["RobotExpressive.glb", "Fox.glb"],
+                        help="file names in ../shared/assets")
     parser.add_argument("--cache", type=Path, help="bake cache (default: the user's)")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
