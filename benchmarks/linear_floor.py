@@ -8,7 +8,7 @@ frames (the default's), the full linear model's held-out E at every λ of the ex
 grid (none of them chosen by cross-validation: the curve shows the best λ for the
 held-out clips themselves), trained:
 
-- ``default``: as the export trains, on the clips and one dynamic pose per clip frame;
+- ``default``: as the export trains, on the clips and its dynamic poses (one per clip frame);
 - ``clips``: on the clips alone;
 - ``dynamic weighted 0.1``: the dynamic poses weigh a tenth of a clip frame in the sums;
 - ``chained features``: each joint's rotation composed with its parent's added to the
@@ -38,7 +38,7 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, write_results  # benc
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export, frame_features
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, export, frame_features
 from artprt.exporter.fit import RIDGE_GRID
 from artprt.exporter.frames import dynamic_samples, parse_clip_list, pose_of, select_samples
 from artprt.exporter.joint_frames import frame_entries, to_joint_frames
@@ -101,7 +101,8 @@ def local_squares(character, features, x, transfer, x_held, held_transfer, hops)
     locality (λ in units of those features' mean variance)."""
     entries = frame_entries(character.rig)
     nodes, parents = character.rig.mesh.palette_nodes, character.skeleton.parents
-    column = {int(joint): 9 * k for k, joint in enumerate(features.joints)}
+    width = features.count // len(features.joints)  # features per joint
+    column = {int(joint): width * k for k, joint in enumerate(features.joints)}
     coefficients = transfer.shape[1] // character.mesh.vertex_count
     total = np.zeros(len(RIDGE_GRID))
     for entry in np.unique(entries):
@@ -109,7 +110,7 @@ def local_squares(character, features, x, transfer, x_held, held_transfer, hops)
         for _ in range(hops):
             near |= {int(parents[n]) for n in near if parents[n] >= 0} | {
                 j for j, p in enumerate(parents) if int(p) in near}
-        columns = np.array(sorted(column[j] + k for j in near if j in column for k in range(9)), dtype=np.int64)
+        columns = np.array(sorted(column[j] + k for j in near if j in column for k in range(width)), dtype=np.int64)
         rows = (np.flatnonzero(entries == entry)[:, None] * coefficients + np.arange(coefficients)).ravel()
         if len(columns) == 0:  # no joint near enough: the mean
             total += np.sum((held_transfer[:, rows] - transfer[:, rows].mean(axis=0)) ** 2)
@@ -130,11 +131,12 @@ def measure(name, cache, jobs):
     source = SHARED / name
     train, held = STANDARD_SPLITS[name]
     character = load_character(source)
-    clips = select_samples(character, parse_clip_list(train), 30.0)
-    frames = clips + dynamic_samples(character, clips, len(clips), AUGMENT_SEED)
-    held_frames = select_samples(character, parse_clip_list(held), 30.0)
-    transfer = baked(character, frames, 256, cache, jobs)
-    held_transfer = baked(character, held_frames, 1024, cache, jobs)
+    default = ExportOptions()  # the training the export gives, rays and made poses alike
+    clips = select_samples(character, parse_clip_list(train), default.fps)
+    frames = clips + dynamic_samples(character, clips, augmented_poses(default, len(clips)), AUGMENT_SEED)
+    held_frames = select_samples(character, parse_clip_list(held), default.fps)
+    transfer = baked(character, frames, default.rays, cache, jobs)
+    held_transfer = baked(character, held_frames, default.validate_rays, cache, jobs)
     features = PoseFeatures(character.skeleton, "matrix")
     x, x_held = frame_features(character, features, frames), frame_features(character, features, held_frames)
     chained = np.hstack([x, chained_features(character, features, frames)])
