@@ -17,16 +17,22 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__
+from .format.errors import ArtprtError
 
 BAD_INPUT = 2
 INVALID = 1
 INTERRUPTED = 130
 TERMINATED = 128 + signal.SIGTERM
 GLTF_SUFFIXES = (".glb", ".gltf")
+# the extra that installs each third-party module a command may need (pyproject.toml)
+EXTRAS = {"scipy": "export", "trimesh": "export", "pygltflib": "export", "embreex": "export", "tqdm": "export",
+          "PIL": "export", "DracoPy": "export", "skimage": "export", "moderngl": "gpu", "OpenEXR": "lights",
+          "imagecodecs": "lights", "matplotlib": "preview", "imageio": "preview", "imageio_ffmpeg": "preview",
+          "distributed": "cluster", "pyglet": "viewer", "meshoptimizer": "meshopt"}
 FLAGS = {"held_out": "--clips", "frames": "--max-frames", "ridge": "--lambda", "store_clips": "--no-clips"}
 
 
-class UsageError(Exception):
+class UsageError(ArtprtError):
     """An input problem the CLI reports in one line."""
 
 
@@ -54,13 +60,22 @@ def main(argv=None):
 
 def _run(args):
     """The sub-command's exit code; whatever goes wrong with the input ends in one line."""
+    from .format.errors import ArtprtError
+
     try:
         return args.run(args) or 0
     except BrokenPipeError:  # the reader went away (``| head``): not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except _input_errors() as exc:
+    except (ArtprtError, OSError) as exc:  # every bad-input error names its file or option
         _say(f"artprt: error: {_message(exc)}", sys.stderr)
+        return BAD_INPUT
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        _say(f"artprt: error: artprt {args.command} needs the {extra!r} extra ({exc.name} is not installed): "
+             f"pip install 'artprt[{extra}]'", sys.stderr)
         return BAD_INPUT
     except Terminated:
         _say("artprt: terminated", sys.stderr)
@@ -70,27 +85,10 @@ def _run(args):
         return INTERRUPTED
 
 
-def _input_errors():
-    """Every error class that means bad input (each names its file or option). Only
-    evaluated when something was raised, so a command imports no more than it uses."""
-    from .exporter import GltfError
-    from .exporter.evaluate import EvaluationError
-    from .exporter.frames import SpanError
-    from .runtime.light_files import LightSourceError
-    from .exporter.options import OptionError
-    from .format import FormatError
-    from .preview import PreviewError
-    from .runtime.lighting import LightingError
-
-    return (UsageError, GltfError, FormatError, SpanError, PreviewError, EvaluationError, LightingError,
-            LightSourceError, OptionError, OSError)
-
-
 def _message(exc):
     """The error's line; an options field is spelled as its flag."""
-    from .exporter.options import OptionError  # imported already by _input_errors
-
-    if isinstance(exc, OptionError):
+    options = sys.modules.get(f"{__package__}.exporter.options")  # loaded if one of its errors was raised
+    if options is not None and isinstance(exc, options.OptionError):
         return f"{FLAGS.get(exc.field, '--' + exc.field.replace('_', '-'))} {exc.problem}"
     return str(exc)
 
@@ -139,7 +137,7 @@ def _parser():
     parser = _Parser(prog="artprt", description=(
         "Precomputed radiance transfer for skinned, animated glTF characters."))
     parser.add_argument("--version", action="version", version=f"artprt {__version__}")
-    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND", dest="command")
 
     inspect = commands.add_parser("inspect", help="what is in a glTF character or a .prt asset")
     inspect.add_argument("file", type=Path, help="a .glb, .gltf or .prt file")

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..format import read_asset
+from ..format.errors import ArtprtError
 from ..runtime.character import open_exported
 from ..runtime.features import PoseFeatures
 from .asset_content import check_exported_from
@@ -34,7 +35,7 @@ from .speed import frame_timings
 SETS = ("training", "held_out", "dynamic", "walks")
 
 
-class EvaluationError(ValueError):
+class EvaluationError(ArtprtError):
     """Bad evaluation input, with a one-line message naming the file or option."""
 
 

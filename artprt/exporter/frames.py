@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..format.errors import ArtprtError
 from ..runtime import blend_poses
 from ..runtime.transforms import quat_slerp
 
@@ -29,7 +30,7 @@ MAX_FRAMES = 100_000  # frames one selection may hold: 55 minutes of clips at 30
 ESCAPE = re.compile(r"\\([\\@,])")  # in a clip name: \@ \, and \\ stand for @ , and \
 
 
-class SpanError(ValueError):
+class SpanError(ArtprtError):
     """A clip span or frame option that cannot be what the user meant."""
 
 

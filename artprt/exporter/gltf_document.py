@@ -26,6 +26,7 @@ from urllib.parse import unquote, urlsplit
 import numpy as np
 
 from ..format.container import open_regular
+from ..format.errors import ArtprtError
 from . import gltf_compression
 from .gltf_compression import MESHOPT
 
@@ -61,7 +62,7 @@ _SHORT_REPR = reprlib.Repr()
 _SHORT_REPR.maxlevel, _SHORT_REPR.maxstring, _SHORT_REPR.maxlong, _SHORT_REPR.maxother = 3, 100, 40, 100
 
 
-class GltfError(ValueError):
+class GltfError(ArtprtError):
     """A glTF file that cannot be read as it is; the message names file and JSON path."""
 
     def __init__(self, file, path, message):

@@ -3,10 +3,12 @@ made, raising :class:`OptionError` naming the field, so a caller of the API and 
 command line get the same one-line message (the CLI spells the field as its flag)."""
 
 import numbers
+
+from ..format.errors import ArtprtError
 from math import isfinite
 
 
-class OptionError(ValueError):
+class OptionError(ArtprtError):
     """An option out of range: ``field`` (the dataclass field) and what is wrong with it."""
 
     def __init__(self, field, problem):

@@ -1,7 +1,13 @@
-"""The one error type of the .prt format, and the escaping of text read from files."""
+"""The base of every bad-input error, the one error type of the .prt format, and the
+escaping of text read from files."""
 
 
-class FormatError(ValueError):
+class ArtprtError(ValueError):
+    """Bad input of any kind (a file, an option, an argument): ``str`` is one line that
+    names what is wrong. Every room's error derives from it, so the CLI catches one type."""
+
+
+class FormatError(ArtprtError):
     """A .prt file (or tensors about to become one) that breaks the format.
 
     ``str`` is ``FILE: FIELD: problem`` on one line: characters a hostile file could use

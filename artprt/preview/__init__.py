@@ -6,6 +6,8 @@ It imports the runtime (and moderngl, matplotlib, Pillow and imageio where used)
 never the exporter, and the runtime core never imports it.
 """
 
+from ..format.errors import ArtprtError
 
-class PreviewError(ValueError):
+
+class PreviewError(ArtprtError):
     """Bad preview input, with a one-line message naming the file or option."""

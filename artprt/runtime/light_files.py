@@ -13,13 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..format.errors import ArtprtError
 from .lighting import PRESETS, Lighting, LightingError, rgb_triplets
 
 IMAGE_SUFFIXES = (".hdr", ".exr")
 SUFFIXES = IMAGE_SUFFIXES + (".json",)
 
 
-class LightSourceError(ValueError):
+class LightSourceError(ArtprtError):
     """A lighting file that cannot be used; the message names the file and the field."""
 
     def __init__(self, file, path, message):

@@ -14,6 +14,7 @@ from math import pi, sqrt
 
 import numpy as np
 
+from ..format.errors import ArtprtError
 from ..format.metadata import SH_CONVENTION
 from . import sh
 
@@ -29,7 +30,7 @@ _L2_CONSTANTS = np.array([1 / (2 * sqrt(pi))] + [sqrt(3) / (2 * sqrt(pi))] * 3
                          + [sqrt(15) / (2 * sqrt(pi)), sqrt(15) / (4 * sqrt(pi))])
 
 
-class LightingError(ValueError):
+class LightingError(ArtprtError):
     """A lighting description that cannot be used; ``field`` names the offending part."""
 
     def __init__(self, field, problem):

@@ -17,6 +17,8 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote, unquote, urlsplit
 
+from ..format.errors import ArtprtError
+
 WEB_ROOT = Path(__file__).resolve().parent / "web"
 THREE = WEB_ROOT / "node_modules" / "three"
 PAGE_SUFFIXES = {".html": "text/html", ".js": "text/javascript", ".json": "application/json"}
@@ -25,7 +27,7 @@ ASSET_TYPES = {".glb": "model/gltf-binary", ".gltf": "model/gltf+json", ".prt": 
                ".webp": "image/webp", ".ktx2": "image/ktx2"}
 
 
-class WebError(ValueError):
+class WebError(ArtprtError):
     """Bad ``artprt web`` input, in one line naming the file."""
 
 
