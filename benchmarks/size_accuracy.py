@@ -33,8 +33,8 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export, write
 from artprt.exporter.bake import bake
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import Model
-from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, JOINT_BLOCKS, BlockSpectra, block_encodings,
-                                    block_model, block_rows, joint_block_rows)
+from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, BlockSpectra, block_model, block_rows,
+                                    joint_block_rows)
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
 from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, frame_features
 from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
@@ -48,11 +48,10 @@ BLOCK_GRID = {"pose_components": (32, 64), "block_size": (256, 512), "block_pose
               "vertex_components": (8, 12, 16, 24, 32)}
 JOINT_BLOCK_GRID = {**BLOCK_GRID, "block_size": JOINT_BLOCK_SIZES}
 BLOCK_CHOICE = BLOCK_ENCODINGS[-1]  # int8 throughout: the smallest, and within 1 % of float16 (exporter/blocks.py)
-JOINT_BLOCK_CHOICE = block_encodings(JOINT_BLOCKS)[-1]
 
 
 def encoding_label(choice):
-    basis, coefficients = choice["model/vertex_basis"], choice["model/coefficients"]
+    basis, coefficients = choice["vertex_basis"], choice["coefficients"]
     return basis if basis == coefficients else f"{basis} basis, {coefficients} coefficients"
 
 
@@ -128,7 +127,7 @@ def measure(name, asset, options):
                          BLOCK_CHOICE)
     joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth, np.empty_like(truth))  # E is the same there
     joints = block_sweep(run, joint_truth, joint_frame_fits(run), JOINT_BLOCK_GRID, joint_block_rows,
-                         JOINT_BLOCK_CHOICE)
+                         BLOCK_CHOICE)
 
     def point(method_name):
         method, row = run.methods[method_name], scores.summary(method_name)

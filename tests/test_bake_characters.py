@@ -7,7 +7,7 @@ from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake, posed_frames
 from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
-from conftest import shared_asset
+from helpers import shared_asset
 from sh_reference import monte_carlo_transfer
 from test_bake import energies
 

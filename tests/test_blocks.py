@@ -66,7 +66,7 @@ def test_truncation_estimate_is_the_error_against_the_fit_on_training_frames(fit
 
 def test_quantization_estimate_is_the_error_storage_adds_on_training_frames(fitted):
     _, features, _, spectra = fitted
-    encodings = {"blocks/basis": "I8", "blocks/coefficients": "I8", "blocks/projection": "I8"}
+    encodings = {"basis": "I8", "coefficients": "I8", "projection": "I8"}
     exact, stored = block_model(spectra, 4, 8, {}), block_model(spectra, 4, 8, encodings)
     estimate = block_quantization_error(stored, spectra)
     squared = weighted_squares(stored.runtime_model().evaluate_batch(features),
@@ -78,7 +78,7 @@ def test_quantization_estimate_is_the_error_storage_adds_on_training_frames(fitt
 def test_smaller_blocks_cost_error_and_save_bytes(fitted):
     _, features, _, spectra = fitted
     full = spectra.fit.predict(features)
-    models = [block_model(spectra, r, k, {"blocks/basis": "I8", "blocks/coefficients": "F16"})
+    models = [block_model(spectra, r, k, {"basis": "I8", "coefficients": "F16"})
               for r, k in ((2, 2), (4, 6), (6, 16))]
     errors = [transfer_error(m.runtime_model().evaluate_batch(features), full) for m in models]
     assert errors == sorted(errors, reverse=True) and errors[-1] < 0.05
@@ -126,7 +126,7 @@ def test_pruning_by_bounds_chooses_what_an_exhaustive_search_chooses(fitted, ask
 def test_block_runtime_paths_agree(fitted):
     """evaluate, evaluate_batch, and a crowd's folded weights (what the GPU reads) and radiance."""
     _, features, _, spectra = fitted
-    model = block_model(spectra, 4, 8, {"blocks/basis": "I8"}).runtime_model()
+    model = block_model(spectra, 4, 8, {"basis": "I8"}).runtime_model()
     lights = np.random.default_rng(1).normal(size=(3, 16, 3)).astype(np.float32)
     batch = model.evaluate_batch(features[:3])
     work, weights = model.new_work(3), np.empty((model.block_count, 3, 3, model.vertex_components), np.float32)

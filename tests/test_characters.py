@@ -5,7 +5,7 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.samples.sample_character import SAMPLE_PATH, build_sample_character
-from conftest import shared_asset
+from helpers import shared_asset
 from gltf_reference import Reference
 
 EXPECTED = {  # vertices, joints, clips — from ../shared/assets/ATTRIBUTION.md

@@ -7,14 +7,10 @@ import sys
 import numpy as np
 import pytest
 import trimesh
+from helpers import HANG_GUARD_S, artprt
 
 from artprt.exporter import load_character
 from artprt.samples.sample_character import SAMPLE_PATH
-
-
-def artprt(*args):
-    return subprocess.run([sys.executable, "-m", "artprt", *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
 
 
 def test_inspect_json_reports_the_character():
@@ -47,7 +43,7 @@ def test_pose_writes_the_skinned_mesh_in_vertex_order(tmp_path, suffix):
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, args, message):
     result = subprocess.run([sys.executable, "-m", "artprt", *map(str, args)], cwd=tmp_path,
-                            capture_output=True, text=True, timeout=120)
+                            capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr

@@ -5,7 +5,7 @@ import pytest
 
 from artprt.exporter import load_character
 from artprt.samples.sample_character import SAMPLE_PATH
-from test_cli import artprt
+from helpers import artprt
 
 
 def test_bake_writes_the_npz_and_a_rerun_comes_from_the_cache(tmp_path):

@@ -15,7 +15,7 @@ from rigs import two_bone_rig, write
 
 from artprt.format import asset_bytes, read_asset
 from artprt.samples.sample_character import SAMPLE_PATH
-from test_cli import artprt
+from helpers import HANG_GUARD_S, artprt
 
 
 def assert_one_line(result, *fragments, code=2):
@@ -64,7 +64,7 @@ def rewritten(asset, path, change=None, drop_hash=False):
 def test_bad_input_ends_in_one_line(tmp_path, args, code, fragments):
     os.mkfifo(tmp_path / "fifo.prt")  # read without a writer, it would block forever
     result = subprocess.run([sys.executable, "-m", "artprt", *map(str, args)], cwd=tmp_path,
-                            capture_output=True, text=True, timeout=120)
+                            capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert_one_line(result, *fragments, code=code)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo.prt"]
 
@@ -118,12 +118,12 @@ def test_pose_refuses_to_write_over_its_input_by_any_name(tmp_path):
     os.link(character, tmp_path / "hard.glb")
     for source, output in (("X.glb", "X.glb"), ("X.glb", "link.glb"), ("link.glb", "./X.glb"), ("X.glb", "hard.glb")):
         result = subprocess.run([sys.executable, "-m", "artprt", "pose", source, "-o", output], cwd=tmp_path,
-                                capture_output=True, text=True, timeout=120)
+                                capture_output=True, text=True, timeout=HANG_GUARD_S)
         assert_one_line(result, f"-o {Path(output)}: is the input {source}")
     assert character.read_bytes() == SAMPLE_PATH.read_bytes()
 
 
-def terminated(args, ready, timeout=120):
+def terminated(args, ready, timeout=HANG_GUARD_S):
     """Run artprt, send SIGTERM once ``ready()`` holds (a write is under way), and
     return the finished process with its stderr."""
     process = subprocess.Popen([sys.executable, "-m", "artprt", *map(str, args)],

@@ -45,14 +45,14 @@ def test_names_outside_the_schema_and_counts_beyond_its_dtypes_are_refused():
 
 
 def test_int8_model_tensors_are_decoded_and_index_tensors_kept():
-    arrays = {"blocks/coefficients": np.linspace(-1, 1, 2 * 3 * 4 * 2).reshape(2, 3, 4, 2),
-              "blocks/rows": np.arange(5, dtype=np.uint16)}
+    arrays = {"coefficients": np.linspace(-1, 1, 2 * 3 * 4 * 2).reshape(2, 3, 4, 2),
+              "rows": np.arange(5, dtype=np.uint16)}
     for name in ("feature_mean", "pose_basis", "projection", "basis"):
-        arrays[f"blocks/{name}"] = np.ones((2, 2, 2) if name in ("projection", "basis") else (2,) * (1 + (name == "pose_basis")))
-    stored = codec.model_tensors(arrays, {"blocks/coefficients": "I8"})
+        arrays[name] = np.ones((2, 2, 2) if name in ("projection", "basis") else (2,) * (1 + (name == "pose_basis")))
+    stored = codec.model_tensors("blocks", arrays, {"coefficients": "I8"})
     assert stored["blocks/coefficients"].dtype == np.int8 and BY_NAME["blocks/coefficients"].block_scales
     assert stored["blocks/coefficients.scale"].shape == (2, 2)
     group, decoded = codec.model_arrays(stored)
     assert group == "blocks" and decoded["rows"].dtype == np.uint16
-    np.testing.assert_allclose(decoded["coefficients"], arrays["blocks/coefficients"],
+    np.testing.assert_allclose(decoded["coefficients"], arrays["coefficients"],
                                atol=float(stored["blocks/coefficients.scale"].max()) / 2 + 1e-7)

@@ -21,7 +21,7 @@ from artprt.runtime import Character
 from artprt.runtime.features import PoseFeatures
 from artprt.runtime.sh import clamped_cosine
 from artprt.samples.sample_character import SAMPLE_PATH
-from test_cli import artprt
+from helpers import artprt
 
 HELD_OUT = "crouch@50%:100%"
 GT_RAYS = 96

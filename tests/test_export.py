@@ -14,8 +14,8 @@ from artprt.exporter.metrics import transfer_error
 from artprt.format import validate_asset
 from artprt.runtime.character import Character
 from artprt.samples.sample_character import SAMPLE_PATH
-from conftest import shared_asset
-from test_cli import artprt
+from helpers import shared_asset
+from helpers import artprt
 
 
 @pytest.fixture(scope="module")

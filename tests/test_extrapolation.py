@@ -12,7 +12,7 @@ from prt_assets import block_tensors, tiny_metadata
 
 from artprt.exporter.fit import training_ranges
 from artprt.format import FormatError, asset_bytes, validate_asset, write_asset
-from artprt.format.codec import model_tensors
+from artprt.format.codec import model_arrays, model_tensors
 from artprt.format.metadata import SCHEMA_VERSION
 from artprt.runtime import Character
 from artprt.runtime.lighting import Lighting
@@ -84,10 +84,10 @@ def test_no_training_pose_is_clamped_whatever_the_encoding_and_batch(encoding):
     features = rng.normal(size=(2000, 90)) * rng.uniform(0.1, 2.0, size=90)
     mean = features.mean(axis=0)
     axes = np.linalg.svd(features - mean, full_matrices=False)[2][:24].T
-    arrays = {"model/feature_mean": mean, "model/pose_basis": axes,
-              "model/coefficients": rng.normal(size=(4, 9, 25)), "model/vertex_basis": rng.normal(size=(30, 4))}
-    tensors = model_tensors(arrays, {"model/pose_basis": encoding, "model/feature_mean": encoding})
-    boxes = training_ranges(tensors, "model", features)
+    arrays = {"feature_mean": mean, "pose_basis": axes, "coefficients": rng.normal(size=(4, 9, 25)),
+              "vertex_basis": rng.normal(size=(30, 4))}
+    tensors = model_tensors("model", arrays, {"pose_basis": encoding, "feature_mean": encoding})
+    boxes = model_tensors("model", training_ranges(model_arrays(tensors)[1], features), {})
     plain = model_from_tensors(tensors)
     boxed = model_from_tensors({**tensors, **boxes})
     for batch in (1, 7, 32, len(features)):

@@ -104,8 +104,8 @@ def test_quantized_models_stay_within_their_documented_error():
     x, y, groups, _ = linear_data(frames=120, features=10)
     fit = LinearTransferFit(pose_components=6).fit(sums_of(x, y, groups))
     exact = reduce_vertices(fit, 12).runtime_model()
-    half = reduce_vertices(fit, 12, {"model/vertex_basis": "F16", "model/coefficients": "F16"}).runtime_model()
-    eight = reduce_vertices(fit, 12, {"model/vertex_basis": "I8"})
+    half = reduce_vertices(fit, 12, {"vertex_basis": "F16", "coefficients": "F16"}).runtime_model()
+    eight = reduce_vertices(fit, 12, {"vertex_basis": "I8"})
     stored = eight.stored()
     for f in x[:5]:
         t, z = exact.evaluate(f), exact.coefficients @ exact.pose_coordinates(f).copy()
@@ -164,7 +164,7 @@ def test_rank_deficient_features_are_clamped_not_divided_by_zero():
     for fit in (LinearTransferFit(ridge=0.0).fit(sums), LinearTransferFit(pose_components=50).fit(sums)):
         assert np.all(np.isfinite(fit.coefficients_)) and fit.components_ == 6
     reduced = reduce_vertices(LinearTransferFit(pose_components=50).fit(sums), 10_000)
-    assert reduced.pose_components == 6 and np.all(np.isfinite(reduced.arrays["model/coefficients"]))
+    assert reduced.pose_components == 6 and np.all(np.isfinite(reduced.arrays["coefficients"]))
 
 
 def test_a_target_is_met_even_when_the_smallest_candidates_lose_it_to_quantization():

@@ -16,7 +16,7 @@ from artprt.runtime import Character
 from artprt.runtime.render import Renderer
 from artprt.runtime.skinning import SkinnedMesh, SkinningWork
 from artprt.samples.gltf_builder import GltfBuilder
-from conftest import shared_asset
+from helpers import shared_asset
 
 # A strip of unindexed triangles along +Y across the joint at y = 1, corners weighted
 # from joint 0 to joint 1, so the bend reshapes the triangles that span the joint.

@@ -3,7 +3,7 @@ clips a runtime can play without the glTF."""
 
 import numpy as np
 import pytest
-from conftest import shared_asset
+from helpers import shared_asset
 from prt_assets import model_arrays
 
 from artprt.exporter import load_character

@@ -1,19 +1,13 @@
 """artprt inspect and validate on .prt files, as a user runs them."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+from helpers import artprt
 from prt_assets import tiny_metadata, tiny_tensors
 
 from artprt.format import write_asset
 from artprt.format.metadata import SCHEMA_VERSION
-
-
-def artprt(*args):
-    return subprocess.run([sys.executable, "-m", "artprt", *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
 
 
 @pytest.fixture

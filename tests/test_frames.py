@@ -6,7 +6,7 @@ import pytest
 from artprt.exporter import GltfError, load_character
 from artprt.exporter.frames import ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
 from artprt.samples.sample_character import SAMPLE_PATH
-from conftest import shared_asset
+from helpers import shared_asset
 
 
 @pytest.fixture(scope="module")

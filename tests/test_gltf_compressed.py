@@ -15,7 +15,7 @@ from artprt.exporter import GltfError, load_character
 from artprt.exporter import gltf_compression
 from artprt.exporter.gltf_document import Document
 from artprt.samples.sample_character import SAMPLE_PATH
-from conftest import shared_asset
+from helpers import shared_asset
 from gltf_variants import DRACO, MESHOPT, QUANTIZATION, draco_variant, meshopt_variant, quantized_variant
 
 VARIANTS = {"draco": draco_variant, "meshopt": meshopt_variant, "quantized": quantized_variant}

@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pygltflib
 import pytest
-from conftest import shared_asset
+from helpers import shared_asset
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import posed_frames

@@ -20,8 +20,7 @@ from artprt.runtime import Character
 from artprt.runtime.lighting import PRESETS, Lighting
 from artprt.preview.camera import crowd_layout
 from artprt.samples.sample_character import SAMPLE_PATH
-from conftest import shared_asset
-from test_cli import artprt
+from helpers import HANG_GUARD_S, artprt, shared_asset
 
 HELD_OUT = [PoseSample("crouch", t) for t in (1.1, 1.4, 1.7, 1.95)]
 
@@ -198,7 +197,7 @@ def test_the_demo_exports_plays_and_compares_on_its_own(tmp_path):
 def test_the_viewer_without_a_display_says_so_and_opens_nothing(sample_asset):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     result = subprocess.run([sys.executable, "-m", "artprt", "view", SAMPLE_PATH, sample_asset[0], "--clip", "walk"],
-                            capture_output=True, text=True, timeout=120, env=env)
+                            capture_output=True, text=True, timeout=HANG_GUARD_S, env=env)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         "artprt: error: no display (DISPLAY and WAYLAND_DISPLAY are unset): use artprt play to render a video instead"]

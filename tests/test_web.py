@@ -24,7 +24,7 @@ from contextlib import contextmanager
 
 import numpy as np
 import pytest
-from conftest import shared_asset
+from helpers import HANG_GUARD_S, shared_asset
 from prt_mutations import flip, inflate_number, set_header_length, splice, truncate
 
 from artprt.exporter.baselines import ambient_occlusion
@@ -369,7 +369,7 @@ def test_the_cli_refuses_bad_input_in_one_line(sample_blocks_asset, tmp_path, ar
     not_the_source.write_bytes(b"glTF" + bytes(60))
     values = {"asset": sample_blocks_asset, "glb": SAMPLE_PATH, "not_the_source": not_the_source}
     result = subprocess.run([sys.executable, "-m", "artprt", "web", *(a.format(**values) for a in arguments),
-                             "--no-browser"], capture_output=True, text=True, timeout=120)
+                             "--no-browser"], capture_output=True, text=True, timeout=HANG_GUARD_S)
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
     assert "Traceback" not in result.stderr

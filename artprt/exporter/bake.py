@@ -21,9 +21,9 @@ import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 from threadpoolctl import threadpool_limits
-from tqdm import tqdm
 
 from ..format.atomic import atomic_file
+from ..preview.progress import progress_bar
 from ..runtime.sh import MAX_ORDER, rotate_sh, sh_basis
 from .bake_cache import frame_key, settings_digest
 from .frames import pose_of
@@ -286,7 +286,7 @@ class BakedFrames:
         digest = settings_digest(settings, triangles)
         runner = (_ExecutorFrames(self.executor, triangles, settings) if self.executor is not None
                   else _ThreadedFrames(self.jobs, triangles, settings))
-        bar = tqdm(total=len(self.frames), unit="frame", desc="bake", disable=not self.progress)
+        bar = progress_bar(len(self.frames), "bake", "frame", enabled=self.progress)
         done, first_of, following = {}, {}, {}  # finished, not yet given; each key's first frame; repeats in flight
 
         def finish(index, key, frame_transfer):

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.schema import BLOCK_GROUPS
-from ..format.codec import index_dtype
-from .fit import Candidate, ReducedModel, model_bytes, range_shapes
+from ..format.codec import index_dtype, model_bytes
+from .fit import Candidate, ReducedModel, range_shapes
 from .joint_frames import frame_entries, strongest_entries
 from .metrics import coefficient_weights
 
@@ -37,15 +37,15 @@ BLOCK_VERTEX_GRID = (4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 28, 32)
 BLOCKS, JOINT_BLOCKS = BLOCK_GROUPS  # the asset's group: character frame (§3.5), joints' frames (§3.6)
 
 
-def block_encodings(group):
-    """The quantizations the search tries for a block model of ``group``."""
-    names = [f"{group}/{name}" for name in ("basis", "coefficients", "projection", "pose_basis")]
-    basis, coefficients = names[:2]
-    return (dict.fromkeys(names, "F32"), dict.fromkeys(names, "F16"), {**dict.fromkeys(names, "F16"), basis: "I8"},
-            {**dict.fromkeys(names, "F16"), basis: "I8", coefficients: "I8"}, dict.fromkeys(names, "I8"))
+def _block_encodings():
+    """The quantizations the search tries for a block model, by field."""
+    fields = ("basis", "coefficients", "projection", "pose_basis")
+    half = dict.fromkeys(fields, "F16")
+    return (dict.fromkeys(fields, "F32"), half, {**half, "basis": "I8"}, {**half, "basis": "I8", "coefficients": "I8"},
+            dict.fromkeys(fields, "I8"))
 
 
-BLOCK_ENCODINGS = block_encodings(BLOCKS)
+BLOCK_ENCODINGS = _block_encodings()
 
 
 def block_rows(mesh, block_size):
@@ -211,7 +211,7 @@ class BlockReduction:
                  block_vertex_grid=BLOCK_VERTEX_GRID):
         self.partitions, self.pose_grid = partitions, pose_grid
         in_joints = any(frames is not None for _, frames in partitions.values())
-        self.encodings = block_encodings(JOINT_BLOCKS if in_joints else BLOCKS)
+        self.encodings = BLOCK_ENCODINGS
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size
         self._tails = {}  # (a′, size, R) -> exact tails over K, for the search under way
@@ -242,11 +242,11 @@ class BlockReduction:
                 for r, bounds in spectra.tail_bounds(pose_grid, most).items():
                     for k in self.block_vertex_grid:
                         error = _error(fit, bounds[k])
-                        shapes = {f"{group}/feature_mean": (f,), f"{group}/pose_basis": (f, a),
-                                  f"{group}/projection": (b, a, r), f"{group}/coefficients": (b, k, c, r + 1),
-                                  f"{group}/basis": (b, size, k), **range_shapes(group, f, a)}
+                        shapes = {"feature_mean": (f,), "pose_basis": (f, a), "projection": (b, a, r),
+                                  "coefficients": (b, k, c, r + 1), "basis": (b, size, k), **range_shapes(f, a)}
                         for choice in self.encodings:
-                            yield Candidate(error, model_bytes(shapes, choice) + indices, (a, size, r, k), choice)
+                            yield Candidate(error, model_bytes(group, shapes, choice) + indices, (a, size, r, k),
+                                            choice)
 
     def refine(self, fits, candidates):
         """The ``candidates`` (in their order) with their exact errors: a′ by a′, so that
@@ -282,7 +282,7 @@ def block_model(spectra, pose_directions, vertex_components, encodings):
     layout = {"block_size": spectra.block_size, "block_count": spectra.block_count,
               "block_pose_components": pose_directions, **({"joint_frames": True} if spectra.frames is not None else {})}
     fit = spectra.fit
-    return ReducedModel(arrays, dict(encodings), fit.components_, vertex_components,
+    return ReducedModel(spectra.group, arrays, dict(encodings), fit.components_, vertex_components,
                         float(np.hypot(fit.cv_error_, truncation)), truncation, fit, layout)
 
 
@@ -306,12 +306,10 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
         squared += pose_tail + float(np.sum(sigma[kept:] ** 2))
     coefficients[:, :, :, 0] /= np.sqrt(fit.frames_)
     coefficients /= spectra.root_weights[None, None, :, None]
-    group = spectra.group
-    arrays = {f"{group}/feature_mean": fit.feature_mean_, f"{group}/pose_basis": fit.pose_basis_,
-              f"{group}/projection": projection, f"{group}/coefficients": coefficients, f"{group}/basis": basis,
-              f"{group}/rows": spectra.rows}
+    arrays = {"feature_mean": fit.feature_mean_, "pose_basis": fit.pose_basis_, "projection": projection,
+              "coefficients": coefficients, "basis": basis, "rows": spectra.rows}
     if spectra.frames is not None:
-        arrays[f"{group}/frames"] = spectra.frames
+        arrays["frames"] = spectra.frames
     return arrays, float(np.sqrt(squared / fit.training_energy_))
 
 
@@ -320,7 +318,7 @@ def block_quantization_error(model, spectra):
     under their encodings adds, in the same weighted metric: each vertex's slopes on the
     principal coordinates, decoded against exact (the pose basis's own rounding, common
     to every vertex, is left out)."""
-    basis, coefficients, projection = (f"{spectra.group}/{name}" for name in ("basis", "coefficients", "projection"))
+    basis, coefficients, projection = "basis", "coefficients", "projection"
     if all(model.encodings.get(n, "F32") == "F32" for n in (basis, coefficients, projection)):
         return 0.0
     decoded, arrays = model.runtime_model(), model.arrays

@@ -138,7 +138,7 @@ def model_metadata(character, options, features, settings, model, report, augmen
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
                 "vertex_components": model.vertex_components, **({"blocks": model.blocks} if model.blocks else {}),
-                "encodings": dict(model.encodings)},
+                "encodings": model.tensor_encodings()},
         "bake": {**settings.as_dict(), "fps": options.fps, "augment": augment, "augment_seed": AUGMENT_SEED},
         "training_clips": [str(s) for s in options.train or [ClipSpan(name) for name in character.clips]],
         "validation_clips": [str(s) for s in options.validate or []],

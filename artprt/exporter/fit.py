@@ -22,8 +22,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..format.codec import model_tensors, per_block_scales
-from ..format.quantize import decoded
+from ..format.codec import model_arrays, model_bytes, model_tensors, tensor_name
 from ..runtime.transfer_model import TransferModel, model_from_tensors
 from .frames import evenly_spread
 from .metrics import band_weights, coefficient_weights
@@ -374,9 +373,11 @@ def cross_validate(features, sketches, held_out, components, grid):
 
 @dataclass
 class ReducedModel:
-    """A model ready to store: its arrays, encodings, bytes and estimated error;
-    ``blocks`` describes a model of vertex blocks (None: one vertex basis)."""
+    """A model ready to store: the asset's ``group`` of it (``model``, ``blocks`` or
+    ``joint_blocks``), its arrays and encodings by field (``basis``, ...), bytes and
+    estimated error; ``blocks`` describes a model of vertex blocks (None: one vertex basis)."""
 
+    group: str
     arrays: dict
     encodings: dict
     pose_components: int
@@ -388,18 +389,14 @@ class ReducedModel:
     clamped: bool = True  # stores the boxes of its training poses' features and coordinates (FORMAT.md §3.4)
     _stored: dict = field(default=None, repr=False, compare=False)
 
-    @property
-    def group(self):
-        """The asset's group of the model: ``model``, ``blocks`` or ``joint_blocks``."""
-        return next(iter(self.arrays)).split("/", 1)[0]
-
     def stored(self):
         """The tensors as the asset stores them (encoded once; index tensors as they are),
         with the training poses' boxes when ``clamped``."""
         if self._stored is None:
-            tensors = model_tensors(self.arrays, self.encodings)
+            tensors = model_tensors(self.group, self.arrays, self.encodings)
             if self.clamped:
-                tensors.update(training_ranges(tensors, self.group, self.fit.training_features_))
+                boxes = training_ranges(model_arrays(tensors)[1], self.fit.training_features_)
+                tensors.update(model_tensors(self.group, boxes, {}))
             self._stored = tensors
         return self._stored
 
@@ -407,39 +404,43 @@ class ReducedModel:
     def bytes(self):
         floats = {name: a.shape for name, a in self.arrays.items() if a.dtype.kind not in "iu"}
         if self.clamped:
-            features = len(self.arrays[f"{self.group}/feature_mean"])
-            floats.update(range_shapes(self.group, features, self.pose_components))
-        return model_bytes(floats, self.encodings) + sum(
+            floats.update(range_shapes(len(self.arrays["feature_mean"]), self.pose_components))
+        return model_bytes(self.group, floats, self.encodings) + sum(
             a.nbytes for a in self.arrays.values() if a.dtype.kind in "iu")
 
     def describe(self):
         """What was chosen, as the export reports it."""
         return {"pose_components": self.pose_components, "vertex_components": self.vertex_components,
                 **({"blocks": dict(self.blocks)} if self.blocks else {}),
-                "encodings": dict(self.encodings), "model_bytes": self.bytes,
+                "encodings": self.tensor_encodings(), "model_bytes": self.bytes,
                 "estimated_error": self.estimated_error}
+
+    def tensor_encodings(self):
+        """The encodings by tensor name, as the asset's metadata and the report give them."""
+        return {tensor_name(self.group, f): e for f, e in self.encodings.items()}
 
     def runtime_model(self):
         return model_from_tensors(self.stored())
 
 
-def training_ranges(tensors, group, features):
+def training_ranges(stored, features):
     """The boxes (lows, highs) float32 of the training poses' features ``(2, F)`` and
-    principal coordinates ``(2, A)``, the coordinates computed as the runtime computes a
-    pose's (float32, from the stored mean and basis as decoded), both widened by a hair
+    principal coordinates ``(2, A)``, by field; the coordinates computed as the runtime
+    computes a pose's (float32, from ``stored``: the model's arrays as the asset decodes
+    them, ``codec.model_arrays``), both widened by a hair
     (:func:`_widened_box`) so that no training pose is clamped. The runtime answers a pose
     outside them as a pose within them instead of extrapolating linearly
     (docs/NOTEBOOK.md, "Extrapolation")."""
     features = np.asarray(features, dtype=np.float32)
-    coordinates = features - decoded(tensors, f"{group}/feature_mean")
-    if f"{group}/pose_basis" in tensors:
-        coordinates = coordinates @ decoded(tensors, f"{group}/pose_basis")
-    return {f"{group}/feature_range": _widened_box(features), f"{group}/coordinate_range": _widened_box(coordinates)}
+    coordinates = features - stored["feature_mean"]
+    if "pose_basis" in stored:
+        coordinates = coordinates @ stored["pose_basis"]
+    return {"feature_range": _widened_box(features), "coordinate_range": _widened_box(coordinates)}
 
 
-def range_shapes(group, features, coordinates):
+def range_shapes(features, coordinates):
     """The shapes of the boxes :func:`training_ranges` stores, for counting bytes."""
-    return {f"{group}/feature_range": (2, features), f"{group}/coordinate_range": (2, coordinates)}
+    return {"feature_range": (2, features), "coordinate_range": (2, coordinates)}
 
 
 def _widened_box(rows, margin=BOX_MARGIN):
@@ -454,9 +455,8 @@ def full_model(fit, encoding="F32", clamped=True):
     """The seed paper's full linear model: coefficients (V, C, A+1) on every principal
     coordinate along which the features vary, no vertex basis; with the training poses'
     boxes when ``clamped`` (the paper's has none)."""
-    arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
-              "model/coefficients": fit.coefficients_}
-    return ReducedModel(arrays, {"model/coefficients": encoding}, fit.components_, fit.shape_[0],
+    arrays = {"feature_mean": fit.feature_mean_, "pose_basis": fit.pose_basis_, "coefficients": fit.coefficients_}
+    return ReducedModel("model", arrays, {"coefficients": encoding}, fit.components_, fit.shape_[0],
                         fit.cv_error_, 0.0, fit, clamped=clamped)
 
 
@@ -497,36 +497,22 @@ def reduce_vertices(fit, vertex_components, encodings=None, spectrum=None, clamp
     coefficients = (directions * norms[:, None]).reshape(k, c, -1) / np.where(column > 0, column, 1.0)[None]
     tail = float(np.sum(sigma[k:] ** 2))
     truncation = np.sqrt(tail / fit.training_energy_)
-    arrays = {"model/feature_mean": fit.feature_mean_, "model/pose_basis": fit.pose_basis_,
-              "model/coefficients": coefficients, "model/vertex_basis": basis}
+    arrays = {"feature_mean": fit.feature_mean_, "pose_basis": fit.pose_basis_, "coefficients": coefficients,
+              "vertex_basis": basis}
     estimated = float(np.hypot(fit.cv_error_, truncation))
-    return ReducedModel(arrays, dict(encodings or {}), fit.components_, k, estimated, float(truncation), fit,
+    return ReducedModel("model", arrays, dict(encodings or {}), fit.components_, k, estimated, float(truncation), fit,
                         clamped=clamped)
 
 
 POSE_GRID = (4, 6, 8, 12, 16, 24, 32)
 VERTEX_GRID = (4, 8, 12, 16, 22, 32, 48, 64, 96, 128, 192, 256, 384, 512, 768, 1024)
 ENCODING_CHOICES = (
-    {"model/vertex_basis": "F32", "model/coefficients": "F32"},
-    {"model/vertex_basis": "F16", "model/coefficients": "F16"},
-    {"model/vertex_basis": "I8", "model/coefficients": "F16"},
-    {"model/vertex_basis": "I8", "model/coefficients": "I8"},
+    {"vertex_basis": "F32", "coefficients": "F32"},
+    {"vertex_basis": "F16", "coefficients": "F16"},
+    {"vertex_basis": "I8", "coefficients": "F16"},
+    {"vertex_basis": "I8", "coefficients": "I8"},
 )
-_ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
 SHORTLIST = 8  # candidates whose quantization is measured once one meets the ask
-
-
-def tensor_bytes(shape, encoding, per_block=False):
-    """Stored bytes of one tensor: its values, and an int8 tensor's per-column (or per
-    block and column) scale and offset."""
-    companions = (shape[0] * shape[-1] if per_block else shape[-1]) if encoding == "I8" else 0
-    return int(np.prod(shape)) * _ITEM_BYTES[encoding] + 8 * companions
-
-
-def model_bytes(shapes, encodings):
-    """Bytes of model tensors of these shapes (name -> shape) under ``encodings``."""
-    return sum(tensor_bytes(shape, encodings.get(name, "F32"), per_block=per_block_scales(name))
-               for name, shape in shapes.items())
 
 
 class Fits:
@@ -583,12 +569,11 @@ class GlobalReduction:
             tails = np.concatenate([np.cumsum((sigma**2)[::-1])[::-1], [0.0]])
             for k in (k for k in self.vertex_grid if k <= len(sigma)):
                 error = float(np.hypot(fit.cv_error_, np.sqrt(tails[k] / fit.training_energy_)))
-                shapes = {"model/feature_mean": (sums.feature_count,), "model/pose_basis": (sums.feature_count, a),
-                          "model/vertex_basis": (sums.vertex_count, k),
-                          "model/coefficients": (k, sums.order ** 2, a + 1),
-                          **range_shapes("model", sums.feature_count, a)}
+                shapes = {"feature_mean": (sums.feature_count,), "pose_basis": (sums.feature_count, a),
+                          "vertex_basis": (sums.vertex_count, k), "coefficients": (k, sums.order ** 2, a + 1),
+                          **range_shapes(sums.feature_count, a)}
                 for choice in self.encodings:
-                    yield Candidate(error, model_bytes(shapes, choice), (a, k), choice)
+                    yield Candidate(error, model_bytes("model", shapes, choice), (a, k), choice)
 
     def refine(self, fits, candidates):
         """The candidates with their exact errors: these are exact already."""
@@ -724,8 +709,8 @@ def quantization_error(model, fit, spectrum, chunk=1024):
         return 0.0
     k = model.vertex_components
     decoded = model.runtime_model()
-    exact_basis = model.arrays["model/vertex_basis"]
-    exact = model.arrays["model/coefficients"].reshape(k, -1)
+    exact_basis = model.arrays["vertex_basis"]
+    exact = model.arrays["coefficients"].reshape(k, -1)
     stored = decoded.coefficients.reshape(k, -1)
     column = spectrum[3].reshape(-1).astype(np.float32)
     squared = 0.0

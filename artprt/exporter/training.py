@@ -11,8 +11,8 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
+from ..preview.progress import progress_bar
 from .bake import BakedFrames, key_seed, one_blas_thread, posed_frames, trace_frame
 from .bake_cache import frame_key, settings_digest
 from .joint_frames import JointFrameTurn
@@ -124,7 +124,7 @@ def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, exec
     stage = stage_clock(times)
     digest = settings_digest(settings, np.ascontiguousarray(character.mesh.triangles, dtype=np.int32))
     keys = [frame_key(digest, p, n) for p, n in posed_frames(character, frames)] if cache is not None else None
-    bar = tqdm(total=len(frames), unit="frame", desc="bake and fold", disable=not progress)
+    bar = progress_bar(len(frames), "bake and fold", "frame", enabled=progress)
     queue = deque()  # (run, its future on the cluster, or None: folded here)
 
     def merge_oldest():

@@ -15,6 +15,7 @@ from .quantize import decoded, encode, skin_weights, weights_to_unorm16
 from .schema import BLOCK_GROUPS, BY_NAME, PATH_WIDTH, RANGE_FIELDS, match
 
 STORED_DTYPES = {name: dtype for dtype, name in DTYPE_NAMES.items()}
+ITEM_BYTES = {"F32": 4, "F16": 2, "I8": 1}
 MESH_FIELDS = ("positions", "normals", "triangles", "flat_triangles")
 SKIN_FIELDS = ("joints", "weights", "palette_nodes", "inverse_binds")
 PATHS = tuple(PATH_WIDTH)  # translation, rotation, scale: skeleton/rest_<path> and a clip's paths
@@ -113,22 +114,55 @@ def clip_tensors(index, clip, node_count):
     return tensors
 
 
-def model_tensors(arrays, encodings):
-    """A transfer model's tensors as stored: float arrays under their ``encodings``
-    (name → F32, F16 or I8; F32 when absent, int8 with the scales the schema asks for),
-    index arrays as they are."""
+def tensor_name(group, field):
+    """The name of model group ``group``'s tensor ``field`` (``joint_blocks``, ``basis``);
+    KeyError where the schema has no such tensor. The one place a model's names are made."""
+    name = f"{group}/{field}"
+    if name not in BY_NAME:
+        raise KeyError(f"{name} is not a tensor of the schema")
+    return name
+
+
+def model_tensors(group, arrays, encodings):
+    """A transfer model's tensors as stored, from its arrays by field (``basis``, ...):
+    float arrays under their ``encodings`` (field → F32, F16 or I8; F32 when absent,
+    int8 with the scales the schema asks for), index arrays as they are."""
+    _check_fields(group, encodings)
     tensors = {}
-    for name, values in arrays.items():
+    for field, values in arrays.items():
+        name = tensor_name(group, field)
         if values.dtype.kind in "iu":
             tensors[name] = values
         else:
-            tensors.update(encode(name, values, encodings.get(name, "F32"), per_block_scales(name)))
+            tensors.update(encode(name, values, encodings.get(field, "F32"), per_block_scales(group, field)))
     return tensors
 
 
-def per_block_scales(name):
-    """Whether an int8 tensor ``name`` has a scale per block and column (else per column)."""
-    return name in BY_NAME and BY_NAME[name].block_scales
+def _check_fields(group, encodings):
+    """An encoding named by anything but a field of ``group`` is a caller's slip, not a default."""
+    for field in encodings:
+        tensor_name(group, field)
+
+
+def per_block_scales(group, field):
+    """Whether the int8 tensor ``field`` of ``group`` has a scale per block and column
+    (else per column)."""
+    return BY_NAME[tensor_name(group, field)].block_scales
+
+
+def tensor_bytes(shape, encoding, per_block=False):
+    """Stored bytes of one tensor of ``shape`` under ``encoding``: its values, and an int8
+    tensor's per-column (or per block and column) scale and offset."""
+    companions = (shape[0] * shape[-1] if per_block else shape[-1]) if encoding == "I8" else 0
+    return int(np.prod(shape)) * ITEM_BYTES[encoding] + 8 * companions
+
+
+def model_bytes(group, shapes, encodings):
+    """Stored bytes of model tensors of ``group`` with these shapes (field → shape) under
+    ``encodings`` (field → encoding; F32 when absent), before they are made."""
+    _check_fields(group, encodings)
+    return sum(tensor_bytes(shape, encodings.get(field, "F32"), per_block_scales(group, field))
+               for field, shape in shapes.items())
 
 
 # -- reading ----------------------------------------------------------------------------

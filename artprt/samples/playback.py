@@ -11,7 +11,6 @@ from math import pi
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from ..exporter.bake import MAX_RAYS
 from ..exporter.light_sources import load_lighting
@@ -20,6 +19,7 @@ from ..exporter.textures import base_color_images
 from ..preview import PreviewError
 from ..preview.camera import MAX_CROWD, Camera, CrowdLayout, crowd_layout
 from ..preview.pictures import ERROR_SCALE_LABEL, Panels, colour_bar, exposure_for, label_grid, unshadowed_radiance
+from ..preview.progress import progress_bar
 from ..preview.video import MAX_FPS, FrameWriter, check_output
 from ..runtime.character import open_exported
 from ..runtime.render import Renderer
@@ -101,8 +101,10 @@ def _render(character, layout, lighting, times, camera, truth, renderer, output,
     """Write every frame; returns the per-frame shaded errors of a comparison."""
     shading, errors = Shading(character, renderer), []
     instances = layout.new_instances(character)
-    with FrameWriter(output, options.fps) as writer:
-        for i, t in enumerate(tqdm(times, unit="frame", desc="play", disable=not options.progress)):
+    bar = progress_bar(len(times), "play", "frame", options.progress)
+    with FrameWriter(output, options.fps) as writer, bar:
+        for i, t in enumerate(times):
+            bar.update()
             character.sample(instances, layout.clips, layout.clip_times(t))
             light = lighting.rotated_about_y(2 * pi * i / len(times)) if options.rotate_light else lighting
             view = camera.view_projection(2 * pi * i / len(times) if options.orbit else 0.0)
