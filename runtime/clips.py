@@ -5,7 +5,9 @@ so one ``searchsorted`` finds the key interval of every channel at once: each ch
 times are shifted into a range of their own, which keeps the concatenation sorted.
 Interpolation is STEP, LINEAR (rotations by slerp) or CUBICSPLINE (Hermite, tangents
 scaled by the key interval, rotations renormalized). Time is clamped to each channel's
-keys, so a clip holds its first and last values outside its keys.
+keys, so a clip holds its first and last values outside its keys; :func:`wrap_times`
+first maps a time onto the clip as a player wants it (clamp, loop, ping-pong), one
+mode per instance.
 """
 
 from dataclasses import dataclass
@@ -13,15 +15,33 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.codec import clip_arrays
+from .frozen import Frozen
 from .transforms import quat_normalize, quat_slerp
 
 STEP, LINEAR, CUBICSPLINE = 0, 1, 2
 INTERPOLATIONS = {"STEP": STEP, "LINEAR": LINEAR, "CUBICSPLINE": CUBICSPLINE}
 PATHS = ("translation", "rotation", "scale")
+WRAP_MODES = {"clamp": 0, "loop": 1, "ping-pong": 2}  # what a time past a clip's end means
+_CLAMP, _LOOP, _PING_PONG = WRAP_MODES.values()
+
+
+def wrap_times(times, durations, modes, out=None):
+    """Times ``(I,)`` in clips of ``durations`` ``(I,)`` mapped by wrap ``modes`` (a
+    ``WRAP_MODES`` value, or one per time): clamp keeps t (sampling holds the first and
+    last keys), loop takes t mod d, so t = d is the first pose again, and ping-pong runs
+    forwards then backwards, d − |(t mod 2d) − d|. A clip of duration 0 is one pose."""
+    out = np.empty(np.shape(times)) if out is None else out
+    modes = np.broadcast_to(modes, np.shape(times))
+    period = np.where(modes == _PING_PONG, 2.0 * durations, durations)
+    phase = np.mod(times, np.where(period > 0.0, period, 1.0))
+    bounced = durations - np.abs(phase - durations)
+    np.copyto(out, np.where(modes == _LOOP, phase, np.where(modes == _PING_PONG, bounced, times)))
+    out[(modes != _CLAMP) & (period <= 0.0)] = 0.0
+    return out
 
 
 @dataclass
-class Channel:
+class Channel(Frozen):
     """One animated property of one node, as read from a file.
 
     ``values`` is ``(K, D)``; for CUBICSPLINE ``in_tangents`` and ``out_tangents`` are
@@ -37,7 +57,7 @@ class Channel:
     out_tangents: np.ndarray = None
 
 
-class ChannelGroup:
+class ChannelGroup(Frozen):
     """The channels of one path of one clip, packed into flat arrays."""
 
     def __init__(self, path, channels):
@@ -108,7 +128,7 @@ def _hermite(p0, m0, p1, m1, s):
     )
 
 
-class Clip:
+class Clip(Frozen):
     """A named animation over a skeleton: ``sample(t, out=pose)``.
 
     Nodes no channel targets keep their rest transform, so a clip can be sampled into
@@ -126,11 +146,14 @@ class Clip:
                 self.groups.append(ChannelGroup(path, chosen))
         self.duration = max((float(g.end_time.max()) for g in self.groups), default=0.0)
 
-    def sample(self, t, out=None):
-        """The pose at time ``t`` seconds (clamped to the clip)."""
+    def sample(self, t, out=None, wrap="clamp"):
+        """The pose at time ``t`` seconds: past the clip's end held (``wrap="clamp"``),
+        looped (``"loop"``) or played backwards (``"ping-pong"``), see :func:`wrap_times`."""
+        if wrap not in WRAP_MODES:
+            raise ValueError(f"wrap: must be one of {', '.join(WRAP_MODES)}, got {wrap!r}")
         out = self.rest.copy() if out is None else out
         out.assign(self.rest)
-        times = np.array([float(t)])
+        times = wrap_times(np.array([float(t)]), np.array([self.duration]), WRAP_MODES[wrap])
         for group in self.groups:
             getattr(out, group.path)[group.nodes] = group.sample(times)[0]
         return out
@@ -139,13 +162,14 @@ class Clip:
         return f"Clip({self.name!r}, duration={self.duration:.3f}s)"
 
 
-class ClipSet:
+class ClipSet(Frozen):
     """A character's clips, sampled together: each path's channels of every clip in one
     :class:`ChannelGroup`, so that a crowd whose instances play different clips at
     different times costs the same few numpy calls per frame whatever the clips."""
 
     def __init__(self, clips, rest):
         self.clips, self.rest = list(clips), rest
+        self.durations = np.array([clip.duration for clip in self.clips], dtype=np.float64)
         self._index = {id(clip): i for i, clip in enumerate(self.clips)}
         self.groups, self._first, self._counts = [], [], []
         for path in PATHS:
@@ -156,9 +180,13 @@ class ClipSet:
             self._counts.append(counts)
             self._first.append(np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp))
 
+    def find(self, clip):
+        """The index of one of these clips, or None for any other."""
+        return self._index.get(id(clip))
+
     def clip_index(self, clip):
         """The index of one of these clips (a ValueError for any other)."""
-        index = self._index.get(id(clip))
+        index = self.find(clip)
         if index is None:
             raise ValueError(f"clip {getattr(clip, 'name', clip)!r} is not one of this character's clips")
         return index

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.metadata import POSE_FEATURE_KINDS as FEATURE_KINDS
+from .frozen import Frozen
 from .transforms import quat_multiply, quat_to_matrix
 
 _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
@@ -28,7 +29,7 @@ _FIRST, _SECOND = np.triu_indices(4)  # the ten distinct products q_a q_b of a q
 _FACTORS = np.concatenate([_FIRST, _SECOND])
 
 
-class PoseFeatures:
+class PoseFeatures(Frozen):
     """The feature map of one skeleton, immutable: ``compute(pose, out, work)`` gives
     ``(count,)`` float64, or ``(I, count)`` for ``I`` stacked poses."""
 

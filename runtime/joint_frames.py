@@ -16,6 +16,7 @@ joint scaled to nothing (glTF's way to hide a part) has no frame; it gets the sc
 
 import numpy as np
 
+from .frozen import Frozen
 from .sh import light_rotations
 
 DEGENERATE = 1e-12  # a column shorter than this has no direction
@@ -80,7 +81,7 @@ def character_to_joint(skeleton, mesh, pose):
     return axes @ skeleton.character_frame(matrices)[:3, :3]
 
 
-class JointLighting:
+class JointLighting(Frozen):
     """The light of every block in its frame, for a crowd's instances at once.
 
     ``frames`` ``(B,)``: the palette entry of each block (None: every block lives in

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..format.metadata import SH_CONVENTION
 from . import sh
+from .frozen import Frozen, freeze
 
 FRAME = "world, glTF (+y up)"
 PRESETS = ("sky", "studio", "overcast", "sun")
@@ -37,7 +38,7 @@ class LightingError(ValueError):
         super().__init__(f"{field}: {problem}" if field else problem)
 
 
-class Lighting:
+class Lighting(Frozen):
     """RGB radiance SH in the world frame; immutable, every operation returns a new one."""
 
     def __init__(self, coefficients):
@@ -48,8 +49,8 @@ class Lighting:
                                                 f"got {c.shape}")
         if not np.all(np.isfinite(c)):
             raise LightingError("coefficients", "must be finite")
-        c.setflags(write=False)
         self._coefficients = c
+        freeze(self)
 
     @property
     def order(self):

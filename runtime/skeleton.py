@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..format.codec import skeleton_arrays
+from .frozen import Frozen
 from .transforms import rigid_part, trs_to_matrix
 
 
 @dataclass
-class Pose:
+class Pose(Frozen):
     """Local TRS of every skeleton node: ``translation (N, 3)``, ``rotation (N, 4)``
     (x, y, z, w), ``scale (N, 3)``, float64; the poses of many instances stack them
     along a leading axis (``(I, N, 3)`` …), and ``poses[i]`` is instance i's, a view."""
@@ -44,7 +45,7 @@ class Pose:
 
 
 @dataclass
-class Skeleton:
+class Skeleton(Frozen):
     """Nodes in parent-before-child order.
 
     ``parents[i] < i`` or ``-1`` for a scene root; ``joints`` are the indices of the

@@ -24,9 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .frozen import Frozen
+
 
 @dataclass
-class SkinnedMesh:
+class SkinnedMesh(Frozen):
     """Bind-space geometry and its binding to the skeleton.
 
     ``positions``/``normals`` ``(V, 3)`` float32 in bind space; ``joints`` ``(V, I)``
@@ -103,7 +105,7 @@ class SkinnedMesh:
         return out_positions, out_normals
 
 
-class _SkinningPlan:
+class _SkinningPlan(Frozen):
     """The mesh's vertices in heaviest-joint order, as structure-of-arrays.
 
     ``segments`` are (joint, start, end) runs of vertices whose heaviest influence is
@@ -137,7 +139,7 @@ class _SkinningPlan:
         self.normal_unsort = self.unsort if self.flat is None else self.flat.normal_unsort
 
 
-class _FlatPlan:
+class _FlatPlan(Frozen):
     """Flat triangles in the internal vertex order: ``corners (3L,)``, every triangle's
     first corner, then every second, then every third; ``joints (L,)``, the heaviest
     joint of each first corner, whose mirroring (negative determinant) turns the winding.

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..format.codec import model_arrays
+from .frozen import Frozen
 
 FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time, folded while in cache
 
@@ -42,7 +43,7 @@ def model_from_tensors(stored):
     return TransferModel(**arrays) if group == "model" else BlockTransferModel(**arrays)
 
 
-class TransferModel:
+class TransferModel(Frozen):
     """T(f) = vertex_basis · (coefficients · [1, pose_basisᵀ (f − feature_mean)]).
 
     ``coefficients`` ``(K, C, A+1)``; ``feature_mean`` ``(F,)`` (None: zeros);
@@ -142,7 +143,7 @@ class TransferModel:
         return np.ascontiguousarray(reduced.transpose(2, 0, 1))
 
 
-class BlockTransferModel:
+class BlockTransferModel(Frozen):
     """Vertex blocks (FORMAT.md §3.5): each block of W vertex slots has its own pose
     directions and its own vertex basis of K components, so a frame costs V × K.
 
@@ -204,13 +205,10 @@ class BlockTransferModel:
     def new_work(self, count):
         """The buffers of :meth:`fold` and :meth:`radiance` for ``count`` instances."""
         b, k, c, r1 = self.coefficients.shape
-        # radiance is made block by block into slot rows (B, W, I·3): vertex v's row, every
-        # instance's RGB, is slot rows[v], gathered into vertex order row by row
-        planes = np.empty((b, self.basis.shape[1], 3 * count), np.float32)
         chunk = max(1, min(b, FOLD_CHUNK_BYTES // (count * c * k * 4)))  # blocks whose Z stays in cache
         return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((b, count, r1), np.float32),
                          np.empty((chunk, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
-                         np.empty((count, b * (r1 - 1)), np.float32), planes)
+                         np.empty((count, b * (r1 - 1)), np.float32))
 
     def fold(self, features, lights, out, work):
         """Block weights ``out`` ``(B, I, 3, K)`` for features ``(I, F)`` and block lights
@@ -235,6 +233,10 @@ class BlockTransferModel:
         """Σ_k B[v, k] W[b_v, k] per vertex into ``out`` ``(V, I, 3)``: V × K work per
         instance, one batched product for the crowd, then one row gather."""
         b, count = weights.shape[:2]
+        if work.planes is None:  # radiance is made block by block into slot rows (B, W, I·3): vertex v's
+            # row, every instance's RGB, is slot rows[v], gathered into vertex order row by row; made on
+            # the first call, so that a crowd drawn on the GPU never holds them
+            work.planes = np.empty((b, self.basis.shape[1], 3 * count), np.float32)
         np.matmul(self.basis, weights.reshape(b, 3 * count, -1).transpose(0, 2, 1), out=work.planes)
         np.take(work.planes.reshape(-1, 3 * count), self.rows, axis=0, out=out.reshape(len(out), -1), mode="clip")
         return out

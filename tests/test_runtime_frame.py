@@ -160,11 +160,11 @@ def test_poses_from_anywhere_and_blends(character):
 
 
 @pytest.mark.parametrize("change, message", [
-    (lambda p: setattr(p, "rotation", p.rotation[:, :-1]), r"pose.rotation must have shape"),
-    (lambda p: p.translation.__setitem__((0, 0, 0), np.nan), r"pose.translation has a value that is not finite"),
+    (lambda p: setattr(p, "rotation", p.rotation[:, :-1]), r"instances.poses.rotation: must have shape"),
+    (lambda p: p.translation.__setitem__((0, 0, 0), np.nan), r"instances.poses.translation of node 0 \(.*\) of instance 0: has a value that is not finite"),
     (lambda p: p.scale.__setitem__((0, 1, slice(0, 2)), (np.inf, -np.inf)),
-     r"pose.scale has a value that is not finite"),
-    (lambda p: p.rotation.__setitem__((1, 3), [0, 0, 0, 2.0]), r"node 3 of instance 1 is not a unit quaternion"),
+     r"instances.poses.scale of node 1 \(.*\) of instance 0: has a value that is not finite"),
+    (lambda p: p.rotation.__setitem__((1, 3), [0, 0, 0, 2.0]), r"instances.poses.rotation of node 3 \(.*\) of instance 1: is not a unit quaternion"),
 ])
 def test_bad_poses_say_what_is_wrong(character, change, message):
     """Each in one line, and without a numpy warning before it (the fast check of a
@@ -178,44 +178,44 @@ def test_bad_poses_say_what_is_wrong(character, change, message):
 
 def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(character, blocks_character):
     crowd = character.new_instances(2)
-    with pytest.raises(ValueError, match=r"lighting must be a Lighting or RGB SH coefficients of shape"):
+    with pytest.raises(ValueError, match=r"lighting: must be a Lighting or RGB SH coefficients of shape"):
         character.evaluate(crowd, np.zeros((5, 3)))
-    with pytest.raises(ValueError, match=r"or \(2, n², 3\) for one per instance, got \(3, 16, 3\)"):
+    with pytest.raises(ValueError, match=r"or \(2, n², 3\) for one per instance, got shape \(3, 16, 3\)"):
         character.evaluate(crowd, np.zeros((3, 16, 3)))
-    with pytest.raises(ValueError, match=r"lighting has a coefficient that is not finite"), warnings.catch_warnings():
+    with pytest.raises(ValueError, match=r"lighting: has a coefficient that is not finite"), warnings.catch_warnings():
         warnings.simplefilter("error")
         character.evaluate(crowd, np.array([[np.inf, 0, 0], [-np.inf, 0, 0], [0, 0, 0], [0, 0, 0]]))
     crowd.radiance = np.zeros((2, 3, 3), np.float32)
-    with pytest.raises(ValueError, match=r"instances.radiance must have shape"):
+    with pytest.raises(ValueError, match=r"instances.radiance: must have shape"):
         character.evaluate(crowd, Lighting.preset("sky"))
     crowd = character.new_instances(2)
     crowd.radiance = np.zeros(crowd.radiance.shape, np.float32)  # the right shape, not vertex-major
-    with pytest.raises(ValueError, match=r"instances.radiance must be the buffer it was made with"):
+    with pytest.raises(ValueError, match=r"instances.radiance: must be the buffer it was made with"):
         character.evaluate(crowd, Lighting.preset("sky"))
-    with pytest.raises(ValueError, match=r"these instances belong to"):
+    with pytest.raises(ValueError, match=r"instances: belong to .*, not to this character"):
         blocks_character.evaluate(character.new_instances(2), Lighting.preset("sky"))
     crowd = character.new_instances(2)
-    with pytest.raises(ValueError, match=r"no clip 'fly'"):
+    with pytest.raises(ValueError, match=r"clips: .* has no clip 'fly'"):
         character.sample(crowd, "fly", 0.0)
-    with pytest.raises(ValueError, match=r"clip index 7 is not below the clip count 4"):
+    with pytest.raises(ValueError, match=r"clips\[1\]: clip index 7 is not one of this character's \(instance 1\): indices run from 0 to 3"):
         character.sample(crowd, [0, 7], 0.0)
-    with pytest.raises(ValueError, match=r"one per instance \(2\), got shape \(3,\)"):
+    with pytest.raises(ValueError, match=r"times: give one time .* one per instance \(2\), got shape \(3,\)"):
         character.sample(crowd, "walk", [0.0, 0.1, 0.2])
     crowd.placements[1, 0, 3] = np.inf
-    with pytest.raises(ValueError, match=r"instances.placements has a value that is not finite"):
+    with pytest.raises(ValueError, match=r"instances.placements\[1\]: has a value that is not finite \(instance 1\)"):
         character.evaluate(crowd, Lighting.preset("sky"))
     crowd = character.new_instances(2)
     crowd.poses = character.rest_pose().stacked(1)
-    with pytest.raises(ValueError, match=r"instances.poses must be 2 stacked float64 poses"):
+    with pytest.raises(ValueError, match=r"instances.poses: must be 2 stacked float64 poses"):
         character.evaluate(crowd, Lighting.preset("sky"))
     crowd = character.new_instances(2)
-    with pytest.raises(ValueError, match=r"one per instance \(2\), got 3"):
+    with pytest.raises(ValueError, match=r"clips: give one clip .* one per instance \(2\), got 3"):
         character.sample(crowd, ["walk"] * 3, 0.0)
-    with pytest.raises(ValueError, match=r"clip times must be finite"):
+    with pytest.raises(ValueError, match=r"times\[1\] \(instance 1\): nan is not finite"):
         character.sample(crowd, "walk", [0.0, np.nan])
-    with pytest.raises(ValueError, match=r"no skeleton node 'tail'"):
+    with pytest.raises(ValueError, match=r"rotations\['tail'\]: .* has no skeleton node 'tail'"):
         character.pose(rotations={"tail": [0, 0, 0, 1]})
-    with pytest.raises(ValueError, match=r"an instance count must be a positive integer"):
+    with pytest.raises(ValueError, match=r"count: an instance count must be a positive integer"):
         character.new_instances(0)
 
 
