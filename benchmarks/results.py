@@ -21,6 +21,7 @@ from pathlib import Path
 from common import ROOT, SHARED, STANDARD_SPLITS, context, default_export
 
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.baselines import CAPSULE_BASELINES, TRACED_DIRECTIONS
 from artprt.exporter.evaluate import EvaluateOptions, evaluate
 from artprt.format.atomic import write_atomic
 from artprt.samples.demo import TRAIN, VALIDATE
@@ -54,20 +55,21 @@ def error_of(row, set_name):
 
 def error_table(report):
     lines = ["| method | E held-out | E training | E dynamic | E walks | vertex E held-out (median / p90 / p99) "
-             "| model bytes | % of training data | % of one mesh's transfer |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| cost per vertex (ns) | model bytes | % of training data | % of one mesh's transfer |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in report["methods"].values():
         held = row["held_out"]
         sizes = (f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
                  f"{row['percent_of_mesh_transfer']:.0f}")
         errors = " | ".join(f"{error_of(row, s):.3f}" if s in row else "—"
                             for s in ("held_out", "training", "dynamic", "walks"))
+        cost = f"{row['cost_ns_per_vertex']:,.0f}" if "cost_ns_per_vertex" in row else "—"
         lines.append(f"| {row['label']} | {errors} "
                      f"| {held['vertex_error_median']:.3f} / {held['vertex_error_p90']:.3f} / "
-                     f"{held['vertex_error_p99']:.3f} | " + " | ".join(sizes) + " |")
+                     f"{held['vertex_error_p99']:.3f} | {cost} | " + " | ".join(sizes) + " |")
     noise = report["noise"]
     lines.append(f"| *baker noise, {noise['rays']} against {report['ground_truth_rays']} rays* | | {noise['error']:.3f} "
-                 "| | | | | | |")
+                 "| | | | | | | |")
     return "\n".join(lines)
 
 
@@ -87,6 +89,20 @@ def issue_21_bound(methods, set_name, what):
         lines.append(f"- Held-out clips: artprt's E is {ratio:.3f}× the full linear model's "
                      f"({'within' if ratio <= 1.05 else '**beyond**'} the 5 % issue 21 allows).")
     return lines
+
+
+def capsule_bound(methods, set_name, what):
+    """Issue 29's bound on one set: artprt at most 0.85× the best capsule baseline, alone
+    or on a static transfer."""
+    mine = error_of(methods["artprt"], set_name)
+    capsules = {name: error_of(methods[name], set_name) for name in CAPSULE_BASELINES if name in methods}
+    if math.isnan(mine) or not capsules:
+        return []
+    best = min(capsules, key=capsules.get)
+    ratio = mine / capsules[best]
+    return [f"- {what}: artprt's E is {ratio:.3f}× the best capsule baseline's ({methods[best]['label']}, "
+            f"{capsules[best]:.4f}; artprt {mine:.4f}; issue 29 asks at most 0.85×: "
+            f"{'met' if ratio <= 0.85 else '**not met**'})."]
 
 
 def verdicts(report):
@@ -123,6 +139,9 @@ def verdicts(report):
                    f"({'meets' if below >= 30 else 'short of'} issue 21's 30 % below).")
     for set_name, what in (("held_out", "Held-out clips"), ("dynamic", "Dynamic poses"), ("walks", "Walks")):
         out.extend(issue_21_bound(m, set_name, what))
+    for set_name, what in (("held_out", "Held-out clips"), ("training", "Training frames"),
+                           ("dynamic", "Dynamic poses"), ("walks", "Walks")):
+        out.extend(capsule_bound(m, set_name, what))
     out.append(f"- Size: the default asset holds {a['model_bytes']:,} model bytes, "
                f"{a['model_bytes'] / report['mesh_transfer_bytes']:.2f}× one mesh's raw transfer "
                f"({report['mesh_transfer_bytes']:,} bytes); the best model within that is in the size–accuracy section.")
@@ -213,7 +232,16 @@ def document(reports, run_context):
              "trains on, another seed) and `walks` (every joint on its own random walk within its observed range: "
              "a family no export trains on). artprt is the default export (no model options: the best "
              f"estimated E within a 1 MB model, trained on the clips and on as many dynamic poses of its own seed) at "
-             f"{first['training_rays']} training rays; the baselines learn from the clips alone.", ""]
+             f"{first['training_rays']} training rays; the baselines learn from the clips alone. The capsule "
+             "baselines need no training: a capsule per joint fitted to the skin it carries most "
+             "(`exporter/capsules.py`: principal axis, median radius), posed with the skeleton; a vertex ignores "
+             "the capsules of its own joints and any it lies inside (`runtime/capsules.py`). Capsule AO is what "
+             "engines ship (each capsule as the sphere at its nearest point, exact form factor, multiplied); "
+             f"capsule visibility is traced exactly against the capsules in {TRACED_DIRECTIONS} directions over the "
+             "sphere, the ceiling of any capsule method (SH exponentiation, Ren et al. 2006, approximates it); "
+             "each alone and multiplied onto static AO or the mean transfer, as engines combine them with baked "
+             "AO. Cost per vertex: the median time one method takes to give a frame's transfer, over the vertices, "
+             "on 8 held-out frames (numpy, one thread of this machine).", ""]
     robot = reports.get("RobotExpressive")
     if robot:
         parts += ["## RobotExpressive against an independent implementation", "", independent_table(robot), ""]

@@ -3,23 +3,33 @@
 Every method answers ``transfer(sample)`` with ``(V, n²)`` float32 in the character
 frame, where ``sample`` carries what a runtime would know about the frame: the pose
 features (for the baselines' fits and for the asset's own kind) and the skinned normals.
-The fitted baselines learn from the training clips the asset was fitted to.
+The fitted baselines learn from the training clips the asset was fitted to; the capsule
+baselines from the skin alone (``exporter/capsules.py``), posed with the skeleton.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from math import pi, sqrt
 
 import numpy as np
 
-from ..runtime.sh import clamped_cosine
+from ..runtime.capsules import cosine_visibility, hidden_directions, hidden_transfer, sphere_directions
+from ..runtime.sh import clamped_cosine, sh_basis
+from .capsules import fit_capsules
 from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices
 
-BASELINES = ("unshadowed", "static_ao", "dynamic_ao", "mean", "linear", "pca_8_22", "pca_15_500")
+CAPSULE_BASELINES = ("capsule_ao", "static_ao_capsule_ao", "mean_capsule_ao",
+                     "capsule_traced", "static_ao_capsule_traced", "mean_capsule_traced")
+BASELINES = ("unshadowed", "static_ao", "dynamic_ao", "mean", "linear", "pca_8_22", "pca_15_500") + CAPSULE_BASELINES
+TRACED_DIRECTIONS = 512  # over the whole sphere: about 256 above each vertex's horizon
 PAPER_REDUCTIONS = {"pca_8_22": (8, 22), "pca_15_500": (15, 500)}
 LABELS = {"unshadowed": "unshadowed", "static_ao": "static AO", "dynamic_ao": "dynamic AO (K&A 2006)",
           "mean": "mean transfer", "linear": "linear (paper, full)", "pca_8_22": "paper PCA (8, 22)",
-          "pca_15_500": "paper PCA (15, 500)", "artprt": "artprt (the asset)"}
+          "pca_15_500": "paper PCA (15, 500)", "capsule_ao": "capsule AO",
+          "static_ao_capsule_ao": "static AO × capsule AO", "mean_capsule_ao": "mean transfer × capsule AO",
+          "capsule_traced": "capsule visibility, traced",
+          "static_ao_capsule_traced": "static AO × capsule visibility, traced",
+          "mean_capsule_traced": "mean transfer × capsule visibility, traced", "artprt": "artprt (the asset)"}
 _LOBE_DC = sqrt(pi) / 2  # the clamped-cosine lobe's l = 0 coefficient, for any unit normal
 
 
@@ -31,6 +41,9 @@ class Sample:
     pose: object  # the runtime Pose, for the asset
     normals: np.ndarray  # skinned unit normals (V, 3), character frame
     order: int
+    positions: np.ndarray = None  # skinned positions (V, 3), character frame
+    joint_matrices: np.ndarray = None  # (P, 4, 4) global × inverse bind, character frame
+    shared: dict = field(default_factory=dict, init=False, repr=False)  # what methods of one frame share
 
     @cached_property
     def lobe(self):
@@ -50,6 +63,10 @@ class Unshadowed:
     def transfer(self, sample):
         return sample.lobe
 
+    def directional(self, sample, directions, basis):
+        """The transfer's value ``(V, D)`` in each of ``directions`` (their SH: ``basis``)."""
+        return np.maximum(sample.normals.astype(np.float64) @ directions.T, 0.0)
+
 
 class StaticAO:
     """AO baked once in the rest pose (the glTF's own node transforms: glTF defines a bind
@@ -63,6 +80,9 @@ class StaticAO:
 
     def transfer(self, sample):
         return self.occlusion * sample.lobe
+
+    def directional(self, sample, directions, basis):
+        return self.occlusion * Unshadowed().directional(sample, directions, basis)
 
 
 class DynamicAO:
@@ -94,6 +114,53 @@ class Constant:
     def transfer(self, sample):
         return self.value
 
+    def directional(self, sample, directions, basis):
+        """The transfer in each direction, its negative lobes (ringing) cut off."""
+        return np.maximum(self.value.astype(np.float64) @ basis.T, 0.0)
+
+
+class CapsuleAO:
+    """Capsule AO as engines ship it (``runtime/capsules.py``), multiplied onto ``base``:
+    the unshadowed lobe alone, or a static transfer, as engines combine it with baked AO."""
+
+    components = None
+
+    def __init__(self, capsules, base):
+        self.capsules, self.base = capsules, base
+        self.model_bytes = capsules.stored_bytes + base.model_bytes
+
+    def transfer(self, sample):
+        key = ("capsule_ao", id(self.capsules))
+        if key not in sample.shared:
+            ends, radii = self.capsules.posed(sample.joint_matrices)
+            sample.shared[key] = cosine_visibility(sample.positions, sample.normals, ends, radii,
+                                                   self.capsules.ignored).astype(np.float32)
+        return sample.shared[key][:, None] * self.base.transfer(sample)
+
+
+class CapsuleTraced:
+    """The capsules' visibility traced exactly over ``directions`` spread on the sphere,
+    what they hide taken off ``base`` direction by direction: the product of the two
+    visibilities, projected to SH (the ceiling of any capsule method)."""
+
+    components = None
+
+    def __init__(self, capsules, base, order, directions=TRACED_DIRECTIONS):
+        self.capsules, self.base = capsules, base
+        self.model_bytes = capsules.stored_bytes + base.model_bytes
+        self.directions = sphere_directions(directions)
+        self.basis = sh_basis(self.directions, order)
+
+    def transfer(self, sample):
+        key = ("capsule_traced", id(self.capsules), len(self.directions))
+        if key not in sample.shared:
+            ends, radii = self.capsules.posed(sample.joint_matrices)
+            sample.shared[key] = hidden_directions(sample.positions, sample.normals, ends, radii,
+                                                   self.capsules.ignored, self.directions)
+        hidden = sample.shared[key]
+        taken = hidden_transfer(hidden, self.base.directional(sample, self.directions, self.basis), self.basis)
+        return (self.base.transfer(sample) - taken).astype(np.float32)
+
 
 class Model:
     """A TransferModel evaluated on the baselines' features."""
@@ -115,11 +182,16 @@ class AssetModel:
         return self.character.transfer(sample.pose)
 
 
-def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
+def fitted_baselines(names, fit, features, groups, transfer, rest_transfer, mesh):
     """The methods ``names`` (of BASELINES) from the training data: ``fit`` (:class:`fit.Fits`
     of sums over every feature axis), the features ``(N, F)`` and clip of each frame,
-    and its transfer."""
+    its transfer, and the skinned mesh the capsules are fitted to."""
     methods, sums = {}, fit.sums
+    order = round(sqrt(transfer.shape[2]))
+    if any(name in CAPSULE_BASELINES for name in names):
+        capsules = fit_capsules(mesh)
+        bases = {"capsule": Unshadowed(), "static_ao_capsule": StaticAO(rest_transfer),
+                 "mean_capsule": Constant(_mean_transfer(sums, transfer.shape[1:]))}
 
     for name in names:
         if name == "unshadowed":
@@ -129,7 +201,7 @@ def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
         elif name == "dynamic_ao":
             methods[name] = DynamicAO(features, groups, transfer, fit.folds)
         elif name == "mean":
-            methods[name] = Constant((sums.sum_y / sums.count).reshape(transfer.shape[1:]).astype(np.float32))
+            methods[name] = Constant(_mean_transfer(sums, transfer.shape[1:]))
         elif name == "linear":
             full = full_model(fit(None), clamped=False)
             methods[name] = Model(full.fit.model(), model_bytes=full.bytes, components=(full.pose_components, None))
@@ -138,6 +210,14 @@ def fitted_baselines(names, fit, features, groups, transfer, rest_transfer):
             reduced = reduce_vertices(fit(a), v, clamped=False)
             methods[name] = Model(reduced.runtime_model(), model_bytes=reduced.bytes,
                                   components=(reduced.pose_components, reduced.vertex_components))
+        elif name in CAPSULE_BASELINES:
+            base, kind = name.rsplit("_", 1)
+            methods[name] = (CapsuleAO(capsules, bases[base]) if kind == "ao"
+                             else CapsuleTraced(capsules, bases[base], order))
         else:
             raise ValueError(f"unknown baseline {name!r} (known: {', '.join(BASELINES)})")
     return methods
+
+
+def _mean_transfer(sums, shape):
+    return (sums.sum_y / sums.count).reshape(shape).astype(np.float32)

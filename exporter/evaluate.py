@@ -11,6 +11,7 @@ clips the asset records, baked at its rays and rate (not from any augmented pose
 also trained on, which the report counts).
 """
 
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from .options import one_of, some_of, whole
 from .speed import frame_timings
 
 SETS = ("training", "held_out", "dynamic", "walks")
+COST_FRAMES = 8  # frames each method's cost per vertex is timed on
 
 
 class EvaluationError(ValueError):
@@ -186,7 +188,8 @@ class Evaluation:
             self.sums.add(index, frame_transfer)
         rest = self.bake([PoseSample("rest pose", 0.0, pose=self.character.skeleton.rest_pose())], self.train_settings)
         self.fits = Fits(self.sums, folds=o.folds)
-        self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0])
+        self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0],
+                                        self.character.mesh)
         model = self.runtime.model
         self.methods["artprt"] = AssetModel(self.runtime, read_asset(self.asset_path).model_bytes,
                                        (model.pose_components, model.vertex_components))
@@ -207,10 +210,11 @@ class Evaluation:
 
     def samples(self, frames):
         """A :class:`Sample` of each frame, in order."""
-        pose = self.character.skeleton.rest_pose()
-        for frame, (_, normals) in zip(frames, posed_frames(self.character, frames)):
+        pose, rig = self.character.skeleton.rest_pose(), self.character.rig.clone()
+        for frame, (positions, normals) in zip(frames, posed_frames(self.character, frames)):
             pose_of(self.character, frame, pose)
-            yield Sample(self.features.compute(pose), pose.copy(), normals, self.order)
+            joint_matrices = np.linalg.inv(rig.character_frame(pose)) @ rig.palette(pose)
+            yield Sample(self.features.compute(pose), pose.copy(), normals, self.order, positions, joint_matrices)
 
     def score(self, name, truth, methods=None):
         """Scores of ``methods`` (default: all) on frame set ``name``."""
@@ -223,6 +227,24 @@ class Evaluation:
             for method_name, method in methods.items():
                 scores.add(method_name, index, method.transfer(sample), truth[index], self.weights)
         return scores
+
+    def costs(self, methods=None, frames=COST_FRAMES):
+        """Each method's median seconds per vertex to give a frame's transfer, on up to
+        ``frames`` frames of the first set scored, each on a fresh sample (nothing shared)."""
+        methods = self.methods if methods is None else methods
+        name = next(n for n in ("held_out", "training") if self.frame_sets[n])
+        kept = self.set_samples(name)
+        kept = [kept[i] for i in evenly_spread(len(kept), frames)]
+        costs = {}
+        for method_name, method in methods.items():
+            seconds = []
+            for sample in kept:
+                fresh = replace(sample)
+                start = time.perf_counter()
+                method.transfer(fresh)
+                seconds.append(time.perf_counter() - start)
+            costs[method_name] = float(np.median(seconds)) / len(sample.normals)
+        return costs
 
     def storage(self, method):
         """The seed paper's storage columns for a model of ``method.model_bytes``."""
@@ -262,9 +284,9 @@ def summarize(run, training, truths, scores):
     if truths["training"] is not None:  # the training bake against the truth on the same frames
         noise = {"rays": run.train_settings.rays,
                  "error": transfer_error(training.transfer[run.scored_training], truths["training"])}
-    methods = {}
+    methods, costs = {}, run.costs()
     for name, method in run.methods.items():
-        row = {"label": LABELS.get(name, name)}
+        row = {"label": LABELS.get(name, name), "cost_ns_per_vertex": 1e9 * costs[name]}
         for set_name, set_scores in scores.items():
             row[set_name] = set_scores.summary(name)
         row.update(run.storage(method), components=None if method.components is None else list(method.components))

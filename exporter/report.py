@@ -21,7 +21,8 @@ STORAGE_ROWS = ("linear", "pca_15_500", "pca_8_22", "artprt")
 SWEEP_COMPONENTS = (1, 2, 4, 8, 22, 64)  # v′ of the "visual artifacts due to PCA" strip
 IMAGE_SIZE = (300, 400)
 COLOURS = {"unshadowed": "#999999", "static_ao": "#b8a26b", "dynamic_ao": "#e0a030", "mean": "#6b8fb8",
-           "linear": "#5a5a9e", "pca_8_22": "#c0504d", "pca_15_500": "#d98c8a", "artprt": "#2e8b57"}
+           "linear": "#5a5a9e", "pca_8_22": "#c0504d", "pca_15_500": "#d98c8a", "capsule_ao": "#8c6bb8",
+           "capsule_traced": "#5b3d8c", "artprt": "#2e8b57"}
 
 
 def write_report(folder, report, run, truths, scores):
@@ -256,15 +257,15 @@ def error_table(report):
     sets = _sets(report)
     key = "held_out" if "held_out" in sets else sets[-1]
     header = ["method"] + [f"E {s.replace('_', '-')}" for s in sets] + [
-        f"vertex E median / p90 / p99 ({key.replace('_', '-')})", "model bytes", "% of training data",
-        "% of one mesh's transfer"]
+        f"vertex E median / p90 / p99 ({key.replace('_', '-')})", "cost per vertex (ns)", "model bytes",
+        "% of training data", "% of one mesh's transfer"]
     rows = []
     for row in report["methods"].values():
         sizes = [f"{row['model_bytes']:,}", f"{row['percent_of_training_data']:.3f}",
                  f"{row['percent_of_mesh_transfer']:.1f}"]
         rows.append([row["label"]] + [f"{row[s]['error']:.3f}" for s in sets] + [
             f"{row[key]['vertex_error_median']:.3f} / {row[key]['vertex_error_p90']:.3f} / "
-            f"{row[key]['vertex_error_p99']:.3f}"] + sizes)
+            f"{row[key]['vertex_error_p99']:.3f}", f"{row['cost_ns_per_vertex']:,.0f}"] + sizes)
     if report["noise"]:
         rows.append([f"baker noise ({report['noise']['rays']} rays)", f"{report['noise']['error']:.3f}"]
                     + [""] * (len(header) - 2))

@@ -209,3 +209,19 @@ def test_inputs_the_baselines_cannot_use_are_refused(sample_asset, tmp_path):
     with pytest.raises(EvaluationError, match="has no transfer model"):
         evaluate(SAMPLE_PATH, tmp_path / "no_model.prt", tmp_path / "r", EvaluateOptions(dynamic=2))
     assert not (tmp_path / "r").exists()
+
+
+def test_capsules_darken_what_they_should_and_cost_what_they_trace(evaluation):
+    """Capsules fitted to the skin, posed per frame: each capsule method darkens the lobe
+    or static transfer it multiplies toward the truth, and tracing costs more than the
+    form factors."""
+    methods = evaluation[0]["methods"]
+
+    def error(name, set_name="training"):
+        return methods[name][set_name]["error"]
+
+    for set_name in ("training", "held_out"):
+        assert error("capsule_traced", set_name) < error("capsule_ao", set_name) < error("unshadowed", set_name)
+        assert error("static_ao_capsule_traced", set_name) < error("static_ao", set_name)
+    assert methods["capsule_traced"]["cost_ns_per_vertex"] > 3 * methods["capsule_ao"]["cost_ns_per_vertex"] > 0
+    assert methods["static_ao_capsule_ao"]["model_bytes"] > methods["static_ao"]["model_bytes"]
