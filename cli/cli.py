@@ -690,6 +690,8 @@ def _print_export(report):
     rows += [("model bytes", f"{report['model_bytes']:,}"), ("total bytes", f"{report['total_bytes']:,}"),
              ("bake / fit seconds", f"{report['bake_seconds']:.1f} / {report['fit_seconds']:.1f}"),
              ("seconds by stage", ", ".join(f"{name} {seconds:.1f}" for name, seconds in report["stage_seconds"].items()))]
+    if "static_transfer" in report:
+        rows.insert(0, ("static transfer", report["static_transfer"]))
     width = max(len(name) for name, _ in rows)
     _say(f"wrote {report['output']}")
     for name, value in rows:

@@ -1,7 +1,7 @@
 """glTF → .prt: bake the training frames, fit, reduce, measure, write the asset."""
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +93,8 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     fit_start = time.perf_counter()
     sums = FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
                    components=components_needed(options))
+    static = static_reason(features, sums)
+    options = static_options(options, static)
     fold = fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
                          executor=executor, cache=cache, progress=progress, times=stage)
     model = choose_model(sums, options, layout, stage)
@@ -108,6 +110,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         "rays_per_second": fold.rays_traced / bake_seconds if bake_seconds > 0 else 0.0,
         **model.describe(), "ridge": model.fit.ridge_,
         "cross_validation_error": model.fit.cv_error_, "mean_transfer_cv_error": model.fit.cv_["mean_transfer_error"],
+        **({"static_transfer": static} if static else {}),
     }
     with stage("training error"):
         report["training_error"] = sketched_error(runtime_model, sums)
@@ -171,8 +174,26 @@ def fitted_model(character, frames, features, transfer, options, layout, times=N
     ``times`` (``stages.StageTimes``) takes each stage's seconds."""
     sums = FitSums(features, [fold_group(f) for f in frames], transfer.shape[1], options.order,
                    components=components_needed(options))
+    options = static_options(options, sums.components == 0)
     fold_transfer(character, frames, transfer, sums, joint_frames=options.joint_frames, times=times)
     return choose_model(sums, options, layout, times)
+
+
+def static_options(options, static):
+    """The options as the fit takes them: when nothing varies, the full model (no
+    feature, so its intercept, the mean transfer) in the character frame, since there
+    is nothing to reduce and no joint frame to turn."""
+    return replace(options, pca="none") if static else options
+
+
+def static_reason(features, sums):
+    """Why the model is the static transfer (the mean of the training frames), or None
+    when some pose feature varies over them and there is something to fit."""
+    if sums.components:
+        return None
+    if features.count == 0:
+        return "the skeleton has no joint but its root: no pose features, the transfer is stored static"
+    return "no pose feature varies over the training frames: the transfer is stored static"
 
 
 def choose_model(sums, options, layout, times=None):

@@ -145,7 +145,7 @@ class FitSums:
         self.feature_count, self.vertex_count, self.order = self.features.shape[1], vertex_count, order
         self.feature_mean = self.features.mean(axis=0)
         variances, axes = _principal_axes(self.features - self.feature_mean)
-        rank = int(np.sum(variances > RANK_TOLERANCE * max(float(variances[0]), 1e-300)))
+        rank = int(np.sum(variances > RANK_TOLERANCE * max(float(variances.max(initial=0.0)), 1e-300)))
         self.complete = components is None or components >= rank  # every varying axis kept
         kept = rank if components is None else min(components, rank)
         self.variances, self.axes = variances[:kept], axes[:, :kept]

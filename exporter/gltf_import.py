@@ -4,7 +4,8 @@ Vertex order is fixed: mesh nodes of the scene by increasing node index, then th
 primitives in order, then each primitive's vertices in order. Nothing is welded or
 reordered, so per-vertex data can be compared with any other tool. Skinned meshes keep
 their skins' joints and inverse bind matrices; meshes that are not skinned (rigid parts
-under joints, static props) are bound with weight 1 to their own node.
+under joints, static props) are bound with weight 1 to their own node, and when no mesh
+is skinned, those nodes are the joints (so a rigid mesh's character frame moves with it).
 """
 
 import math
@@ -110,7 +111,7 @@ def load_character(file):
     for node_id in sorted(int(n) for n in skeleton.node_ids):
         geometry.add_node(node_id)
     mesh, parts, texcoords, material_index = geometry.build()
-    skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints), dtype=np.int64))  # its root joint too
+    skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints or geometry.rigid_nodes), dtype=np.int64))
     clips = _read_clips(doc, skeleton, warnings)
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
     return ImportedCharacter(Path(file), Rig(skeleton, mesh), {clip.name: clip for clip in clips}, parts, materials,
@@ -256,7 +257,8 @@ class _Geometry:
         self.position = {int(n): k for k, n in enumerate(skeleton.node_ids)}
         self.palette = {}  # (skeleton node, inverse bind bytes) -> palette index
         self.inverse_binds = []
-        self.joints = set()
+        self.joints = set()  # skeleton nodes that skins use
+        self.rigid_nodes = set()  # skeleton nodes of meshes without a skin: the joints when no skin has any
         self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
                                         "triangles", "texcoords", "material", "flat_triangles")}
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
@@ -337,6 +339,7 @@ class _Geometry:
         if skinned:
             joints, weights = self._influences(attributes, apath, count, skin)
         else:
+            self.rigid_nodes.add(self.position[node_id])
             joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4)))
             weights = np.ones((count, 1))
         material = primitive.get("material", -1)
