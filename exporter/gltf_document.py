@@ -49,6 +49,7 @@ CLAIM_PER_COMPONENT = 8  # accessor data is claimed as float64, the importer's w
 IMAGE_PIXELS = 2**26  # an image may have up to 8192 x 8192 pixels ...
 IMAGE_PIXELS_PER_FILE = 2**27  # ... and the images a file's textures read, this many in all
 IMAGE_FILE_BYTES = 2**28  # an external image file may hold this many bytes
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def shown(value):
@@ -178,7 +179,15 @@ class Document:
         array = np.array([_as_float(x) for x in value], dtype=np.float64)
         if not np.all(np.isfinite(array)):
             raise self.error(_join(path, key), "must be finite")
+        if np.any(np.abs(array) > FLOAT32_MAX):  # glTF's floats are float32, as every reader keeps them
+            raise self.error(_join(path, key), f"holds {shown(float(np.abs(array).max()))}, past float32 range")
         return array
+
+    def not_normalized(self, index, path, why):
+        """Refuse accessor ``index`` (at ``path``) if it is marked normalized where the
+        spec forbids it (indices, joint indices: they count, they do not measure)."""
+        if self.item("accessors", index, path).get("normalized") is True:
+            raise self.error(f"accessors[{index}].normalized", f"must not be true for {path}: {why}")
 
     # -- buffers ----------------------------------------------------------------------
 

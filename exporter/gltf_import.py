@@ -20,12 +20,13 @@ from ..runtime.rig import Rig
 from ..runtime.skeleton import Pose, Skeleton
 from ..runtime.skinning import SkinnedMesh
 from .gltf_compression import DRACO, MESHOPT, missing_decoder
-from .gltf_document import Document, GltfError, shown
+from .gltf_document import FLOAT32_MAX, Document, GltfError, shown
 
 TEXTURE_TRANSFORM = "KHR_texture_transform"
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 MAX_DEPTH = 1000  # levels of node hierarchy; real skeletons have tens
+REACH = 1e9  # metres from the origin a pose may put a vertex: the squares of cross products of edges stay float32
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
@@ -113,6 +114,7 @@ def load_character(file):
     mesh, parts, texcoords, material_index = geometry.build()
     skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints or geometry.rigid_nodes), dtype=np.int64))
     clips = _read_clips(doc, skeleton, warnings)
+    _check_reach(doc, skeleton, mesh, clips, geometry.palette_paths)
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
     return ImportedCharacter(Path(file), Rig(skeleton, mesh), {clip.name: clip for clip in clips}, parts, materials,
                      texcoords, material_index, warnings)
@@ -246,6 +248,65 @@ def _nearest_rotation(m):
     return u @ vt
 
 
+# -- how far a pose can reach ------------------------------------------------------------
+
+
+def _check_reach(doc, skeleton, mesh, clips, palette_paths):
+    """Refuse a rig that some pose of its rest or its clips would skin past REACH, where
+    float32 skinning and face normals (squares of edge cross products) stop being finite.
+    An upper bound, not a pose: each node's largest translation and scale over the rest
+    and every key (CUBICSPLINE tangents times the longest key step added), composed
+    down the hierarchy, then each joint matrix applied to the farthest vertex."""
+    translation, scale, source = _largest_local_trs(skeleton, clips)
+    reach, stretch = translation.copy(), scale.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for level in skeleton.levels:
+            parents = skeleton.parents[level]
+            reach[level] = reach[parents] + stretch[parents] * translation[level]
+            stretch[level] = stretch[parents] * scale[level]
+        bad = np.flatnonzero(~(np.maximum(reach, stretch) <= REACH))
+        if len(bad):
+            k = int(bad[0])  # parents come first, so this node's own values take it past
+            where = f"nodes[{skeleton.node_ids[k]}]" if source[k] < 0 else f"animations[{source[k]}]"
+            raise doc.error(where, f"moves node {skeleton.node_ids[k]} {_reach_words(max(reach[k], stretch[k]))}")
+        farthest = float(np.linalg.norm(mesh.positions.astype(np.float64), axis=1).max())
+        nodes, binds = mesh.palette_nodes, mesh.inverse_binds
+        bound = np.linalg.norm(binds[:, :3, :3], axis=(1, 2)) * farthest + np.linalg.norm(binds[:, :3, 3], axis=1)
+        vertices = stretch[nodes] * bound + reach[nodes]
+    bad = np.flatnonzero(~(vertices <= REACH))
+    if len(bad):
+        k = int(bad[0])
+        raise doc.error(palette_paths[k], f"skins the vertices of node {skeleton.node_ids[nodes[k]]} "
+                                          f"{_reach_words(vertices[k])}")
+
+
+def _largest_local_trs(skeleton, clips):
+    """Per node, the largest length of its translation and the largest absolute scale
+    over its rest and every clip's keys, and the clip (an index into animations; -1 for
+    the rest) that gives the larger of the two."""
+    rest = skeleton.rest
+    translation = np.linalg.norm(rest.translation, axis=1)
+    scale = np.abs(rest.scale).max(axis=1)
+    source = np.full(len(translation), -1)
+    for a, clip in enumerate(clips):
+        for channel in clip.channels:
+            if channel.path == "rotation":
+                continue
+            size = np.abs(channel.values).max(axis=1) if channel.path == "scale" else np.linalg.norm(channel.values, axis=1)
+            largest = float(size.max())
+            if channel.in_tangents is not None and len(channel.times) > 1:
+                step = float(np.diff(channel.times).max())
+                largest += step * float(np.abs(np.concatenate([channel.in_tangents, channel.out_tangents])).max())
+            values = translation if channel.path == "translation" else scale
+            if not largest <= values[channel.node]:
+                values[channel.node], source[channel.node] = largest, a
+    return translation, scale, source
+
+
+def _reach_words(distance):
+    return f"as far as {float(distance):.3g} m from the origin, past the {REACH:.0e} m float32 skinning holds"
+
+
 # -- geometry ---------------------------------------------------------------------------
 
 
@@ -257,6 +318,7 @@ class _Geometry:
         self.position = {int(n): k for k, n in enumerate(skeleton.node_ids)}
         self.palette = {}  # (skeleton node, inverse bind bytes) -> palette index
         self.inverse_binds = []
+        self.palette_paths = []  # the JSON path of each palette entry's binding
         self.joints = set()  # skeleton nodes that skins use
         self.rigid_nodes = set()  # skeleton nodes of meshes without a skin: the joints when no skin has any
         self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
@@ -264,11 +326,13 @@ class _Geometry:
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
         self.samplings = {}  # material index -> base_color_sampling, as primitives share materials
 
-    def palette_entry(self, node, inverse_bind):
+    def palette_entry(self, node, inverse_bind, path):
+        """The palette index of ``node`` bound by ``inverse_bind``, which ``path`` gives."""
         key = (node, inverse_bind.tobytes())
         if key not in self.palette:
             self.palette[key] = len(self.inverse_binds)
             self.inverse_binds.append(inverse_bind)
+            self.palette_paths.append(path)
         return self.palette[key]
 
     def add_node(self, node_id):
@@ -307,7 +371,7 @@ class _Geometry:
             inverse_binds = doc.accessor(skin["inverseBindMatrices"], ipath).astype(np.float64)
         else:
             inverse_binds = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
-        return palette_nodes, inverse_binds
+        return palette_nodes, inverse_binds, f"{spath}.inverseBindMatrices" if "inverseBindMatrices" in skin else spath
 
     def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, morph_weights):
         doc = self.doc
@@ -329,6 +393,9 @@ class _Geometry:
             normals = self._attribute(attributes, "NORMAL", apath, count, ("VEC3",)).astype(np.float64)
         triangles = self._triangles(primitive, path, mode, count)
         positions, normals = self._morph(primitive, path, morph_weights, positions, normals)
+        for key, values in (("POSITION", positions), ("NORMAL", normals)):
+            if values is not None and not np.all(np.abs(values) <= FLOAT32_MAX):
+                raise doc.error(f"{path}.targets", f"the default morph weights move {key} past float32 range")
         flat = normals is None and corners_are_unshared(triangles, count)
         if normals is None:
             normals = vertex_normals(positions, triangles)
@@ -340,7 +407,7 @@ class _Geometry:
             joints, weights = self._influences(attributes, apath, count, skin)
         else:
             self.rigid_nodes.add(self.position[node_id])
-            joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4)))
+            joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4), f"nodes[{node_id}]"))
             weights = np.ones((count, 1))
         material = primitive.get("material", -1)
         if material != -1:
@@ -387,6 +454,7 @@ class _Geometry:
             dtype, kind, _ = self.doc.accessor_info(primitive["indices"], ipath)
             if kind != "SCALAR" or dtype not in (np.uint8, np.uint16, np.uint32):
                 raise self.doc.error(ipath, f"must be unsigned integer SCALAR, got {kind} {dtype}")
+            self.doc.not_normalized(primitive["indices"], ipath, "indices are not fractions")
             indices = self.doc.accessor(primitive["indices"], ipath).ravel().astype(np.int64)
             if len(indices) and indices.max() >= count:
                 raise self.doc.error(ipath, f"index {indices.max()} is out of range for {count} vertices")
@@ -409,7 +477,7 @@ class _Geometry:
         return positions, normals
 
     def _influences(self, attributes, path, count, skin):
-        palette_nodes, inverse_binds = skin
+        palette_nodes, inverse_binds, bind_path = skin
         joint_sets, weight_sets, n = [], [], 0
         while f"JOINTS_{n}" in attributes:
             if f"WEIGHTS_{n}" not in attributes:
@@ -417,6 +485,7 @@ class _Geometry:
             dtype, _, _ = self.doc.accessor_info(attributes[f"JOINTS_{n}"], f"{path}.JOINTS_{n}")
             if dtype not in (np.uint8, np.uint16):
                 raise self.doc.error(f"{path}.JOINTS_{n}", f"must be unsigned byte or unsigned short, got {dtype}")
+            self.doc.not_normalized(attributes[f"JOINTS_{n}"], f"{path}.JOINTS_{n}", "joint indices are not fractions")
             joints = self._attribute(attributes, f"JOINTS_{n}", path, count, ("VEC4",)).astype(np.int64)
             if joints.max() >= len(palette_nodes):
                 raise self.doc.error(f"{path}.JOINTS_{n}",
@@ -436,7 +505,7 @@ class _Geometry:
                                  "bound to their first joint")
             weights[unweighted, 0], total[unweighted] = 1.0, 1.0
         weights /= total[:, None]
-        lookup = np.array([self.palette_entry(palette_nodes[j], inverse_binds[j])
+        lookup = np.array([self.palette_entry(palette_nodes[j], inverse_binds[j], bind_path)
                            for j in range(len(palette_nodes))])
         return lookup[joints], weights
 

@@ -266,8 +266,10 @@ def test_joint_indices_must_be_unsigned_bytes_or_shorts(tmp_path, component):
 
 def test_an_unnormalizable_rotation_is_refused(tmp_path):
     gltf = triangle_gltf()
+    gltf["nodes"][0]["rotation"] = [0, 0, 0, 0]
+    refused(save(tmp_path, gltf), r"nodes\[0\]\.rotation: has length 0.0, which cannot be normalized")
     gltf["nodes"][0]["rotation"] = [1e308, 1e308, 0, 0]
-    refused(save(tmp_path, gltf), r"nodes\[0\]\.rotation: has length inf, which cannot be normalized")
+    refused(save(tmp_path, gltf), r"nodes\[0\]\.rotation: holds 1e\+308, past float32 range")
 
 
 # -- extensions -----------------------------------------------------------------------------
