@@ -2,7 +2,8 @@
 
 Vertex order is fixed: mesh nodes of the scene by increasing node index, then their
 primitives in order, then each primitive's vertices in order. Nothing is welded or
-reordered, so per-vertex data can be compared with any other tool. Skinned meshes keep
+reordered, so per-vertex data can be compared with any other tool, except that an
+indexed primitive without NORMAL gets a vertex per triangle corner (flat normals). Skinned meshes keep
 their skins' joints and inverse bind matrices; meshes that are not skinned (rigid parts
 under joints, static props) are bound with weight 1 to their own node, and when no mesh
 is skinned, those nodes are the joints (so a rigid mesh's character frame moves with it).
@@ -396,10 +397,7 @@ class _Geometry:
         for key, values in (("POSITION", positions), ("NORMAL", normals)):
             if values is not None and not np.all(np.abs(values) <= FLOAT32_MAX):
                 raise doc.error(f"{path}.targets", f"the default morph weights move {key} past float32 range")
-        flat = normals is None and corners_are_unshared(triangles, count)
-        if normals is None:
-            normals = vertex_normals(positions, triangles)
-        normals = _unit(normals)
+        flat = normals is None and len(triangles) > 0  # posed face normals, written by SkinnedMesh.skin
         skinned = skin is not None and "JOINTS_0" in attributes
         if skin is not None and not skinned:
             self.warnings.append(f"{path}: skinned node without JOINTS_0; moved rigidly with its node")
@@ -413,8 +411,13 @@ class _Geometry:
         if material != -1:
             doc.item("materials", material, f"{path}.material")
         texcoords = self._texcoords(attributes, apath, count, material)
+        if flat and ("indices" in primitive or mode != TRIANGLES):
+            positions, joints, weights, texcoords, triangles = per_corner(triangles, positions, joints, weights,
+                                                                          texcoords)
+            count = len(positions)
+        normals = _unit(vertex_normals(positions, triangles) if normals is None else normals)
         self._append(positions, normals, joints, weights, triangles, texcoords, material)
-        if flat:  # posed face normals, written by SkinnedMesh.skin
+        if flat:
             self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(triangles)))
         self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
                                    self.triangle_count, len(triangles), material, skinned))
@@ -551,22 +554,22 @@ def _pad(a, width):
 
 
 def _assemble(indices, mode):
-    """Triangles ``(F, 3)`` of an index list by the glTF topology rules."""
+    """Triangles ``(F, 3)`` of an index list by the glTF topology rules, each started at
+    the corner three.js's ``toTrianglesDrawMode`` starts it at (the same triangle and
+    winding as the spec's), so that per-corner vertices (:func:`per_corner`) line up."""
     if mode == TRIANGLES:
         return indices[: len(indices) // 3 * 3].reshape(-1, 3)
     p = np.arange(max(len(indices) - 2, 0))
     if mode == TRIANGLE_STRIP:
-        return np.stack([indices[p], indices[p + 1 + p % 2], indices[p + 2 - p % 2]], axis=1)
-    return np.stack([indices[p + 1], indices[p + 2], np.full_like(p, indices[0])], axis=1)
+        odd = p % 2
+        return np.stack([indices[p + 2 * odd], indices[p + 1], indices[p + 2 - 2 * odd]], axis=1)
+    return np.stack([np.full_like(p, indices[0]), indices[p + 1], indices[p + 2]], axis=1)
 
 
 def vertex_normals(positions, triangles):
-    """Area-weighted vertex normals: the rest normals of a primitive without NORMAL.
-
-    An indexed primitive keeps them and skins them per vertex (posed area-weighted
-    normals gain nothing measurable and cost 1.2× skinning). A primitive whose every
-    vertex is the corner of exactly one triangle (unindexed, such as Fox) gets its flat
-    normals here, but its triangles are also listed as ``SkinnedMesh.flat_triangles``,
+    """Area-weighted vertex normals: the rest normals of a primitive without NORMAL,
+    whose corners are vertices of their own by then (:func:`per_corner`), so they are its
+    flat rest normals. Its triangles are also listed as ``SkinnedMesh.flat_triangles``,
     whose corners get the posed triangle's normal in every pose, as the glTF spec asks:
     the skin blend reshapes triangles that span joints, so skinned flat rest normals
     bias a bake (benchmarks/missing_normals.py: E ≈ 0.14 on Fox)."""
@@ -578,11 +581,15 @@ def vertex_normals(positions, triangles):
     return normals
 
 
-def corners_are_unshared(triangles, vertex_count):
-    """Whether every vertex is the corner of exactly one triangle, so each triangle can
-    have a normal of its own: the glTF spec's flat normals."""
-    uses = np.bincount(triangles.ravel(), minlength=vertex_count)
-    return len(triangles) > 0 and bool(np.all(uses == 1))
+def per_corner(triangles, *columns):
+    """``columns`` (per-vertex arrays, or None) gathered at every triangle's corners in
+    order, and the triangles of those corners (``3t, 3t + 1, 3t + 2``): a vertex of its
+    own for each corner, so that each triangle can have its own normal, the glTF spec's
+    flat normals, however the primitive was indexed. The order is three.js's
+    ``toNonIndexed`` of the triangles, so an engine that loads the glTF finds the same
+    vertices; a vertex in no triangle is dropped, as there."""
+    corners = triangles.ravel()
+    return [None if c is None else c[corners] for c in columns] + [np.arange(len(corners)).reshape(-1, 3)]
 
 
 def _unit(v):

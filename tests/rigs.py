@@ -12,6 +12,14 @@ TWO_BONE_JOINTS = np.array([[0, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0, 0], [0, 1, 0, 
 TWO_BONE_WEIGHTS = np.array([[1, 0, 0, 0], [1, 0, 0, 0], [0.5, 0.5, 0, 0], [0.25, 0.75, 0, 0]],
                             dtype=np.float32)
 
+TWO_BONE_TRIANGLES = np.array([[0, 1, 2], [1, 2, 3]])
+# area-weighted normals of the two triangles (given as NORMAL, so the vertices stay shared)
+_FACES = np.cross(*(TWO_BONE_POSITIONS[TWO_BONE_TRIANGLES[:, k]] - TWO_BONE_POSITIONS[TWO_BONE_TRIANGLES[:, 0]]
+                    for k in (1, 2)))
+TWO_BONE_NORMALS = np.array([_FACES[[t for t in range(2) if v in TWO_BONE_TRIANGLES[t]]].sum(axis=0)
+                             for v in range(4)], dtype=np.float32)
+TWO_BONE_NORMALS /= np.linalg.norm(TWO_BONE_NORMALS, axis=1, keepdims=True)
+
 
 def two_bone_rig(times=(0.0, 1.0), angles_deg=(0.0, 90.0), interpolation="LINEAR",
                  tangents=None, mesh_translation=(5.0, 0.0, 0.0)):
@@ -25,7 +33,7 @@ def two_bone_rig(times=(0.0, 1.0), angles_deg=(0.0, 90.0), interpolation="LINEAR
     skin = b.add("skins", pygltflib.Skin(joints=[0, 1], inverseBindMatrices=b.accessor(ibm)))
     primitive = pygltflib.Primitive(
         attributes=pygltflib.Attributes(
-            POSITION=b.accessor(TWO_BONE_POSITIONS, bounds=True),
+            POSITION=b.accessor(TWO_BONE_POSITIONS, bounds=True), NORMAL=b.accessor(TWO_BONE_NORMALS),
             JOINTS_0=b.accessor(TWO_BONE_JOINTS), WEIGHTS_0=b.accessor(TWO_BONE_WEIGHTS)),
         indices=b.accessor(np.array([[0], [1], [2], [1], [2], [3]], dtype=np.uint16)))
     mesh = b.add("meshes", pygltflib.Mesh(primitives=[primitive]))

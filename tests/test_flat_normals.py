@@ -1,7 +1,7 @@
-"""Flat triangles: a primitive without NORMAL whose vertices are each the corner of one
-triangle (unindexed, as Fox) gets the posed triangle's normal at its corners in every
-pose, from ``SkinnedMesh.skin``; an indexed one keeps its skinned rest normals
-(benchmarks/missing_normals.py measured why)."""
+"""Flat triangles: a primitive without NORMAL gets the posed triangle's normal at its
+corners in every pose, from ``SkinnedMesh.skin``, indexed or not, as the glTF spec asks:
+an indexed one is given a vertex per corner (``gltf_import.per_corner``), so the same
+triangles shade the same however they are indexed."""
 
 from dataclasses import replace
 
@@ -96,10 +96,11 @@ def skinned_rest_normals(character, pose):
 def test_synthetic_unindexed_primitive_gets_posed_face_normals(tmp_path):
     character = load_character(bend_rig(tmp_path))
     mesh = character.mesh
-    assert np.array_equal(mesh.flat_triangles, 2 + np.arange(len(strip_triangles()) // 3))  # after the quad's 2
+    assert np.array_equal(mesh.flat_triangles, np.arange(2 + len(strip_triangles()) // 3))  # the quad's 2 too
+    np.testing.assert_array_equal(mesh.positions[6:], strip_triangles())  # unindexed: its vertices as they are
     pose = character.clip("bend").sample(1.0)
     positions, normals = character.rig.skin(pose)
-    flat = mesh.triangles[mesh.flat_triangles]
+    flat = mesh.triangles[mesh.flat_triangles[2:]]
     face = face_normals(positions, flat)
     assert np.max(degrees(normals[flat], face[:, None])) < 1e-3
     assert np.allclose(np.linalg.norm(normals[flat], axis=-1), 1, atol=1e-6)
@@ -107,26 +108,28 @@ def test_synthetic_unindexed_primitive_gets_posed_face_normals(tmp_path):
     assert np.max(degrees(skinned_rest_normals(character, pose)[flat], face[:, None])) > 5
 
 
-def test_synthetic_indexed_primitive_keeps_skinned_rest_normals(tmp_path):
+def test_synthetic_indexed_primitive_gets_per_corner_flat_normals(tmp_path):
+    """The quad, indexed with shared corners, becomes a vertex per corner in triangle
+    order, each with its posed triangle's normal, as the unindexed strip does."""
     character = load_character(bend_rig(tmp_path))
-    pose = character.clip("bend").sample(0.6)
-    _, normals = character.rig.skin(pose)
-    quad = slice(0, 4)
-    np.testing.assert_array_equal(normals[quad], skinned_rest_normals(character, pose)[quad])
-    # and those are the rest normals by the inverse transpose of each vertex's blend
     mesh = character.mesh
-    palette = mesh.palette_matrices(character.rig.global_matrices(pose))
-    blended = np.einsum("vk,vkij->vij", mesh.weights[quad], palette[mesh.joints[quad]])[:, :3, :3]
-    rest = vertex_normals(mesh.positions.astype(np.float64), mesh.triangles)[quad]
-    expected = np.einsum("vji,vj->vi", np.linalg.inv(blended), rest)
-    assert np.max(degrees(normals[quad], expected)) < 1e-3
+    assert mesh.vertex_count == 6 + len(strip_triangles())
+    assert np.array_equal(mesh.flat_triangles, np.arange(len(mesh.triangles)))
+    quad = np.array([[0, 0.5, 0.5], [0, 1.5, 0.5], [0.3, 1.5, 0.5], [0.3, 0.5, 0.5]], np.float32)
+    np.testing.assert_array_equal(mesh.positions[:6], quad[[0, 3, 2, 0, 2, 1]])
+    pose = character.clip("bend").sample(0.6)
+    positions, normals = character.rig.skin(pose)
+    face = face_normals(positions, mesh.triangles[:2])
+    assert np.max(degrees(normals[:6].reshape(2, 3, 3), face[:, None])) < 1e-3
 
 
-def test_indexed_normal_less_character_has_no_flat_triangles(tmp_path):
+def test_indexed_normal_less_character_is_all_flat(tmp_path):
     from test_missing_normals import without_normals
     from artprt.samples.sample_character import SAMPLE_PATH
 
-    assert len(load_character(without_normals(SAMPLE_PATH, tmp_path)).mesh.flat_triangles) == 0
+    stripped = load_character(without_normals(SAMPLE_PATH, tmp_path))
+    assert stripped.mesh.vertex_count == 3 * len(stripped.mesh.triangles)
+    assert np.array_equal(stripped.mesh.flat_triangles, np.arange(len(stripped.mesh.triangles)))
     assert len(load_character(SAMPLE_PATH).mesh.flat_triangles) == 0  # has NORMAL
 
 
@@ -304,3 +307,65 @@ def test_the_gpu_gives_flat_corners_the_normals_the_cpu_does():
     assert np.max(degrees(normals, crowd.normals)) < 0.1
     rest = skinned_rest_normals(source, crowd.poses[0])
     assert np.max(degrees(normals[0], rest)) > 30  # which the skinned rest normals are not
+
+
+# -- the same triangles, indexed ------------------------------------------------------------
+
+
+def welded(source, target, seed=5):
+    """``source`` with each triangle primitive indexed: vertices with equal attributes
+    merged (as ``gltf-transform weld`` merges them), in a shuffled order, the triangles
+    kept in order: the same triangles, other vertices."""
+    from gltf_variants import Variant
+
+    variant = Variant(source)
+    rng = np.random.default_rng(seed)
+    for primitive in list(variant.triangle_primitives()):
+        attributes = primitive["attributes"]
+        values = {k: np.asarray(variant.values(a)) for k, a in attributes.items()}
+        rows = np.hstack([v.reshape(len(v), -1).astype(np.float64) for v in values.values()])
+        unique, corner_vertex = np.unique(rows, axis=0, return_inverse=True)
+        shuffle = rng.permutation(len(unique))  # vertex k of the welded primitive is unique row shuffle[k]
+        position = np.argsort(shuffle)
+        for key, accessor in attributes.items():
+            first = np.zeros(len(unique), np.int64)
+            first[corner_vertex.ravel()[::-1]] = np.arange(len(rows))[::-1]  # a corner of each unique row
+            data = np.ascontiguousarray(np.asarray(variant.doc.accessor(accessor, key))[first[shuffle]])
+            old = variant.gltf["accessors"][accessor]
+            view = variant.add_view(data.tobytes())
+            attributes[key] = variant.add_accessor(**{k: v for k, v in old.items() if k not in ("bufferView", "byteOffset", "count")},
+                                                   bufferView=view, count=len(unique))
+        indices = position[corner_vertex.ravel()].astype(np.uint32)
+        view = variant.add_view(indices.tobytes())
+        primitive["indices"] = variant.add_accessor(bufferView=view, componentType=5125, count=len(indices), type="SCALAR")
+    return variant.write(target)
+
+
+def test_fox_welded_gives_the_same_posed_normals_and_bake(tmp_path):
+    from artprt.exporter.bake import BakeSettings, bake
+    from artprt.exporter.frames import ClipSpan, select_samples
+    from artprt.exporter.metrics import transfer_error
+
+    fox_path = shared_asset("Fox.glb")
+    fox, weld = load_character(fox_path), load_character(welded(fox_path, tmp_path / "welded.glb"))
+    indexed = position_count(tmp_path / "welded.glb")
+    assert indexed < fox.mesh.vertex_count / 2  # the welded file shares its vertices
+    np.testing.assert_array_equal(weld.mesh.positions, fox.mesh.positions)  # a vertex per corner, in corner order
+    normals = []
+    for character in (fox, weld):
+        pose = character.clip("Walk").sample(0.4)
+        normals.append(character.rig.skin(pose)[1])
+    assert np.median(degrees(*normals)) <= 1.0 and np.max(degrees(*normals)) < 0.05  # float32 slivers
+    frames = select_samples(fox, [ClipSpan("Walk", 0.0, 0.2)], 10.0)
+    bakes = [bake(c, frames, BakeSettings(rays=64, seed=s), progress=False).transfer
+             for c, s in ((fox, 0), (weld, 0), (fox, 1))]
+    seed_noise = transfer_error(bakes[2], bakes[0])
+    assert transfer_error(bakes[1], bakes[0]) <= 0.1 * seed_noise
+
+
+def position_count(path):
+    """Vertices of the first primitive's POSITION in ``path``."""
+    from artprt.exporter.gltf_document import Document
+
+    doc = Document.load(path)
+    return doc.accessor_info(doc.json["meshes"][0]["primitives"][0]["attributes"]["POSITION"], "")[2]

@@ -166,12 +166,14 @@ def test_strips_fans_and_skipped_modes(tmp_path):
                               {"attributes": {"POSITION": 0}, "mode": 6},
                               {"attributes": {"POSITION": 0}, "mode": 1}]}]
     c = load_character(gltf_file(tmp_path, blob, accessors, views, {"meshes": meshes}))
-    strip, fan = c.mesh.triangles[:2], c.mesh.triangles[2:] - 4
-    assert strip.tolist() == [[0, 1, 2], [1, 3, 2]]  # glTF's winding rule
-    assert fan.tolist() == [[1, 2, 0], [2, 3, 0]]
+    # without NORMAL each corner is a vertex of its own (flat normals), in triangle order
+    assert c.mesh.triangles.tolist() == np.arange(12).reshape(4, 3).tolist()
+    corners = [[int(np.flatnonzero((square == p).all(axis=1))[0]) for p in t] for t in c.mesh.positions.reshape(4, 3, 3)]
+    assert corners[:2] == [[0, 1, 2], [3, 2, 1]]  # glTF's winding rule, started where three.js starts it
+    assert corners[2:] == [[0, 1, 2], [0, 2, 3]]
     assert any("mode LINES skipped" in w for w in c.warnings)
-    # Missing NORMAL: computed, pointing along +Z for the counter-clockwise strip.
-    assert np.allclose(c.mesh.normals[:4], [0, 0, 1])
+    # Missing NORMAL: flat, pointing along +Z for the counter-clockwise strip.
+    assert np.allclose(c.mesh.normals[:6], [0, 0, 1])
 
 
 def test_default_morph_weights_are_applied(tmp_path):

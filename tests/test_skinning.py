@@ -73,7 +73,7 @@ def test_several_skins_share_joints_in_one_character(tmp_path):
     first = b.gltf.meshes[0].primitives[0]
     moved = b.accessor(TWO_BONE_POSITIONS - np.float32([0, 1, 0]))
     second = pygltflib.Primitive(attributes=pygltflib.Attributes(
-        POSITION=moved, JOINTS_0=first.attributes.JOINTS_0, WEIGHTS_0=first.attributes.WEIGHTS_0),
+        POSITION=moved, NORMAL=first.attributes.NORMAL, JOINTS_0=first.attributes.JOINTS_0, WEIGHTS_0=first.attributes.WEIGHTS_0),
         indices=first.indices)
     mesh = b.add("meshes", pygltflib.Mesh(primitives=[second]))
     node = b.add("nodes", pygltflib.Node(mesh=mesh, skin=skin))
