@@ -180,7 +180,8 @@ def test_the_extension_is_supported_when_used_and_when_required(tmp_path):
     ({"offset": [1]}, r"KHR_texture_transform\.offset: must be an array of 2 numbers"),
     ({"scale": [1, "2"]}, r"KHR_texture_transform\.scale: must be an array of 2 numbers"),
     ({"texCoord": -1}, r"KHR_texture_transform\.texCoord: must be an integer >= 0, got -1"),
-    ({"scale": [1e300, 1]}, r"KHR_texture_transform: maps meshes\[0\]\.primitives\[0\]\.attributes\.TEXCOORD_0 "
+    ({"scale": [1e300, 1]}, r"KHR_texture_transform\.scale: holds 1e\+300, past float32 range"),
+    ({"scale": [3e38, 1], "offset": [3e38, 0]}, r"KHR_texture_transform: maps meshes\[0\]\.primitives\[0\]\.attributes\.TEXCOORD_0 "
                             r"past float32 range"),
     ([1, 2], r"baseColorTexture\.extensions\.KHR_texture_transform: must be an object"),
 ])
