@@ -26,7 +26,7 @@ from .gltf_document import FLOAT32_MAX, Document, GltfError, shown
 TEXTURE_TRANSFORM = "KHR_texture_transform"
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
-MAX_DEPTH = 1000  # levels of node hierarchy; real skeletons have tens
+IDENTITY = np.eye(4)  # the inverse bind of a mesh moved rigidly with its node
 REACH = 1e9  # metres from the origin a pose may put a vertex: the squares of cross products of edges stay float32
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
@@ -161,13 +161,9 @@ def _read_skeleton(doc, warnings):
             parent_of[child] = i
     roots = _scene_roots(doc, parent_of)
     order, frontier = [], sorted(roots)
-    for _ in range(MAX_DEPTH + 1):
+    while frontier:  # as deep as the nodes go: one parent each, so each level is new nodes
         order.extend(frontier)
         frontier = sorted(c for n in frontier for c in nodes[n].get("children", []))
-        if not frontier:
-            break
-    else:
-        raise doc.error(f"nodes[{frontier[0]}]", f"lies deeper than {MAX_DEPTH} levels of the node hierarchy")
     position = {n: k for k, n in enumerate(order)}
     parents = [position[parent_of[n]] if n in parent_of else -1 for n in order]
     names = [doc.name(nodes[n], f"nodes[{n}]", f"node_{n}") for n in order]
@@ -311,6 +307,22 @@ def _reach_words(distance):
 # -- geometry ---------------------------------------------------------------------------
 
 
+@dataclass
+class _Primitive:
+    """One primitive as read: its vertices' arrays (``joints`` and ``weights`` None when
+    it moves rigidly with its node), its own triangles, its material and whether its
+    triangles are flat."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    triangles: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    texcoords: np.ndarray
+    material: int
+    flat: bool
+
+
 class _Geometry:
     """Collects the primitives of every mesh node into one vertex list and one palette."""
 
@@ -326,6 +338,8 @@ class _Geometry:
                                         "triangles", "texcoords", "material", "flat_triangles")}
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
         self.samplings = {}  # material index -> base_color_sampling, as primitives share materials
+        self.skins = {}  # skin index -> what _skin read
+        self.primitives = {}  # (mesh, primitive, skin, morph weights) -> (_Primitive or None, bytes claimed)
 
     def palette_entry(self, node, inverse_bind, path):
         """The palette index of ``node`` bound by ``inverse_bind``, which ``path`` gives."""
@@ -343,14 +357,22 @@ class _Geometry:
         npath = f"nodes[{node_id}]"
         mesh = doc.item("meshes", node["mesh"], f"{npath}.mesh")
         skin = self._skin(node["skin"], f"{npath}.skin") if "skin" in node else None
+        skin_index = node.get("skin")
         mpath = f"meshes[{node['mesh']}]"
         weights = _morph_weights(doc, node, npath, mesh, mpath)
         name = doc.name(mesh, mpath, None) or doc.name(node, npath, f"mesh_{node['mesh']}")
         for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
             self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
-                                name, skin, weights)
+                                name, skin, skin_index, weights)
 
     def _skin(self, index, path):
+        """``(palette nodes, inverse binds, the JSON path of the binds)`` of a skin, read once."""
+        if isinstance(index, int) and index in self.skins:
+            return self.skins[index]
+        self.skins[index] = self._read_skin(index, path)
+        return self.skins[index]
+
+    def _read_skin(self, index, path):
         doc = self.doc
         skin = doc.item("skins", index, path)
         spath = f"skins[{index}]"
@@ -374,14 +396,44 @@ class _Geometry:
             inverse_binds = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
         return palette_nodes, inverse_binds, f"{spath}.inverseBindMatrices" if "inverseBindMatrices" in skin else spath
 
-    def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, morph_weights):
+    def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, skin_index, morph_weights):
+        """Append one primitive of one mesh node. A primitive is read once per skin and
+        morph weights, however many nodes instance it (a small file can instance one mesh
+        10⁵ times), and each instance claims against the budget what the first read did."""
+        key = (mesh_id, p, skin_index, None if morph_weights is None else morph_weights.tobytes())
+        if key in self.primitives:
+            read, claimed = self.primitives[key]
+            self.doc.claim(claimed, path)
+        else:
+            before = self.doc.claimed
+            read = self._read_primitive(primitive, path, skin, morph_weights)
+            self.primitives[key] = read, self.doc.claimed - before
+        if read is None:
+            return
+        count = len(read.positions)
+        joints, weights = read.joints, read.weights
+        if joints is None:  # moved rigidly with its node
+            self.rigid_nodes.add(self.position[node_id])
+            joints = np.full((count, 1), self.palette_entry(self.position[node_id], IDENTITY, f"nodes[{node_id}]"))
+            weights = np.ones((count, 1))
+        self._append(read.positions, read.normals, joints, weights, read.triangles, read.texcoords, read.material)
+        if read.flat:
+            self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(read.triangles)))
+        self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
+                                   self.triangle_count, len(read.triangles), read.material, read.joints is not None))
+        self.vertex_count += count
+        self.triangle_count += len(read.triangles)
+
+    def _read_primitive(self, primitive, path, skin, morph_weights):
+        """A :class:`_Primitive` of ``primitive`` as ``skin`` (or None) binds it, or None
+        when it holds no triangles to read."""
         doc = self.doc
         if not isinstance(primitive, dict):
             raise doc.error(path, "must be an object")
         mode = doc.integer(primitive, "mode", path, default=TRIANGLES)
         if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
             self.warnings.append(f"{path}: mode {MODE_NAMES.get(mode, mode)} skipped (not triangles)")
-            return
+            return None
         attributes = primitive.get("attributes")
         if not isinstance(attributes, dict) or "POSITION" not in attributes:
             raise doc.error(f"{path}.attributes.POSITION", "is required")
@@ -401,12 +453,7 @@ class _Geometry:
         skinned = skin is not None and "JOINTS_0" in attributes
         if skin is not None and not skinned:
             self.warnings.append(f"{path}: skinned node without JOINTS_0; moved rigidly with its node")
-        if skinned:
-            joints, weights = self._influences(attributes, apath, count, skin)
-        else:
-            self.rigid_nodes.add(self.position[node_id])
-            joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4), f"nodes[{node_id}]"))
-            weights = np.ones((count, 1))
+        joints, weights = self._influences(attributes, apath, count, skin) if skinned else (None, None)
         material = primitive.get("material", -1)
         if material != -1:
             doc.item("materials", material, f"{path}.material")
@@ -414,15 +461,7 @@ class _Geometry:
         if flat and ("indices" in primitive or mode != TRIANGLES):
             positions, joints, weights, texcoords, triangles = per_corner(triangles, positions, joints, weights,
                                                                           texcoords)
-            count = len(positions)
-        normals = _unit(vertex_normals(positions, triangles) if normals is None else normals)
-        self._append(positions, normals, joints, weights, triangles, texcoords, material)
-        if flat:
-            self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(triangles)))
-        self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
-                                   self.triangle_count, len(triangles), material, skinned))
-        self.vertex_count += count
-        self.triangle_count += len(triangles)
+        return _Primitive(positions, normals, triangles, joints, weights, texcoords, material, flat)
 
     def _attribute(self, attributes, key, path, count, kinds):
         apath = f"{path}.{key}"
@@ -523,15 +562,17 @@ class _Geometry:
         c["material"].append(np.full(len(positions), material, dtype=np.int16))
 
     def build(self):
+        """The character's arrays from every primitive's, in whole-array operations: a
+        small file may hold 10⁵ primitives, where numpy per primitive takes seconds."""
         c = self.columns
         if not c["positions"]:
             raise self.doc.error("meshes", "the scene has no triangle meshes")
+        positions, triangles = np.vstack(c["positions"]), np.vstack(c["triangles"])
         width = max(j.shape[1] for j in c["joints"])
-        joints = np.vstack([_pad(j, width) for j in c["joints"]])
-        weights = np.vstack([_pad(w, width) for w in c["weights"]])
+        joints, weights = _stacked(c["joints"], width, np.int64), _stacked(c["weights"], width, np.float64)
         mesh = SkinnedMesh(
-            positions=np.vstack(c["positions"]), normals=np.vstack(c["normals"]),
-            triangles=np.vstack(c["triangles"]), joints=joints, weights=weights,
+            positions=positions, normals=self._normals(positions, triangles),
+            triangles=triangles, joints=joints, weights=weights,
             palette_nodes=np.array([node for node, _ in self.palette], dtype=np.int64),
             inverse_binds=np.array(self.inverse_binds),
             flat_triangles=np.concatenate(c["flat_triangles"]) if c["flat_triangles"] else None,
@@ -542,6 +583,17 @@ class _Geometry:
                                    for p, t in zip(c["positions"], c["texcoords"])]).astype(np.float32)
         return mesh, self.parts, texcoords, np.concatenate(c["material"])
 
+    def _normals(self, positions, triangles):
+        """Unit normals: NORMAL where a primitive has it, area-weighted (flat: its corners
+        are its own by then) where it has none, from all triangles at once, as no triangle
+        spans primitives."""
+        given = self.columns["normals"]
+        missing = np.repeat([n is None for n in given], [len(p) for p in self.columns["positions"]])
+        normals = vertex_normals(positions, triangles) if missing.any() else np.zeros_like(positions)
+        if not missing.all():
+            normals[~missing] = np.vstack([n for n in given if n is not None])
+        return _unit(normals)
+
 
 def _morph_weights(doc, node, node_path, mesh, mesh_path):
     """The default morph weights: the node's, else the mesh's, else none."""
@@ -549,8 +601,14 @@ def _morph_weights(doc, node, node_path, mesh, mesh_path):
     return weights if weights is not None else doc.number_list(mesh, "weights", mesh_path)
 
 
-def _pad(a, width):
-    return np.pad(a, ((0, 0), (0, width - a.shape[1])))
+def _stacked(arrays, width, dtype):
+    """``arrays`` (each ``(n_k, w_k)``, w_k ≤ width) one under another, zero-padded to ``width``."""
+    out = np.zeros((sum(len(a) for a in arrays), width), dtype=dtype)
+    start = 0
+    for a in arrays:
+        out[start:start + len(a), :a.shape[1]] = a
+        start += len(a)
+    return out
 
 
 def _assemble(indices, mode):

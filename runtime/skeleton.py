@@ -69,7 +69,8 @@ class Skeleton:
         for i, parent in enumerate(self.parents):
             depth[i] = 0 if parent < 0 else depth[parent] + 1
         self.depth = depth
-        self.levels = [np.flatnonzero(depth == d) for d in range(1, depth.max(initial=0) + 1)]
+        by_depth = np.argsort(depth, kind="stable")  # one sort, not a pass per level: chains can be 10⁴ deep
+        self.levels = np.split(by_depth, np.cumsum(np.bincount(depth))[:-1])[1:]
         self._roots = np.flatnonzero(depth == 0)
         self.root_joint = self._root_joint()
 

@@ -16,7 +16,6 @@ import pytest
 
 from artprt.exporter import GltfError, load_character
 from artprt.exporter.gltf_document import IMAGE_PIXELS, MEMORY_FLOOR, MEMORY_PER_STORED_BYTE, Document
-from artprt.exporter.gltf_import import MAX_DEPTH
 
 TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
 
@@ -81,7 +80,7 @@ def test_a_mesh_instanced_by_thousands_of_nodes_is_bounded(tmp_path):
     gltf["accessors"][0]["count"] = 20000
     gltf["nodes"] = [{"mesh": 0}] * 5000
     gltf["scenes"] = [{"nodes": list(range(5000))}]
-    refused(save(tmp_path, gltf), r"POSITION: the file's data would take")
+    refused(save(tmp_path, gltf), r"meshes\[0\]\.primitives\[0\]: the file's data would take")  # read once, claimed per instance
 
 
 def test_a_compressed_view_cannot_claim_more_than_the_file_holds(tmp_path):
@@ -224,10 +223,16 @@ def test_json_nested_deeply_is_refused(tmp_path):
             "not valid glTF JSON: nested too deeply")
 
 
-def test_a_hierarchy_deeper_than_any_skeleton_is_refused(tmp_path):
+def test_a_deep_chain_is_legal_and_posed(tmp_path):
+    """glTF sets no depth limit; the chain lives in flat JSON arrays, so nothing recurses.
+    Each of 12,000 links moves 1 mm along x: the mesh at the end sits 12 m out."""
+    depth = 12_000
     gltf = triangle_gltf()
-    gltf["nodes"] = [{"mesh": 0, "children": [1]}] + [{"children": [i + 1]} for i in range(1, MAX_DEPTH + 5)] + [{}]
-    refused(save(tmp_path, gltf), rf"nodes\[{MAX_DEPTH + 1}\]: lies deeper than {MAX_DEPTH} levels")
+    gltf["nodes"] = [{"children": [i + 1], "translation": [0.001, 0, 0]} for i in range(depth)] + [{"mesh": 0}]
+    character = load_character(save(tmp_path, gltf))
+    assert character.skeleton.node_count == depth + 1 and character.skeleton.depth.max() == depth
+    positions, _ = character.rig.skin(character.skeleton.rest)
+    np.testing.assert_allclose(positions[:, 0], TRIANGLE[:, 0] + 12.0, atol=1e-3)
 
 
 # -- legal but unusual, and garbage ------------------------------------------------------
