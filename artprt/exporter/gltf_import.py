@@ -2,9 +2,11 @@
 
 Vertex order is fixed: mesh nodes of the scene by increasing node index, then their
 primitives in order, then each primitive's vertices in order. Nothing is welded or
-reordered, so per-vertex data can be compared with any other tool. Skinned meshes keep
+reordered, so per-vertex data can be compared with any other tool, except that an
+indexed primitive without NORMAL gets a vertex per triangle corner (flat normals). Skinned meshes keep
 their skins' joints and inverse bind matrices; meshes that are not skinned (rigid parts
-under joints, static props) are bound with weight 1 to their own node.
+under joints, static props) are bound with weight 1 to their own node, and when no mesh
+is skinned, those nodes are the joints (so a rigid mesh's character frame moves with it).
 """
 
 import math
@@ -19,12 +21,13 @@ from ..runtime.rig import Rig
 from ..runtime.skeleton import Pose, Skeleton
 from ..runtime.skinning import SkinnedMesh
 from .gltf_compression import DRACO, MESHOPT, missing_decoder
-from .gltf_document import Document, GltfError, shown
+from .gltf_document import FLOAT32_MAX, Document, GltfError, shown
 
 TEXTURE_TRANSFORM = "KHR_texture_transform"
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
-MAX_DEPTH = 1000  # levels of node hierarchy; real skeletons have tens
+IDENTITY = np.eye(4)  # the inverse bind of a mesh moved rigidly with its node
+REACH = 1e9  # metres from the origin a pose may put a vertex: the squares of cross products of edges stay float32
 MODE_NAMES = {0: "POINTS", 1: "LINES", 2: "LINE_LOOP", 3: "LINE_STRIP"}
 PATH_WIDTH = {"translation": 3, "rotation": 4, "scale": 3}
 
@@ -110,8 +113,9 @@ def load_character(file):
     for node_id in sorted(int(n) for n in skeleton.node_ids):
         geometry.add_node(node_id)
     mesh, parts, texcoords, material_index = geometry.build()
-    skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints), dtype=np.int64))  # its root joint too
+    skeleton = replace(skeleton, joints=np.array(sorted(geometry.joints or geometry.rigid_nodes), dtype=np.int64))
     clips = _read_clips(doc, skeleton, warnings)
+    _check_reach(doc, skeleton, mesh, clips, geometry.palette_paths)
     materials = [_material(doc, i) for i in range(len(doc.list("materials")))]
     return ImportedCharacter(Path(file), Rig(skeleton, mesh), {clip.name: clip for clip in clips}, parts, materials,
                      texcoords, material_index, warnings)
@@ -157,13 +161,9 @@ def _read_skeleton(doc, warnings):
             parent_of[child] = i
     roots = _scene_roots(doc, parent_of)
     order, frontier = [], sorted(roots)
-    for _ in range(MAX_DEPTH + 1):
+    while frontier:  # as deep as the nodes go: one parent each, so each level is new nodes
         order.extend(frontier)
         frontier = sorted(c for n in frontier for c in nodes[n].get("children", []))
-        if not frontier:
-            break
-    else:
-        raise doc.error(f"nodes[{frontier[0]}]", f"lies deeper than {MAX_DEPTH} levels of the node hierarchy")
     position = {n: k for k, n in enumerate(order)}
     parents = [position[parent_of[n]] if n in parent_of else -1 for n in order]
     names = [doc.name(nodes[n], f"nodes[{n}]", f"node_{n}") for n in order]
@@ -245,7 +245,82 @@ def _nearest_rotation(m):
     return u @ vt
 
 
+# -- how far a pose can reach ------------------------------------------------------------
+
+
+def _check_reach(doc, skeleton, mesh, clips, palette_paths):
+    """Refuse a rig that some pose of its rest or its clips would skin past REACH, where
+    float32 skinning and face normals (squares of edge cross products) stop being finite.
+    An upper bound, not a pose: each node's largest translation and scale over the rest
+    and every key (CUBICSPLINE tangents times the longest key step added), composed
+    down the hierarchy, then each joint matrix applied to the farthest vertex."""
+    translation, scale, source = _largest_local_trs(skeleton, clips)
+    reach, stretch = translation.copy(), scale.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for level in skeleton.levels:
+            parents = skeleton.parents[level]
+            reach[level] = reach[parents] + stretch[parents] * translation[level]
+            stretch[level] = stretch[parents] * scale[level]
+        bad = np.flatnonzero(~(np.maximum(reach, stretch) <= REACH))
+        if len(bad):
+            k = int(bad[0])  # parents come first, so this node's own values take it past
+            where = f"nodes[{skeleton.node_ids[k]}]" if source[k] < 0 else f"animations[{source[k]}]"
+            raise doc.error(where, f"moves node {skeleton.node_ids[k]} {_reach_words(max(reach[k], stretch[k]))}")
+        farthest = float(np.linalg.norm(mesh.positions.astype(np.float64), axis=1).max())
+        nodes, binds = mesh.palette_nodes, mesh.inverse_binds
+        bound = np.linalg.norm(binds[:, :3, :3], axis=(1, 2)) * farthest + np.linalg.norm(binds[:, :3, 3], axis=1)
+        vertices = stretch[nodes] * bound + reach[nodes]
+    bad = np.flatnonzero(~(vertices <= REACH))
+    if len(bad):
+        k = int(bad[0])
+        raise doc.error(palette_paths[k], f"skins the vertices of node {skeleton.node_ids[nodes[k]]} "
+                                          f"{_reach_words(vertices[k])}")
+
+
+def _largest_local_trs(skeleton, clips):
+    """Per node, the largest length of its translation and the largest absolute scale
+    over its rest and every clip's keys, and the clip (an index into animations; -1 for
+    the rest) that gives the larger of the two."""
+    rest = skeleton.rest
+    translation = np.linalg.norm(rest.translation, axis=1)
+    scale = np.abs(rest.scale).max(axis=1)
+    source = np.full(len(translation), -1)
+    for a, clip in enumerate(clips):
+        for channel in clip.channels:
+            if channel.path == "rotation":
+                continue
+            size = np.abs(channel.values).max(axis=1) if channel.path == "scale" else np.linalg.norm(channel.values, axis=1)
+            largest = float(size.max())
+            if channel.in_tangents is not None and len(channel.times) > 1:
+                step = float(np.diff(channel.times).max())
+                largest += step * float(np.abs(np.concatenate([channel.in_tangents, channel.out_tangents])).max())
+            values = translation if channel.path == "translation" else scale
+            if not largest <= values[channel.node]:
+                values[channel.node], source[channel.node] = largest, a
+    return translation, scale, source
+
+
+def _reach_words(distance):
+    return f"as far as {float(distance):.3g} m from the origin, past the {REACH:.0e} m float32 skinning holds"
+
+
 # -- geometry ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Primitive:
+    """One primitive as read: its vertices' arrays (``joints`` and ``weights`` None when
+    it moves rigidly with its node), its own triangles, its material and whether its
+    triangles are flat."""
+
+    positions: np.ndarray
+    normals: np.ndarray
+    triangles: np.ndarray
+    joints: np.ndarray
+    weights: np.ndarray
+    texcoords: np.ndarray
+    material: int
+    flat: bool
 
 
 class _Geometry:
@@ -256,17 +331,23 @@ class _Geometry:
         self.position = {int(n): k for k, n in enumerate(skeleton.node_ids)}
         self.palette = {}  # (skeleton node, inverse bind bytes) -> palette index
         self.inverse_binds = []
-        self.joints = set()
+        self.palette_paths = []  # the JSON path of each palette entry's binding
+        self.joints = set()  # skeleton nodes that skins use
+        self.rigid_nodes = set()  # skeleton nodes of meshes without a skin: the joints when no skin has any
         self.columns = {k: [] for k in ("positions", "normals", "joints", "weights",
                                         "triangles", "texcoords", "material", "flat_triangles")}
         self.parts, self.vertex_count, self.triangle_count, self.has_texcoords = [], 0, 0, False
         self.samplings = {}  # material index -> base_color_sampling, as primitives share materials
+        self.skins = {}  # skin index -> what _skin read
+        self.primitives = {}  # (mesh, primitive, skin, morph weights) -> (_Primitive or None, bytes claimed)
 
-    def palette_entry(self, node, inverse_bind):
+    def palette_entry(self, node, inverse_bind, path):
+        """The palette index of ``node`` bound by ``inverse_bind``, which ``path`` gives."""
         key = (node, inverse_bind.tobytes())
         if key not in self.palette:
             self.palette[key] = len(self.inverse_binds)
             self.inverse_binds.append(inverse_bind)
+            self.palette_paths.append(path)
         return self.palette[key]
 
     def add_node(self, node_id):
@@ -276,14 +357,22 @@ class _Geometry:
         npath = f"nodes[{node_id}]"
         mesh = doc.item("meshes", node["mesh"], f"{npath}.mesh")
         skin = self._skin(node["skin"], f"{npath}.skin") if "skin" in node else None
+        skin_index = node.get("skin")
         mpath = f"meshes[{node['mesh']}]"
         weights = _morph_weights(doc, node, npath, mesh, mpath)
         name = doc.name(mesh, mpath, None) or doc.name(node, npath, f"mesh_{node['mesh']}")
         for p, primitive in enumerate(doc.list("primitives", mesh, mpath)):
             self._add_primitive(node_id, node["mesh"], p, primitive, f"{mpath}.primitives[{p}]",
-                                name, skin, weights)
+                                name, skin, skin_index, weights)
 
     def _skin(self, index, path):
+        """``(palette nodes, inverse binds, the JSON path of the binds)`` of a skin, read once."""
+        if isinstance(index, int) and index in self.skins:
+            return self.skins[index]
+        self.skins[index] = self._read_skin(index, path)
+        return self.skins[index]
+
+    def _read_skin(self, index, path):
         doc = self.doc
         skin = doc.item("skins", index, path)
         spath = f"skins[{index}]"
@@ -305,16 +394,46 @@ class _Geometry:
             inverse_binds = doc.accessor(skin["inverseBindMatrices"], ipath).astype(np.float64)
         else:
             inverse_binds = np.broadcast_to(np.eye(4), (len(joints), 4, 4))
-        return palette_nodes, inverse_binds
+        return palette_nodes, inverse_binds, f"{spath}.inverseBindMatrices" if "inverseBindMatrices" in skin else spath
 
-    def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, morph_weights):
+    def _add_primitive(self, node_id, mesh_id, p, primitive, path, name, skin, skin_index, morph_weights):
+        """Append one primitive of one mesh node. A primitive is read once per skin and
+        morph weights, however many nodes instance it (a small file can instance one mesh
+        10⁵ times), and each instance claims against the budget what the first read did."""
+        key = (mesh_id, p, skin_index, None if morph_weights is None else morph_weights.tobytes())
+        if key in self.primitives:
+            read, claimed = self.primitives[key]
+            self.doc.claim(claimed, path)
+        else:
+            before = self.doc.claimed
+            read = self._read_primitive(primitive, path, skin, morph_weights)
+            self.primitives[key] = read, self.doc.claimed - before
+        if read is None:
+            return
+        count = len(read.positions)
+        joints, weights = read.joints, read.weights
+        if joints is None:  # moved rigidly with its node
+            self.rigid_nodes.add(self.position[node_id])
+            joints = np.full((count, 1), self.palette_entry(self.position[node_id], IDENTITY, f"nodes[{node_id}]"))
+            weights = np.ones((count, 1))
+        self._append(read.positions, read.normals, joints, weights, read.triangles, read.texcoords, read.material)
+        if read.flat:
+            self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(read.triangles)))
+        self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
+                                   self.triangle_count, len(read.triangles), read.material, read.joints is not None))
+        self.vertex_count += count
+        self.triangle_count += len(read.triangles)
+
+    def _read_primitive(self, primitive, path, skin, morph_weights):
+        """A :class:`_Primitive` of ``primitive`` as ``skin`` (or None) binds it, or None
+        when it holds no triangles to read."""
         doc = self.doc
         if not isinstance(primitive, dict):
             raise doc.error(path, "must be an object")
         mode = doc.integer(primitive, "mode", path, default=TRIANGLES)
         if mode not in (TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN):
             self.warnings.append(f"{path}: mode {MODE_NAMES.get(mode, mode)} skipped (not triangles)")
-            return
+            return None
         attributes = primitive.get("attributes")
         if not isinstance(attributes, dict) or "POSITION" not in attributes:
             raise doc.error(f"{path}.attributes.POSITION", "is required")
@@ -327,29 +446,22 @@ class _Geometry:
             normals = self._attribute(attributes, "NORMAL", apath, count, ("VEC3",)).astype(np.float64)
         triangles = self._triangles(primitive, path, mode, count)
         positions, normals = self._morph(primitive, path, morph_weights, positions, normals)
-        flat = normals is None and corners_are_unshared(triangles, count)
-        if normals is None:
-            normals = vertex_normals(positions, triangles)
-        normals = _unit(normals)
+        for key, values in (("POSITION", positions), ("NORMAL", normals)):
+            if values is not None and not np.all(np.abs(values) <= FLOAT32_MAX):
+                raise doc.error(f"{path}.targets", f"the default morph weights move {key} past float32 range")
+        flat = normals is None and len(triangles) > 0  # posed face normals, written by SkinnedMesh.skin
         skinned = skin is not None and "JOINTS_0" in attributes
         if skin is not None and not skinned:
             self.warnings.append(f"{path}: skinned node without JOINTS_0; moved rigidly with its node")
-        if skinned:
-            joints, weights = self._influences(attributes, apath, count, skin)
-        else:
-            joints = np.full((count, 1), self.palette_entry(self.position[node_id], np.eye(4)))
-            weights = np.ones((count, 1))
+        joints, weights = self._influences(attributes, apath, count, skin) if skinned else (None, None)
         material = primitive.get("material", -1)
         if material != -1:
             doc.item("materials", material, f"{path}.material")
         texcoords = self._texcoords(attributes, apath, count, material)
-        self._append(positions, normals, joints, weights, triangles, texcoords, material)
-        if flat:  # posed face normals, written by SkinnedMesh.skin
-            self.columns["flat_triangles"].append(self.triangle_count + np.arange(len(triangles)))
-        self.parts.append(MeshPart(node_id, mesh_id, p, name, self.vertex_count, count,
-                                   self.triangle_count, len(triangles), material, skinned))
-        self.vertex_count += count
-        self.triangle_count += len(triangles)
+        if flat and ("indices" in primitive or mode != TRIANGLES):
+            positions, joints, weights, texcoords, triangles = per_corner(triangles, positions, joints, weights,
+                                                                          texcoords)
+        return _Primitive(positions, normals, triangles, joints, weights, texcoords, material, flat)
 
     def _attribute(self, attributes, key, path, count, kinds):
         apath = f"{path}.{key}"
@@ -384,6 +496,7 @@ class _Geometry:
             dtype, kind, _ = self.doc.accessor_info(primitive["indices"], ipath)
             if kind != "SCALAR" or dtype not in (np.uint8, np.uint16, np.uint32):
                 raise self.doc.error(ipath, f"must be unsigned integer SCALAR, got {kind} {dtype}")
+            self.doc.not_normalized(primitive["indices"], ipath, "indices are not fractions")
             indices = self.doc.accessor(primitive["indices"], ipath).ravel().astype(np.int64)
             if len(indices) and indices.max() >= count:
                 raise self.doc.error(ipath, f"index {indices.max()} is out of range for {count} vertices")
@@ -406,7 +519,7 @@ class _Geometry:
         return positions, normals
 
     def _influences(self, attributes, path, count, skin):
-        palette_nodes, inverse_binds = skin
+        palette_nodes, inverse_binds, bind_path = skin
         joint_sets, weight_sets, n = [], [], 0
         while f"JOINTS_{n}" in attributes:
             if f"WEIGHTS_{n}" not in attributes:
@@ -414,6 +527,7 @@ class _Geometry:
             dtype, _, _ = self.doc.accessor_info(attributes[f"JOINTS_{n}"], f"{path}.JOINTS_{n}")
             if dtype not in (np.uint8, np.uint16):
                 raise self.doc.error(f"{path}.JOINTS_{n}", f"must be unsigned byte or unsigned short, got {dtype}")
+            self.doc.not_normalized(attributes[f"JOINTS_{n}"], f"{path}.JOINTS_{n}", "joint indices are not fractions")
             joints = self._attribute(attributes, f"JOINTS_{n}", path, count, ("VEC4",)).astype(np.int64)
             if joints.max() >= len(palette_nodes):
                 raise self.doc.error(f"{path}.JOINTS_{n}",
@@ -433,7 +547,7 @@ class _Geometry:
                                  "bound to their first joint")
             weights[unweighted, 0], total[unweighted] = 1.0, 1.0
         weights /= total[:, None]
-        lookup = np.array([self.palette_entry(palette_nodes[j], inverse_binds[j])
+        lookup = np.array([self.palette_entry(palette_nodes[j], inverse_binds[j], bind_path)
                            for j in range(len(palette_nodes))])
         return lookup[joints], weights
 
@@ -448,15 +562,17 @@ class _Geometry:
         c["material"].append(np.full(len(positions), material, dtype=np.int16))
 
     def build(self):
+        """The character's arrays from every primitive's, in whole-array operations: a
+        small file may hold 10⁵ primitives, where numpy per primitive takes seconds."""
         c = self.columns
         if not c["positions"]:
             raise self.doc.error("meshes", "the scene has no triangle meshes")
+        positions, triangles = np.vstack(c["positions"]), np.vstack(c["triangles"])
         width = max(j.shape[1] for j in c["joints"])
-        joints = np.vstack([_pad(j, width) for j in c["joints"]])
-        weights = np.vstack([_pad(w, width) for w in c["weights"]])
+        joints, weights = _stacked(c["joints"], width, np.int64), _stacked(c["weights"], width, np.float64)
         mesh = SkinnedMesh(
-            positions=np.vstack(c["positions"]), normals=np.vstack(c["normals"]),
-            triangles=np.vstack(c["triangles"]), joints=joints, weights=weights,
+            positions=positions, normals=self._normals(positions, triangles),
+            triangles=triangles, joints=joints, weights=weights,
             palette_nodes=np.array([node for node, _ in self.palette], dtype=np.int64),
             inverse_binds=np.array(self.inverse_binds),
             flat_triangles=np.concatenate(c["flat_triangles"]) if c["flat_triangles"] else None,
@@ -467,6 +583,17 @@ class _Geometry:
                                    for p, t in zip(c["positions"], c["texcoords"])]).astype(np.float32)
         return mesh, self.parts, texcoords, np.concatenate(c["material"])
 
+    def _normals(self, positions, triangles):
+        """Unit normals: NORMAL where a primitive has it, area-weighted (flat: its corners
+        are its own by then) where it has none, from all triangles at once, as no triangle
+        spans primitives."""
+        given = self.columns["normals"]
+        missing = np.repeat([n is None for n in given], [len(p) for p in self.columns["positions"]])
+        normals = vertex_normals(positions, triangles) if missing.any() else np.zeros_like(positions)
+        if not missing.all():
+            normals[~missing] = np.vstack([n for n in given if n is not None])
+        return _unit(normals)
+
 
 def _morph_weights(doc, node, node_path, mesh, mesh_path):
     """The default morph weights: the node's, else the mesh's, else none."""
@@ -474,27 +601,33 @@ def _morph_weights(doc, node, node_path, mesh, mesh_path):
     return weights if weights is not None else doc.number_list(mesh, "weights", mesh_path)
 
 
-def _pad(a, width):
-    return np.pad(a, ((0, 0), (0, width - a.shape[1])))
+def _stacked(arrays, width, dtype):
+    """``arrays`` (each ``(n_k, w_k)``, w_k ≤ width) one under another, zero-padded to ``width``."""
+    out = np.zeros((sum(len(a) for a in arrays), width), dtype=dtype)
+    start = 0
+    for a in arrays:
+        out[start:start + len(a), :a.shape[1]] = a
+        start += len(a)
+    return out
 
 
 def _assemble(indices, mode):
-    """Triangles ``(F, 3)`` of an index list by the glTF topology rules."""
+    """Triangles ``(F, 3)`` of an index list by the glTF topology rules, each started at
+    the corner three.js's ``toTrianglesDrawMode`` starts it at (the same triangle and
+    winding as the spec's), so that per-corner vertices (:func:`per_corner`) line up."""
     if mode == TRIANGLES:
         return indices[: len(indices) // 3 * 3].reshape(-1, 3)
     p = np.arange(max(len(indices) - 2, 0))
     if mode == TRIANGLE_STRIP:
-        return np.stack([indices[p], indices[p + 1 + p % 2], indices[p + 2 - p % 2]], axis=1)
-    return np.stack([indices[p + 1], indices[p + 2], np.full_like(p, indices[0])], axis=1)
+        odd = p % 2
+        return np.stack([indices[p + 2 * odd], indices[p + 1], indices[p + 2 - 2 * odd]], axis=1)
+    return np.stack([np.full_like(p, indices[0]), indices[p + 1], indices[p + 2]], axis=1)
 
 
 def vertex_normals(positions, triangles):
-    """Area-weighted vertex normals: the rest normals of a primitive without NORMAL.
-
-    An indexed primitive keeps them and skins them per vertex (posed area-weighted
-    normals gain nothing measurable and cost 1.2× skinning). A primitive whose every
-    vertex is the corner of exactly one triangle (unindexed, such as Fox) gets its flat
-    normals here, but its triangles are also listed as ``SkinnedMesh.flat_triangles``,
+    """Area-weighted vertex normals: the rest normals of a primitive without NORMAL,
+    whose corners are vertices of their own by then (:func:`per_corner`), so they are its
+    flat rest normals. Its triangles are also listed as ``SkinnedMesh.flat_triangles``,
     whose corners get the posed triangle's normal in every pose, as the glTF spec asks:
     the skin blend reshapes triangles that span joints, so skinned flat rest normals
     bias a bake (benchmarks/missing_normals.py: E ≈ 0.14 on Fox)."""
@@ -506,11 +639,15 @@ def vertex_normals(positions, triangles):
     return normals
 
 
-def corners_are_unshared(triangles, vertex_count):
-    """Whether every vertex is the corner of exactly one triangle, so each triangle can
-    have a normal of its own: the glTF spec's flat normals."""
-    uses = np.bincount(triangles.ravel(), minlength=vertex_count)
-    return len(triangles) > 0 and bool(np.all(uses == 1))
+def per_corner(triangles, *columns):
+    """``columns`` (per-vertex arrays, or None) gathered at every triangle's corners in
+    order, and the triangles of those corners (``3t, 3t + 1, 3t + 2``): a vertex of its
+    own for each corner, so that each triangle can have its own normal, the glTF spec's
+    flat normals, however the primitive was indexed. The order is three.js's
+    ``toNonIndexed`` of the triangles, so an engine that loads the glTF finds the same
+    vertices; a vertex in no triangle is dropped, as there."""
+    corners = triangles.ravel()
+    return [None if c is None else c[corners] for c in columns] + [np.arange(len(corners)).reshape(-1, 3)]
 
 
 def _unit(v):
