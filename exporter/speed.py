@@ -9,24 +9,19 @@ under a turning sky, and skinning (sample, joint matrices and skin) in the same 
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from ..runtime.lighting import Lighting
 
 
 def timings(step, count, warmup=50, first=0):
     """Seconds of ``step(k)`` for ``count`` frames after ``warmup``, k counting from ``first``,
-    with BLAS on one thread, as a runtime frame should run: its matrix products are small
-    (a crowd's largest is tens of MFLOP), a second BLAS thread costs more to wake than it
-    saves, and on a busy machine each product waits for it to be scheduled, milliseconds
-    for a product one thread does in tens of microseconds. An engine spreads frames over
-    its own job threads instead."""
+    in the caller's environment: the runtime's stages set their own BLAS threads
+    (``runtime/threads.py``), as they do in an engine, so nothing is set here."""
     seconds = []
-    with threadpool_limits(limits=1, user_api="blas"):
-        for k in range(first, first + warmup + count):
-            start = time.perf_counter()
-            step(k)
-            seconds.append(time.perf_counter() - start)
+    for k in range(first, first + warmup + count):
+        start = time.perf_counter()
+        step(k)
+        seconds.append(time.perf_counter() - start)
     return np.array(seconds[warmup:])
 
 

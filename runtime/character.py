@@ -315,14 +315,14 @@ class Character(Frozen):
         matrices) and ``character_frames`` (the root joint's rotation and translation).
         A pose or placement whose joint matrices would skin to vertices beyond float32
         (entries above 10⁹) is refused."""
-        self._owned(instances, ("placements", "global_matrices", "local_matrices", "palette", "character_frames"))
+        self._owned(instances, ("placements", "global_matrices", "palette", "character_frames"))
         instances.check_poses(self)
         instances.check_placements()
         return self._joint_matrices(instances)
 
     def _joint_matrices(self, instances):
         self.skeleton.global_matrices(instances.poses, out=instances.global_matrices,
-                                      scratch=instances.local_matrices, placements=instances.placements)
+                                      scratch=instances.global_matrices, placements=instances.placements)
         self.mesh.palette_matrices(instances.global_matrices, out=instances.palette)
         self._check_palette(instances, "instances.poses and instances.placements")
         root = instances.global_matrices[:, self.skeleton.root_joint]

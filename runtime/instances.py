@@ -53,8 +53,7 @@ class Instances:
         self.poses = skeleton.rest.stacked(count)
         self.placements = np.repeat(np.eye(4)[None], count, axis=0)
         self.world_lights = np.zeros((count, c, 3))
-        self.global_matrices, self.local_matrices = np.repeat(np.eye(4)[None, None], 2 * count * n, axis=0).reshape(
-            2, count, n, 4, 4)
+        self.global_matrices = np.repeat(np.eye(4)[None, None], count * n, axis=0).reshape(count, n, 4, 4)
         self.palette = np.repeat(np.eye(4)[None, None], count * p, axis=0).reshape(count, p, 4, 4)
         self.character_frames = np.repeat(np.eye(4)[None], count, axis=0)
         self.character_lights = np.zeros((count, c, 3), np.float32)
@@ -176,7 +175,7 @@ class VertexBuffers:
         self.skinning = SkinningWork(character.mesh, count)
 
 
-ARRAYS = ("placements", "world_lights", "global_matrices", "local_matrices", "palette", "character_frames",
+ARRAYS = ("placements", "world_lights", "global_matrices", "palette", "character_frames",
           "character_lights", "features", "block_lights", "weights")
 VERTEX_ARRAYS = ("positions", "normals", "radiance")
 DTYPES = {"character_lights": np.float32, "block_lights": np.float32, "weights": np.float32,

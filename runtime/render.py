@@ -369,9 +369,15 @@ class Renderer:
         program["view_projection"].write(self.view_projection.T.astype(np.float32).tobytes())
 
     def render(self, view_projection, background=(0.08, 0.08, 0.1), textured=True):
-        """The frame as an ``(H, W, 3)`` uint8 sRGB image, first row at the top
-        (``textured=False`` leaves the base colour textures out, as for an error map)."""
+        """:meth:`draw`, then :meth:`read`: the frame as an ``(H, W, 3)`` uint8 sRGB image
+        (``textured=False`` leaves the base colour textures out, as for an error map).
+        Reading back waits for the GPU: per frame, call :meth:`draw` instead."""
         self.draw(view_projection, background, textured)
+        return self.read()
+
+    def read(self):
+        """The last :meth:`draw` as an ``(H, W, 3)`` uint8 sRGB image, first row at the top
+        (read back from :attr:`framebuffer`: only when it is wanted)."""
         pixels = np.frombuffer(self.framebuffer.read(components=3), np.uint8)
         return pixels.reshape(self.size[1], self.size[0], 3)[::-1]
 
@@ -427,7 +433,9 @@ def flat_corners(mesh):
 
 
 def look_at(eye, target, up=(0.0, 1.0, 0.0)):
-    """The view matrix (world → camera, camera looking down −z) of a camera at ``eye``."""
+    """The view matrix (world → camera, camera looking down −z) of a camera at ``eye``:
+    4×4 for column vectors (``view @ [x, y, z, 1]``), as numpy holds it; ``draw``
+    takes ``perspective(…) @ look_at(…)`` and uploads it transposed, as GLSL wants."""
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
     forward = target - eye
     forward /= np.linalg.norm(forward)
@@ -441,7 +449,8 @@ def look_at(eye, target, up=(0.0, 1.0, 0.0)):
 
 
 def perspective(fov_y, aspect, near, far):
-    """The OpenGL projection matrix for a vertical field of view ``fov_y`` (radians)."""
+    """The OpenGL projection matrix (clip z from −w at ``near`` to w at ``far``, column
+    vectors) for a vertical field of view ``fov_y`` in radians."""
     f = 1.0 / np.tan(fov_y / 2.0)
     return np.array([[f / aspect, 0, 0, 0], [0, f, 0, 0],
                      [0, 0, (far + near) / (near - far), 2 * far * near / (near - far)], [0, 0, -1, 0]])

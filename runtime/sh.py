@@ -308,12 +308,11 @@ class _PolynomialRotations:
         self.entries = np.empty((9, total), dtype)
         # band l: (2l+1, (2l+1)·m_l) with [j, i·m_l + m] = P_l[m, i, j], so that a light's
         # band folds into rows (channel, i) against the monomials m in one product
-        self._polynomials = [None] + [np.ascontiguousarray(p.reshape(-1, 2 * l + 1, 2 * l + 1).transpose(2, 1, 0)
-                                                           .reshape(2 * l + 1, -1), dtype=dtype)
-                                      for l, p in enumerate(_rotation_polynomials(self.order)[1:], start=1)]
+        self._polynomials = _folding_polynomials(self.order, np.dtype(dtype).str)
         self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
         self._monomials = [None, self.entries] + [np.empty((len(first), total), dtype) for first, _ in self._products]
-        self._gathered = [np.empty((len(first), total), dtype) for first, _ in self._products]
+        gathered = np.empty((max((len(first) for first, _ in self._products), default=0), total), dtype)
+        self._gathered = [gathered[:len(first)] for first, _ in self._products]  # one buffer: used in turn
         self._folded = [None] + [np.empty((lights, 3 * (2 * l + 1), p.shape[1] // (2 * l + 1)), dtype)
                                  for l, p in enumerate(self._polynomials[1:], start=1)]
         self._turned = np.empty((lights, 3 * self.order ** 2, count), dtype)  # band l: rows 3l² + c·(2l+1) + i
@@ -361,6 +360,19 @@ def _rotate_by_turning(rotation, coefficients, rotations, out):
                                 np.arange(len(rotations))[:, None, None])
     out[...] = rotation.turn(coefficients).reshape(-1)[index]
     return out
+
+
+@lru_cache(maxsize=None)
+def _folding_polynomials(order, dtype):
+    """Per band l ≥ 1, :func:`_rotation_polynomials` as ``(2l+1, (2l+1)·m_l)`` in ``dtype``
+    with [j, i·m_l + m] = P_l[m, i, j], read-only and shared by every rotation buffer."""
+    folded = [None]
+    for l, p in enumerate(_rotation_polynomials(order)[1:], start=1):
+        matrix = np.ascontiguousarray(p.reshape(-1, 2 * l + 1, 2 * l + 1).transpose(2, 1, 0).reshape(2 * l + 1, -1),
+                                      dtype=dtype)
+        matrix.flags.writeable = False
+        folded.append(matrix)
+    return tuple(folded)
 
 
 def _monomial_indices():

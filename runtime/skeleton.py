@@ -98,7 +98,8 @@ class Skeleton(Frozen):
 
         ``placements`` ``(…, 4, 4)``, if given, put each instance in the scene (its
         matrix premultiplies the scene roots). ``scratch`` is a buffer like ``out`` for
-        the local matrices; with both given nothing the size of the skeleton is allocated.
+        the local matrices, or ``out`` itself (each level's parents are global before it
+        is read); with both given nothing the size of the skeleton is allocated.
         """
         if pose.rotation.ndim == 3 and len(pose.rotation) == 1 and out is not None and scratch is not None \
                 and len(out) == len(scratch) == 1:

@@ -30,6 +30,7 @@ from ..format.codec import model_arrays
 from .frozen import Frozen
 
 FOLD_CHUNK_BYTES = 2 ** 18  # a crowd's Z for this many bytes of blocks at a time, folded while in cache
+FOLD_BYTES_PER_INSTANCE = 2 ** 15  # … and at most this many per instance
 
 
 def model_from_tensors(stored):
@@ -205,7 +206,8 @@ class BlockTransferModel(Frozen):
     def new_work(self, count):
         """The buffers of :meth:`fold` and :meth:`radiance` for ``count`` instances."""
         b, k, c, r1 = self.coefficients.shape
-        chunk = max(1, min(b, FOLD_CHUNK_BYTES // (count * c * k * 4)))  # blocks whose Z stays in cache
+        # blocks whose Z stays in cache, and a small crowd's buffer no larger than its share
+        chunk = max(1, min(b, min(FOLD_CHUNK_BYTES, FOLD_BYTES_PER_INSTANCE * count) // (count * c * k * 4)))
         return ModelWork(np.empty((count, self.feature_count), np.float32), np.ones((b, count, r1), np.float32),
                          np.empty((chunk, count, c * k), np.float32), np.empty((count, self.pose_components), np.float32),
                          np.empty((count, b * (r1 - 1)), np.float32))
