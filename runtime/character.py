@@ -45,8 +45,8 @@ class Character(Frozen):
     (global matrices, palette, character frames) → ``pose_features`` → ``light`` (each
     block's light in its frame) → ``block_weights`` → on the CPU only: ``skin``
     (positions, normals) and ``shade`` (radiance), which need nothing of each other.
-    Each stage checks what it reads and runs under the runtime's BLAS thread policy
-    (``threads.py``). :meth:`evaluate` runs every stage but ``sample`` after one check
+    Each stage checks what it reads, and those that multiply matrices run under the
+    runtime's BLAS thread policy (``threads.py``; sampling and blending use no BLAS). :meth:`evaluate` runs every stage but ``sample`` after one check
     of their inputs; :meth:`evaluate_weights` stops at the block weights, which with
     the palette are all that a vertex shader needs. ``transfer(pose)`` gives the
     per-vertex SH transfer itself, for analysis.
@@ -197,7 +197,6 @@ class Character(Frozen):
 
     # the frame's stages --------------------------------------------------------------
 
-    @staged
     def sample(self, instances, clips, times, wrap="clamp"):
         """Stage 1, poses: ``instances.poses[i]`` = ``clips[i]`` at ``times[i]`` seconds.
         ``clips``: a clip or clip name for every instance, or one per instance (names,
@@ -209,7 +208,6 @@ class Character(Frozen):
         self._owned(instances)
         return self._sample_into(instances, 0, instances.poses, clips, times, wrap)
 
-    @staged
     def blend(self, instances, clips, times, weights, wrap="clamp"):
         """Stage 1b: each instance's pose moved ``weights[i]`` of the way (0 … 1) towards
         ``clips[i]`` at ``times[i]`` (as :meth:`sample` takes them): walk into run, idle
@@ -221,7 +219,6 @@ class Character(Frozen):
         target = self._sample_into(instances, 1, instances.blend_target, clips, times, wrap)
         return blend_poses(instances.poses, target, weights, out=instances.poses)
 
-    @staged
     def blend_toward(self, instances, pose, weights):
         """Stage 1b: each instance's pose moved ``weights[i]`` of the way towards
         ``pose``: one pose for every instance or stacked ``(I, N, ·)``, one each (a

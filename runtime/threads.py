@@ -7,7 +7,7 @@ for it to be scheduled, milliseconds for a product one thread does in tens of
 microseconds (docs/RUNTIME.md, "Threads"). An engine spreads instances over its own job
 threads instead.
 
-Every public stage runs inside :func:`runtime_threads`. The count is set when the first
+Every public stage that multiplies matrices runs inside :func:`runtime_threads`. The count is set when the first
 stage in any thread starts and restored when the last one ends, so stages running at
 once in several threads never restore each other's setting. threadpoolctl finds the
 BLAS that numpy loaded (OpenBLAS, MKL, BLIS, …) among the process's libraries; its
@@ -28,7 +28,7 @@ DEFAULT_BLAS_THREADS = 1
 
 _lock = threading.Lock()
 _policy = {"threads": DEFAULT_BLAS_THREADS}
-_state = {"depth": 0, "saved": None, "libraries": None}
+_state = {"depth": 0, "saved": None, "applied": None, "libraries": None}
 
 
 def set_blas_threads(count):
@@ -77,7 +77,7 @@ def _enter():
             for library, count in zip(libraries, saved):
                 if count != threads:
                     library.set_num_threads(threads)
-            _state["saved"] = saved
+            _state["saved"], _state["applied"] = saved, threads
 
 
 def _exit():
@@ -86,7 +86,7 @@ def _exit():
         saved = _state["saved"]
         if _state["depth"] == 0 and saved is not None:
             for library, count in zip(_libraries(), saved):
-                if count != library.get_num_threads():
+                if count != _state["applied"]:
                     library.set_num_threads(count)
             _state["saved"] = None
 
