@@ -7,7 +7,7 @@ The fitted baselines learn from the training clips the asset was fitted to; the 
 baselines from the skin alone (``exporter/capsules.py``), posed with the skeleton.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from math import pi, sqrt
 
@@ -17,11 +17,13 @@ from ..runtime.capsules import cosine_visibility, hidden_directions, hidden_tran
 from ..runtime.sh import clamped_cosine, sh_basis
 from .capsules import fit_capsules
 from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices
+from .metrics import transfer_error
 
 CAPSULE_BASELINES = ("capsule_ao", "static_ao_capsule_ao", "mean_capsule_ao",
                      "capsule_traced", "static_ao_capsule_traced", "mean_capsule_traced")
 BASELINES = ("unshadowed", "static_ao", "dynamic_ao", "mean", "linear", "pca_8_22", "pca_15_500") + CAPSULE_BASELINES
 TRACED_DIRECTIONS = 512  # over the whole sphere: about 256 above each vertex's horizon
+RADIUS_SCALES = (0.7, 1.0, 1.3, 1.6, 2.0)  # of the fitted radii, one chosen per base on training frames
 PAPER_REDUCTIONS = {"pca_8_22": (8, 22), "pca_15_500": (15, 500)}
 LABELS = {"unshadowed": "unshadowed", "static_ao": "static AO", "dynamic_ao": "dynamic AO (K&A 2006)",
           "mean": "mean transfer", "linear": "linear (paper, full)", "pca_8_22": "paper PCA (8, 22)",
@@ -217,6 +219,29 @@ def fitted_baselines(names, fit, features, groups, transfer, rest_transfer, mesh
         else:
             raise ValueError(f"unknown baseline {name!r} (known: {', '.join(BASELINES)})")
     return methods
+
+
+def tune_capsule_radii(methods, samples, transfer):
+    """Give the capsule baselines on each base (the lobe, static AO, the mean transfer)
+    the radius scale of RADIUS_SCALES whose capsule AO on that base has the least E on
+    training ``samples`` against their ``transfer``: what a user would tune by eye. The
+    traced row takes its AO sibling's scale (tracing every candidate costs ~30× more).
+    Returns the scale of each base."""
+    chosen = {}
+    for name, method in methods.items():
+        if name not in CAPSULE_BASELINES:
+            continue
+        base_name = name.rsplit("_", 1)[0]
+        if base_name not in chosen:
+            capsules = method.capsules
+
+            def error(scale):
+                trial = CapsuleAO(replace(capsules, radii=capsules.radii * scale), method.base)
+                return transfer_error(np.stack([trial.transfer(replace(s)) for s in samples]), transfer)
+
+            chosen[base_name] = min(RADIUS_SCALES, key=error)
+        method.capsules = replace(method.capsules, radii=method.capsules.radii * chosen[base_name])
+    return chosen
 
 
 def _mean_transfer(sums, shape):

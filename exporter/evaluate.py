@@ -22,7 +22,8 @@ from ..runtime.character import open_exported
 from ..runtime.features import PoseFeatures
 from .asset_content import check_exported_from
 from .bake import MAX_RAYS, BakeSettings, bake, posed_frames
-from .baselines import BASELINES, LABELS, PAPER_REDUCTIONS, AssetModel, Sample, fitted_baselines
+from .baselines import (BASELINES, LABELS, PAPER_REDUCTIONS, AssetModel, Sample, fitted_baselines,
+                        tune_capsule_radii)
 from .export import frame_features
 from .fit import FOLD_SCHEMES, Fits, FitSums
 from .frames import (MAX_FRAMES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples,
@@ -34,6 +35,7 @@ from .speed import frame_timings
 
 SETS = ("training", "held_out", "dynamic", "walks")
 COST_FRAMES = 8  # frames each method's cost per vertex is timed on
+CAPSULE_TUNING_FRAMES = 16  # training frames the capsules' radius scale is chosen on
 
 
 class EvaluationError(ValueError):
@@ -190,6 +192,9 @@ class Evaluation:
         self.fits = Fits(self.sums, folds=o.folds)
         self.methods = fitted_baselines(o.baselines, self.fits, self.train_features, groups, transfer, rest.transfer[0],
                                         self.character.mesh)
+        tuned = evenly_spread(len(self.scored_training), CAPSULE_TUNING_FRAMES)
+        self.capsule_scales = tune_capsule_radii(self.methods, [self.set_samples("training")[i] for i in tuned],
+                                                 transfer[self.scored_training][tuned])
         model = self.runtime.model
         self.methods["artprt"] = AssetModel(self.runtime, read_asset(self.asset_path).model_bytes,
                                        (model.pose_components, model.vertex_components))
@@ -307,7 +312,7 @@ def summarize(run, training, truths, scores):
         "frames": {name: len(frames) for name, frames in run.frame_sets.items()},
         "frame_labels": {name: [f.label or f"{f.clip} @ {f.time:g}" for f in frames]
                          for name, frames in run.frame_sets.items()},
-        "noise": noise, "methods": methods,
+        "noise": noise, "methods": methods, "capsule_radius_scales": run.capsule_scales,
         "pose_variances": run.sums.variances.tolist(),
     }
     if run.options.speed_frames and run.runtime.clips:  # the timing samples a clip
