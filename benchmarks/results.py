@@ -241,7 +241,9 @@ def document(reports, run_context):
              "sphere, the ceiling of any capsule method (SH exponentiation, Ren et al. 2006, approximates it); "
              "each alone and multiplied onto static AO or the mean transfer, as engines combine them with baked "
              "AO. Cost per vertex: the median time one method takes to give a frame's transfer, over the vertices, "
-             "on 8 held-out frames (numpy, one thread of this machine).", ""]
+             "on 8 held-out frames (numpy, this machine, at its load of the moment: compare rows of one table only); for "
+             "artprt that is the analysis path (`Character.transfer`: the whole transfer, turned into the character "
+             "frame), not its shading path, which folds the light into the model first (the runtime line below).", ""]
     robot = reports.get("RobotExpressive")
     if robot:
         parts += ["## RobotExpressive against an independent implementation", "", independent_table(robot), ""]

@@ -226,8 +226,9 @@ def tune_capsule_radii(methods, samples, transfer):
     the radius scale of RADIUS_SCALES whose capsule AO on that base has the least E on
     training ``samples`` against their ``transfer``: what a user would tune by eye. The
     traced row takes its AO sibling's scale (tracing every candidate costs ~30× more).
-    Returns the scale of each base."""
-    chosen = {}
+    Returns the scale of each base. Methods of one scale share one Capsules, so a frame
+    traces it once."""
+    chosen, scaled = {}, {}
     for name, method in methods.items():
         if name not in CAPSULE_BASELINES:
             continue
@@ -240,7 +241,10 @@ def tune_capsule_radii(methods, samples, transfer):
                 return transfer_error(np.stack([trial.transfer(replace(s)) for s in samples]), transfer)
 
             chosen[base_name] = min(RADIUS_SCALES, key=error)
-        method.capsules = replace(method.capsules, radii=method.capsules.radii * chosen[base_name])
+        scale = chosen[base_name]
+        if scale not in scaled:
+            scaled[scale] = replace(method.capsules, radii=method.capsules.radii * scale)
+        method.capsules = scaled[scale]
     return chosen
 
 

@@ -8,7 +8,9 @@ family no export trains on (every joint on its own random walk within the box of
 rotations it takes in the training clips). Ground truth is baked
 at ``gt_rays`` through the bake cache. The fitted baselines learn from the training
 clips the asset records, baked at its rays and rate (not from any augmented poses it
-also trained on, which the report counts).
+also trained on, which the report counts); the capsule baselines are fitted to the skin
+and take only a radius scale from training frames. Every method's cost per vertex is
+timed on a few frames, each on a fresh sample.
 """
 
 import time

@@ -1,0 +1,127 @@
+"""A pose-general prior under the learned model (issue 29, item 2): capsule shadowing
+evaluated from the posed skeleton, with the full linear model of the joint angles fitted
+to what the capsules miss, against the same linear model alone, the default export and
+the capsule baselines.
+
+    python benchmarks/capsule_prior.py [CHARACTER ...] [--priors A,B] [--dynamic 40] [--jobs 2]
+
+Each character's default asset (out/results/NAME.prt, exported on its standard split as
+benchmarks/results.py does, if it is not there) is evaluated as ``artprt evaluate``
+would, with the baselines named by ``--priors`` (capsule baselines of
+exporter/baselines.py). For each prior P, the full linear model of the matrix features
+is fitted by the export's ridge regression (λ by its folds) to T − P on the training
+clips' frames, at the asset's rays; a frame's transfer is then P(pose) + the model's,
+with the model's features unclamped (the paper's) or clamped to the training boxes
+(the runtime's). Scored against 1024-ray truth on held-out clips, dynamic poses and
+walks. Prints one JSON object per character and writes them into
+benchmarks/results/capsule_prior.json, in place of the same characters' entries.
+"""
+
+import argparse
+import json
+import sys
+
+from common import ROOT, context, default_export, write_results
+
+from artprt.exporter.bake_cache import BakeCache, default_cache_folder
+from artprt.exporter.baselines import CAPSULE_BASELINES, LABELS, Model
+from artprt.exporter.evaluate import EvaluateOptions, Evaluation
+from artprt.exporter.fit import Fits, FitSums, full_model
+from results import CHARACTERS, SPLITS
+
+SCORED = ("held_out", "dynamic", "walks")
+
+
+class PriorPlusModel:
+    """A capsule prior's transfer plus a learned model's correction of it."""
+
+    def __init__(self, prior, model):
+        self.prior, self.model = prior, model
+
+    def transfer(self, sample):
+        return self.prior.transfer(sample) + self.model.evaluate(sample.features)
+
+
+def residual_models(run, prior):
+    """The full linear model fitted to what ``prior`` misses on the training frames, as the
+    paper's (unclamped) and the runtime's (clamped to the training boxes)."""
+    training = run.training.transfer
+    sums = FitSums(run.train_features, [f.clip for f in run.train_frames], training.shape[1], run.order)
+    for index, sample in enumerate(run.samples(run.train_frames)):
+        sums.add(index, training[index] - prior.transfer(sample))
+    fit = Fits(sums, folds=run.options.folds)(None)
+    return {"unclamped": full_model(fit, clamped=False).fit.model(), "clamped": full_model(fit).runtime_model(),
+            "lambda": fit.ridge_}
+
+
+def measure(name, priors, dynamic, jobs, cache):
+    folder = ROOT / "out" / "results"
+    folder.mkdir(parents=True, exist_ok=True)
+    asset = folder / f"{name}.prt"
+    if not asset.exists():
+        default_export(CHARACTERS[name], *SPLITS[name], asset, cache, jobs)
+    options = EvaluateOptions(dynamic=dynamic, baselines=("linear",) + tuple(priors), speed_frames=0, images=False,
+                              progress=False, cache=cache, jobs=jobs)
+    run = Evaluation(CHARACTERS[name], asset, options)
+    run.train()
+    methods = dict(run.methods)
+    linear = full_model(run.fits(None)).runtime_model()
+    methods["linear_clamped"] = Model(linear)
+    lambdas = {}
+    for prior in priors:
+        models = residual_models(run, run.methods[prior])
+        lambdas[prior] = models.pop("lambda")
+        for kind, model in models.items():
+            methods[f"{prior}+linear_{kind}"] = PriorPlusModel(run.methods[prior], model)
+    errors = {}
+    for set_name in SCORED:
+        truth = run.truth(set_name)
+        if truth is not None:
+            scores = run.score(set_name, truth, methods)
+            errors[set_name] = {key: scores.summary(key)["error"] for key in methods}
+    labels = {key: label(key) for key in methods}
+    return {"name": "capsule_prior", "character": name, "training_frames": len(run.train_frames),
+            "training_rays": run.train_settings.rays, "frames": {s: len(run.frame_sets[s]) for s in SCORED},
+            "capsule_radius_scales": run.capsule_scales, "residual_lambdas": lambdas, "labels": labels,
+            "errors": errors, **context()}
+
+
+def label(key):
+    if key == "linear_clamped":
+        return "linear (full, clips), clamped to the training boxes"
+    if "+linear_" in key:
+        prior, kind = key.split("+linear_")
+        return f"{LABELS[prior]} + linear of what it misses ({kind})"
+    return LABELS.get(key, key)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("characters", nargs="*", default=["Fox", "RobotExpressive"])
+    parser.add_argument("--priors", default="static_ao_capsule_ao,capsule_traced,static_ao_capsule_traced")
+    parser.add_argument("--dynamic", type=int, default=40)
+    parser.add_argument("--jobs", type=int, default=2)
+    args = parser.parse_args()
+    priors = [p for p in args.priors.split(",") if p]
+    unknown = [p for p in priors if p not in CAPSULE_BASELINES]
+    if unknown:
+        sys.exit(f"--priors: {', '.join(unknown)} not among {', '.join(CAPSULE_BASELINES)}")
+    cache = BakeCache(default_cache_folder())
+    results = []
+    for name in args.characters:
+        results.append(measure(name, priors, args.dynamic, args.jobs, cache))
+        print(json.dumps(results[-1]), flush=True)
+    write_results("capsule_prior", merged(results))
+
+
+def merged(results):
+    """The results file's entries with these characters' replaced (one run per character
+    fits the 2-core machine better than one long run)."""
+    path = ROOT / "benchmarks" / "results" / "capsule_prior.json"
+    fresh = {r["character"] for r in results}
+    kept = [r for r in json.loads(path.read_text()) if r["character"] not in fresh] if path.exists() else []
+    return kept + results
+
+
+if __name__ == "__main__":
+    main()
