@@ -1,6 +1,6 @@
 """docs/RESULTS.md and its images, from ``artprt evaluate`` on every test character.
 
-    python benchmarks/results.py [CHARACTER ...] [--cache DIR] [--dynamic 40] [--jobs 2] [--replace]
+    python benchmarks/results.py [CHARACTER ...] [--cache DIR] [--dynamic 40] [--jobs 2] [--replace] [--reuse]
 
 Exports each character's default asset on its standard split (ATTRIBUTION.md; the
 sample character trains on walk, wave and the first half of crouch), evaluates it with
@@ -9,7 +9,8 @@ images into docs/images/results/, and writes docs/RESULTS.md from the reports, a
 benchmarks/results/size_accuracy.json and runtime.json where they exist. Every sentence
 that compares artprt with another method is computed from the reports. ``--replace``
 rewrites only the named characters' sections of the existing RESULTS.md (say, the sample
-character after it changes), each marked with the commit it came from, and keeps the rest.
+character after it changes), each marked with the commit it came from, and keeps the rest;
+``--reuse`` writes from the reports of the last run instead of running.
 """
 
 import argparse
@@ -33,6 +34,24 @@ SPLITS = {**{Path(name).stem: split for name, split in STANDARD_SPLITS.items()},
 # An independent implementation's held-out E on RobotExpressive's standard split (issue 7)
 INDEPENDENT = {"unshadowed": 1.08, "mean": 0.30, "dynamic_ao": 0.20, "linear": 0.09, "pca_8_22": 0.20}
 IMAGES = ("errors", "frame", "linearity")
+CAPSULE_SECTION = "The capsule baselines"
+CAPSULE_TEXT = (
+    "They need no training: a capsule per joint fitted to the skin it carries most (`exporter/capsules.py`: the "
+    "vertices whose heaviest weight is the joint's, their principal axis, the median distance from it as the "
+    "radius, the segment between their extremes less a radius), posed rigidly with its joint; a vertex ignores "
+    "the capsules of the joints it is skinned to and any it lies inside (`runtime/capsules.py`), so what shadows "
+    "it from within its own bones is left to the static transfer. **Capsule AO** is what engines ship: each "
+    "capsule as the sphere at its point nearest the vertex, its exact cosine-weighted form factor (horizon "
+    "included), the visibilities multiplied. **Capsule visibility, traced** tests "
+    f"{TRACED_DIRECTIONS} directions over the sphere exactly against the capsules and projects what they hide: "
+    "the ceiling of any capsule or sphere-set method (SH exponentiation, Ren et al. 2006, approximates it). "
+    "Each alone and multiplied onto static AO or the mean transfer (direction by direction for the traced one), "
+    "as engines combine them with baked AO; each base's one parameter, a scale of the radii, is chosen on 16 "
+    "training frames by its capsule AO. Cost per vertex: the median time one method takes to give a frame's "
+    "transfer, over the vertices, on 8 held-out frames (numpy, this machine at its load of the moment: compare "
+    "rows of one table only); for artprt that is the analysis path (`Character.transfer`: the whole transfer, "
+    "turned into the character frame), not its shading path, which folds the light into the model first (the "
+    "runtime line of each section).")
 DOCS = ROOT / "docs"
 
 
@@ -232,18 +251,8 @@ def document(reports, run_context):
              "trains on, another seed) and `walks` (every joint on its own random walk within its observed range: "
              "a family no export trains on). artprt is the default export (no model options: the best "
              f"estimated E within a 1 MB model, trained on the clips and on as many dynamic poses of its own seed) at "
-             f"{first['training_rays']} training rays; the baselines learn from the clips alone. The capsule "
-             "baselines need no training: a capsule per joint fitted to the skin it carries most "
-             "(`exporter/capsules.py`: principal axis, median radius), posed with the skeleton; a vertex ignores "
-             "the capsules of its own joints and any it lies inside (`runtime/capsules.py`). Capsule AO is what "
-             "engines ship (each capsule as the sphere at its nearest point, exact form factor, multiplied); "
-             f"capsule visibility is traced exactly against the capsules in {TRACED_DIRECTIONS} directions over the "
-             "sphere, the ceiling of any capsule method (SH exponentiation, Ren et al. 2006, approximates it); "
-             "each alone and multiplied onto static AO or the mean transfer, as engines combine them with baked "
-             "AO. Cost per vertex: the median time one method takes to give a frame's transfer, over the vertices, "
-             "on 8 held-out frames (numpy, this machine, at its load of the moment: compare rows of one table only); for "
-             "artprt that is the analysis path (`Character.transfer`: the whole transfer, turned into the character "
-             "frame), not its shading path, which folds the light into the model first (the runtime line below).", ""]
+             f"{first['training_rays']} training rays; the baselines learn from the clips alone.", "",
+             f"## {CAPSULE_SECTION}", "", CAPSULE_TEXT, ""]
     robot = reports.get("RobotExpressive")
     if robot:
         parts += ["## RobotExpressive against an independent implementation", "", independent_table(robot), ""]
@@ -273,6 +282,8 @@ def replace_sections(old, new, names, run_context):
 
     head, kept = sections(old)
     _, fresh = sections(new)
+    if CAPSULE_SECTION in fresh:  # the protocol of the sections regenerated, first after the head
+        kept = {CAPSULE_SECTION: fresh[CAPSULE_SECTION], **{k: v for k, v in kept.items() if k != CAPSULE_SECTION}}
     for name in names:
         title, body = fresh[name].split("\n", 1)
         kept[name] = (f"{title}\n\nRegenerated alone by `python benchmarks/results.py {name} --replace` "
@@ -288,11 +299,14 @@ def main():
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--replace", action="store_true",
                         help="rewrite only these characters' sections of the existing RESULTS.md")
+    parser.add_argument("--reuse", action="store_true",
+                        help="write from the reports of the last run (out/results/NAME/report.json), running nothing")
     args = parser.parse_args()
     cache = BakeCache(args.cache or default_cache_folder())
     folder = ROOT / "out" / "results"
     folder.mkdir(parents=True, exist_ok=True)
-    reports = {name: run(name, folder, cache, args.dynamic, args.jobs) for name in args.characters}
+    reports = {name: json.loads((folder / name / "report.json").read_text()) if args.reuse
+               else run(name, folder, cache, args.dynamic, args.jobs) for name in args.characters}
     text = document(reports, context())
     if args.replace:
         text = replace_sections((DOCS / "RESULTS.md").read_text(), text, list(reports), context())
