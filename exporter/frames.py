@@ -11,7 +11,9 @@ the frames with START ≤ t < END, where an END at the clip's end keeps t = d
 (EVALUATION.md). Comparisons allow a relative 10⁻⁶, because glTF stores times as
 float32: a 100-frame clip lasts 3.33333325 s, and its frame 100 must still count.
 Frames are counted before any is made, so a clip with a key at 10⁷ s costs nothing
-under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused.
+under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused. Frames
+before a clip's first key, which all repeat its pose, are dropped but the last
+(:func:`after_lead_in`).
 """
 
 import math
@@ -190,13 +192,25 @@ def select_samples(character, spans, fps=30.0, stride=1, max_frames=None):
     check_frame_options(fps, stride, max_frames)
     spans = [ClipSpan(name) for name in character.clips] if spans is None else spans
     clips = [character.clip(span.name) for span in spans]
-    grids = [span.frame_range(clip.duration, fps)[::stride] for span, clip in zip(spans, clips)]
+    grids = [after_lead_in(span.frame_range(clip.duration, fps), clip, fps)[::stride]
+             for span, clip in zip(spans, clips)]
     counts = [len(grid) for grid in grids]
     _check_frame_count(spans, counts, fps, max_frames)
     starts = np.cumsum([0] + counts)
     kept = evenly_spread(int(starts[-1]), max_frames)
     which = np.searchsorted(starts, kept, side="right") - 1
     return [PoseSample(clips[c].name, grids[c][i - starts[c]] / fps) for c, i in zip(which.tolist(), kept.tolist())]
+
+
+def after_lead_in(frames, clip, fps):
+    """The frame numbers ``frames`` (a range) less the lead-in of ``clip``: before its
+    first key a clip holds the pose of that key (glTF clamps), so of the frames before
+    it only the last is kept, and a clip keyed from 10⁶ s bakes its keyed seconds, not
+    10⁶ s of one pose. Times stay the clip's own, as a span names them and three.js's
+    mixer plays them."""
+    first_key = min((float(g.start_time.min()) for g in getattr(clip, "groups", ())), default=0.0)
+    first = _first_at_or_after(first_key, fps) - 1  # before the key, so exactly its pose
+    return range(first, frames.stop) if frames.start < first < frames.stop - 1 else frames
 
 
 def _check_frame_count(spans, counts, fps, max_frames):
