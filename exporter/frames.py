@@ -24,6 +24,7 @@ import numpy as np
 
 from ..runtime import blend_poses
 from ..runtime.transforms import quat_slerp
+from .gltf_document import shown
 
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
@@ -63,17 +64,17 @@ class ClipSpan:
         """``range`` of the frame numbers k (t = k / fps) the span keeps, counted, not
         listed; an error if it holds no frame."""
         if not 0 <= fps * duration < 2**53:  # frame numbers stay exact in float64 (and NaN fails)
-            raise SpanError(f"clip {str(self)!r} lasts {duration:g} s: too many frames to count at {fps:g} fps")
+            raise SpanError(f"clip {shown(str(self))} lasts {duration:g} s: too many frames to count at {fps:g} fps")
         eps = _TOLERANCE * max(1.0, duration)
         start, end = self.bounds(duration)
         if end > duration + eps:
-            raise SpanError(f"clip {str(self)!r}: END {end:g} s is past the clip's end "
+            raise SpanError(f"clip {shown(str(self))}: END {end:g} s is past the clip's end "
                             f"({duration:g} s); leave END out to mean the end")
         last = math.floor(fps * (duration + eps))
         first = _first_at_or_after(start - eps, fps)
         stop = last + 1 if end >= duration - eps else min(last + 1, _first_at_or_after(end - eps, fps))
         if stop <= first:
-            raise SpanError(f"clip {str(self)!r} holds no frame at {fps:g} fps "
+            raise SpanError(f"clip {shown(str(self))} holds no frame at {fps:g} fps "
                             f"(the clip is {duration:g} s long)")
         return range(first, stop)
 
@@ -219,7 +220,7 @@ def _check_frame_count(spans, counts, fps, max_frames):
     if min(total, max_frames or total) > MAX_FRAMES:
         longest = max(range(len(counts)), key=counts.__getitem__)
         raise SpanError(f"the clips give {total:,} frames at {fps:g} fps, more than the {MAX_FRAMES:,} one run "
-                        f"takes (clip {str(spans[longest])!r}: {counts[longest]:,}); choose fewer with a span "
+                        f"takes (clip {shown(str(spans[longest]))}: {counts[longest]:,}); choose fewer with a span "
                         "NAME@START:END, a lower fps, --stride or --max-frames")
 
 

@@ -50,6 +50,7 @@ IMAGE_PIXELS = 2**26  # an image may have up to 8192 x 8192 pixels ...
 IMAGE_PIXELS_PER_FILE = 2**27  # ... and the images a file's textures read, this many in all
 IMAGE_FILE_BYTES = 2**28  # an external image file may hold this many bytes
 FLOAT32_MAX = float(np.finfo(np.float32).max)
+MESSAGE_LENGTH = 500  # characters of an error's message, after the file and the JSON path
 
 
 def shown(value):
@@ -67,6 +68,8 @@ class GltfError(ValueError):
 
     def __init__(self, file, path, message):
         self.file, self.path = str(file), path
+        if len(message) > MESSAGE_LENGTH:  # a name from a file can be megabytes: the line stays a line
+            message = f"{message[:MESSAGE_LENGTH]}… (cut from {len(message):,} characters)"
         super().__init__(f"{file}: {path}: {message}" if path else f"{file}: {message}")
 
 
@@ -549,11 +552,23 @@ def _split_glb(file, raw):
             raise GltfError(file, "", f"truncated GLB: chunk at byte {offset} needs {chunk_length} "
                                       f"bytes, {length - start} remain")
         chunks.append((chunk_type, raw[start:end]))
+        if chunk_length % 4 and _chunk_starts_at(raw, end, length):
+            raise GltfError(file, "", f"GLB chunk at byte {offset} is {chunk_length} bytes long and the next "
+                                      f"chunk starts right after it, at byte {end}: GLB chunks must be padded "
+                                      "to a multiple of 4 bytes")
         offset = end + (-chunk_length % 4)
     if not chunks or chunks[0][0] != GLB_JSON:
         raise GltfError(file, "", "GLB does not start with a JSON chunk")
     blob = chunks[1][1] if len(chunks) > 1 and chunks[1][0] == GLB_BIN else None
     return _parse_json(file, chunks[0][1]), blob
+
+
+def _chunk_starts_at(raw, offset, length):
+    """Whether a BIN chunk header that fits the file lies at ``offset`` (unaligned)."""
+    if offset + 8 > length:
+        return False
+    chunk_length, chunk_type = struct.unpack_from("<II", raw, offset)
+    return chunk_type == GLB_BIN and offset + 8 + chunk_length <= length
 
 
 def _parse_json(file, raw):

@@ -25,6 +25,9 @@ from .gltf_document import FLOAT32_MAX, Document, GltfError, shown
 
 TEXTURE_TRANSFORM = "KHR_texture_transform"
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
+# extensions that give a texture another image format: the character is read without them;
+# only drawing its textures needs them (exporter/textures.py refuses a texture it cannot decode)
+TEXTURE_IMAGE_EXTENSIONS = ("EXT_texture_webp", "KHR_texture_basisu", "EXT_texture_avif", "MSFT_texture_dds")
 TRIANGLES, TRIANGLE_STRIP, TRIANGLE_FAN = 4, 5, 6
 IDENTITY = np.eye(4)  # the inverse bind of a mesh moved rigidly with its node
 REACH = 1e9  # metres from the origin a pose may put a vertex: the squares of cross products of edges stay float32
@@ -77,8 +80,8 @@ class ImportedCharacter:
         """The clip called ``name``; the error lists the clips there are."""
         if name in self.clips:
             return self.clips[name]
-        known = ", ".join(self.clips) or "none"
-        raise GltfError(self.source, "animations", f"no clip named {name!r} (clips: {known})")
+        known = ", ".join(self.clips) or "none"  # GltfError cuts a long list short
+        raise GltfError(self.source, "animations", f"no clip named {shown(name)} (clips: {known})")
 
     def joint_count(self):
         return len(self.skeleton.joints)
@@ -126,13 +129,17 @@ def _check_extensions(doc, warnings):
     asks of a loader); one that only uses it is read without it, with a warning."""
     for i, name in enumerate(_extension_names(doc, "extensionsRequired")):
         path = f"extensionsRequired[{i}]"
+        if name in TEXTURE_IMAGE_EXTENSIONS:
+            warnings.append(f"{path}: {name} is required for texture images only; the character is read without it, "
+                            "and textures that need it are refused where they are drawn")
+            continue
         if name not in SUPPORTED_EXTENSIONS:
             raise doc.error(path, f"{shown(name)} is required but not supported "
                                   f"(supported: {', '.join(SUPPORTED_EXTENSIONS)})")
         if name in (DRACO, MESHOPT) and missing_decoder(name):
             raise doc.error(path, f"{name} is required and its decoder is not installed: {missing_decoder(name)}")
     for i, name in enumerate(_extension_names(doc, "extensionsUsed")):
-        if name not in SUPPORTED_EXTENSIONS:
+        if name not in SUPPORTED_EXTENSIONS and name not in doc.list("extensionsRequired"):
             warnings.append(f"extensionsUsed[{i}]: {shown(name)} is not supported; ignored")
 
 
@@ -666,7 +673,7 @@ def _read_clips(doc, skeleton, warnings):
         animation = doc.item("animations", a, path)
         name = doc.name(animation, path, f"animation_{a}")
         if name in names:
-            warnings.append(f"{path}: duplicate clip name {name!r}; renamed {name}_{a}")
+            warnings.append(f"{path}: duplicate clip name {shown(name)}; renamed {shown(f'{name}_{a}')}")
             name = f"{name}_{a}"
         names.add(name)
         channels, morphed = [], []
@@ -677,7 +684,7 @@ def _read_clips(doc, skeleton, warnings):
             elif read is not None:
                 morphed.append(read)
         if morphed:
-            warnings.append(f"clip {name!r}: animated morph weights of nodes "
+            warnings.append(f"clip {shown(name)}: animated morph weights of nodes "
                             f"{', '.join(map(str, sorted(set(morphed))))} are ignored")
         clips.append(Clip(name, channels, skeleton.rest))
     return clips

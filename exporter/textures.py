@@ -6,6 +6,7 @@ import io
 import numpy as np
 
 from .gltf_document import Document
+from .gltf_import import TEXTURE_IMAGE_EXTENSIONS
 
 
 def base_color_images(file):
@@ -20,11 +21,22 @@ def base_color_images(file):
             continue
         path = f"materials[{m}].pbrMetallicRoughness.baseColorTexture"
         texture = doc.item("textures", doc.integer(info, "index", path), f"{path}.index")
-        source = doc.integer(texture, "source", f"textures[{info['index']}]")
+        source = _texture_source(doc, texture, f"textures[{info['index']}]")
         if source not in decoded:
             decoded[source] = _decoded(doc, source)
         images[m] = decoded[source]
     return images
+
+
+def _texture_source(doc, texture, path):
+    """The PNG or JPEG image a texture samples; a texture whose only image is in another
+    format (EXT_texture_webp, KHR_texture_basisu, ...) is refused by that name."""
+    if "source" not in texture:
+        for name in TEXTURE_IMAGE_EXTENSIONS:
+            if doc.extension(texture, name, path) is not None:
+                raise doc.error(f"{path}.extensions.{name}", f"the texture's only image is {name}'s, which artprt "
+                                                             "does not decode (PNG and JPEG are)")
+    return doc.integer(texture, "source", path)
 
 
 def _decoded(doc, source):

@@ -281,8 +281,8 @@ def test_an_unnormalizable_rotation_is_refused(tmp_path):
 
 
 def test_a_required_extension_that_is_not_supported_is_refused_by_name(tmp_path):
-    gltf = {**triangle_gltf(), "extensionsUsed": ["KHR_texture_basisu"], "extensionsRequired": ["KHR_texture_basisu"]}
-    refused(save(tmp_path, gltf), r"extensionsRequired\[0\]: 'KHR_texture_basisu' is required but not supported "
+    gltf = {**triangle_gltf(), "extensionsUsed": ["KHR_materials_variants"], "extensionsRequired": ["KHR_materials_variants"]}
+    refused(save(tmp_path, gltf), r"extensionsRequired\[0\]: 'KHR_materials_variants' is required but not supported "
                                   r"\(supported: KHR_mesh_quantization, KHR_draco_mesh_compression, ")
 
 
