@@ -10,9 +10,10 @@ and the runtime skinned them per corner with the cofactor of the corner's blende
 (``SkinnedMesh.flat_triangles``), and the choices here rebuild the old normals on purpose. The alternative is the normals of the posed triangles,
 recomputed from the skinned positions every pose with the same function
 (``vertex_normals``: flat for an unindexed mesh, area-weighted for an indexed one:
-"posed normals"). Characters: Fox (unindexed, no NORMAL) and copies of the sample
-character and RobotExpressive with every NORMAL removed (written with pygltflib into a
-temporary folder), whose own normals serve as the author's intent.
+"posed normals"). Characters: Fox (unindexed, no NORMAL) and the sample character and
+RobotExpressive with area-weighted rest normals in place of their NORMAL (on their shared
+vertices, as the importer read such files before issue 32 gave every corner a vertex of
+its own: ``smooth_rest_normals``), whose own normals serve as the author's intent.
 
 Results (one JSON object each, also in benchmarks/results/missing_normals.json):
 
@@ -89,22 +90,13 @@ LARGE_DEGREES = 30.0
 # -- inputs ------------------------------------------------------------------------------
 
 
-def strip_normals(source, folder):
-    """A copy of ``source`` in ``folder`` without NORMAL on any primitive or morph target."""
-    import pygltflib
-
-    gltf = pygltflib.GLTF2().load(str(source))
-    for mesh in gltf.meshes:
-        for primitive in mesh.primitives:
-            primitive.attributes.NORMAL = None
-            for target in primitive.targets or []:
-                if isinstance(target, dict):
-                    target.pop("NORMAL", None)
-                else:
-                    target.NORMAL = None
-    out = Path(folder) / f"{Path(source).stem}_no_normal.glb"
-    gltf.save_binary(str(out))
-    return out
+def smooth_rest_normals(character):
+    """``character`` as the importer gave an indexed primitive without NORMAL before
+    issue 32 (it now gives each corner a vertex of its own, flat): the author's shared
+    vertices with area-weighted rest normals, skinned, which the tables below measure."""
+    mesh = character.mesh
+    normals = unit(vertex_normals(mesh.positions.astype(np.float64), mesh.triangles))
+    return replace(character, rig=Rig(character.skeleton, replace(mesh, normals=normals, flat_triangles=None)))
 
 
 def without_flat_triangles(character):
@@ -692,9 +684,9 @@ def main():
     fox_path = SHARED / "Fox.glb"
     with tempfile.TemporaryDirectory() as folder:
         fox = without_flat_triangles(load_character(fox_path))
-        sample = load_character(strip_normals(SAMPLE_PATH, folder))
+        sample = smooth_rest_normals(load_character(SAMPLE_PATH))
         sample_author = load_character(SAMPLE_PATH)
-        robot = load_character(strip_normals(SHARED / "RobotExpressive.glb", folder))
+        robot = smooth_rest_normals(load_character(SHARED / "RobotExpressive.glb"))
         robot_author = load_character(SHARED / "RobotExpressive.glb")
         emit(angle_table("Fox.glb", fox))
         emit(angle_table("sample_character.glb without NORMAL", sample, sample_author))
