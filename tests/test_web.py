@@ -92,6 +92,20 @@ def robot_asset(tmp_path_factory):
     return source, folder / "robot.prt"
 
 
+@pytest.fixture(scope="module")
+def flat_asset(tmp_path_factory):
+    """The NORMAL-less bend rig of test_flat_normals (an indexed quad, whose corners the
+    importer gives vertices of their own, and an unindexed strip), exported quickly: the
+    page must un-index the quad as the importer did to find the asset's vertices."""
+    from artprt.exporter.export import ExportOptions, export
+    from test_flat_normals import bend_rig
+
+    folder = tmp_path_factory.mktemp("flat_web")
+    source = bend_rig(folder)
+    export(source, folder / "flat.prt", ExportOptions(rays=16, fps=10, augment=0, pca="none"), progress=False)
+    return source, folder / "flat.prt"
+
+
 @contextmanager
 def served(source, asset):
     """``artprt web``'s server for a pair of files, on a free port, in a thread."""
@@ -124,13 +138,15 @@ CASES = {  # name: (the fixture giving the files, clip, time)
     "sample joint blocks": ("sample_blocks_asset", "wave", 0.4),
     "sample global basis": ("sample_asset", "crouch", 1.0),  # the crouch's bottom: beyond its training box
     "RobotExpressive": ("robot_asset", "Wave", 0.8),
+    "indexed without NORMAL": ("flat_asset", "bend", 0.7),
 }
 
 
 def case_files(request, name):
     fixture, clip, time = CASES[name]
     value = request.getfixturevalue(fixture)
-    source, asset = value if fixture == "robot_asset" else (SAMPLE_PATH, value[0] if fixture == "sample_asset" else value)
+    source, asset = value if fixture in ("robot_asset", "flat_asset") else \
+        (SAMPLE_PATH, value[0] if fixture == "sample_asset" else value)
     return source, asset, clip, time
 
 
