@@ -21,7 +21,7 @@ from ..runtime.rig import Rig
 from ..runtime.skeleton import Pose, Skeleton
 from ..runtime.skinning import SkinnedMesh
 from .gltf_compression import DRACO, MESHOPT, missing_decoder
-from .gltf_document import FLOAT32_MAX, Document, GltfError, shown
+from .gltf_document import CLAIM_PER_COMPONENT, FLOAT32_MAX, Document, GltfError, shown
 
 TEXTURE_TRANSFORM = "KHR_texture_transform"
 SUPPORTED_EXTENSIONS = ("KHR_mesh_quantization", DRACO, MESHOPT, TEXTURE_TRANSFORM)
@@ -466,6 +466,8 @@ class _Geometry:
             doc.item("materials", material, f"{path}.material")
         texcoords = self._texcoords(attributes, apath, count, material)
         if flat and ("indices" in primitive or mode != TRIANGLES):
+            width = 3 + (0 if joints is None else 2 * joints.shape[1]) + (0 if texcoords is None else 2)
+            doc.claim(triangles.size * width * CLAIM_PER_COMPONENT, f"{path}.indices")  # a vertex per corner
             positions, joints, weights, texcoords, triangles = per_corner(triangles, positions, joints, weights,
                                                                           texcoords)
         return _Primitive(positions, normals, triangles, joints, weights, texcoords, material, flat)

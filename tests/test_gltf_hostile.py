@@ -83,6 +83,16 @@ def test_a_mesh_instanced_by_thousands_of_nodes_is_bounded(tmp_path):
     refused(save(tmp_path, gltf), r"meshes\[0\]\.primitives\[0\]: the file's data would take")  # read once, claimed per instance
 
 
+def test_a_vertex_per_corner_is_claimed_before_it_is_made(tmp_path):
+    """Indices of zeros, no NORMAL: each of a million corners would get a vertex of its
+    own (flat normals), more than the file may describe, though the indices alone fit."""
+    gltf = triangle_gltf()
+    count = MEMORY_FLOOR // (2 * 8) // 3 * 3
+    gltf["accessors"].append({"componentType": 5125, "count": count, "type": "SCALAR"})
+    gltf["meshes"][0]["primitives"][0]["indices"] = 1
+    refused(save(tmp_path, gltf), r"meshes\[0\]\.primitives\[0\]\.indices: the file's data would take")
+
+
 def test_a_compressed_view_cannot_claim_more_than_the_file_holds(tmp_path):
     gltf = triangle_gltf()
     gltf["buffers"].append({"byteLength": 2**40, "extensions": {"EXT_meshopt_compression": {"fallback": True}}})
