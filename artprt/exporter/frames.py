@@ -11,7 +11,9 @@ the frames with START ≤ t < END, where an END at the clip's end keeps t = d
 (EVALUATION.md). Comparisons allow a relative 10⁻⁶, because glTF stores times as
 float32: a 100-frame clip lasts 3.33333325 s, and its frame 100 must still count.
 Frames are counted before any is made, so a clip with a key at 10⁷ s costs nothing
-under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused.
+under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused. Frames
+before a clip's first key, which all repeat its pose, are dropped but the last
+(:func:`after_lead_in`).
 """
 
 import math
@@ -23,6 +25,7 @@ import numpy as np
 from ..format.errors import ArtprtError
 from ..runtime import blend_poses
 from ..runtime.transforms import quat_slerp
+from .gltf_document import shown
 
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
@@ -62,17 +65,17 @@ class ClipSpan:
         """``range`` of the frame numbers k (t = k / fps) the span keeps, counted, not
         listed; an error if it holds no frame."""
         if not 0 <= fps * duration < 2**53:  # frame numbers stay exact in float64 (and NaN fails)
-            raise SpanError(f"clip {str(self)!r} lasts {duration:g} s: too many frames to count at {fps:g} fps")
+            raise SpanError(f"clip {shown(str(self))} lasts {duration:g} s: too many frames to count at {fps:g} fps")
         eps = _TOLERANCE * max(1.0, duration)
         start, end = self.bounds(duration)
         if end > duration + eps:
-            raise SpanError(f"clip {str(self)!r}: END {end:g} s is past the clip's end "
+            raise SpanError(f"clip {shown(str(self))}: END {end:g} s is past the clip's end "
                             f"({duration:g} s); leave END out to mean the end")
         last = math.floor(fps * (duration + eps))
         first = _first_at_or_after(start - eps, fps)
         stop = last + 1 if end >= duration - eps else min(last + 1, _first_at_or_after(end - eps, fps))
         if stop <= first:
-            raise SpanError(f"clip {str(self)!r} holds no frame at {fps:g} fps "
+            raise SpanError(f"clip {shown(str(self))} holds no frame at {fps:g} fps "
                             f"(the clip is {duration:g} s long)")
         return range(first, stop)
 
@@ -191,7 +194,8 @@ def select_samples(character, spans, fps=30.0, stride=1, max_frames=None):
     check_frame_options(fps, stride, max_frames)
     spans = [ClipSpan(name) for name in character.clips] if spans is None else spans
     clips = [character.clip(span.name) for span in spans]
-    grids = [span.frame_range(clip.duration, fps)[::stride] for span, clip in zip(spans, clips)]
+    grids = [after_lead_in(span.frame_range(clip.duration, fps), clip, fps)[::stride]
+             for span, clip in zip(spans, clips)]
     counts = [len(grid) for grid in grids]
     _check_frame_count(spans, counts, fps, max_frames)
     starts = np.cumsum([0] + counts)
@@ -200,13 +204,24 @@ def select_samples(character, spans, fps=30.0, stride=1, max_frames=None):
     return [PoseSample(clips[c].name, grids[c][i - starts[c]] / fps) for c, i in zip(which.tolist(), kept.tolist())]
 
 
+def after_lead_in(frames, clip, fps):
+    """The frame numbers ``frames`` (a range) less the lead-in of ``clip``: before its
+    first key a clip holds the pose of that key (glTF clamps), so of the frames before
+    it only the last is kept, and a clip keyed from 10⁶ s bakes its keyed seconds, not
+    10⁶ s of one pose. Times stay the clip's own, as a span names them and three.js's
+    mixer plays them."""
+    first_key = min((float(g.start_time.min()) for g in getattr(clip, "groups", ())), default=0.0)
+    first = _first_at_or_after(first_key, fps) - 1  # before the key, so exactly its pose
+    return range(first, frames.stop) if frames.start < first < frames.stop - 1 else frames
+
+
 def _check_frame_count(spans, counts, fps, max_frames):
     """Refuse a selection of more than MAX_FRAMES frames before any is made."""
     total = sum(counts)
     if min(total, max_frames or total) > MAX_FRAMES:
         longest = max(range(len(counts)), key=counts.__getitem__)
         raise SpanError(f"the clips give {total:,} frames at {fps:g} fps, more than the {MAX_FRAMES:,} one run "
-                        f"takes (clip {str(spans[longest])!r}: {counts[longest]:,}); choose fewer with a span "
+                        f"takes (clip {shown(str(spans[longest]))}: {counts[longest]:,}); choose fewer with a span "
                         "NAME@START:END, a lower fps, --stride or --max-frames")
 
 
