@@ -54,8 +54,11 @@ def main(argv=None):
 
 def _run(args):
     """The sub-command's exit code; whatever goes wrong with the input ends in one line."""
+    from .format.files import inputs_guarded
+
     try:
-        return args.run(args) or 0
+        with inputs_guarded():  # no output replaces a file the command read
+            return args.run(args) or 0
     except BrokenPipeError:  # the reader went away (``| head``): not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

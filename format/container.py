@@ -8,18 +8,17 @@ file before it trusts it, so a hostile file can make it raise :class:`FormatErro
 nothing else: no allocation beyond the header, no read past the end, nothing evaluated.
 """
 
-import errno
 import hashlib
 import json
 import math
 import mmap
 import os
-import stat
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import FormatError
+from .files import describe, open_regular
 
 DTYPES = {
     "BOOL": np.dtype("?"), "U8": np.dtype("u1"), "I8": np.dtype("i1"),
@@ -45,28 +44,13 @@ class Container:
     data_start: int
 
 
-NOT_REGULAR = "not a regular file"
-
-
-def open_regular(path):
-    """A read-only file descriptor of a regular file, or an OSError (EINVAL for a FIFO, a
-    device, a folder: reading one can block forever or never end). Opened without
-    blocking, then checked, so nothing can swap the file in between."""
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
-    if not stat.S_ISREG(os.fstat(fd).st_mode):
-        os.close(fd)
-        raise OSError(errno.EINVAL, NOT_REGULAR)
-    return fd
-
-
 def map_file(path):
     """The file's bytes, memory-mapped read-only (an empty file gives ``b""``); a FIFO or a
     device is refused instead of waited on."""
     try:
         fd = open_regular(path)
     except OSError as exc:
-        reason = f"is {NOT_REGULAR}" if exc.strerror == NOT_REGULAR else f"cannot read file: {exc.strerror or exc}"
-        raise FormatError(path, "", reason) from None
+        raise FormatError(path, "", describe(exc)) from None
     try:
         return b"" if os.fstat(fd).st_size == 0 else mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
     except OSError as exc:

@@ -67,12 +67,12 @@ def label_grid(rows, labels):
     return np.asarray(image)
 
 
-def png_bytes(image):
-    """A uint8 image as PNG file bytes."""
+def png_bytes(image, optimize=True):
+    """A uint8 image as PNG file bytes (``optimize``: smaller, slower)."""
     from PIL import Image
 
     buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="PNG", optimize=True)
+    Image.fromarray(image).save(buffer, format="PNG", optimize=optimize)
     return buffer.getvalue()
 
 

@@ -1,9 +1,16 @@
 """Rendered frames to a file: ``.mp4`` (H.264), ``.gif``, ``.png`` or a folder of PNGs."""
 
-import os
+import tempfile
+from contextlib import ExitStack
+from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
+
+from ..format.atomic import atomic_path, naming, write_atomic
+from ..format.files import WriteError
 from . import PreviewError
+from .pictures import png_bytes
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")  # .png: one still image; no suffix: a folder of PNGs
 MAX_FPS = 240.0
@@ -25,59 +32,115 @@ def check_output(output):
 
 class FrameWriter:
     """Writes frames to ``.mp4`` (H.264), ``.gif``, ``.png`` (the first frame, a still)
-    or, for any other path, a folder of ``frame_NNNN.png``. A file is written beside its
-    target and renamed at the end, so an interrupted run leaves the old file as it was."""
+    or, for any other path, a folder of ``frame_NNNN.png``. Every file is written beside
+    its target and renamed when complete (``format.atomic``), so an interrupted run or a
+    full disk leaves the old file as it was, and a failed write is one error naming the
+    file; nothing that the command read is replaced."""
 
-    MIN_FPS = 100 / 65535  # a frame per 655.35 s, GIF's longest delay (imageio turns MP4 rates below 5e-7 into 0)
+    MIN_FPS = 100 / 65535  # a frame per 655.35 s, GIF's longest delay
     MAX_GIF_FPS = 100.0  # GIF delays are whole centiseconds
 
     def __init__(self, output, fps):
         self.output, self.fps = Path(output), fps
-        self.folder = self.output.suffix.lower() not in OUTPUT_SUFFIXES
+        self.suffix = self.output.suffix.lower()
+        self.folder = self.suffix not in OUTPUT_SUFFIXES
         self._check_rate()
-        self._writer, self._count = None, 0
-        self._temporary = self.output.with_name(f".{self.output.stem}.partial{self.output.suffix}")
+        self._count, self._frames, self._encoder = 0, [], None
+        self._stack = ExitStack()
 
     def _check_rate(self):
         """Refuse a rate the file cannot hold, before anything is written."""
-        suffix = self.output.suffix.lower()
-        high = self.MAX_GIF_FPS if suffix == ".gif" else MAX_FPS
-        if suffix in (".gif", ".mp4") and not self.MIN_FPS <= self.fps <= high:
-            raise PreviewError(f"-o {self.output}: a {suffix} file plays {self.MIN_FPS:.4g} to {high:g} frames "
+        high = self.MAX_GIF_FPS if self.suffix == ".gif" else MAX_FPS
+        if self.suffix in (".gif", ".mp4") and not self.MIN_FPS <= self.fps <= high:
+            raise PreviewError(f"-o {self.output}: a {self.suffix} file plays {self.MIN_FPS:.4g} to {high:g} frames "
                                f"per second, not --fps {self.fps:g}")
 
     def __enter__(self):
         if self.folder:
-            self.output.mkdir(parents=True, exist_ok=True)
+            with naming(self.output):
+                self.output.mkdir(parents=True, exist_ok=True)
+        else:
+            self._temporary = self._stack.enter_context(atomic_path(self.output))
         return self
 
     def write(self, image):
-        import imageio.v2 as imageio
-
         if self.folder:
-            imageio.imwrite(self.output / f"frame_{self._count:04d}.png", image)
-        elif self.output.suffix.lower() == ".png":
-            if self._count == 0:
-                imageio.imwrite(self._temporary, image)
-        else:
-            if self._writer is None:
-                self._writer = self._open(imageio)
-            self._writer.append_data(image)
+            write_atomic(self.output / f"frame_{self._count:04d}.png", png_bytes(image, optimize=False))
+        elif self.suffix == ".mp4":
+            if self._encoder is None:
+                self._encoder = _Encoder(self._temporary, self.output, self.fps, image.shape)
+            self._encoder.write(image)
+        elif self.suffix == ".gif" or self._count == 0:
+            self._frames.append(image)  # a GIF is written whole at the end, as Pillow writes one
         self._count += 1
 
-    def _open(self, imageio):
-        if self.output.suffix.lower() == ".gif":
-            return imageio.get_writer(self._temporary, mode="I", duration=1000.0 / self.fps, loop=0)
-        return imageio.get_writer(self._temporary, fps=self.fps, codec="libx264", quality=8,
-                                  macro_block_size=2, ffmpeg_log_level="error")
-
     def __exit__(self, kind, value, traceback):
-        try:
-            if self._writer is not None:
-                self._writer.close()
-            if kind is None and self._count and not self.folder:
-                os.replace(self._temporary, self.output)
-        finally:
-            if not self.folder:
-                self._temporary.unlink(missing_ok=True)
+        if kind is not None:  # the temporary file goes, whatever the encoder says
+            if self._encoder is not None:
+                self._encoder.close(finished=False)
+            return self._stack.__exit__(kind, value, traceback)
+        with self._stack:
+            if self._encoder is not None:
+                self._encoder.close(finished=True)
+            if not self.folder and not self._count:
+                raise PreviewError(f"-o {self.output}: no frames to write")
+            if not self.folder and self.suffix != ".mp4":
+                self._save_pictures()
         return False
+
+    def _save_pictures(self):
+        from PIL import Image
+
+        first, *rest = [Image.fromarray(frame) for frame in self._frames]
+        with naming(self.output):
+            if self.suffix == ".png":
+                first.save(self._temporary, format="PNG")
+            else:
+                first.save(self._temporary, format="GIF", save_all=True, append_images=rest,
+                           duration=1000.0 / self.fps, loop=0)
+
+
+class _Encoder:
+    """H.264 by imageio-ffmpeg's ffmpeg, run here so that its exit status is read: a
+    disk that fills up makes ffmpeg fail, and the video must not count as written."""
+
+    def __init__(self, temporary, output, fps, shape):
+        import subprocess
+
+        from imageio_ffmpeg import get_ffmpeg_exe
+
+        height, width = shape[:2]
+        rate = Fraction(fps).limit_denominator(65535)
+        self.output, self.log = output, tempfile.TemporaryFile()
+        command = [get_ffmpeg_exe(), "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+                   "-s", f"{width}x{height}", "-r", f"{rate.numerator}/{rate.denominator}", "-i", "-",
+                   "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "10", "-f", "mp4", str(temporary)]
+        self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self.log)
+
+    def write(self, image):
+        try:
+            self.process.stdin.write(np.ascontiguousarray(image[..., :3], dtype=np.uint8).tobytes())
+        except (BrokenPipeError, OSError):
+            self._failed()
+
+    def close(self, finished):
+        """Wait for ffmpeg (kill it when the frames did not all come), then check it."""
+        try:
+            if not finished:
+                self.process.kill()
+            try:
+                self.process.stdin.close()
+            except OSError:
+                pass  # ffmpeg went away: its status says why
+            code = self.process.wait()
+            if finished and code != 0:
+                self._failed()
+        finally:
+            self.log.close()
+
+    def _failed(self):
+        code = self.process.wait()
+        self.log.seek(0)
+        lines = self.log.read().decode("utf-8", "replace").strip().splitlines()
+        reason = lines[-1][:200] if lines else (f"killed by signal {-code}" if code < 0 else f"exit status {code}")
+        raise WriteError(self.output, f"cannot write file: ffmpeg failed ({reason})")

@@ -5,14 +5,20 @@ The image codecs are imported only when such a file is read: imagecodecs for Rad
 download nothing at run time. A glTF file's ``EXT_lights_image_based`` is read by
 ``artprt.exporter.light_sources``, which reads glTF with the exporter's validating
 reader. Every error is a :class:`LightSourceError`, a ValueError whose one-line message
-names the file and the field or JSON path (``FILE: path: problem``).
+names the file and the field or JSON path (``FILE: path: problem``). Files are read as
+glTF files are (``format.files``): regular files only, and an image's decoded size is
+claimed from its header against :data:`MAX_PIXELS` before it is decoded.
 """
 
 import json
+import os
+import re
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from ..format.files import describe, open_regular, read_regular
 from .lighting import PRESETS, Lighting, LightingError, rgb_triplets
 
 IMAGE_SUFFIXES = (".hdr", ".exr")
@@ -50,33 +56,77 @@ def load_lighting(spec, order=4, suffixes=SUFFIXES):
 
 # -- images -----------------------------------------------------------------------------
 
+# A light image is bounded before it is decoded, from its header: SH of order 8 or less
+# resolves nothing finer than about 20 degrees, so a panorama of more than 2048 x 1024
+# pixels gains nothing, and projecting one that size takes 4 s at order 8 on a loaded
+# 2-core machine (Lighting.from_equirect: its time grows with the pixels).
+MAX_PIXELS = 2**21
+MAX_SAMPLES = 4 * MAX_PIXELS  # channel samples an EXR decodes, over all its parts
+HEADER_BYTES = 2**16  # a Radiance header (its comment lines included) fits in this
+JSON_BYTES = 2**20  # a lighting JSON of order 16 takes about 20 kB
+_RESOLUTION = re.compile(rb"[-+][XY] (\d{1,9}) [-+][XY] (\d{1,9})")
+
 
 def read_equirect(path):
     """An (H, W, 3) float32 linear-radiance image from a .hdr or .exr file, top row first."""
     path = Path(path)
-    return _read_hdr(path) if path.suffix.lower() == ".hdr" else _read_exr(path)
+    with _opened(path) as stream:
+        return _read_hdr(path, stream) if path.suffix.lower() == ".hdr" else _read_exr(path, stream)
 
 
-def _read_hdr(path):
+@contextmanager
+def _opened(path):
+    """A binary stream of a regular file (``format.files``: a FIFO or a device is
+    refused, not waited on or read forever)."""
+    try:
+        stream = os.fdopen(open_regular(path), "rb")
+    except OSError as exc:
+        raise LightSourceError(path, "", describe(exc)) from None
+    with stream:
+        yield stream
+
+
+def _claim_pixels(path, width, height, field):
+    if width < 1 or height < 1:
+        raise LightSourceError(path, field, f"is {width} x {height} pixels: empty")
+    if width * height > MAX_PIXELS:
+        raise LightSourceError(path, field, f"is {width} x {height} pixels, more than the {MAX_PIXELS:,} a light "
+                                            f"image may have (2048 x 1024: SH resolves nothing finer)")
+
+
+def _read_hdr(path, stream):
     import imagecodecs
 
-    data = _read_bytes(path)
+    data = _read(path, stream, HEADER_BYTES)
+    header_end = data.find(b"\n\n")
+    found = _RESOLUTION.match(data, header_end + 2) if header_end >= 0 else None
+    if found is None:
+        raise LightSourceError(path, "", "not a readable Radiance .hdr image (no resolution line after its header)")
+    height, width = int(found.group(1)), int(found.group(2))  # either order: the count is what is claimed
+    _claim_pixels(path, width, height, "resolution")
+    # The longest a scanline can be: 4 bytes of run-length header, then each channel's
+    # bytes with a count byte per 128 of them.
+    limit = found.end() + 1 + height * (4 + 4 * (width + -(-width // 128)))
+    data += _read(path, stream, limit - len(data))
     try:
         image = imagecodecs.rgbe_decode(data)
     except Exception as exc:  # imagecodecs raises RgbeError, or ValueError on a bad header
-        raise LightSourceError(path, "", f"not a readable Radiance .hdr image ({exc})") from None
+        raise LightSourceError(path, "", f"not a readable Radiance .hdr image ({str(exc)[:120]})") from None
     if image.ndim != 3 or image.shape[2] != 3:
         raise LightSourceError(path, "", f"expected an RGB image, got shape {image.shape}")
     return np.asarray(image, dtype=np.float32)
 
 
-def _read_exr(path):
+def _read_exr(path, stream):
     import OpenEXR
 
-    _check_readable(path)
     try:
-        with OpenEXR.File(str(path)) as exr:
+        _claim_exr(path, OpenEXR.File(stream, header_only=True))
+        stream.seek(0)
+        with OpenEXR.File(stream) as exr:
             channels = {name: np.asarray(channel.pixels) for name, channel in exr.channels().items()}
+    except LightSourceError:
+        raise
     except Exception as exc:  # OpenEXR raises RuntimeError or ValueError with its own text
         raise LightSourceError(path, "", f"not a readable OpenEXR image ({str(exc)[:120]})") from None
     for merged in ("RGB", "RGBA"):
@@ -89,25 +139,25 @@ def _read_exr(path):
     raise LightSourceError(path, "channels", f"needs R, G and B (or Y); has {', '.join(sorted(channels)) or 'none'}")
 
 
-def _read_bytes(path):
+def _claim_exr(path, headers):
+    """Refuse an EXR whose parts would decode to more than a light image may have, from
+    their headers (a few hundred compressed bytes can describe gigabytes)."""
+    samples = 0
+    for index, part in enumerate(headers.parts):
+        low, high = (np.asarray(corner, dtype=np.int64) for corner in part.header["dataWindow"])
+        width, height = (int(n) for n in high - low + 1)
+        _claim_pixels(path, width, height, f"parts[{index}].dataWindow")
+        samples += width * height * max(len(part.channels), 1)
+        if samples > MAX_SAMPLES:
+            raise LightSourceError(path, f"parts[{index}]", f"its parts hold more than {MAX_SAMPLES:,} channel "
+                                                            "samples in all: more than a light image may have")
+
+
+def _read(path, stream, limit):
     try:
-        return Path(path).read_bytes()
+        return stream.read(max(limit, 0))
     except OSError as exc:
-        raise _unreadable(path, exc) from None
-
-
-def _check_readable(path):
-    """The "cannot read file" error of :func:`_read_bytes`, without reading the file
-    (OpenEXR opens it by name itself)."""
-    try:
-        with open(path, "rb"):
-            pass
-    except OSError as exc:
-        raise _unreadable(path, exc) from None
-
-
-def _unreadable(path, exc):
-    return LightSourceError(path, "", f"cannot read file: {exc.strerror or exc}")
+        raise LightSourceError(path, "", describe(exc)) from None
 
 
 # -- JSON -------------------------------------------------------------------------------
@@ -115,7 +165,11 @@ def _unreadable(path, exc):
 
 def _load_json(path):
     try:
-        doc = json.loads(_read_bytes(path).decode("utf-8"), parse_constant=lambda name: float("nan"))
+        data = read_regular(path, JSON_BYTES, whole=True)
+    except OSError as exc:
+        raise LightSourceError(path, "", describe(exc)) from None
+    try:
+        doc = json.loads(data.decode("utf-8"), parse_constant=lambda name: float("nan"), parse_int=json_integer)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise LightSourceError(path, "", f"not valid JSON ({str(exc)[:80]})") from None
     try:
@@ -130,4 +184,20 @@ def _load_json(path):
         raise LightSourceError(path, exc.field, exc.problem) from None
 
 
-__all__ = ["LightSourceError", "load_lighting", "read_equirect"]
+def json_integer(text):
+    """A JSON integer as Python reads it, but infinite where it is beyond float range
+    (10**400): every number here becomes a float, and the field's check then names it."""
+    return beyond_float_as_infinite(int(text))
+
+
+def beyond_float_as_infinite(number):
+    """``number``, or an infinity of its sign when it is an integer no float can hold."""
+    if type(number) is int:
+        try:
+            float(number)
+        except OverflowError:
+            return float("inf") if number > 0 else float("-inf")
+    return number
+
+
+__all__ = ["LightSourceError", "beyond_float_as_infinite", "json_integer", "load_lighting", "read_equirect"]

@@ -140,9 +140,8 @@ def terminated(args, ready, timeout=120):
 
 def test_sigterm_during_play_leaves_no_partial_video(sample_asset, tmp_path):
     video = tmp_path / "walk.gif"
-    partial = tmp_path / ".walk.partial.gif"
     code, stderr = terminated(["play", SAMPLE_PATH, sample_asset[0], "--clip", "walk", "--fps", "100", "-o", video],
-                              partial.exists)
+                              lambda: any(tmp_path.glob(".walk.gif.*.tmp")))
     assert code == 128 + signal.SIGTERM and stderr.strip().splitlines()[-1] == "artprt: terminated", stderr
     assert list(tmp_path.iterdir()) == []
 
