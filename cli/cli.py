@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -48,8 +49,14 @@ def main(argv=None):
     if not hasattr(args, "run"):
         parser.print_help()
         return BAD_INPUT
+    warnings.showwarning = _warning_line
     with _sigterm_as_interrupt():
         return _run(args)
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """A warning (a cache entry recomputed, say) as one line, like every error."""
+    _say(f"artprt: warning: {message}", sys.stderr)
 
 
 def _run(args):

@@ -32,6 +32,7 @@ from .options import OptionError, one_of, whole
 DIRECTION_SCHEMES = ("shared", "rotated")
 CHUNK_RAYS = 1 << 18  # rays per traced chunk: bounds memory (~8 MB per thread) at any size
 MAX_RAYS = 1 << 16  # so that a chunk always holds whole vertices
+MAX_SEED = 2**63 - 1  # what the saved bake's int64 holds
 AHEAD = 32  # finished frames a stream holds at most while an earlier one is traced
 _NOT_OCCLUDED = -1  # embreex's OCCLUDED answer for a ray that reaches the environment
 _GOLDEN = (sqrt(5.0) - 1.0) / 2.0
@@ -57,7 +58,7 @@ class BakeSettings:
     def __post_init__(self):  # plain ints, so the cache key is too
         object.__setattr__(self, "order", whole("order", self.order, 1, MAX_ORDER))
         object.__setattr__(self, "rays", whole("rays", self.rays, 1, MAX_RAYS))
-        object.__setattr__(self, "seed", whole("seed", self.seed, 0))
+        object.__setattr__(self, "seed", whole("seed", self.seed, 0, MAX_SEED))
         one_of("directions", self.directions, DIRECTION_SCHEMES)
         if not 0.0 <= self.offset < 0.01:
             raise OptionError("offset", f"must be in [0, 0.01) of the diagonal, got {self.offset!r}")

@@ -2,20 +2,37 @@
 
 A frame is keyed by a hash of everything its transfer depends on: the baker version,
 the settings, the triangles and the posed positions and normals (character frame).
-Each frame is one ``.npy`` written to a temporary name and renamed, so a frame is
-either complete or absent, whatever stops the bake.
+Each frame is one file written to a temporary name and renamed, so a frame is either
+complete or absent, whatever stops the bake.
+
+An entry is trusted no more than any other input: it is read only if it is a regular
+file of exactly the size its frame needs (``format.files``), and used only if its
+SHA-256 of the key, the shape and the values matches and every value is finite. An
+entry that fails is recomputed, with a warning naming it; so an entry overwritten,
+truncated, copied from another key, or a FIFO where one belongs, changes nothing in
+what the bake gives. (The checksum catches damage and mix-ups; someone who can write
+the folder can write a matching one, as they could edit the glTF.)
 """
 
 import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..format.atomic import atomic_file
+from ..format.files import describe, read_regular
 
 BAKER_VERSION = 1
+MAGIC = b"artprt-bake-entry-1\n"  # then the 32-byte digest, then the float32 values
+DIGEST_BYTES = 32
+SUFFIX = ".bake"
+
+
+class CacheWarning(UserWarning):
+    """A cache entry that could not be used and is recomputed."""
 
 
 def default_cache_folder():
@@ -42,6 +59,15 @@ def frame_key(bake_digest, positions, normals):
     return h.hexdigest()
 
 
+def entry_digest(key, values):
+    """What an entry's checksum covers: its key, its shape and its float32 values."""
+    h = hashlib.sha256(MAGIC)
+    h.update(key.encode("ascii"))
+    h.update(json.dumps(list(values.shape)).encode())
+    h.update(values.tobytes())
+    return h.digest()
+
+
 class BakeCache:
     """A folder of finished frames: ``has(key)``, ``load(key, shape)`` and ``store(key, transfer)``."""
 
@@ -50,22 +76,43 @@ class BakeCache:
         self.folder.mkdir(parents=True, exist_ok=True)
 
     def _path(self, key):
-        return self.folder / f"{key}.npy"
+        return self.folder / f"{key}{SUFFIX}"
 
     def has(self, key):
         """Whether a frame of this key is stored (``load`` still checks what it holds)."""
         return self._path(key).is_file()
 
     def load(self, key, shape):
-        """The stored transfer, or None when absent or not what was stored (recomputed)."""
+        """The stored transfer ``shape`` float32, or None when absent; an entry that is not
+        what was stored is None too, with a :class:`CacheWarning` (it is recomputed)."""
+        path = self._path(key)
+        size = len(MAGIC) + DIGEST_BYTES + 4 * int(np.prod(shape))
         try:
-            transfer = np.load(self._path(key), allow_pickle=False)
-        except (OSError, ValueError, EOFError):
+            data = read_regular(path, size, whole=True, guarded=False)
+        except FileNotFoundError:
             return None
-        if transfer.shape != tuple(shape) or transfer.dtype != np.float32:
-            return None
-        return transfer
+        except OSError as exc:
+            return _refused(path, describe(exc))
+        if len(data) != size or not data.startswith(MAGIC):
+            return _refused(path, f"holds {len(data)} bytes, not a {size}-byte entry of shape {tuple(shape)}")
+        start = len(MAGIC) + DIGEST_BYTES
+        values = np.frombuffer(data, dtype="<f4", offset=start).reshape(shape).astype(np.float32)
+        if data[len(MAGIC):start] != entry_digest(key, values):
+            return _refused(path, "checksum mismatch: not the entry stored under this key")
+        if not np.isfinite(values).all():
+            return _refused(path, "holds NaN or infinite values")
+        return values
 
     def store(self, key, transfer):
-        with atomic_file(self._path(key)) as handle:
-            np.save(handle, np.ascontiguousarray(transfer, dtype=np.float32), allow_pickle=False)
+        """Write an entry, in place of whatever was there (a FIFO included: the folder is the cache's)."""
+        values = np.ascontiguousarray(transfer, dtype="<f4")
+        path = self._path(key)
+        if path.exists() and not path.is_file() and not path.is_dir():
+            path.unlink()
+        with atomic_file(path) as handle:
+            handle.write(MAGIC + entry_digest(key, values) + values.tobytes())
+
+
+def _refused(path, problem):
+    warnings.warn(f"{path}: {problem}; recomputed", CacheWarning, stacklevel=3)
+    return None

@@ -19,7 +19,7 @@ from .errors import FormatError
 from .metadata import (CHECKSUM_KEY, DOCUMENT_KEY, GENERATOR, HEX64, SCHEMA_VERSION, check_counts,
                        check_document, dumps, parse_document, version_problem)
 from .quantize import decoded
-from .schema import GROUPS, MODEL_GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, match
+from .schema import GROUPS, MODEL_GROUPS, check_indices, check_tensors, check_values, clip_scopes, group_of, known
 
 PLACEHOLDER = "0" * 64
 
@@ -79,7 +79,7 @@ def read_asset(path, verify=False):
     first = next(problems, None)
     if first:
         raise FormatError(path, *first)
-    unknown = sorted(n for n in container.tensors if not _known(n))
+    unknown = sorted(n for n in container.tensors if not known(n))
     return Asset(str(path), doc, container.tensors, len(buffer), container.data_start, unknown)
 
 
@@ -176,8 +176,3 @@ def _checksum_problems(buffer, container):
     return []
 
 
-def _known(name):
-    if match(name):
-        return True
-    base, _, suffix = name.rpartition(".")
-    return bool(base) and suffix in ("scale", "offset") and match(base) is not None

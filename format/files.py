@@ -38,26 +38,28 @@ class TooLarge(OSError):
         super().__init__(errno.EFBIG, f"holds {size:,} bytes, more than the {limit:,} such a file may hold")
 
 
-def open_regular(path):
+def open_regular(path, guarded=True):
     """A read-only file descriptor of a regular file, or an OSError (EINVAL for a FIFO, a
     device, a folder: reading one can block forever or never end). Opened without
     blocking, then checked, so nothing can swap the file in between; remembered as an
-    input while :func:`inputs_guarded` runs."""
+    input while :func:`inputs_guarded` runs, unless ``guarded`` is False (a cache entry,
+    which its reader rewrites when it is bad)."""
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode):
         os.close(fd)
         raise OSError(errno.EINVAL, NOT_REGULAR)
-    if _guarded is not None:
+    if guarded and _guarded is not None:
         _guarded.setdefault((info.st_dev, info.st_ino), str(path))
     return fd
 
 
-def read_regular(path, limit=None, whole=False):
+def read_regular(path, limit=None, whole=False, guarded=True):
     """Up to ``limit`` bytes (all by default) of a regular file. No more than the file
     holds is asked for, since a read allocates what it is asked for; with ``whole``, a
-    file longer than ``limit`` is refused (:class:`TooLarge`) instead of cut."""
-    fd = open_regular(path)
+    file longer than ``limit`` is refused (:class:`TooLarge`) instead of cut.
+    ``guarded`` as for :func:`open_regular`."""
+    fd = open_regular(path, guarded)
     with os.fdopen(fd, "rb") as stream:
         size = os.fstat(fd).st_size
         if whole and limit is not None and size > limit:

@@ -5,6 +5,7 @@ version can add keys that an older reader passes over.
 """
 
 import json
+import math
 import re
 from importlib.metadata import PackageNotFoundError, version
 
@@ -31,12 +32,35 @@ GENERATOR = _generator()
 
 
 def parse_document(text):
-    """The document as a dict, or a problem string."""
+    """The document as a dict, or a problem string. Strict JSON under every key, known
+    or not, as a browser's JSON.parse reads it and more: no NaN or Infinity, and no
+    number that a float64 cannot hold (1e400, 10**400), which JSON.parse would make
+    infinite."""
     try:
-        doc = json.loads(text, parse_constant=lambda name: float("nan"))
+        doc = json.loads(text, parse_constant=_no_constant, parse_float=_finite_float, parse_int=_float_sized_int)
     except (ValueError, RecursionError) as exc:
         return f"is not valid JSON ({str(exc)[:80]})"
     return doc if isinstance(doc, dict) else "must be a JSON object"
+
+
+def _no_constant(name):
+    raise ValueError(f"{name} is not allowed")
+
+
+def _finite_float(text):
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"number {text[:24]} is beyond float64's range")
+    return value
+
+
+def _float_sized_int(text):
+    value = int(text)
+    try:
+        float(value)
+    except OverflowError:
+        raise ValueError(f"integer {text[:24]}... is beyond float64's range") from None
+    return value
 
 
 def version_problem(doc):

@@ -128,6 +128,18 @@ def match(name):
     return None
 
 
+def companion_of(name):
+    """The tensor a ``.scale`` or ``.offset`` companion belongs to, when the schema
+    knows it (else None)."""
+    base, _, suffix = name.rpartition(".")
+    return base if base and f".{suffix}" in QUANT_SUFFIXES and match(base) is not None else None
+
+
+def known(name):
+    """Whether the schema knows ``name``: one of its tensors or their companions."""
+    return match(name) is not None or companion_of(name) is not None
+
+
 def clip_scopes(names):
     """The ``clips/<i>/<path>`` prefixes present, in clip then path order."""
     scopes = {found[1] for found in map(match, names) if found and found[1]}
@@ -311,8 +323,10 @@ def check_values(tensors, dims):
     weights and times, tangents where a channel is cubic."""
     for name in sorted(tensors):
         a = tensors[name]
-        if match(name) and a.dtype.kind == "f" and not _finite(a):
+        if known(name) and a.dtype.kind == "f" and not _finite(a):
             yield name, "holds NaN or infinite values"
+        elif companion_of(name) and name.endswith(".scale") and f"{name[:-6]}.offset" in tensors:
+            yield from _decoded_range(name[:-6], a, tensors[f"{name[:-6]}.offset"])
     yield from _unit_quaternions("skeleton/rest_rotation", tensors)
     for scope in clip_scopes(tensors):
         if scope.endswith("/rotation"):
@@ -332,6 +346,16 @@ def check_values(tensors, dims):
             yield f"{group}/rows", "two vertices share a block slot"
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
+
+
+def _decoded_range(name, scale, offset):
+    """An int8 tensor's finite companions must decode (``offset + scale * q``, |q| ≤ 127)
+    to finite float32 values too."""
+    if scale.shape != offset.shape or not scale.size or not (_finite(scale) and _finite(offset)):
+        return  # reported as a bad companion or as not finite already
+    reach = np.abs(offset.astype(np.float64)) + 127.0 * np.abs(scale.astype(np.float64))
+    if reach.max() > np.finfo(np.float32).max:
+        yield f"{name}.scale", f"decodes {name} to values beyond float32's range (up to {reach.max():.3g})"
 
 
 def _flat_corners_unshared(tensors):

@@ -212,7 +212,7 @@ def test_cache_resumes_an_interrupted_bake_and_never_recomputes(sample, tmp_path
     with pytest.raises(KeyboardInterrupt):
         bake(sample, frames, settings, jobs=2, cache=cache, progress=False)
     monkeypatch.undo()
-    assert sorted(p.name for p in cache.folder.iterdir()) == sorted(f"{k}.npy" for k in stored)
+    assert sorted(p.name for p in cache.folder.iterdir()) == sorted(f"{k}.bake" for k in stored)
     resumed = bake(sample, frames, settings, jobs=2, cache=cache, progress=False)
     assert resumed.cached_frames == 2
     assert resumed.rays_traced == 2 * sample.mesh.vertex_count * 32
