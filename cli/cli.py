@@ -397,15 +397,38 @@ def _check_output(path, suffix, option="-o"):
 
 
 def _check_not_an_input(path, *inputs, option="-o"):
-    """Refuse to write over an input, whatever path names it (symlinks, ``./``, hard
-    links): ``pose X.glb -o X.glb`` would replace the character with an unskinned mesh."""
-    for source in inputs:
+    """Refuse to write over an input or a file a glTF input names (its buffers and
+    images), whatever path names it (symlinks, ``./``, hard links), and anything but a
+    regular file, before any work: ``pose X.gltf -o X.bin`` would replace the geometry.
+    (Every write checks again against each file the command has read: ``format.files``.)"""
+    from .format.files import check_writable
+
+    try:
+        if not path.is_dir():  # a folder of frames, for play
+            check_writable(path)
+    except OSError as exc:
+        raise UsageError(f"{option} {exc}") from None
+    for source in [named for given in inputs for named in (given, *_files_named_by(given))]:
         try:
             same = os.path.samefile(path, source)
         except OSError:  # one of them does not exist (yet): not the same file
             same = False
         if same:
             raise UsageError(f"{option} {path}: is the input {source}; write to another file")
+
+
+def _files_named_by(source):
+    """The external files a glTF's buffers and images name (none for other files)."""
+    from urllib.parse import unquote, urlsplit
+
+    from .exporter.gltf_document import Document
+
+    if Path(source).suffix.lower() not in GLTF_SUFFIXES:
+        return []
+    doc = Document.load(source)  # the reader's own checks: a bad file fails here as it would later
+    uris = [entry.get("uri") for key in ("buffers", "images") for entry in doc.list(key) if isinstance(entry, dict)]
+    return [Path(source).parent / unquote(urlsplit(uri).path)
+            for uri in uris if isinstance(uri, str) and not uri.startswith("data:")]
 
 
 def _jobs(args):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime import light_files
-from ..runtime.light_files import LightSourceError, beyond_float_as_infinite
+from ..runtime.light_files import LightSourceError, as_number
 from ..runtime.lighting import Lighting, LightingError, rgb_triplets
 from ..runtime.transforms import quat_normalize, quat_to_matrix
 from .gltf_document import Document, GltfError
@@ -55,7 +55,7 @@ def _load_gltf_light(path, index):
     if not isinstance(entry, dict):
         raise doc.error(where, "must be an object")
     irradiance = _irradiance_coefficients(doc, entry, where)
-    intensity = beyond_float_as_infinite(entry.get("intensity", 1.0))
+    intensity = as_number(entry.get("intensity", 1.0))
     if isinstance(intensity, bool) or not isinstance(intensity, (int, float)) or not 0 <= intensity < float("inf"):
         raise doc.error(f"{where}.intensity", f"must be a non-negative number, got {intensity!r}")
     quaternion = doc.numbers(entry, "rotation", where, 4, [0.0, 0.0, 0.0, 1.0])
@@ -104,7 +104,7 @@ def _irradiance_coefficients(doc, entry, where):
     if not isinstance(value, list) or len(value) != 9:
         raise doc.error(path, f"must be an array of 9 [r, g, b] triplets, got "
                               f"{len(value) if isinstance(value, list) else type(value).__name__}")
-    value = [[beyond_float_as_infinite(x) for x in rgb] if isinstance(rgb, list) else rgb for rgb in value]
+    value = [[as_number(x) for x in rgb] if isinstance(rgb, list) else rgb for rgb in value]
     try:
         return rgb_triplets(value, "")
     except LightingError as exc:

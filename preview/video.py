@@ -1,5 +1,6 @@
 """Rendered frames to a file: ``.mp4`` (H.264), ``.gif``, ``.png`` or a folder of PNGs."""
 
+import signal
 import tempfile
 from contextlib import ExitStack
 from fractions import Fraction
@@ -142,5 +143,6 @@ class _Encoder:
         code = self.process.wait()
         self.log.seek(0)
         lines = self.log.read().decode("utf-8", "replace").strip().splitlines()
-        reason = lines[-1][:200] if lines else (f"killed by signal {-code}" if code < 0 else f"exit status {code}")
+        reason = lines[-1][:200] if lines else (f"killed by {signal.Signals(-code).name}" if code < 0
+                                                else f"exit status {code}")
         raise WriteError(self.output, f"cannot write file: ffmpeg failed ({reason})")

@@ -147,7 +147,7 @@ def _claim_exr(path, headers):
         low, high = (np.asarray(corner, dtype=np.int64) for corner in part.header["dataWindow"])
         width, height = (int(n) for n in high - low + 1)
         _claim_pixels(path, width, height, f"parts[{index}].dataWindow")
-        samples += width * height * max(len(part.channels), 1)
+        samples += width * height * max(len(part.header.get("channels") or ()), 1)
         if samples > MAX_SAMPLES:
             raise LightSourceError(path, f"parts[{index}]", f"its parts hold more than {MAX_SAMPLES:,} channel "
                                                             "samples in all: more than a light image may have")
@@ -185,19 +185,19 @@ def _load_json(path):
 
 
 def json_integer(text):
-    """A JSON integer as Python reads it, but infinite where it is beyond float range
-    (10**400): every number here becomes a float, and the field's check then names it."""
-    return beyond_float_as_infinite(int(text))
+    """A JSON integer as numpy can take it (see :func:`as_number`)."""
+    return as_number(int(text))
 
 
-def beyond_float_as_infinite(number):
-    """``number``, or an infinity of its sign when it is an integer no float can hold."""
-    if type(number) is int:
-        try:
-            float(number)
-        except OverflowError:
-            return float("inf") if number > 0 else float("-inf")
-    return number
+def as_number(value):
+    """A JSON value with an integer beyond int64 made a float, infinite beyond float
+    range (10**400): numpy takes every number then, and the field's check names it."""
+    if type(value) is not int or -2**63 <= value < 2**63:
+        return value
+    try:
+        return float(value)
+    except OverflowError:
+        return float("inf") if value > 0 else float("-inf")
 
 
-__all__ = ["LightSourceError", "beyond_float_as_infinite", "json_integer", "load_lighting", "read_equirect"]
+__all__ = ["LightSourceError", "as_number", "json_integer", "load_lighting", "read_equirect"]
