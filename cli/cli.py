@@ -55,8 +55,13 @@ def main(argv=None):
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
-    """A warning (a cache entry recomputed, say) as one line, like every error."""
-    _say(f"artprt: warning: {message}", sys.stderr)
+    """A warning (a cache entry recomputed, say) as one line, like every error, on a
+    line of its own above any progress bar."""
+    from tqdm import tqdm
+
+    from .format.errors import printable
+
+    tqdm.write(printable(f"artprt: warning: {message}"), file=sys.stderr)
 
 
 def _run(args):

@@ -107,7 +107,10 @@ class BakeCache:
         """Write an entry, in place of whatever was there (a FIFO included: the folder is the cache's)."""
         values = np.ascontiguousarray(transfer, dtype="<f4")
         path = self._path(key)
-        if path.exists() and not path.is_file() and not path.is_dir():
+        if path.is_dir():  # not ours to delete: the frame goes unstored
+            warnings.warn(f"{path}: is a folder; the frame is not stored", CacheWarning, stacklevel=2)
+            return
+        if path.exists() and not path.is_file():
             path.unlink()
         with atomic_file(path) as handle:
             handle.write(MAGIC + entry_digest(key, values) + values.tobytes())
