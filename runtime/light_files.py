@@ -10,10 +10,13 @@ glTF files are (``format.files``): regular files only, and an image's decoded si
 claimed from its header against :data:`MAX_PIXELS` before it is decoded.
 """
 
+import io
 import json
 import os
 import re
-from contextlib import contextmanager
+import sys
+import tempfile
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import numpy as np
@@ -120,15 +123,20 @@ def _read_hdr(path, stream):
 def _read_exr(path, stream):
     import OpenEXR
 
-    try:
+    def decode():
         _claim_exr(path, OpenEXR.File(stream, header_only=True))
         stream.seek(0)
         with OpenEXR.File(stream) as exr:
-            channels = {name: np.asarray(channel.pixels) for name, channel in exr.channels().items()}
+            return {name: np.asarray(channel.pixels) for name, channel in exr.channels().items()}
+
+    try:
+        channels, complaint = _with_output_caught(decode)
     except LightSourceError:
         raise
     except Exception as exc:  # OpenEXR raises RuntimeError or ValueError with its own text
         raise LightSourceError(path, "", f"not a readable OpenEXR image ({str(exc)[:120]})") from None
+    if complaint:  # a corrupt chunk: the binding prints so and returns what it decoded
+        raise LightSourceError(path, "", f"not a readable OpenEXR image ({complaint[:120]})")
     for merged in ("RGB", "RGBA"):
         if merged in channels:
             return channels[merged][..., :3].astype(np.float32)
@@ -137,6 +145,39 @@ def _read_exr(path, stream):
     if "Y" in channels:  # luminance only: grey
         return np.repeat(channels["Y"][..., None], 3, axis=-1).astype(np.float32)
     raise LightSourceError(path, "channels", f"needs R, G and B (or Y); has {', '.join(sorted(channels)) or 'none'}")
+
+
+def _with_output_caught(call):
+    """``call()`` and the first line it printed, on Python's streams or file descriptors
+    1 and 2: OpenEXR's Python binding reports a chunk it cannot decode only by printing,
+    and returns the pixels it could decode as if the image were whole."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    printed = io.StringIO()
+    with tempfile.TemporaryFile() as caught:
+        os.dup2(caught.fileno(), 1)
+        os.dup2(caught.fileno(), 2)
+        try:
+            with redirect_stdout(printed), redirect_stderr(printed):
+                result = call()
+        finally:
+            _flush_c_streams()  # std::cout writes through C's stdout buffer
+            for fd, copy in zip((1, 2), saved):
+                os.dup2(copy, fd)
+                os.close(copy)
+        caught.seek(0)
+        text = printed.getvalue() + caught.read(4096).decode("utf-8", "replace")
+    return result, text.strip().split("\n")[0].strip()
+
+
+def _flush_c_streams():
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):  # no C library to ask (Windows): nothing buffered there
+        pass
 
 
 def _claim_exr(path, headers):

@@ -104,6 +104,17 @@ def test_an_hdr_header_is_claimed_before_its_pixels_are_read(tmp_path):
                                Lighting.from_equirect(image, 2).coefficients, rtol=0.02)
 
 
+def test_an_exr_chunk_that_does_not_decode_is_an_error_not_a_partial_image(tmp_path, capfd):
+    image = sky(64, 32)  # flat regions: every chunk is stored compressed (EXR has no checksum for raw ones)
+    data = bytearray(exr_bytes({"RGB": image}, tmp_path))
+    data[-40:-20] = b"\xff" * 20  # inside the last chunk's compressed pixels
+    path = tmp_path / "damaged.exr"
+    path.write_bytes(bytes(data))
+    with pytest.raises(LightSourceError, match=r"damaged\.exr: not a readable OpenEXR image \(.+\)"):
+        load_lighting(path)
+    assert capfd.readouterr() == ("", "")  # what the decoder printed is in the error, not on the terminal
+
+
 def test_the_largest_light_image_allowed_loads(tmp_path):
     height, width = 1024, MAX_PIXELS // 1024
     image = np.broadcast_to(np.linspace(0.1, 1.0, height, dtype=np.float32)[:, None, None], (height, width, 3))
