@@ -124,8 +124,8 @@ def companion_case(rng, path):
         tensors[name + suffix] = companion
     version = "1.0" if name.startswith("model") else "1.1"
     path.write_bytes(asset_bytes(tensors, {**tiny_metadata(), "schema_version": version}))
-    scale, offset = (tensors[name + s].astype(np.float64) for s in (".scale", ".offset"))
-    with np.errstate(invalid="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # random bytes make signalling NaNs too
+        scale, offset = (tensors[name + s].astype(np.float64) for s in (".scale", ".offset"))
         sound = bool(np.isfinite(scale).all() and np.isfinite(offset).all()
                      and (np.abs(offset) + 127 * np.abs(scale)).max() <= np.finfo(np.float32).max)
     assert (validate_asset(path) == []) == sound, "validate disagrees with the companions' values"

@@ -70,8 +70,8 @@ def test_finite_companions_that_decode_beyond_float32_are_listed(tmp_path, model
 def test_any_companion_value_is_used_only_when_it_decodes_finite(tmp_path_factory, model, suffix, index, value):
     tensors, name = with_companion(model, suffix, index, value)
     base = name.rsplit(".", 1)[0]
-    scale, offset = (tensors[f"{base}{s}"].astype(np.float64) for s in (".scale", ".offset"))
     with np.errstate(invalid="ignore", over="ignore"):
+        scale, offset = (tensors[f"{base}{s}"].astype(np.float64) for s in (".scale", ".offset"))
         usable = bool(np.isfinite(scale).all() and np.isfinite(offset).all()
                       and (np.abs(offset) + 127 * np.abs(scale)).max() <= FLOAT32_MAX)
     path = write(tmp_path_factory.mktemp("companion"), tensors)
