@@ -19,6 +19,17 @@ def progress_bar(total, desc, unit, enabled=True, stream=None):
     return LogProgress(total, desc, unit, stream if enabled else None)
 
 
+def write_line(text, stream=None):
+    """Print a line above a live bar (tqdm's ``write``) or, with none, as it is; tqdm is
+    not imported for it, so a lean install can warn too."""
+    stream = stream or sys.stderr
+    tqdm = sys.modules.get("tqdm")
+    if tqdm is not None:
+        tqdm.tqdm.write(text, file=stream)
+    else:
+        print(text, file=stream, flush=True)
+
+
 class LogProgress:
     """Progress as whole lines: ``desc: 40 % (50/125 frame, 12.3 s) postfix``, one each
     time the work passes another :data:`LOG_STEP`, and one at the end."""
