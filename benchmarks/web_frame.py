@@ -37,7 +37,8 @@ WARM_UP = 60
 def measure(source, asset, frames, size):
     from playwright.sync_api import sync_playwright
 
-    from artprt.samples.web_server import THREE, make_server
+    from artprt.samples.three_js import three_root
+    from artprt.samples.web_server import make_server
 
     server = make_server(source, asset, port=0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
@@ -68,7 +69,7 @@ def measure(source, asset, frames, size):
     finally:
         server.shutdown()
         server.server_close()
-    three = json.loads((THREE / "package.json").read_text())["version"]
+    three = json.loads((three_root() / "package.json").read_text())["version"]
 
     def stats(values):
         return float(np.median(values)), float(np.percentile(values, 99))

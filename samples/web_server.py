@@ -4,25 +4,32 @@ served on 127.0.0.1 by the standard library's HTTP server.
 The page reads its ``config.json``: the glTF and the .prt to load (under ``/asset/``),
 the clip to start with and the light as world RGB SH, which Python makes from any
 ``--light`` the other commands take, so the page needs no light loaders of its own.
-Only the page's files, the pinned three.js modules (``npm ci`` in ``samples/web``)
-and the character's own files are served; every other path is a 404.
+It imports three.js (``/three/``, the version artprt-three's lock file pins, fetched
+once into a cache: ``three_js``) and artprt-three (``/artprt-three/``) through an
+import map, as any app without a bundler would. Only those files, the page's own and
+the character's are served; every other path is a 404. Each failed request is one line
+on stderr, never a traceback.
 """
 
 import json
+import sys
 import threading
 import webbrowser
 from functools import partial
 from http import HTTPStatus
-from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import quote, unquote, urlsplit
 
+from .three_js import ThreeError, package_root, three_root
+
 WEB_ROOT = Path(__file__).resolve().parent / "web"
-THREE = WEB_ROOT / "node_modules" / "three"
-PAGE_SUFFIXES = {".html": "text/html", ".js": "text/javascript", ".json": "application/json"}
+TYPES = {".html": "text/html", ".js": "text/javascript", ".json": "application/json", ".css": "text/css"}
 ASSET_TYPES = {".glb": "model/gltf-binary", ".gltf": "model/gltf+json", ".prt": "application/octet-stream",
                ".bin": "application/octet-stream", ".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
                ".webp": "image/webp", ".ktx2": "image/ktx2"}
+THREE_FOLDERS = (("build",), ("examples", "jsm"))  # what an app imports of three.js
+MAX_PATH = 1024
 
 
 class WebError(ValueError):
@@ -37,8 +44,6 @@ def page_config(source, asset, light="sky", clip=None):
     from ..runtime.character import open_exported
 
     source, asset = Path(source), Path(asset)
-    if not THREE.joinpath("build", "three.module.js").is_file():
-        raise WebError(f"{THREE}: three.js is missing; run npm ci in {WEB_ROOT}")
     if source.suffix.lower() not in (".glb", ".gltf"):
         raise WebError(f"{source}: the page loads a .glb or .gltf file")
     character = open_exported(source, asset, WebError)
@@ -72,64 +77,122 @@ def _gltf_resources(source):
     return files
 
 
-def _page_file(path):
-    """The page's file a URL path names, or None: under the web folder, with a page
-    suffix, and in node_modules only three.js's."""
-    target = (WEB_ROOT / path.lstrip("/")).resolve()
-    if target.suffix not in PAGE_SUFFIXES or not target.is_relative_to(WEB_ROOT) or not target.is_file():
-        return None
-    parts = target.relative_to(WEB_ROOT).parts
-    if parts[0] == "node_modules" and parts[:2] != ("node_modules", "three"):
-        return None
-    return target
+class Routes:
+    """URL paths to files: the page's, three.js's, artprt-three's and the character's."""
 
+    def __init__(self, config, files, three, package):
+        self.config, self.files, self.three, self.package = config, files, three, package
 
-class _Handler(SimpleHTTPRequestHandler):
-    """GET and HEAD of the page's files, ``config.json`` and the character's files."""
-
-    def __init__(self, *args, config, files, **kwargs):
-        self.config, self.files = config, files
-        super().__init__(*args, directory=str(WEB_ROOT), **kwargs)
-
-    def send_head(self):
-        path = unquote(urlsplit(self.path).path)
+    def find(self, path):
+        """``(bytes or a file, content type)`` for a decoded URL path, or None."""
         if path in ("/", "/index.html"):
-            return self._file(WEB_ROOT / "index.html", "text/html")
+            return WEB_ROOT / "index.html", TYPES[".html"]
         if path == "/config.json":
-            return self._bytes(json.dumps(self.config).encode(), "application/json")
-        if path.startswith("/asset/") and path[len("/asset/"):] in self.files:
-            target = self.files[path[len("/asset/"):]]
-            return self._file(target, ASSET_TYPES.get(target.suffix.lower(), "application/octet-stream"))
-        target = _page_file(path)
-        if target is not None:
-            return self._file(target, PAGE_SUFFIXES[target.suffix])
-        self.send_error(HTTPStatus.NOT_FOUND)
+            return json.dumps(self.config).encode(), TYPES[".json"]
+        parts = path[1:].split("/")
+        if parts[0] == "asset" and len(parts) == 2 and parts[1] in self.files:
+            target = self.files[parts[1]]
+            return target, ASSET_TYPES.get(target.suffix.lower(), "application/octet-stream")
+        if parts[0] == "three" and any(tuple(parts[1:1 + len(f)]) == f for f in THREE_FOLDERS):
+            return _within(self.three, parts[1:])
+        if parts[0] == "artprt-three" and (parts[1:] == ["package.json"] or (len(parts) == 3 and parts[1] == "src")):
+            return _within(self.package, parts[1:])
+        if len(parts) == 1:
+            return _within(WEB_ROOT, parts)
         return None
 
-    def _file(self, path, kind):
+
+def _clean(raw):
+    """The decoded path of a request target, or None for anything odd: not absolute,
+    control characters (a NUL among them), backslashes, empty, '.' or '..' segments."""
+    path = unquote(urlsplit(raw).path, errors="strict") if len(raw) <= MAX_PATH else ""
+    if not path.startswith("/") or "\\" in path or any(ord(c) < 32 or ord(c) == 127 for c in path):
+        return None
+    segments = path[1:].split("/")
+    if path != "/" and any(s in ("", ".", "..") for s in segments):
+        return None
+    return path
+
+
+def _within(root, parts):
+    """The file ``parts`` names under ``root`` with a served suffix, or None."""
+    target = root.joinpath(*parts).resolve()
+    if target.suffix not in TYPES or not target.is_relative_to(root.resolve()) or not target.is_file():
+        return None
+    return target, TYPES[target.suffix]
+
+
+def _printable(text, limit=200):
+    """A request's text for a log line: one line, bounded."""
+    text = text if isinstance(text, str) else repr(text)
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
+
+
+def _log(line):
+    try:
+        print(f"artprt web: {line}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # stderr closed or gone: the server goes on
+        pass
+
+
+class _Handler(BaseHTTPRequestHandler):
+    """GET and HEAD of the routes' files; each failure one log line."""
+
+    timeout = 30  # seconds a silent client holds its thread
+    server_version = "artprt-web"
+
+    def __init__(self, *args, routes, **kwargs):
+        self.routes = routes
+        super().__init__(*args, **kwargs)
+
+    def do_GET(self):  # noqa: N802 - the base class's name
+        self._answer(head=False)
+
+    def do_HEAD(self):  # noqa: N802
+        self._answer(head=True)
+
+    def _answer(self, head):
         try:
-            data = path.read_bytes()
-        except OSError:
+            path = _clean(self.path)
+            found = self.routes.find(path) if path is not None else None
+            if found is not None:
+                content, kind = found
+                body = content if isinstance(content, bytes) else content.read_bytes()
+        except (OSError, ValueError):  # a name the file system refuses, a file gone
+            found = None
+        if found is None:
             self.send_error(HTTPStatus.NOT_FOUND)
-            return None
-        return self._bytes(data, kind)
-
-    def _bytes(self, data, kind):
-        from io import BytesIO
-
+            return
         self.send_response(HTTPStatus.OK)
         self.send_header("Content-Type", kind)
-        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Content-Length", str(len(body)))
         self.send_header("Cache-Control", "no-store")
         # cross-origin isolated (everything is same-origin), so performance.now() has
         # microseconds for the frame times, not 0.1 ms
         self.send_header("Cross-Origin-Opener-Policy", "same-origin")
         self.send_header("Cross-Origin-Embedder-Policy", "require-corp")
         self.end_headers()
-        return BytesIO(data)
+        if not head:
+            self.wfile.write(body)
 
-    def log_message(self, format, *args):  # noqa: A002 - the base class's name
-        pass  # quiet: the command prints its URL, not every request
+    def log_request(self, code="-", size="-"):
+        pass  # quiet on success: the command prints its URL, not every request
+
+    def log_error(self, format, *args):  # noqa: A002 - the base class's name
+        client = f"{self.client_address[0]}:{self.client_address[1]}"
+        _log(f"{client} '{_printable(self.requestline)}': {_printable(format % args)}")
+
+
+class _Server(ThreadingHTTPServer):
+    """Handler threads that never hold up the server's exit, and a reset client, a broken
+    pipe or any other failure of one request as one log line."""
+
+    daemon_threads = True
+    block_on_close = False
+
+    def handle_error(self, request, client_address):
+        error = sys.exc_info()[1]
+        _log(f"{client_address[0]}:{client_address[1]}: {type(error).__name__}: {_printable(str(error))}")
 
 
 def make_server(source, asset, light="sky", clip=None, port=0):
@@ -137,7 +200,11 @@ def make_server(source, asset, light="sky", clip=None, port=0):
     ``source`` and ``asset``; ``server.url`` is its address. Call ``serve_forever``."""
     config, files = page_config(source, asset, light, clip)
     try:
-        server = ThreadingHTTPServer(("127.0.0.1", port), partial(_Handler, config=config, files=files))
+        routes = Routes(config, files, three_root(), package_root())
+    except ThreeError as exc:
+        raise WebError(str(exc)) from None
+    try:
+        server = _Server(("127.0.0.1", port), partial(_Handler, routes=routes))
     except OSError as exc:
         raise WebError(f"--port {port}: cannot listen on 127.0.0.1 ({exc.strerror or exc})") from None
     server.url = f"http://127.0.0.1:{server.server_address[1]}/"
@@ -160,7 +227,6 @@ def serve(source, asset, light="sky", clip=None, port=8000, open_browser=True, s
 def _browser_available():
     """Whether ``webbrowser`` would open a graphical browser (not a text one in this terminal)."""
     import os
-    import sys
 
     if sys.platform in ("darwin", "win32") or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         try:

@@ -1,12 +1,12 @@
-"""The web sample (samples/web) in headless Chromium: prt.js reads what artprt writes and
-refuses what the Python reader refuses, naming the same field; the page's per-frame
-numbers equal the Python runtime's; its picture equals the moderngl renderer's; and
-``artprt web`` serves it.
+"""artprt-three and the web sample (samples/web, which uses it) in headless Chromium: the
+package's reader reads what artprt writes and refuses what the Python reader refuses,
+naming the same field; the page's per-frame numbers equal the Python runtime's; its
+picture equals the moderngl renderer's; and ``artprt web`` serves it.
 
 The browser tests need Debian's ``chromium``, Python's ``playwright`` (which drives it;
-no browser of its own) and ``npm ci`` in samples/web: ``.ci/run`` installs all three.
-Without them they skip, except in CI (``CI=true`` or ``ARTPRT_REQUIRE_SHARED=1``),
-where they fail.
+no browser of its own) and three.js (``npm ci`` in artprt-three, or fetched into the
+cache by ``artprt web``): ``.ci/run`` installs all three. Without them they skip,
+except in CI (``CI=true`` or ``ARTPRT_REQUIRE_SHARED=1``), where they fail.
 """
 
 import base64
@@ -35,7 +35,7 @@ from artprt.runtime.lighting import Lighting
 from artprt.runtime.render import Renderer, look_at, perspective
 from artprt.runtime.sh import clamped_cosine
 from artprt.runtime.skeleton import Pose
-from artprt.samples import web_server
+from artprt.samples import three_js, web_server
 from artprt.samples.sample_character import SAMPLE_PATH
 
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
@@ -60,6 +60,14 @@ def _missing(what):
     pytest.skip(f"{what} is missing: the browser tests need it (.ci/run installs it)")
 
 
+def _three():
+    """The pinned three.js's folder (npm ci in artprt-three, or the cache)."""
+    try:
+        return three_js.three_root()
+    except three_js.ThreeError as error:
+        _missing(f"three.js ({error})")
+
+
 @pytest.fixture(scope="module")
 def browser():
     try:
@@ -69,8 +77,7 @@ def browser():
     executable = shutil.which("chromium") or shutil.which("chromium-browser")
     if executable is None:
         _missing("Debian's chromium (apt-get install chromium)")
-    if not web_server.THREE.joinpath("build", "three.module.js").is_file():
-        _missing(f"three.js (npm ci in {web_server.WEB_ROOT})")
+    _three()
     with sync_playwright() as playwright:
         chromium = playwright.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS, headless=True)
         yield chromium
@@ -249,12 +256,12 @@ def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp
 
 
 def js_read(page, data):
-    """prt.js's verdict on bytes: ``{"ok": True}`` or ``{"ok": False, "field", "message"}``."""
+    """artprt-three's verdict on bytes: ``{"ok": True}`` or ``{"ok": False, "field", "message"}``."""
     encoded = base64.b64encode(data).decode()
     return page.evaluate("""async (encoded) => {
-        const { readPrt } = await import('./prt.js');
+        const { readPRT } = await import('artprt-three');
         const bytes = Uint8Array.from(atob(encoded), (c) => c.charCodeAt(0));
-        try { await readPrt(bytes, 'bad.prt'); return { ok: true }; }
+        try { await readPRT(bytes, 'bad.prt'); return { ok: true }; }
         catch (error) { return { ok: false, name: error.name, field: error.field, message: error.message }; }
     }""", encoded)
 
@@ -303,7 +310,7 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
         assert js_read(page, data) == {"ok": True}
         for bad, field in named.items():
             verdict = js_read(page, bad)
-            assert verdict["name"] == "PrtError" and verdict["field"] == field, verdict
+            assert verdict["name"] == "PRTError" and verdict["field"] == field, verdict
             assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
             assert python_read(tmp_path / "bad.prt", bad)["field"] == field
             if field == "metadata.schema_version":
@@ -316,14 +323,22 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
 # -- artprt web --------------------------------------------------------------------------
 
 
+ODD_PATHS = ("../web_server.py", "%2e%2e/%2e%2e/pyproject.toml", "asset/../../pyproject.toml", "asset/cache",
+             "package-lock.json/x", "asset/sample_blocks.prt%00.js", "main.js%00", "%00", "index.html%00.js",
+             "three/../../pyproject.toml", "three/build/%2e%2e/package.json", "three/package.json",
+             "artprt-three/package-lock.json", "artprt-three/src/../package-lock.json",
+             "artprt-three/node_modules/three/build/three.module.js", "..%5c..%5cpyproject.toml", "main.js%5c",
+             "/etc/passwd", "%2fetc%2fpasswd", "asset//sample_blocks.prt", "./main.js", "%ff%fe.js", "main.js%0a",
+             "a" * 5000, "three/build/" + "x/" * 300 + "y.js", "web/main.js", "__init__.py", "three_js.py")
+
+
 def fetch(url):
     with urllib.request.urlopen(url, timeout=30) as response:
         return response.headers.get("Content-Type"), response.read()
 
 
 def test_artprt_web_serves_the_page_the_modules_and_the_files(sample_blocks_asset):
-    if not web_server.THREE.joinpath("build", "three.module.js").is_file():
-        _missing(f"three.js (npm ci in {web_server.WEB_ROOT})")
+    _three()
     with served(SAMPLE_PATH, sample_blocks_asset) as url:
         kind, page = fetch(url)
         assert kind == "text/html" and b'type="importmap"' in page
@@ -331,11 +346,11 @@ def test_artprt_web_serves_the_page_the_modules_and_the_files(sample_blocks_asse
         np.testing.assert_allclose(config["light"], Lighting.preset("sky").coefficients)
         assert fetch(url + config["prt"])[1] == sample_blocks_asset.read_bytes()
         assert fetch(url + config["glb"]) == ("model/gltf-binary", SAMPLE_PATH.read_bytes())
-        for module in ("main.js", "prt.js", "node_modules/three/build/three.module.js",
-                       "node_modules/three/examples/jsm/loaders/GLTFLoader.js"):
+        for module in ("main.js", "artprt-three/src/index.js", "artprt-three/src/prt.js",
+                       "three/build/three.module.js", "three/examples/jsm/loaders/GLTFLoader.js"):
             assert fetch(url + module)[0] == "text/javascript"  # module scripts need a JavaScript type
-        for outside in ("../web_server.py", "%2e%2e/%2e%2e/pyproject.toml", "asset/../../pyproject.toml",
-                        "node_modules/.package-lock.json", "asset/cache", "package-lock.json/x"):
+        assert json.loads(fetch(url + "artprt-three/package.json")[1])["name"] == "artprt-three"
+        for outside in ODD_PATHS:
             with pytest.raises(urllib.error.HTTPError) as refused:
                 fetch(url + outside)
             assert refused.value.code == 404, outside

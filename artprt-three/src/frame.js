@@ -1,4 +1,4 @@
-// The per-frame work of artprt's GPU path in JavaScript, on a PrtAsset (prt.js): pose
+// The per-frame work of artprt's GPU path in JavaScript, on a PRTAsset (prt.js): pose
 // features from the joints' local rotations, the light turned into each block's frame,
 // and the block weights W_b = L_bᵀ · Z_b (pose and light folded), the same arithmetic as
 // runtime/features.py, runtime/joint_frames.py and runtime/transfer_model.py. The vertex
@@ -9,8 +9,8 @@ import { LightTurner } from './sh.js';
 
 const DEGENERATE = 1e-12;  // a joint column shorter than this has no direction (a joint scaled to nothing)
 
-export class PrtFrame {
-  constructor(asset) {
+export class PRTFrame {
+  constructor(asset, turner = null) {
     const model = asset.model;
     if (!model) throw new Error(`${asset.file}: has no transfer model (export it with artprt export)`);
     this.asset = asset;
@@ -18,7 +18,7 @@ export class PrtFrame {
     this.rig = asset.rig;
     this.order = model.order;
     this.size = this.order * this.order;
-    this.turner = new LightTurner(this.order);
+    this.turner = turner ?? new LightTurner(this.order);  // one can serve many frames
     const joints = this.rig.featureJoints.length;
     this.features = new Float64Array(model.F);
     if (this.features.length !== { matrix: 9, quaternion: 3, euler: 3 }[model.kind] * joints) {

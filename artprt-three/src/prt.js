@@ -4,13 +4,13 @@
 // checksum (§5) before it hands out a single number; then it decodes the transfer model
 // (F16 and I8 quantization, §3.4) to Float32Arrays.
 //
-//   const asset = await loadPrt(url);          // or readPrt(arrayBuffer, name)
+//   const asset = await loadPRT(url);          // or readPRT(arrayBuffer, name)
 //   asset.metadata, asset.tensor(name), asset.float32(name)
 //   asset.rig     // skeleton order, parents, rest rotations, joints, palette, root joint
 //   asset.model   // the transfer model, decoded: {layout, ...}
 //   asset.clips   // [{name, duration, channels: [{node, path, interpolation, times, values, ...}]}]
 //
-// A bad file raises PrtError, whose message is one line "FILE: FIELD: problem".
+// A bad file raises PRTError, whose message is one line "FILE: FIELD: problem".
 
 export const SCHEMA_MAJOR = 1;
 export const SCHEMA_VERSION = '1.4';
@@ -36,10 +36,10 @@ const BLOCK_GROUPS = ['blocks', 'joint_blocks'];
 const PATH_WIDTH = { translation: 3, rotation: 4, scale: 3 };
 const CLIP_NAME = /^clips\/(0|[1-9][0-9]{0,8})\/(translation|rotation|scale)\/([a-z_]+)$/;
 
-export class PrtError extends Error {
+export class PRTError extends Error {
   constructor(file, field, problem) {
     super(printable(field ? `${file}: ${field}: ${problem}` : `${file}: ${problem}`));
-    this.name = 'PrtError';
+    this.name = 'PRTError';
     this.file = file;
     this.field = field;
     this.problem = problem;
@@ -216,25 +216,25 @@ const isNatural = (v, limit) => typeof v === 'number' && Number.isInteger(v) && 
 
 function parseContainer(buffer, file) {
   const size = buffer.byteLength;
-  if (size < 8) throw new PrtError(file, 'header', `file is ${size} bytes, shorter than the 8-byte header length: truncated`);
+  if (size < 8) throw new PRTError(file, 'header', `file is ${size} bytes, shorter than the 8-byte header length: truncated`);
   const length = new DataView(buffer).getBigUint64(0, true);
-  if (length > BigInt(HEADER_LIMIT)) throw new PrtError(file, 'header', `header length ${length} exceeds the ${HEADER_LIMIT}-byte limit`);
-  if (8n + length > BigInt(size)) throw new PrtError(file, 'header', `header length ${length} runs past the end of the ${size}-byte file: truncated`);
+  if (length > BigInt(HEADER_LIMIT)) throw new PRTError(file, 'header', `header length ${length} exceeds the ${HEADER_LIMIT}-byte limit`);
+  if (8n + length > BigInt(size)) throw new PRTError(file, 'header', `header length ${length} runs past the end of the ${size}-byte file: truncated`);
   const headerBytes = new Uint8Array(buffer, 8, Number(length));
   let entries;
   try {
     entries = strictJson(new TextDecoder('utf-8', { fatal: true }).decode(headerBytes));
   } catch (error) {
-    throw new PrtError(file, 'header', `is not valid JSON (${String(error.message).slice(0, 120)})`);
+    throw new PRTError(file, 'header', `is not valid JSON (${String(error.message).slice(0, 120)})`);
   }
   if (entries === null || typeof entries !== 'object' || Array.isArray(entries)) {
-    throw new PrtError(file, 'header', 'must be a JSON object');
+    throw new PRTError(file, 'header', 'must be a JSON object');
   }
   const metadata = entries.__metadata__ ?? {};
   delete entries.__metadata__;
   if (typeof metadata !== 'object' || Array.isArray(metadata) || metadata === null
       || !Object.values(metadata).every((v) => typeof v === 'string')) {
-    throw new PrtError(file, '__metadata__', 'must map strings to strings');
+    throw new PRTError(file, '__metadata__', 'must map strings to strings');
   }
   const dataStart = 8 + Number(length);
   const dataLength = size - dataStart;
@@ -244,11 +244,11 @@ function parseContainer(buffer, file) {
   for (const spec of [...specs].sort((a, b) => (a.begin - b.begin) || (a.end - b.end))) {
     if (spec.begin !== position) {
       const problem = spec.begin < position ? 'overlaps the tensor before it' : `leaves a gap at byte ${position}`;
-      throw new PrtError(file, spec.name, `data_offsets [${spec.begin}, ${spec.end}] ${problem}`);
+      throw new PRTError(file, spec.name, `data_offsets [${spec.begin}, ${spec.end}] ${problem}`);
     }
     position = spec.end;
   }
-  if (position !== dataLength) throw new PrtError(file, 'data', `tensors end at byte ${position} of a ${dataLength}-byte data section`);
+  if (position !== dataLength) throw new PRTError(file, 'data', `tensors end at byte ${position} of a ${dataLength}-byte data section`);
   const tensors = new Map();
   for (const spec of specs) tensors.set(spec.name, view(buffer, dataStart, spec));
   return { tensors, metadata, headerBytes, dataStart };
@@ -257,24 +257,24 @@ function parseContainer(buffer, file) {
 function tensorSpec(name, entry, dataLength, file) {
   if (entry === null || typeof entry !== 'object' || Array.isArray(entry)
       || Object.keys(entry).sort().join() !== 'data_offsets,dtype,shape') {
-    throw new PrtError(file, name, 'must be an object with exactly dtype, shape and data_offsets');
+    throw new PRTError(file, name, 'must be an object with exactly dtype, shape and data_offsets');
   }
   const dtype = typeof entry.dtype === 'string' && Object.hasOwn(DTYPES, entry.dtype) ? entry.dtype : null;
-  if (dtype === null) throw new PrtError(file, name, `unknown dtype ${describe(entry.dtype)}`);
+  if (dtype === null) throw new PRTError(file, name, `unknown dtype ${describe(entry.dtype)}`);
   const shape = entry.shape;
   if (!(Array.isArray(shape) && shape.length <= MAX_DIMS && shape.every((d) => isNatural(d, MAX_DIM)))) {
-    throw new PrtError(file, name, `shape must be a list of at most ${MAX_DIMS} non-negative integers below 2**53`);
+    throw new PRTError(file, name, `shape must be a list of at most ${MAX_DIMS} non-negative integers below 2**53`);
   }
   const offsets = entry.data_offsets;
   if (!(Array.isArray(offsets) && offsets.length === 2 && offsets.every((o) => isNatural(o, MAX_DIM)))) {
-    throw new PrtError(file, name, 'data_offsets must be two non-negative integers');
+    throw new PRTError(file, name, 'data_offsets must be two non-negative integers');
   }
   const [begin, end] = offsets;
-  if (begin > end) throw new PrtError(file, name, `data_offsets [${begin}, ${end}] end before they begin`);
-  if (end > dataLength) throw new PrtError(file, name, `data_offsets [${begin}, ${end}] run past the end of the ${dataLength}-byte data section: truncated`);
+  if (begin > end) throw new PRTError(file, name, `data_offsets [${begin}, ${end}] end before they begin`);
+  if (end > dataLength) throw new PRTError(file, name, `data_offsets [${begin}, ${end}] run past the end of the ${dataLength}-byte data section: truncated`);
   const expected = shape.reduce((p, d) => p * BigInt(d), 1n) * BigInt(DTYPES[dtype][0]);  // exact, however large
   if (BigInt(end - begin) !== expected) {
-    throw new PrtError(file, name, `data_offsets [${begin}, ${end}] hold ${end - begin} bytes, but ${dtype} [${shape.join(', ')}] needs ${expected}`);
+    throw new PRTError(file, name, `data_offsets [${begin}, ${end}] hold ${end - begin} bytes, but ${dtype} [${shape.join(', ')}] needs ${expected}`);
   }
   return { name, dtype, shape, begin, end };
 }
@@ -427,10 +427,17 @@ function* indexProblems(tensors, dims) {
   }
 }
 
-// the verified read's scans: finite floats, unit rotations, skin weights, unique block slots
+// a known tensor, or a quantization companion (.scale, .offset) of one
+function knownOrCompanion(name) {
+  const dot = name.lastIndexOf('.');
+  const base = dot > 0 && ['.scale', '.offset'].includes(name.slice(dot)) ? name.slice(0, dot) : name;
+  return match(base) !== null;
+}
+
+// the verified read's scans: finite floats (companions' too), unit rotations, skin weights, unique block slots
 function* valueProblems(tensors) {
   for (const [name, t] of [...tensors].sort(([a], [b]) => (a < b ? -1 : 1))) {
-    if (!match(name) || !['F16', 'F32', 'F64'].includes(t.dtype)) continue;
+    if (!knownOrCompanion(name) || !['F16', 'F32', 'F64'].includes(t.dtype)) continue;
     const finite = t.dtype === 'F16' ? t.data.every((h) => (h & 0x7c00) !== 0x7c00) : t.data.every(Number.isFinite);
     if (!finite) yield [name, 'holds NaN or infinite values'];
   }
@@ -532,18 +539,31 @@ const DOCUMENT_KEYS = [  // key, required (when its parent is there), test, what
   ['materials', false, (v) => Array.isArray(v) && v.every((m) => isObject(m) && typeof m.name === 'string'), 'a list of {name, ...}'],
 ];
 
+// whether every number in a parsed JSON value is finite, under any key, known or not
+function allFinite(value) {
+  const stack = [value];  // a stack, not recursion: the document's nesting is not bounded
+  while (stack.length) {
+    const v = stack.pop();
+    if (typeof v === 'number' && !Number.isFinite(v)) return false;
+    if (v !== null && typeof v === 'object') for (const x of Object.values(v)) stack.push(x);
+  }
+  return true;
+}
+
 function documentOf(container, file) {
   const text = container.metadata.artprt;
-  if (text === undefined) throw new PrtError(file, '__metadata__.artprt', 'is missing: not an artprt asset');
+  if (text === undefined) throw new PRTError(file, '__metadata__.artprt', 'is missing: not an artprt asset');
   let doc;
-  try { doc = JSON.parse(text); } catch (error) { throw new PrtError(file, '__metadata__.artprt', `is not valid JSON (${String(error.message).slice(0, 80)})`); }
-  if (!isObject(doc)) throw new PrtError(file, '__metadata__.artprt', 'must be a JSON object');
+  try { doc = JSON.parse(text); } catch (error) { throw new PRTError(file, '__metadata__.artprt', `is not valid JSON (${String(error.message).slice(0, 80)})`); }
+  if (!isObject(doc)) throw new PRTError(file, '__metadata__.artprt', 'must be a JSON object');
+  // NaN and Infinity are not JSON (JSON.parse refuses them above); a number past float64's range is read as one
+  if (!allFinite(doc)) throw new PRTError(file, '__metadata__.artprt', 'holds a number that is not finite');
   const version = doc.schema_version;
   if (typeof version !== 'string' || !/^(0|[1-9][0-9]{0,5})\.(0|[1-9][0-9]{0,5})$/.test(version)) {
-    throw new PrtError(file, 'metadata.schema_version', `schema_version must be a string MAJOR.MINOR, got ${JSON.stringify(version)?.slice(0, 40)}`);
+    throw new PRTError(file, 'metadata.schema_version', `schema_version must be a string MAJOR.MINOR, got ${JSON.stringify(version)?.slice(0, 40)}`);
   }
   if (Number(version.split('.')[0]) !== SCHEMA_MAJOR) {
-    throw new PrtError(file, 'metadata.schema_version', `file has schema version ${version}; this reader reads version ${SCHEMA_VERSION} (major ${SCHEMA_MAJOR}.x) only`);
+    throw new PRTError(file, 'metadata.schema_version', `file has schema version ${version}; this reader reads version ${SCHEMA_VERSION} (major ${SCHEMA_MAJOR}.x) only`);
   }
   return doc;
 }
@@ -641,7 +661,7 @@ function decode(tensors, name) {
 
 // -- the asset --------------------------------------------------------------------------------
 
-export class PrtAsset {
+export class PRTAsset {
   constructor(file, metadata, tensors, dims, size) {
     this.file = file;
     this.metadata = metadata;
@@ -657,7 +677,7 @@ export class PrtAsset {
 
   // {dtype, shape, data} of a stored tensor
   tensor(name) {
-    if (!this.tensors.has(name)) throw new PrtError(this.file, name, 'is not in this asset');
+    if (!this.tensors.has(name)) throw new PRTError(this.file, name, 'is not in this asset');
     return this.tensors.get(name);
   }
 
@@ -754,30 +774,30 @@ export class PrtAsset {
 
 // Read a .prt from its bytes. Every check of FORMAT.md §1.2, §3 and §6 runs first, and with
 // verify (the default, as the Python runtime loads) the value scans and the checksum too.
-export async function readPrt(buffer, file = 'asset.prt', { verify = true } = {}) {
+export async function readPRT(buffer, file = 'asset.prt', { verify = true } = {}) {
   if (buffer instanceof Uint8Array) buffer = buffer.buffer.slice(buffer.byteOffset, buffer.byteOffset + buffer.byteLength);
   const container = parseContainer(buffer, file);
   const doc = documentOf(container, file);
   const order = Number.isInteger(doc.sh?.order) && doc.sh.order > 0 && doc.sh.order <= 16 ? doc.sh.order : null;
   const dims = new Dims();
-  const first = (problems) => { const next = problems.next(); if (!next.done) throw new PrtError(file, ...next.value); };
+  const first = (problems) => { const next = problems.next(); if (!next.done) throw new PRTError(file, ...next.value); };
   first(documentProblems(doc));  // in format/asset.py's order, so both readers name the same field first
   const models = modelGroups(container.tensors);
-  if (models.length > 1) throw new PrtError(file, models[0], `an asset holds one transfer model, got ${models.map((g) => g + '/').join(', ')}`);
+  if (models.length > 1) throw new PRTError(file, models[0], `an asset holds one transfer model, got ${models.map((g) => g + '/').join(', ')}`);
   first(schemaProblems(container.tensors, order, dims));
   first(indexProblems(container.tensors, dims));
   first(countProblems(doc, dims, container.tensors));
   if (verify) {
     first(valueProblems(container.tensors));
     const problem = await checksumProblem(buffer, container);
-    if (problem) throw new PrtError(file, ...problem);
+    if (problem) throw new PRTError(file, ...problem);
   }
-  return new PrtAsset(file, doc, container.tensors, dims, buffer.byteLength);
+  return new PRTAsset(file, doc, container.tensors, dims, buffer.byteLength);
 }
 
-export async function loadPrt(url, options) {
+export async function loadPRT(url, options) {
   const response = await fetch(url);
   const file = decodeURIComponent(String(url).split('/').pop() || String(url));
-  if (!response.ok) throw new PrtError(file, '', `cannot fetch (HTTP ${response.status})`);
-  return readPrt(await response.arrayBuffer(), file, options);
+  if (!response.ok) throw new PRTError(file, '', `cannot fetch (HTTP ${response.status})`);
+  return readPRT(await response.arrayBuffer(), file, options);
 }
