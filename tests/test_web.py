@@ -388,3 +388,181 @@ def test_the_cli_refuses_bad_input_in_one_line(sample_blocks_asset, tmp_path, ar
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2 and len(lines) == 1 and message in lines[0], result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_the_packages_version_is_the_python_packages():
+    import tomllib
+
+    root = three_js.package_root()
+    python = tomllib.loads((root.parent / "pyproject.toml").read_text())["project"]["version"]
+    package = json.loads((root / "package.json").read_text())
+    lock = json.loads((root / "package-lock.json").read_text())
+    assert package["version"] == lock["version"] == lock["packages"][""]["version"] == python
+    assert package["name"] == "artprt-three" and "three" in package["peerDependencies"]
+    assert lock["packages"]["node_modules/three"]["version"] == package["devDependencies"]["three"]  # the pin
+
+
+# -- non-finite values: both readers --------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def reader_page(browser, sample_blocks_asset):
+    with page_for(browser, SAMPLE_PATH, sample_blocks_asset) as page:
+        yield page
+
+
+def _agree(page, bad, tmp_path, field):
+    """artprt-three names ``field``; the Python reader the same (issue 32 makes it refuse
+    these; until then it accepts them, and the comparison is an expected failure)."""
+    verdict = js_read(page, bad)
+    assert verdict["ok"] is False and verdict["field"] == field, verdict
+    assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
+    expected = python_read(tmp_path / "bad.prt", bad)
+    if expected["ok"]:
+        pytest.xfail(f"the Python reader accepts what artprt-three refuses at {field} (issue 32)")
+    assert expected["field"] == field
+
+
+@pytest.mark.parametrize("value", [np.inf, -np.inf, np.nan])
+@pytest.mark.parametrize("companion", ["joint_blocks/basis.scale", "joint_blocks/coefficients.offset"])
+def test_a_non_finite_quantization_companion_is_refused(reader_page, sample_blocks_asset, tmp_path, companion, value):
+    asset = read_asset(sample_blocks_asset)
+    if companion not in asset.tensors:
+        pytest.skip(f"{companion} is not in this export (not int8)")
+    changed = np.array(asset[companion], dtype=np.float32)
+    changed.flat[len(changed.flat) // 2] = value
+    _agree(reader_page, rebuilt(asset, {companion: changed}), tmp_path, companion)
+
+
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e999"])
+def test_a_non_finite_number_under_an_unknown_metadata_key_is_refused(reader_page, sample_blocks_asset, tmp_path, literal):
+    from artprt.format.asset import asset_bytes as write
+
+    asset = read_asset(sample_blocks_asset)
+    stored = {name: np.asarray(a) for name, a in asset.tensors.items()}
+    data = write(stored, {**asset.metadata, "vendor_note": {"gain": 123456789.0}})
+    bad = data.replace(b"123456789.0", literal.encode().ljust(11))  # same length: the header stays the same size
+    assert bad != data
+    assert js_read(reader_page, data) == {"ok": True}
+    _agree(reader_page, _rehashed(bad), tmp_path, "__metadata__.artprt")
+
+
+def _rehashed(data):
+    """``data`` with its artprt_sha256 recomputed, so that only the change is wrong."""
+    import hashlib
+
+    start = data.index(b'"artprt_sha256":"') + len(b'"artprt_sha256":"')
+    zeroed = data[:start] + b"0" * 64 + data[start + 64:]
+    return data[:start] + hashlib.sha256(zeroed).hexdigest().encode() + data[start + 64:]
+
+
+# -- artprt web under hostile clients ---------------------------------------------------
+
+
+def _start_web(asset, **env):
+    command = [sys.executable, "-m", "artprt", "web", SAMPLE_PATH, asset, "--port", "0", "--no-browser"]
+    process = subprocess.Popen(list(map(str, command)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, **env})
+    for line in process.stdout:
+        if line.startswith("serving "):
+            return process, line.split(" at ", 1)[1].split()[0]
+    _, errors = process.communicate(timeout=30)
+    pytest.fail(f"artprt web did not start: {errors}")
+
+
+def _reset(port, request):
+    """Send ``request``, read a little, and reset the connection (RST, not FIN)."""
+    import socket
+    import struct
+
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        client.sendall(request)
+        if request.endswith(b"\r\n\r\n"):
+            client.recv(100)
+
+
+def test_clients_that_reset_leave_one_line_each_and_a_server_that_answers(sample_blocks_asset):
+    import socket
+    from concurrent.futures import ThreadPoolExecutor
+
+    _three()
+    process, url = _start_web(sample_blocks_asset)
+    port = int(url.rsplit(":", 1)[1].strip("/"))
+    try:
+        requests = [b"GET /three/build/three.core.js HTTP/1.1\r\nHost: x\r\n\r\n",  # reset while it sends 1 MB
+                    b"GET /config.json HTTP/1.1\r\nHo",  # reset mid-header
+                    b"GET /asset/sample_blocks.prt HTTP/1.1\r\n\r\n"]
+        with ThreadPoolExecutor(8) as pool:
+            list(pool.map(lambda i: _reset(port, requests[i % len(requests)]), range(50)))
+        for raw in (b"GET /main.js\x00 HTTP/1.0\r\n\r\n", b"GET /../pyproject.toml HTTP/1.0\r\n\r\n",
+                    b"GET /asset/sample_blocks.prt%00.js HTTP/1.0\r\n\r\n", b"GET \xff\xfe HTTP/1.0\r\n\r\n"):
+            with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+                client.sendall(raw)
+                status = client.makefile("rb").readline()
+            assert status.split()[1] in (b"404", b"400"), (raw, status)
+        assert json.loads(fetch(url + "config.json")[1])["prt"] == "asset/sample_blocks.prt"  # still answering
+        assert fetch(url + "main.js")[0] == "text/javascript"
+    finally:
+        process.send_signal(signal.SIGINT)  # stderr left undrained until it exits
+        _, errors = process.communicate(timeout=30)
+    lines = errors.strip().splitlines()
+    assert "Traceback" not in errors and process.returncode != 0
+    assert lines[-1] == "artprt: interrupted"
+    assert 4 <= len(lines) - 1 <= 50 + 4 and all(line.startswith("artprt web: 127.0.0.1:") for line in lines[:-1]), errors
+
+
+# -- the unshadowed snippet: both renderers' copies, one output --------------------------
+
+
+def test_the_unshadowed_snippets_of_both_renderers_give_one_output():
+    """runtime/render.py's unshadowed() and artprt-three's prtUnshadowed(), compiled
+    side by side in one GL program (a compute shader), on the same normals and light,
+    against numpy's clamped cosine."""
+    import re
+
+    from artprt.runtime import render
+    from artprt.runtime.sh import clamped_cosine_factors
+
+    order = 4
+    python_glsl = re.search(r"vec3 unshadowed\(vec3 n\) \{.*?\n\}\n", render._VERTEX_SHADER, re.S).group(0)
+    js = (three_js.package_root() / "src" / "shader.js").read_text()
+    js_glsl = re.search(r"export const UNSHADOWED_GLSL = /\* glsl \*/ `(.*?)`;", js, re.S).group(1)
+    lobe = ", ".join(f"{v:.9e}" for v in clamped_cosine_factors(order).ravel())  # as render.py writes it
+    source = f"""#version 430
+#define ORDER {order}
+#define PRT_ORDER {order}
+layout(local_size_x = 1) in;
+layout(std430, binding = 0) readonly buffer Normals {{ vec4 normals[]; }};
+layout(std430, binding = 1) writeonly buffer Values {{ vec4 values[]; }};  // (python, js) per normal
+uniform vec3 prtSky[ORDER * ORDER];
+const float LOBE[ORDER * ORDER] = float[]({lobe});
+const float PRT_LOBE[ORDER * ORDER] = float[]({lobe});
+vec3 sky_light(int k) {{ return prtSky[k]; }}
+{python_glsl}
+{js_glsl}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    values[2 * i] = vec4(unshadowed(normals[i].xyz), 0.0);
+    values[2 * i + 1] = vec4(prtUnshadowed(normals[i].xyz), 0.0);
+}}
+"""
+    rng = np.random.default_rng(33)
+    normals = rng.normal(size=(500, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    light = rng.normal(size=(order * order, 3))
+    context = render.create_context()
+    try:
+        shader = context.compute_shader(source)
+        shader["prtSky"].value = [tuple(map(float, row)) for row in light]
+        context.buffer(np.pad(normals, ((0, 0), (0, 1))).astype("f4").tobytes()).bind_to_storage_buffer(0)
+        output = context.buffer(reserve=len(normals) * 32)
+        output.bind_to_storage_buffer(1)
+        shader.run(len(normals))
+        values = np.frombuffer(output.read(), dtype="f4").reshape(-1, 2, 4)[..., :3]
+    finally:
+        context.release()
+    expected = clamped_cosine(normals, order) @ light
+    np.testing.assert_array_equal(values[:, 0], values[:, 1])  # the same arithmetic, bit for bit
+    np.testing.assert_allclose(values[:, 1], expected, atol=1e-5 * np.abs(expected).max())
+
