@@ -566,3 +566,222 @@ void main() {{
     np.testing.assert_array_equal(values[:, 0], values[:, 1])  # the same arithmetic, bit for bit
     np.testing.assert_allclose(values[:, 1], expected, atol=1e-5 * np.abs(expected).max())
 
+
+
+# -- artprt-three in an app of its own, installed with npm -------------------------------
+
+APP = """<!doctype html>
+<body style="margin: 0">
+<script>
+  addEventListener('error', (event) => { window.appError = String(event.message); document.body.dataset.ready = 'error'; });
+  addEventListener('unhandledrejection', (event) => { window.appError = String(event.reason?.message ?? event.reason); document.body.dataset.ready = 'error'; });
+</script>
+<script type="importmap">
+  { "imports": { "three": "./node_modules/three/build/three.module.js",
+                 "three/addons/": "./node_modules/three/examples/jsm/",
+                 "artprt-three": "./node_modules/artprt-three/src/index.js" } }
+</script>
+<script type="module">
+  import * as THREE from 'three';
+  import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+  import { registerPRT, attachPRT } from 'artprt-three';
+
+  const renderer = new THREE.WebGLRenderer({ antialias: true });
+  renderer.setSize(innerWidth, innerHeight);
+  document.body.append(renderer.domElement);
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color().setRGB(0.08, 0.08, 0.1, THREE.SRGBColorSpace);
+  const camera = new THREE.PerspectiveCamera(35, innerWidth / innerHeight, 0.1, 100);
+  camera.position.set(0, 1, 6);
+
+  const gltf = await registerPRT(new GLTFLoader()).loadAsync('character.glb');  // and character.prt
+  scene.add(gltf.scene);
+  const mesh = gltf.scene.getObjectByProperty('isSkinnedMesh', true);
+  const shading = attachPRT(mesh, gltf.userData.prt);
+  const mixer = new THREE.AnimationMixer(gltf.scene);
+  mixer.clipAction(gltf.animations[0]).play();
+  const light = [[1.8, 1.8, 2.0], [1.2, 1.2, 1.4], [0, 0, 0], [0, 0, 0]];
+  const clock = new THREE.Clock();
+  renderer.setAnimationLoop(() => {
+    mixer.update(clock.getDelta());
+    shading.update(light);
+    renderer.render(scene, camera);
+  });
+  window.app = { THREE, gltf, mesh, shading, mixer, renderer, scene, camera };
+  document.body.dataset.ready = 'true';
+</script>
+"""
+
+APP_FRAME = """({ clip, time, light, view, projection, exposure, size }) => {
+  const { THREE, gltf, shading, mixer, renderer, scene, camera } = window.app;
+  renderer.setAnimationLoop(null);
+  mixer.stopAllAction();
+  mixer.clipAction(THREE.AnimationClip.findByName(gltf.animations, clip)).play();
+  mixer.setTime(time);
+  shading.update(light);
+  renderer.setPixelRatio(1);
+  renderer.setSize(size[0], size[1]);
+  camera.matrixAutoUpdate = camera.matrixWorldAutoUpdate = false;
+  camera.matrixWorldInverse.fromArray(view).transpose();
+  camera.matrixWorld.copy(camera.matrixWorldInverse).invert();
+  camera.projectionMatrix.fromArray(projection).transpose();
+  camera.projectionMatrixInverse.copy(camera.projectionMatrix).invert();
+  shading.exposure = exposure;
+  renderer.render(scene, camera);
+  const f = shading.frame;
+  return {
+    rotations: Array.from(shading.rotations),
+    translations: shading.nodes.flatMap((n) => n.position.toArray()),
+    scales: shading.nodes.flatMap((n) => n.scale.toArray()),
+    features: Array.from(f.features), worldLight: Array.from(f.worldLight),
+    weights: Array.from(f.weights), radiance: Array.from(shading.radiance()),
+    image: renderer.domElement.toDataURL('image/png'),
+  };
+}"""
+
+
+@contextmanager
+def static_site(folder):
+    """A plain static file server for ``folder``, as an app's developer would use."""
+    from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+
+    class Quiet(SimpleHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), lambda *a: Quiet(*a, directory=str(folder)))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}/"
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+@pytest.fixture(scope="module")
+def npm_app(tmp_path_factory, sample_blocks_asset):
+    """A minimal three.js app (APP, the package README's) with artprt-three packed from
+    the repository and installed with npm beside the pinned three.js, and the sample
+    character as character.glb and character.prt."""
+    npm = shutil.which("npm")
+    if npm is None:
+        _missing("npm")
+    _three()
+    package = three_js.package_root()
+    version, _ = three_js.pinned()
+    folder = tmp_path_factory.mktemp("npm_app")
+    packed = subprocess.run([npm, "pack", str(package), "--pack-destination", str(folder)], capture_output=True,
+                            text=True, timeout=300)
+    assert packed.returncode == 0, packed.stderr
+    tarball = next(folder.glob("artprt-three-*.tgz"))
+    (folder / "package.json").write_text(json.dumps({
+        "name": "app", "private": True, "dependencies": {"artprt-three": f"file:{tarball.name}", "three": version}}))
+    installed = subprocess.run([npm, "install", "--no-audit", "--no-fund", "--prefer-offline"], cwd=folder,
+                               capture_output=True, text=True, timeout=600)
+    assert installed.returncode == 0, installed.stderr
+    assert not (folder / "node_modules" / "artprt-three").is_symlink()  # a real install, not a link to the repo
+    shutil.copyfile(SAMPLE_PATH, folder / "character.glb")
+    shutil.copyfile(sample_blocks_asset, folder / "character.prt")
+    (folder / "index.html").write_text(APP)
+    return folder
+
+
+def test_a_minimal_app_with_the_npm_package_shades_a_skinned_mesh_as_the_python_runtime(browser, npm_app):
+    from PIL import Image
+
+    clip, time = "wave", 0.4
+    asset = npm_app / "character.prt"
+    character = Character.load(asset)
+    reference, view, projection, exposure = moderngl_image(character, SAMPLE_PATH, clip, time, "artprt")
+    light = Lighting.preset("sky").rotated_about_y(LIGHT_ANGLE).coefficients
+    with static_site(npm_app) as url:
+        page = browser.new_page(viewport={"width": SIZE[0], "height": SIZE[1]})
+        try:
+            page.goto(url)
+            page.wait_for_function("document.body.dataset.ready", timeout=120_000)
+            assert page.evaluate("document.body.dataset.ready") == "true", page.evaluate("window.appError")
+            assert page.evaluate("app.mesh.isSkinnedMesh && app.shading.meshes.length") == 1
+            state = page.evaluate(APP_FRAME, {"clip": clip, "time": time, "light": light.tolist(),
+                                              "view": view.ravel().tolist(), "projection": projection.ravel().tolist(),
+                                              "exposure": exposure, "size": list(SIZE)})
+        finally:
+            page.close()
+    instances = python_frame(character, state)
+    np.testing.assert_allclose(state["features"], instances.features[0], atol=1e-9)
+    weights, radiance = instances.weights[:, 0], instances.radiance[0]
+    np.testing.assert_allclose(np.reshape(state["weights"], weights.shape), weights, rtol=RELATIVE,
+                               atol=RELATIVE * np.abs(weights).max())
+    np.testing.assert_allclose(np.reshape(state["radiance"], radiance.shape), radiance, rtol=RELATIVE,
+                               atol=RELATIVE * np.abs(radiance).mean())
+    shown = np.asarray(Image.open(io.BytesIO(base64.b64decode(state["image"].split(",", 1)[1]))).convert("RGB"))
+    iou, difference = image_difference(shown, reference)
+    assert iou >= MASK_IOU and difference <= MEAN_LUMINANCE_DIFFERENCE, (iou, difference)
+
+
+# -- crowds ------------------------------------------------------------------------------
+
+CROWD_CHECK = """async (count) => {
+  const A = window.artprt, { THREE, SkeletonUtils, renderer, scene } = A;
+  const { attachPRT } = await import('artprt-three');
+  const { crowd, members, group } = A.crowd(count);
+  const side = 160, gl = renderer.getContext();
+  A.setSize(side, side);
+  const box = new THREE.Box3().setFromObject(A.gltf.scene, true);
+  const centre = box.getCenter(new THREE.Vector3()), reach = box.getSize(new THREE.Vector3()).length();
+  const eye = new THREE.PerspectiveCamera(35, 1, reach / 100, reach * 10);
+  const read = () => {
+    renderer.render(scene, eye);
+    const pixels = new Uint8Array(side * side * 4);
+    gl.readPixels(0, 0, side, side, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+    return pixels;
+  };
+  const background = read();  // nothing visible yet: every member hidden below
+  const results = [];
+  for (let i = 0; i < members.length; i++) {
+    const m = members[i];
+    members.forEach((other, j) => { other.object.visible = j === i; });
+    eye.position.copy(m.object.position).add(new THREE.Vector3(centre.x + 0.3 * reach, centre.y, centre.z + 1.6 * reach));
+    eye.lookAt(m.object.position.clone().add(centre));
+    const inCrowd = read();
+    const object = SkeletonUtils.clone(A.gltf.scene);
+    object.visible = true;
+    object.position.copy(m.object.position);
+    scene.add(object);
+    const mixer = new THREE.AnimationMixer(object);
+    mixer.clipAction(THREE.AnimationClip.findByName(A.gltf.animations, m.clip)).play();
+    mixer.setTime(m.phase);
+    const single = attachPRT(object, A.asset);
+    single.exposure = crowd.exposure;
+    single.update(m.instance.light);
+    group.visible = false;
+    const alone = read();
+    group.visible = true;
+    scene.remove(object);
+    let weightError = 0, weightScale = 0, pixelError = 0, covered = 0;
+    single.weights.forEach((w, k) => {
+      weightError = Math.max(weightError, Math.abs(w - m.instance.weights[k]));
+      weightScale = Math.max(weightScale, Math.abs(w));
+    });
+    for (let p = 0; p < alone.length; p++) pixelError = Math.max(pixelError, Math.abs(alone[p] - inCrowd[p]));
+    for (let p = 0; p < alone.length; p += 4) covered += Math.abs(alone[p] - background[p]) + Math.abs(alone[p + 1] - background[p + 1]) > 12;
+    results.push({ weightError, weightScale, pixelError, covered });
+  }
+  members.forEach((other) => { other.object.visible = true; });
+  const spread = members[0].instance.weights.reduce((s, w, k) => Math.max(s, Math.abs(w - members[1].instance.weights[k])), 0);
+  return { results, spread };
+}"""
+
+
+def test_a_crowd_of_32_renders_each_member_as_its_single_rendering(browser, sample_blocks_asset):
+    with page_for(browser, SAMPLE_PATH, sample_blocks_asset) as page:
+        members = page.evaluate("artprt.showCrowd(32)")
+        assert len(members) == 32 and len({m["clip"] for m in members}) == 4
+        assert len({round(m["angle"], 6) for m in members}) == 32  # each its own light
+        checked = page.evaluate(CROWD_CHECK, 32)
+    results = checked["results"]
+    scale = max(r["weightScale"] for r in results)
+    assert checked["spread"] > 0.05 * scale  # members differ: a crowd that drew member 0 everywhere fails
+    for i, r in enumerate(results):
+        assert r["weightError"] <= 1e-6 * scale, (i, r)  # the same arithmetic on the same pose and light
+        assert r["covered"] > 500, (i, r)  # the member is in view
+        assert r["pixelError"] <= 2, (i, r)  # its slot of the shared texture is its own
