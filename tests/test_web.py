@@ -785,3 +785,82 @@ def test_a_crowd_of_32_renders_each_member_as_its_single_rendering(browser, samp
         assert r["weightError"] <= 1e-6 * scale, (i, r)  # the same arithmetic on the same pose and light
         assert r["covered"] > 500, (i, r)  # the member is in view
         assert r["pixelError"] <= 2, (i, r)  # its slot of the shared texture is its own
+
+
+def test_the_controls_sit_beside_the_view_at_960_px(browser, sample_blocks_asset):
+    with served(SAMPLE_PATH, sample_blocks_asset) as url:
+        page = browser.new_page(viewport={"width": 960, "height": 540})
+        try:
+            page.goto(url)
+            page.wait_for_function("document.body.dataset.ready", timeout=120_000)
+            panel, canvas = (page.evaluate(f"document.querySelector('{s}').getBoundingClientRect().toJSON()")
+                             for s in ("#panel", "canvas"))
+        finally:
+            page.close()
+    assert panel["right"] <= canvas["left"] and canvas["right"] <= 960 and canvas["width"] >= 700, (panel, canvas)
+
+
+# -- after README's install --------------------------------------------------------------
+
+
+def test_a_fresh_clone_installed_as_the_readme_says_serves_a_page_that_renders(browser, sample_blocks_asset,
+                                                                              tmp_path):
+    """The repository's files (tracked and new, as a clone has them; no node_modules)
+    installed with README's command into a new virtual environment, then ``artprt web``
+    with nothing cached: it fetches the pinned three.js itself and the page renders.
+    Minutes: the install is the user's whole ``pip install .``."""
+    import re
+
+    root = three_js.package_root().parent
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    install = re.search(r"python3 -m venv \.venv && \. \.venv/bin/activate && pip install \.(?= )",
+                        (root / "README.md").read_text())
+    assert install, "README's install command changed: update this test"
+    clone = tmp_path / "clone"
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=root, capture_output=True,
+                           check=True).stdout.decode().split("\0")
+    for name in filter(None, files):
+        if (root / name).is_file():
+            (clone / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(root / name, clone / name)
+    assert not (clone / "artprt-three" / "node_modules").exists()
+    environment = {key: value for key, value in os.environ.items() if not key.startswith(("VIRTUAL_ENV", "PYTHON"))}
+    environment["ARTPRT_CACHE"] = str(tmp_path / "cache")  # a user with nothing cached
+    subprocess.run([sys.executable, "-m", "venv", ".venv"], cwd=clone, check=True, timeout=300)
+    result = subprocess.run([".venv/bin/pip", "install", "-q", "."], cwd=clone, env=environment, capture_output=True,
+                            text=True, timeout=1200)
+    assert result.returncode == 0, result.stderr[-2000:]
+    command = [clone / ".venv/bin/artprt", "web", SAMPLE_PATH, sample_blocks_asset, "--port", "0", "--no-browser"]
+    process = subprocess.Popen(list(map(str, command)), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=environment)
+    try:
+        line = process.stdout.readline()
+        if not line.startswith("serving "):
+            _, errors = process.communicate(timeout=30)
+            if "cannot fetch three.js" in errors and not _required():
+                pytest.skip(f"the npm registry is out of reach: {errors.strip()}")
+            pytest.fail(f"artprt web did not start: {errors}")
+        url = line.split(" at ", 1)[1].split()[0]
+        served_package = json.loads(fetch(url + "artprt-three/package.json")[1])
+        assert served_package["version"] == json.loads((root / "artprt-three/package.json").read_text())["version"]
+        page = browser.new_page(viewport={"width": SIZE[0], "height": SIZE[1]})
+        try:
+            page.goto(url)
+            page.wait_for_function("document.body.dataset.ready", timeout=120_000)
+            assert page.evaluate("document.body.dataset.ready") == "true", page.evaluate("window.artprtError")
+            covered = page.evaluate("""() => { artprt.pose('wave', 0.4); artprt.setSize(240, 180);
+                const gl = artprt.renderer.getContext(), pixels = new Uint8Array(240 * 180 * 4);
+                artprt.renderer.render(artprt.scene, artprt.camera);
+                gl.readPixels(0, 0, 240, 180, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+                let n = 0;
+                for (let p = 0; p < pixels.length; p += 4) n += Math.abs(pixels[p] - 20) + Math.abs(pixels[p + 2] - 26) > 12;
+                return n; }""")
+        finally:
+            page.close()
+    finally:
+        process.send_signal(signal.SIGTERM)
+        _, errors = process.communicate(timeout=30)
+    assert covered > 1000  # the character is drawn, not just the background
+    assert "fetching three.js" in errors and "Traceback" not in errors
+    assert (tmp_path / "cache" / "web").is_dir()
