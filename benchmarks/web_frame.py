@@ -1,6 +1,8 @@
-"""The web sample's frame time in headless Chromium (WebGL on SwiftShader, the CPU).
+"""The web sample's frame time in headless Chromium (WebGL on SwiftShader, the CPU), and
+artprt-three's JS cost per instance in crowds of N = 1, 8 and 32.
 
-    python benchmarks/web_frame.py [--glb FILE.glb --asset ASSET.prt] [--frames 500] [--size 1280x720] [--cache DIR]
+    python benchmarks/web_frame.py [--glb FILE.glb --asset ASSET.prt] [--frames 500] [--crowd-frames 60]
+                                   [--size 1280x720] [--cache DIR]
 
 With no files, exports RobotExpressive with the default 1 MB model at a quick 64-ray,
 10 fps training bake (as ``benchmarks/runtime.py``: speed depends on the model's
@@ -10,8 +12,12 @@ mixer's update, the artprt CPU work (pose features, lights into the joint frames
 weights, their upload into a texture), three.js's draw, and one pixel read back (which
 waits for the draw; Chromium's ``gl.finish()`` does not). The same frames with
 unshadowed shading (the same shader, no transfer sum, no CPU work) run in alternating
-rounds after a warm-up. Reports medians and 99th percentiles in ms, and
-writes benchmarks/results/web_frame.json. SwiftShader draws on the same two cores that
+rounds after a warm-up. Then crowds (``PRTCrowd``: one program, one weights texture
+uploaded once per frame) of N clones, each with its own clip, phase and light: per frame
+the N mixers' updates, ``crowd.update()`` (every member's pose read, features, joint
+lights and block weights into the shared texture) and the draw; the JS cost per
+instance is ``crowd.update()``'s median over N. Reports medians and 99th percentiles in
+ms, one JSON object per result, and writes benchmarks/results/web_frame.json. SwiftShader draws on the same two cores that
 run the page, so the absolute numbers say little about a GPU: the ratio and the CPU
 part do.
 """
@@ -32,9 +38,10 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-backgroun
          "--enable-unsafe-swiftshader"]
 ROUNDS = 5
 WARM_UP = 60
+CROWDS = (1, 8, 32)
 
 
-def measure(source, asset, frames, size):
+def measure(source, asset, frames, crowd_frames, size):
     from playwright.sync_api import sync_playwright
 
     from artprt.samples.three_js import three_root
@@ -64,6 +71,10 @@ def measure(source, asset, frames, size):
                     times[mode] += result["total"]
                     if mode == "artprt":
                         cpu += result["cpu"]
+            crowds = []
+            for count in CROWDS:
+                page.evaluate(f"artprt.crowdBenchmark({count}, {WARM_UP // 4})")
+                crowds.append((count, page.evaluate(f"artprt.crowdBenchmark({count}, {crowd_frames})")))
             version = browser.version
             browser.close()
     finally:
@@ -75,12 +86,20 @@ def measure(source, asset, frames, size):
         return float(np.median(values)), float(np.percentile(values, 99))
 
     (frame, frame99), (plain, plain99), (work, work99) = stats(times["artprt"]), stats(times["unshadowed"]), stats(cpu)
-    return {"name": "web_frame", "asset": Path(asset).name, "frames": len(times["artprt"]), "size": list(size),
-            "blocks": shape[0], "vertex_components": shape[2],
-            "frame_ms": frame, "frame_p99_ms": frame99, "fps": 1000.0 / frame,
-            "unshadowed_frame_ms": plain, "unshadowed_frame_p99_ms": plain99, "frame_ratio": frame / plain,
-            "artprt_cpu_ms": work, "artprt_cpu_p99_ms": work99,
-            "webgl_renderer": renderer, "browser": f"Chromium {version}", "three": three}
+    about = {"asset": Path(asset).name, "size": list(size), "blocks": shape[0], "vertex_components": shape[2],
+             "webgl_renderer": renderer, "browser": f"Chromium {version}", "three": three}
+    single = {"name": "web_frame", **about, "frames": len(times["artprt"]),
+              "frame_ms": frame, "frame_p99_ms": frame99, "fps": 1000.0 / frame,
+              "unshadowed_frame_ms": plain, "unshadowed_frame_p99_ms": plain99, "frame_ratio": frame / plain,
+              "artprt_cpu_ms": work, "artprt_cpu_p99_ms": work99}
+    results = [single]
+    for count, result in crowds:
+        (update, update99), (animation, _), (total, total99) = (stats(result[k]) for k in ("cpu", "animation", "total"))
+        results.append({"name": "web_frame_crowd", **about, "instances": count, "frames": len(result["total"]),
+                        "artprt_cpu_ms": update, "artprt_cpu_p99_ms": update99,
+                        "artprt_cpu_per_instance_ms": update / count, "mixer_per_instance_ms": animation / count,
+                        "frame_ms": total, "frame_p99_ms": total99})
+    return results
 
 
 def main():
@@ -88,6 +107,7 @@ def main():
     parser.add_argument("--glb", type=Path, help="the glTF (default: ../shared/assets/RobotExpressive.glb)")
     parser.add_argument("--asset", type=Path, help="its .prt (default: exported here)")
     parser.add_argument("--frames", type=int, default=500, help="timed frames per mode (default 500)")
+    parser.add_argument("--crowd-frames", type=int, default=60, help="timed frames per crowd size (default 60)")
     parser.add_argument("--size", default="1280x720", help="the page's size (default 1280x720)")
     parser.add_argument("--cache", type=Path, help="bake cache for the default export (default: the user's)")
     args = parser.parse_args()
@@ -102,9 +122,10 @@ def main():
             asset = Path(folder) / f"{source.stem}.prt"
             export(source, asset, ExportOptions(rays=64, fps=10.0), jobs=2,
                    cache=BakeCache(args.cache or default_cache_folder()))
-        result = {**measure(source, asset, args.frames, size), **context()}
-    print(json.dumps(result), flush=True)
-    write_results("web_frame", [result])
+        results = [{**result, **context()} for result in measure(source, asset, args.frames, args.crowd_frames, size)]
+    for result in results:
+        print(json.dumps(result), flush=True)
+    write_results("web_frame", results)
 
 
 if __name__ == "__main__":
