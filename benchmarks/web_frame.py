@@ -17,9 +17,9 @@ uploaded once per frame) of N clones, each with its own clip, phase and light: p
 the N mixers' updates, ``crowd.update()`` (every member's pose read, features, joint
 lights and block weights into the shared texture) and the draw; the JS cost per
 instance is ``crowd.update()``'s median over N. Reports medians and 99th percentiles in
-ms, one JSON object per result, and writes benchmarks/results/web_frame.json. SwiftShader draws on the same two cores that
-run the page, so the absolute numbers say little about a GPU: the ratio and the CPU
-part do.
+ms, one JSON object per result, and writes benchmarks/results/web_frame.json.
+SwiftShader draws on the same two cores that run the page, so the absolute numbers say
+little about a GPU: the ratio and the CPU part do.
 """
 
 import argparse

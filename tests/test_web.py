@@ -252,7 +252,7 @@ def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp
     assert shadows > 2 * MEAN_LUMINANCE_DIFFERENCE, shadows
 
 
-# -- prt.js against the Python reader ----------------------------------------------------
+# -- artprt-three's reader against the Python reader -------------------------------------
 
 
 def js_read(page, data):
@@ -864,3 +864,46 @@ def test_a_fresh_clone_installed_as_the_readme_says_serves_a_page_that_renders(b
     assert covered > 1000  # the character is drawn, not just the background
     assert "fetching three.js" in errors and "Traceback" not in errors
     assert (tmp_path / "cache" / "web").is_dir()
+
+
+# -- fetching the pinned three.js ---------------------------------------------------------
+
+
+def _tarball(folder, version, body=b"export const REVISION = 'test';\n"):
+    """An npm-style tarball (package/...) of a stand-in three.js, and its npm integrity."""
+    import hashlib
+    import tarfile
+
+    source = folder / "source" / "package"
+    (source / "build").mkdir(parents=True)
+    (source / "package.json").write_text(json.dumps({"name": "three", "version": version}))
+    (source / "build" / "three.module.js").write_bytes(body)
+    path = folder / "registry" / "three" / "-" / f"three-{version}.tgz"
+    path.parent.mkdir(parents=True)
+    with tarfile.open(path, "w:gz") as tar:
+        tar.add(source, arcname="package")
+    return path, "sha512-" + base64.b64encode(hashlib.sha512(path.read_bytes()).digest()).decode()
+
+
+def test_three_js_is_fetched_checked_and_unpacked_once(tmp_path, monkeypatch):
+    version = "0.0.1-test"
+    _, integrity = _tarball(tmp_path, version)
+    target = tmp_path / "cache" / f"three-{version}"
+    notes = []
+    with static_site(tmp_path / "registry") as registry:
+        monkeypatch.setenv("npm_config_registry", registry)
+        with pytest.raises(three_js.ThreeError, match="the tarball's sha512 is not the lock file's"):
+            three_js.fetch(version, "sha512-" + "A" * 86 + "==", target, notes.append)
+        assert not target.exists() and list(target.parent.iterdir()) == []  # nothing half there
+        three_js.fetch(version, integrity, target, notes.append)
+    assert three_js._is_three(target, version) and (target / "build" / "three.module.js").read_text().startswith("export")
+    assert notes[0].startswith(f"fetching three.js {version}") and registry in notes[0]
+
+
+def test_three_js_out_of_reach_is_one_line_saying_what_to_do(tmp_path, monkeypatch):
+    monkeypatch.setenv("npm_config_registry", "http://127.0.0.1:9/")  # the discard port: nothing listens
+    with pytest.raises(three_js.ThreeError) as refused:
+        three_js.fetch("0.187.0", "sha512-x", tmp_path / "three-0.187.0", lambda text: None)
+    message = str(refused.value)
+    assert "cannot fetch three.js 0.187.0" in message and "connect once, or run npm ci in" in message
+    assert "\n" not in message and not (tmp_path / "three-0.187.0").exists()
