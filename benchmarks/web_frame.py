@@ -71,10 +71,14 @@ def measure(source, asset, frames, crowd_frames, size):
                     times[mode] += result["total"]
                     if mode == "artprt":
                         cpu += result["cpu"]
-            crowds = []
+            crowds = {count: {"cpu": [], "animation": [], "total": []} for count in CROWDS}
             for count in CROWDS:
                 page.evaluate(f"artprt.crowdBenchmark({count}, {WARM_UP // 4})")
-                crowds.append((count, page.evaluate(f"artprt.crowdBenchmark({count}, {crowd_frames})")))
+            for _ in range(ROUNDS):  # alternating rounds again
+                for count in CROWDS:
+                    result = page.evaluate(f"artprt.crowdBenchmark({count}, {max(crowd_frames // ROUNDS, 1)})")
+                    for key, values in crowds[count].items():
+                        values += result[key]
             version = browser.version
             browser.close()
     finally:
@@ -93,7 +97,7 @@ def measure(source, asset, frames, crowd_frames, size):
               "unshadowed_frame_ms": plain, "unshadowed_frame_p99_ms": plain99, "frame_ratio": frame / plain,
               "artprt_cpu_ms": work, "artprt_cpu_p99_ms": work99}
     results = [single]
-    for count, result in crowds:
+    for count, result in crowds.items():
         (update, update99), (animation, _), (total, total99) = (stats(result[k]) for k in ("cpu", "animation", "total"))
         results.append({"name": "web_frame_crowd", **about, "instances": count, "frames": len(result["total"]),
                         "artprt_cpu_ms": update, "artprt_cpu_p99_ms": update99,

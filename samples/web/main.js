@@ -54,6 +54,7 @@ function makeCrowd(gltf, asset, light, count, spacing) {
   const members = [];
   for (let i = 0; i < count; i++) {
     const object = SkeletonUtils.clone(gltf.scene);
+    object.visible = true;  // the character may be hidden while its crowd shows
     object.position.set((i % columns - (columns - 1) / 2) * spacing, 0, -Math.floor(i / columns) * spacing);
     group.add(object);
     const clip = gltf.animations[i % Math.max(gltf.animations.length, 1)];
