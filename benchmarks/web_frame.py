@@ -15,8 +15,10 @@ unshadowed shading (the same shader, no transfer sum, no CPU work) run in altern
 rounds after a warm-up. Then crowds (``PRTCrowd``: one program, one weights texture
 uploaded once per frame) of N clones, each with its own clip, phase and light: per frame
 the N mixers' updates, ``crowd.update()`` (every member's pose read, features, joint
-lights and block weights into the shared texture) and the draw; the JS cost per
-instance is ``crowd.update()``'s median over N. Reports medians and 99th percentiles in
+lights and block weights into the shared texture) and the draw. The JS cost per
+instance is the median of the members' updates, each timed alone; the whole update's
+median over N is reported beside it, and is higher on a loaded machine (a 40 ms
+stretch of work is preempted and collected where a 0.4 ms one is not). Reports medians and 99th percentiles in
 ms, one JSON object per result, and writes benchmarks/results/web_frame.json.
 SwiftShader draws on the same two cores that run the page, so the absolute numbers say
 little about a GPU: the ratio and the CPU part do.
@@ -71,7 +73,7 @@ def measure(source, asset, frames, crowd_frames, size):
                     times[mode] += result["total"]
                     if mode == "artprt":
                         cpu += result["cpu"]
-            crowds = {count: {"cpu": [], "animation": [], "total": []} for count in CROWDS}
+            crowds = {count: {"cpu": [], "each": [], "animation": [], "total": []} for count in CROWDS}
             for count in CROWDS:
                 page.evaluate(f"artprt.crowdBenchmark({count}, {WARM_UP // 4})")
             for _ in range(ROUNDS):  # alternating rounds again
@@ -98,11 +100,12 @@ def measure(source, asset, frames, crowd_frames, size):
               "artprt_cpu_ms": work, "artprt_cpu_p99_ms": work99}
     results = [single]
     for count, result in crowds.items():
-        (update, update99), (animation, _), (total, total99) = (stats(result[k]) for k in ("cpu", "animation", "total"))
+        (update, update99), (each, each99), (animation, _), (total, total99) = (
+            stats(result[k]) for k in ("cpu", "each", "animation", "total"))
         results.append({"name": "web_frame_crowd", **about, "instances": count, "frames": len(result["total"]),
-                        "artprt_cpu_ms": update, "artprt_cpu_p99_ms": update99,
-                        "artprt_cpu_per_instance_ms": update / count, "mixer_per_instance_ms": animation / count,
-                        "frame_ms": total, "frame_p99_ms": total99})
+                        "artprt_cpu_per_instance_ms": each, "artprt_cpu_per_instance_p99_ms": each99,
+                        "artprt_cpu_ms": update, "artprt_cpu_p99_ms": update99, "artprt_cpu_ms_over_n": update / count,
+                        "mixer_per_instance_ms": animation / count, "frame_ms": total, "frame_p99_ms": total99})
     return results
 
 

@@ -735,7 +735,8 @@ CROWD_CHECK = """async (count) => {
     gl.readPixels(0, 0, side, side, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
     return pixels;
   };
-  const background = read();  // nothing visible yet: every member hidden below
+  members.forEach((m) => { m.object.visible = false; });
+  const background = read();  // nothing but the background
   const results = [];
   for (let i = 0; i < members.length; i++) {
     const m = members[i];

@@ -244,24 +244,31 @@ async function main() {
     },
     crowd: (count) => crowds.get(count),
     // `frames` frames of a crowd of `count`, back to back as benchmark(): milliseconds per
-    // frame of the mixers, of the artprt CPU work (crowd.update) and of the whole frame
+    // frame of the mixers, of the artprt CPU work (crowd.update(), member by member, each
+    // member's time kept too) and of the whole frame
     crowdBenchmark(count, frames = 100) {
       window.artprt.showCrowd(count);
-      const { crowd, members } = crowds.get(count);
-      const gl = renderer.getContext(), total = [], cpu = [], animation = [], pixel = new Uint8Array(4);
+      const { members } = crowds.get(count);
+      const gl = renderer.getContext(), total = [], cpu = [], each = [], animation = [], pixel = new Uint8Array(4);
       for (let i = 0; i < frames; i++) {
         const before = performance.now();
         for (const member of members) member.mixer.update(1 / 60);
         const posed = performance.now();
-        crowd.update();
-        const updated = performance.now();
+        let work = 0;
+        for (const { instance } of members) {  // what crowd.update() does
+          const start = performance.now();
+          instance.update();
+          const time = performance.now() - start;
+          each.push(time);
+          work += time;
+        }
         renderer.render(scene, camera);
         gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
         animation.push(posed - before);
-        cpu.push(updated - posed);
+        cpu.push(work);
         total.push(performance.now() - before);
       }
-      return { total, cpu, animation };
+      return { total, cpu, each, animation };
     },
   };
   document.body.dataset.ready = 'true';
