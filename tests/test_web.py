@@ -628,15 +628,7 @@ APP_FRAME = """({ clip, time, light, view, projection, exposure, size }) => {
   camera.projectionMatrixInverse.copy(camera.projectionMatrix).invert();
   shading.exposure = exposure;
   renderer.render(scene, camera);
-  const f = shading.frame;
-  return {
-    rotations: Array.from(shading.rotations),
-    translations: shading.nodes.flatMap((n) => n.position.toArray()),
-    scales: shading.nodes.flatMap((n) => n.scale.toArray()),
-    features: Array.from(f.features), worldLight: Array.from(f.worldLight),
-    weights: Array.from(f.weights), radiance: Array.from(shading.radiance()),
-    image: renderer.domElement.toDataURL('image/png'),
-  };
+  return { ...shading.snapshot(), image: renderer.domElement.toDataURL('image/png') };
 }"""
 
 

@@ -250,6 +250,21 @@ export class PRTInstance {
   // every vertex's radiance under the last update (V × 3), as the Python runtime's Character.shade
   radiance(out) { return this.frame.radiance(out); }
 
+  // what the last update read and computed, as plain arrays: every skeleton node's local
+  // TRS (asset order), the pose features, the world light, the block weights (B, 3, K)
+  // and the radiance; what to hold against artprt's Python runtime at the same pose
+  snapshot() {
+    const f = this.frame;
+    return {
+      rotations: Array.from(this.rotations),
+      translations: this.nodes.flatMap((n) => n.position.toArray()),
+      scales: this.nodes.flatMap((n) => n.scale.toArray()),
+      features: Array.from(f.features), worldLight: Array.from(f.worldLight),
+      weights: Array.from(f.weights), radiance: Array.from(this.radiance()),
+      shape: [f.model.B, 3, f.model.K],
+    };
+  }
+
   // 0.85 over the 99th percentile of the vertices' luminance: as the Python playback
   // exposes its first frame (bright parts just below white)
   suggestedExposure() {

@@ -195,18 +195,7 @@ async function main() {
     setExposure(value) { shading.exposure = value; },
     exposure: () => shading.exposure,
     // what the frame computed: local TRS of every node (asset order), features, lights, weights, radiance
-    state() {
-      const f = shading.frame;
-      return {
-        rotations: Array.from(shading.rotations),
-        translations: shading.nodes.flatMap((n) => n.position.toArray()),
-        scales: shading.nodes.flatMap((n) => n.scale.toArray()),
-        features: Array.from(f.features), worldLight: Array.from(f.worldLight),
-        weights: Array.from(f.weights), radiance: Array.from(shading.radiance()),
-        occlusion: Array.from(shading.crowd.occlusion),
-        shape: [f.model.B, 3, f.model.K],
-      };
-    },
+    state: () => ({ ...shading.snapshot(), occlusion: Array.from(shading.crowd.occlusion) }),
     // render once and return the canvas as a PNG data URL
     capture() {
       renderer.render(scene, camera);
