@@ -507,9 +507,9 @@ def test_clients_that_reset_leave_one_line_each_and_a_server_that_answers(sample
         process.send_signal(signal.SIGINT)  # stderr left undrained until it exits
         _, errors = process.communicate(timeout=30)
     lines = errors.strip().splitlines()
-    assert "Traceback" not in errors and process.returncode != 0
-    assert lines[-1] == "artprt: interrupted"
-    assert 4 <= len(lines) - 1 <= 50 + 4 and all(line.startswith("artprt web: 127.0.0.1:") for line in lines[:-1]), errors
+    assert "Traceback" not in errors and process.returncode != 0 and "artprt: interrupted" in lines, errors
+    logged = [line for line in lines if line != "artprt: interrupted"]  # a handler may still log after it
+    assert 4 <= len(logged) <= 50 + 4 and all(line.startswith("artprt web: 127.0.0.1:") for line in logged), errors
 
 
 # -- the unshadowed snippet: both renderers' copies, one output --------------------------
