@@ -75,7 +75,11 @@ def three_root(say=_note):
         return local
     target = cache_folder() / f"three-{version}"
     if not _is_three(target, version):
-        fetch(version, integrity, target, say)
+        try:
+            fetch(version, integrity, target, say)
+        except (OSError, tarfile.TarError) as exc:
+            raise ThreeError(f"{target.parent}: cannot unpack three.js into the cache "
+                             f"({getattr(exc, 'strerror', None) or exc}); set ARTPRT_CACHE to a folder you can write") from None
     return target
 
 

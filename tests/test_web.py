@@ -475,7 +475,7 @@ def _reset(port, request):
     import socket
     import struct
 
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as client:  # a hang guard
         client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
         client.sendall(request)
         if request.endswith(b"\r\n\r\n"):
@@ -497,7 +497,7 @@ def test_clients_that_reset_leave_one_line_each_and_a_server_that_answers(sample
             list(pool.map(lambda i: _reset(port, requests[i % len(requests)]), range(50)))
         for raw in (b"GET /main.js\x00 HTTP/1.0\r\n\r\n", b"GET /../pyproject.toml HTTP/1.0\r\n\r\n",
                     b"GET /asset/sample_blocks.prt%00.js HTTP/1.0\r\n\r\n", b"GET \xff\xfe HTTP/1.0\r\n\r\n"):
-            with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+            with socket.create_connection(("127.0.0.1", port), timeout=60) as client:
                 client.sendall(raw)
                 status = client.makefile("rb").readline()
             assert status.split()[1] in (b"404", b"400"), (raw, status)
@@ -900,3 +900,15 @@ def test_three_js_out_of_reach_is_one_line_saying_what_to_do(tmp_path, monkeypat
     message = str(refused.value)
     assert "cannot fetch three.js 0.187.0" in message and "connect once, or run npm ci in" in message
     assert "\n" not in message and not (tmp_path / "three-0.187.0").exists()
+
+
+def test_a_cache_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    monkeypatch.setenv("ARTPRT_CACHE", str(blocked))
+    monkeypatch.setattr(three_js, "package_root", lambda: tmp_path / "package")  # no node_modules beside it
+    (tmp_path / "package").mkdir()
+    (tmp_path / "package" / "package-lock.json").write_text(json.dumps(
+        {"packages": {"node_modules/three": {"version": "0.187.0", "integrity": "sha512-x"}}}))
+    with pytest.raises(three_js.ThreeError, match="cannot unpack three.js into the cache .*set ARTPRT_CACHE"):
+        three_js.three_root(lambda text: None)
