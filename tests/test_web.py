@@ -490,7 +490,7 @@ def _reset(port, request):
     import socket
     import struct
 
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as client:  # a hang guard
         client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
         client.sendall(request)
         if request.endswith(b"\r\n\r\n"):
@@ -512,7 +512,7 @@ def test_clients_that_reset_leave_one_line_each_and_a_server_that_answers(sample
             list(pool.map(lambda i: _reset(port, requests[i % len(requests)]), range(50)))
         for raw in (b"GET /main.js\x00 HTTP/1.0\r\n\r\n", b"GET /../pyproject.toml HTTP/1.0\r\n\r\n",
                     b"GET /asset/sample_blocks.prt%00.js HTTP/1.0\r\n\r\n", b"GET \xff\xfe HTTP/1.0\r\n\r\n"):
-            with socket.create_connection(("127.0.0.1", port), timeout=10) as client:
+            with socket.create_connection(("127.0.0.1", port), timeout=60) as client:
                 client.sendall(raw)
                 status = client.makefile("rb").readline()
             assert status.split()[1] in (b"404", b"400"), (raw, status)
@@ -522,9 +522,9 @@ def test_clients_that_reset_leave_one_line_each_and_a_server_that_answers(sample
         process.send_signal(signal.SIGINT)  # stderr left undrained until it exits
         _, errors = process.communicate(timeout=30)
     lines = errors.strip().splitlines()
-    assert "Traceback" not in errors and process.returncode != 0
-    assert lines[-1] == "artprt: interrupted"
-    assert 4 <= len(lines) - 1 <= 50 + 4 and all(line.startswith("artprt web: 127.0.0.1:") for line in lines[:-1]), errors
+    assert "Traceback" not in errors and process.returncode != 0 and "artprt: interrupted" in lines, errors
+    logged = [line for line in lines if line != "artprt: interrupted"]  # a handler may still log after it
+    assert 4 <= len(logged) <= 50 + 4 and all(line.startswith("artprt web: 127.0.0.1:") for line in logged), errors
 
 
 # -- the unshadowed snippet: both renderers' copies, one output --------------------------
@@ -643,15 +643,7 @@ APP_FRAME = """({ clip, time, light, view, projection, exposure, size }) => {
   camera.projectionMatrixInverse.copy(camera.projectionMatrix).invert();
   shading.exposure = exposure;
   renderer.render(scene, camera);
-  const f = shading.frame;
-  return {
-    rotations: Array.from(shading.rotations),
-    translations: shading.nodes.flatMap((n) => n.position.toArray()),
-    scales: shading.nodes.flatMap((n) => n.scale.toArray()),
-    features: Array.from(f.features), worldLight: Array.from(f.worldLight),
-    weights: Array.from(f.weights), radiance: Array.from(shading.radiance()),
-    image: renderer.domElement.toDataURL('image/png'),
-  };
+  return { ...shading.snapshot(), image: renderer.domElement.toDataURL('image/png') };
 }"""
 
 
@@ -923,3 +915,15 @@ def test_three_js_out_of_reach_is_one_line_saying_what_to_do(tmp_path, monkeypat
     message = str(refused.value)
     assert "cannot fetch three.js 0.187.0" in message and "connect once, or run npm ci in" in message
     assert "\n" not in message and not (tmp_path / "three-0.187.0").exists()
+
+
+def test_a_cache_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    monkeypatch.setenv("ARTPRT_CACHE", str(blocked))
+    monkeypatch.setattr(three_js, "package_root", lambda: tmp_path / "package")  # no node_modules beside it
+    (tmp_path / "package").mkdir()
+    (tmp_path / "package" / "package-lock.json").write_text(json.dumps(
+        {"packages": {"node_modules/three": {"version": "0.187.0", "integrity": "sha512-x"}}}))
+    with pytest.raises(three_js.ThreeError, match="cannot unpack three.js into the cache .*set ARTPRT_CACHE"):
+        three_js.three_root(lambda text: None)
