@@ -1,6 +1,7 @@
 """Rendered frames to a file: ``.mp4`` (H.264), ``.gif``, ``.png`` or a folder of PNGs."""
 
 import signal
+import subprocess
 import tempfile
 from contextlib import ExitStack
 from fractions import Fraction
@@ -106,8 +107,6 @@ class _Encoder:
     disk that fills up makes ffmpeg fail, and the video must not count as written."""
 
     def __init__(self, temporary, output, fps, shape):
-        import subprocess
-
         from imageio_ffmpeg import get_ffmpeg_exe
 
         height, width = shape[:2]
