@@ -179,3 +179,21 @@ def test_light_files_end_in_one_line_under_the_address_space_limit(exported, tmp
                   "--max-frames", "1", "-o", tmp_path / "x.png"], exported)
     assert_one_line(result, fragment)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_an_interrupted_mp4_stops_its_encoder_and_leaves_the_old_file(tmp_path):
+    from artprt.preview.video import FrameWriter
+
+    video = tmp_path / "old.mp4"
+    video.write_bytes(b"old")
+    with pytest.raises(KeyboardInterrupt):
+        with FrameWriter(video, 30) as writer:
+            writer.write(np.zeros((16, 16, 3), np.uint8))
+            encoder = writer._encoder
+            raise KeyboardInterrupt
+    assert encoder.process.poll() is not None  # ffmpeg is gone, not left running
+    assert video.read_bytes() == b"old" and list(tmp_path.iterdir()) == [video]
+    with FrameWriter(video, 30) as writer:  # and a whole one replaces it
+        for shade in range(0, 250, 50):
+            writer.write(np.full((16, 16, 3), shade, np.uint8))
+    assert video.read_bytes()[4:8] == b"ftyp" and list(tmp_path.iterdir()) == [video]
