@@ -452,10 +452,13 @@ class _Geometry:
         if "NORMAL" in attributes:
             normals = self._attribute(attributes, "NORMAL", apath, count, ("VEC3",)).astype(np.float64)
         triangles = self._triangles(primitive, path, mode, count)
+        stored = positions
         positions, normals = self._morph(primitive, path, morph_weights, positions, normals)
-        for key, values in (("POSITION", positions), ("NORMAL", normals)):
-            if values is not None and not np.all(np.abs(values) <= FLOAT32_MAX):
-                raise doc.error(f"{path}.targets", f"the default morph weights move {key} past float32 range")
+        if normals is not None and not np.all(np.abs(normals) <= FLOAT32_MAX):
+            raise doc.error(f"{path}.targets", "the default morph weights move NORMAL past float32 range")
+        if not np.all(np.abs(positions) <= REACH):
+            where = f"{apath}.POSITION" if positions is stored else f"{path}.targets"
+            raise doc.error(where, f"puts a vertex {_reach_words(np.abs(positions).max())}")
         flat = normals is None and len(triangles) > 0  # posed face normals, written by SkinnedMesh.skin
         skinned = skin is not None and "JOINTS_0" in attributes
         if skin is not None and not skinned:

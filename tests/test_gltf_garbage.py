@@ -89,7 +89,14 @@ def test_default_morph_weights_that_sum_past_float32_are_refused(tmp_path):
     gltf["accessors"].append({"bufferView": 1, "componentType": 5126, "count": 3, "type": "VEC3"})
     gltf["meshes"][0]["primitives"][0]["targets"] = [{"POSITION": 1}, {"POSITION": 1}]
     gltf["meshes"][0]["weights"] = [1.0, 1.0]
-    refused(save(tmp_path, gltf), "meshes[0].primitives[0].targets: the default morph weights move POSITION past")
+    refused(save(tmp_path, gltf), "meshes[0].primitives[0].targets: puts a vertex as far as 4e+38 m")
+    gltf["meshes"][0]["weights"] = [1e-10, 0.0]  # 2e28 m: finite, but past what skinning holds
+    refused(save(tmp_path, gltf), "meshes[0].primitives[0].targets: puts a vertex as far as 2e+28 m")
+
+
+def test_a_position_past_reach_is_refused_at_its_accessor(tmp_path):
+    gltf = triangle_gltf(np.float32([[0, 0, 0], [3e10, 0, 0], [0, 1, 0]]).tobytes())
+    refused(save(tmp_path, gltf), "meshes[0].primitives[0].attributes.POSITION: puts a vertex as far as 3e+10 m")
 
 
 # -- poses that would skin past float32 ------------------------------------------------------
