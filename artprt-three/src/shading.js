@@ -73,6 +73,10 @@ function meshesInAssetOrder(root, asset, gltf) {
   meshes.sort((a, b) => (a.node - b.node) || (a.primitive - b.primitive));
   let first = 0;
   for (const mesh of meshes) {
+    // without NORMAL the asset has a vertex per triangle corner, in triangle order (the
+    // glTF spec's flat normals): three.js's toNonIndexed gives the same vertices
+    const geometry = mesh.object.geometry;
+    if (geometry.index !== null && geometry.attributes.normal === undefined) mesh.object.geometry = geometry.toNonIndexed();
     mesh.first = first;
     first += mesh.object.geometry.attributes.position.count;
   }
