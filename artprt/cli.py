@@ -463,10 +463,7 @@ def _cache(args):
 def _frames(args, character):
     from .exporter.frames import SpanError, check_frame_options, parse_clip_list, select_samples
 
-    try:
-        check_frame_options(args.fps, args.stride, args.max_frames)
-    except SpanError as exc:
-        raise UsageError(f"--{exc}") from None
+    check_frame_options(args.fps, args.stride, args.max_frames)  # an OptionError names the flag
     try:
         spans = parse_clip_list(args.clips) if args.clips is not None else None
         return select_samples(character, spans, args.fps, args.stride, args.max_frames)

@@ -5,6 +5,7 @@ import pytest
 
 from artprt.exporter import GltfError, load_character
 from artprt.exporter.frames import ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
+from artprt.exporter.options import OptionError
 from artprt.samples.sample_character import SAMPLE_PATH
 from helpers import shared_asset
 
@@ -67,9 +68,9 @@ def test_spans_that_cannot_mean_what_they_say_are_refused(sample, text, message)
 
 @pytest.mark.parametrize("options, message", [
     ({"fps": float("inf")}, "fps must be"), ({"fps": 0}, "fps must be"), ({"stride": 0}, "stride must be"),
-    ({"max_frames": 0}, "max-frames must be")])
+    ({"max_frames": 0}, "max_frames must be")])
 def test_frame_options_are_checked(sample, options, message):
-    with pytest.raises(SpanError, match=message):
+    with pytest.raises(OptionError, match=message):
         select_samples(sample, None, **options)
 
 

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from artprt.exporter.light_sources import GltfError, load_lighting
+from artprt.exporter.light_sources import GltfError, load_light_source
 from artprt.runtime.light_files import JSON_BYTES, MAX_PIXELS, LightSourceError
 from artprt.runtime.lighting import Lighting
 
@@ -48,7 +48,7 @@ def loads_within_bounds(path, data):
     start = time.perf_counter()
     tracemalloc.start()
     try:
-        light = load_lighting(path, order=3)
+        light = load_light_source(path, order=3)
         assert np.isfinite(light.coefficients).all()
     except LightSourceError as exc:
         assert str(exc).startswith(f"{path}: ") and "\n" not in str(exc)
@@ -66,7 +66,7 @@ def test_special_files_are_refused_unread(tmp_path, name):
         path = tmp_path / name
         make(path)
         with pytest.raises((LightSourceError, GltfError), match=rf"{name}: (is not a regular file|cannot read file)"):
-            load_lighting(path)
+            load_light_source(path)
         os.rmdir(path) if path.is_dir() and not path.is_symlink() else path.unlink()
 
 
@@ -77,7 +77,7 @@ def test_a_small_exr_of_many_pixels_is_refused_from_its_header(tmp_path):
     path = tmp_path / "flat.exr"
     with pytest.raises(LightSourceError, match=r"flat\.exr: parts\[0\]\.dataWindow: is 2048 x 2048 pixels, "
                                                r"more than the 2,097,152"):
-        loads_within_bounds(path, data) or load_lighting(path)
+        loads_within_bounds(path, data) or load_light_source(path)
 
 
 def test_the_parts_of_an_exr_are_claimed_together(tmp_path):
@@ -87,20 +87,20 @@ def test_the_parts_of_an_exr_are_claimed_together(tmp_path):
     path = tmp_path / "parts.exr"
     path.write_bytes(exr_bytes(None, tmp_path, parts=parts))
     with pytest.raises(LightSourceError, match=r"parts\.exr: parts\[2\]: its parts hold more than"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 def test_an_hdr_header_is_claimed_before_its_pixels_are_read(tmp_path):
     path = tmp_path / "claims.hdr"
     path.write_bytes(b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 60000 +X 70000\n" + bytes(64))
     with pytest.raises(LightSourceError, match=r"claims\.hdr: resolution: is 70000 x 60000 pixels, more than"):
-        load_lighting(path)
+        load_light_source(path)
     path.write_bytes(b"#?RADIANCE\n" + b"# a comment\n" * 10000 + b"\n-Y 4 +X 8\n")
     with pytest.raises(LightSourceError, match=r"claims\.hdr: not a readable Radiance \.hdr image \(no resolution"):
-        load_lighting(path)
+        load_light_source(path)
     image = sky()
     path.write_bytes(imagecodecs.rgbe_encode(image))
-    np.testing.assert_allclose(load_lighting(path, order=2).coefficients,
+    np.testing.assert_allclose(load_light_source(path, order=2).coefficients,
                                Lighting.from_equirect(image, 2).coefficients, rtol=0.02)
 
 
@@ -111,7 +111,7 @@ def test_an_exr_chunk_that_does_not_decode_is_an_error_not_a_partial_image(tmp_p
     path = tmp_path / "damaged.exr"
     path.write_bytes(bytes(data))
     with pytest.raises(LightSourceError, match=r"damaged\.exr: not a readable OpenEXR image \(.+\)"):
-        load_lighting(path)
+        load_light_source(path)
     assert capfd.readouterr() == ("", "")  # what the decoder printed is in the error, not on the terminal
 
 
@@ -120,7 +120,7 @@ def test_the_largest_light_image_allowed_loads(tmp_path):
     image = np.broadcast_to(np.linspace(0.1, 1.0, height, dtype=np.float32)[:, None, None], (height, width, 3))
     path = tmp_path / "largest.exr"
     path.write_bytes(exr_bytes({"RGB": np.ascontiguousarray(image)}, tmp_path))
-    light = load_lighting(path, order=2)
+    light = load_light_source(path, order=2)
     assert light.coefficients[0, 0] > 0
 
 
@@ -135,7 +135,7 @@ def test_json_numbers_beyond_float_range_are_errors_naming_the_field(tmp_path, t
     path = tmp_path / "sh.json"
     path.write_text(text)
     with pytest.raises(LightSourceError, match=rf"sh\.json: {message}"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 def test_a_json_light_is_read_only_up_to_its_limit(tmp_path):
@@ -143,7 +143,7 @@ def test_a_json_light_is_read_only_up_to_its_limit(tmp_path):
     path.write_text(json.dumps(Lighting.preset("sky").to_dict()) + " " * JSON_BYTES)
     with pytest.raises(LightSourceError, match=rf"long\.json: holds {JSON_BYTES + 1:,}|long\.json: holds [0-9,]+ bytes, "
                                                rf"more than the {JSON_BYTES:,}"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 @pytest.mark.parametrize("field, value, message", [
@@ -157,7 +157,7 @@ def test_gltf_light_numbers_beyond_float_range_name_the_json_path(tmp_path, fiel
     path.write_text(json.dumps({"asset": {"version": "2.0"},
                                 "extensions": {"EXT_lights_image_based": {"lights": [light]}}}))
     with pytest.raises(GltfError, match=rf"ibl\.gltf: extensions\.EXT_lights_image_based\.{message}"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 # -- the fuzz: mutated light files of every kind ---------------------------------------------

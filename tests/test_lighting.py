@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from artprt.exporter.gltf_document import GltfError
-from artprt.exporter.light_sources import LightSourceError, load_lighting
+from artprt.exporter.light_sources import LightSourceError, load_light_source
 from artprt.format.metadata import SH_CONVENTION
 from artprt.runtime import sh
 from artprt.runtime.lighting import PRESETS, Lighting, LightingError
@@ -393,12 +393,12 @@ def test_load_hdr(tmp_path):
     image = synthetic_equirect()
     path = tmp_path / "sky.hdr"
     path.write_bytes(imagecodecs.rgbe_encode(image))
-    light = load_lighting(path, order=4)
+    light = load_light_source(path, order=4)
     expected = Lighting.from_equirect(image, 4).coefficients
     np.testing.assert_allclose(light.coefficients, expected, atol=0.01 * np.abs(expected).max())  # RGBE: 8-bit mantissa
     path.write_bytes(b"#?RADIANCE\nnot an image")
     with pytest.raises(LightSourceError, match=r"sky\.hdr: not a readable Radiance \.hdr image"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 def test_load_exr(tmp_path):
@@ -406,51 +406,51 @@ def test_load_exr(tmp_path):
     path = tmp_path / "sky.exr"
     with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"RGB": image}) as f:
         f.write(str(path))
-    np.testing.assert_allclose(load_lighting(str(path), order=3).coefficients,
+    np.testing.assert_allclose(load_light_source(str(path), order=3).coefficients,
                                Lighting.from_equirect(image, 3).coefficients, rtol=1e-12)
     depth = tmp_path / "depth.exr"
     with OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Z": image[..., 0]}) as f:
         f.write(str(depth))
     with pytest.raises(LightSourceError, match=r"depth\.exr: channels: needs R, G and B \(or Y\); has Z"):
-        load_lighting(depth)
+        load_light_source(depth)
     path.write_bytes(b"not an exr")
     with pytest.raises(LightSourceError, match=r"sky\.exr: not a readable OpenEXR image"):
-        load_lighting(path)
+        load_light_source(path)
 
 
 def test_load_json_forms(tmp_path):
     light = random_lighting(3, seed=18)
     full = tmp_path / "light.json"
     full.write_text(light.to_json())
-    np.testing.assert_array_equal(load_lighting(full, order=3).coefficients, light.coefficients)
-    assert load_lighting(full).order == 4  # padded to the order asked for
+    np.testing.assert_array_equal(load_light_source(full, order=3).coefficients, light.coefficients)
+    assert load_light_source(full).order == 4  # padded to the order asked for
     plain = tmp_path / "plain.json"
     plain.write_text(json.dumps(light.coefficients[:4].tolist()))
-    np.testing.assert_array_equal(load_lighting(plain, order=2).coefficients, light.coefficients[:4])
+    np.testing.assert_array_equal(load_light_source(plain, order=2).coefficients, light.coefficients[:4])
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(light.to_dict() | {"order": 0}))
     with pytest.raises(LightSourceError, match=r"bad\.json: order: must be an integer"):
-        load_lighting(bad)
+        load_light_source(bad)
     plain.write_text(json.dumps([[1, 2, 3], [4, 5, 6]]))
     with pytest.raises(LightSourceError, match=r"plain\.json: a plain array needs n² \[r, g, b\] triplets, got 2"):
-        load_lighting(plain)
+        load_light_source(plain)
     plain.write_text(json.dumps([[1, 2, 3], [4, 5]]))
     with pytest.raises(LightSourceError, match=r"plain\.json: \[1\]: must be 3 numbers"):
-        load_lighting(plain)
+        load_light_source(plain)
     plain.write_text("{")
     with pytest.raises(LightSourceError, match=r"plain\.json: not valid JSON"):
-        load_lighting(plain)
+        load_light_source(plain)
 
 
 def test_load_presets_and_unknown_specs(tmp_path):
-    np.testing.assert_array_equal(load_lighting("studio", order=3).coefficients,
+    np.testing.assert_array_equal(load_light_source("studio", order=3).coefficients,
                                   Lighting.preset("studio", order=3).coefficients)
     with pytest.raises(LightSourceError, match="neither a preset"):
-        load_lighting("sunset")
+        load_light_source("sunset")
     with pytest.raises(LightSourceError, match=r"missing\.exr: cannot read file"):
-        load_lighting(tmp_path / "missing.exr")
+        load_light_source(tmp_path / "missing.exr")
     with pytest.raises(LightSourceError, match="only a glTF file holds numbered lights"):
-        load_lighting("x.json", light=1)
+        load_light_source("x.json", light=1)
 
 
 def write_ibl_gltf(path, lights, scene_light=None):
@@ -472,13 +472,13 @@ def test_load_gltf_image_based_light(tmp_path):
     quarter_turn = [0.0, sqrt(0.5), 0.0, sqrt(0.5)]  # 90° about +y
     lights = [ibl(first), ibl(second, intensity=2.0, rotation=quarter_turn)]
     path = write_ibl_gltf(tmp_path / "ibl.gltf", lights)
-    np.testing.assert_allclose(load_lighting(path, order=3).coefficients, first.coefficients, rtol=1e-12)
+    np.testing.assert_allclose(load_light_source(path, order=3).coefficients, first.coefficients, rtol=1e-12)
     expected = (second * 2.0).rotated_about_y(pi / 2)
-    np.testing.assert_allclose(load_lighting(f"{path}#1", order=3).coefficients, expected.coefficients, atol=1e-12)
-    np.testing.assert_allclose(load_lighting(path, order=3, light=1).coefficients, expected.coefficients, atol=1e-12)
+    np.testing.assert_allclose(load_light_source(f"{path}#1", order=3).coefficients, expected.coefficients, atol=1e-12)
+    np.testing.assert_allclose(load_light_source(path, order=3, light=1).coefficients, expected.coefficients, atol=1e-12)
     by_scene = write_ibl_gltf(tmp_path / "scene.gltf", lights, scene_light=1)
-    np.testing.assert_allclose(load_lighting(by_scene, order=3).coefficients, expected.coefficients, atol=1e-12)
-    assert load_lighting(path).order == 4
+    np.testing.assert_allclose(load_light_source(by_scene, order=3).coefficients, expected.coefficients, atol=1e-12)
+    assert load_light_source(path).order == 4
 
 
 @pytest.mark.parametrize("lights, message", [
@@ -494,7 +494,7 @@ def test_load_gltf_image_based_light(tmp_path):
 def test_bad_gltf_lights_name_the_json_path(tmp_path, lights, message):
     path = write_ibl_gltf(tmp_path / "bad.gltf", lights)
     with pytest.raises(GltfError, match=message) as caught:
-        load_lighting(path)
+        load_light_source(path)
     assert str(caught.value).startswith(f"{path}: extensions.EXT_lights_image_based.lights")
 
 
@@ -502,10 +502,10 @@ def test_gltf_without_the_extension_or_with_a_bad_index(tmp_path):
     path = tmp_path / "plain.gltf"
     path.write_text(json.dumps({"asset": {"version": "2.0"}}))
     with pytest.raises(GltfError, match=r"plain\.gltf: extensions\.EXT_lights_image_based: is missing"):
-        load_lighting(path)
+        load_light_source(path)
     one = write_ibl_gltf(tmp_path / "one.gltf", [ibl(random_lighting(3))])
     with pytest.raises(GltfError, match="has 1 lights; light 3 was asked for"):
-        load_lighting(f"{one}#3")
+        load_light_source(f"{one}#3")
 
 
 def test_the_sun_preset_shines_from_high_and_a_little_behind_unless_told():

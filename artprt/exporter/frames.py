@@ -26,6 +26,7 @@ from ..format.errors import ArtprtError
 from ..runtime import blend_poses
 from ..runtime.transforms import quat_slerp
 from .gltf_document import shown
+from .options import OptionError
 
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
@@ -234,13 +235,14 @@ def evenly_spread(count, most):
 
 
 def check_frame_options(fps, stride, max_frames):
-    """Raise :class:`SpanError` naming the option that is out of range."""
+    """Raise :class:`options.OptionError` naming the option that is out of range, as every
+    other option does."""
     if not (isinstance(fps, (int, float)) and 0 < fps <= MAX_FPS):
-        raise SpanError(f"fps must be a number above 0 and at most {MAX_FPS:g}, got {fps!r}")
+        raise OptionError("fps", f"must be a number above 0 and at most {MAX_FPS:g}, got {fps!r}")
     if not (isinstance(stride, int) and stride >= 1):
-        raise SpanError(f"stride must be a whole number of frames, at least 1, got {stride!r}")
+        raise OptionError("stride", f"must be a whole number of frames, at least 1, got {stride!r}")
     if max_frames is not None and not (isinstance(max_frames, int) and max_frames >= 1):
-        raise SpanError(f"max-frames must be at least 1, got {max_frames!r}")
+        raise OptionError("max_frames", f"must be at least 1, got {max_frames!r}")
 
 
 def dynamic_samples(character, frames, count, seed=0):

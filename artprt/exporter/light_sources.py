@@ -21,7 +21,7 @@ SUFFIXES = light_files.SUFFIXES + GLTF_SUFFIXES
 _LIGHT_SUFFIX = re.compile(r"(.+\.gl(?:tf|b))#(\d+)", re.IGNORECASE)
 
 
-def load_lighting(spec, order=4, light=None):
+def load_light_source(spec, order=4, light=None):
     """Lighting of ``order`` as ``runtime.light_files.load_lighting`` reads it, or from a
     ``.gltf`` / ``.glb``: light ``light`` of its ``EXT_lights_image_based`` (or
     ``FILE#N``; by default the one the default scene names, else 0)."""

@@ -3,9 +3,9 @@ made, raising :class:`OptionError` naming the field, so a caller of the API and 
 command line get the same one-line message (the CLI spells the field as its flag)."""
 
 import numbers
+from math import isfinite
 
 from ..format.errors import ArtprtError
-from math import isfinite
 
 
 class OptionError(ArtprtError):

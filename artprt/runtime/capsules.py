@@ -25,9 +25,11 @@ scores and a future model could build on (a frame path would keep its buffers, a
 """
 
 from dataclasses import dataclass
-from math import pi, sqrt
+from math import pi
 
 import numpy as np
+
+from .sh import fibonacci_sphere
 
 _TINY = 1e-12
 
@@ -114,13 +116,9 @@ def cosine_visibility(positions, normals, ends, radii, ignored):
 
 
 def sphere_directions(count):
-    """``count`` unit directions spread evenly over the sphere (a spherical Fibonacci
-    lattice), each standing for 4π / count of solid angle."""
-    k = np.arange(count) + 0.5
-    z = 1.0 - 2.0 * k / count
-    phi = pi * (3.0 - sqrt(5.0)) * k
-    r = np.sqrt(1.0 - z * z)
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+    """``count`` unit directions spread evenly over the sphere, each standing for
+    4π / count of solid angle (``sh.fibonacci_sphere``)."""
+    return fibonacci_sphere(count)
 
 
 def hidden_directions(positions, normals, ends, radii, ignored, directions):

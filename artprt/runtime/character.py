@@ -11,6 +11,7 @@ import numpy as np
 from ..format import read_asset
 from ..format.container import file_sha256
 from ..format.codec import mesh_arrays, renderer_arrays
+from ..format.schema import UNIT_QUATERNION
 from .clips import WRAP_MODES, Clip, ClipSet, clips_from_tensors, wrap_times
 from .features import PoseFeatures
 from .frozen import Frozen, freeze, frozen_document
@@ -23,7 +24,6 @@ from .transfer_model import model_from_tensors
 from .threads import runtime_threads, staged
 from .transforms import quat_normalize, quat_slerp
 
-UNIT_QUATERNION = 1e-3  # how far from 1 the squared length of a pose's quaternion may be
 JOINT_MATRIX_LIMIT = 1e9  # larger entries skin to normals beyond float32 (their cofactors squared)
 NO_ROTATION = 1e-6  # a quaternion shorter than this has no direction to normalize to
 

@@ -119,7 +119,7 @@ class Lighting(Frozen):
             raise LightingError("preset", f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
         order = sh.check_order(order)
         coefficients = Lighting(_PRESET_BUILDERS[name](order, **params)).windowed().coefficients
-        peak = (sh.clamped_cosine(_fibonacci_sphere(4096), order) @ coefficients).max(axis=0).max() / pi
+        peak = (sh.clamped_cosine(sh.fibonacci_sphere(4096)[:, [0, 2, 1]], order) @ coefficients).max(axis=0).max() / pi
         return cls(coefficients / peak)
 
     # -- changing ----------------------------------------------------------------------
@@ -323,14 +323,6 @@ def _positive_m_index(order):
 
 
 # -- presets ------------------------------------------------------------------------------
-
-
-def _fibonacci_sphere(count):
-    k = np.arange(count) + 0.5
-    y = 1 - 2 * k / count
-    phi = k * pi * (3 - sqrt(5))
-    r = np.sqrt(1 - y * y)
-    return np.stack([r * np.cos(phi), y, r * np.sin(phi)], axis=-1)
 
 
 def _sphere_quadrature(nodes=48, azimuths=96):

@@ -182,6 +182,16 @@ def _apply_per_band(c, matrices, order):
 
 
 @lru_cache(maxsize=None)
+def fibonacci_sphere(count):
+    """``count`` unit directions spread evenly over the sphere (a spherical Fibonacci
+    lattice, polar axis +z), each standing for 4π / count of solid angle."""
+    k = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * k / count
+    phi = k * pi * (3.0 - sqrt(5.0))
+    r = np.sqrt(1.0 - z * z)
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+
 def _quarter_turns(order):
     """The band matrices of Rx(90°), fixed once by least squares on probe directions.
 
@@ -189,12 +199,7 @@ def _quarter_turns(order):
     by its values at 2l + 1 or more generic directions: order² Fibonacci-sphere
     directions keep every band well conditioned (condition ≤ 3.5).
     """
-    count = order * order
-    k = np.arange(count) + 0.5
-    z = 1 - 2 * k / count
-    phi = k * pi * (3 - sqrt(5))
-    r = np.sqrt(1 - z * z)
-    probe = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+    probe = fibonacci_sphere(order * order)
     quarter = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
     before, after = sh_basis(probe, order), sh_basis(probe @ quarter, order)  # Y(ω), Y(Rᵀω)
     # f(Rᵀω) = Σ c_k Y_k(Rᵀω) = Σ (D c)_k Y_k(ω): D solves before·D = after, band by band

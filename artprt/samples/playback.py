@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..exporter.bake import MAX_RAYS
-from ..exporter.light_sources import load_lighting
+from ..exporter.light_sources import load_light_source
 from ..exporter.options import OptionError, is_whole, positive, whole
 from ..exporter.textures import base_color_images
 from ..preview import PreviewError
@@ -68,7 +68,7 @@ def play(source, asset, output, options):
     summary dict."""
     check_output(output)
     character, clip = open_clip(source, asset, options.clip)
-    lighting = load_lighting(options.light, order=character.sh_order)
+    lighting = load_light_source(options.light, order=character.sh_order)
     times = (np.asarray(options.times, dtype=np.float64) if options.times is not None
              else clip_times(clip.duration, options.fps, options.frames))
     if Path(output).suffix.lower() == ".png":

@@ -13,7 +13,7 @@ import numpy as np
 from ..exporter import load_character
 from ..exporter.bake import BakeSettings, bake, posed_frames
 from ..exporter.frames import PoseSample
-from ..exporter.light_sources import load_lighting
+from ..exporter.light_sources import load_light_source
 from ..exporter.metrics import transfer_error
 from ..runtime.character import Character
 from ..runtime.sh import clamped_cosine
@@ -33,7 +33,7 @@ def still_figures(source, asset, clip, time, light, rays=256, cache=None, jobs=1
     character = Character.load(asset)
     instance = character.new_instances()
     character.sample(instance, clip, time)
-    character.evaluate(instance, load_lighting(light, order=character.sh_order))
+    character.evaluate(instance, load_light_source(light, order=character.sh_order))
     artprt = character.transfer(instance.poses[0])
     light_in_character = instance.character_lights[0].astype(np.float64)
     truth_luminance = vertex_luminance(character, truth, light_in_character)

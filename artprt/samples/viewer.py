@@ -13,7 +13,7 @@ from math import pi
 import numpy as np
 
 from ..exporter.baselines import ambient_occlusion
-from ..exporter.light_sources import load_lighting
+from ..exporter.light_sources import load_light_source
 from ..exporter.textures import base_color_images
 from ..runtime.render import Renderer
 from ..preview.camera import Camera, CrowdLayout
@@ -38,7 +38,7 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
     except ImportError:
         raise PlaybackError("the viewer needs pyglet: pip install 'artprt[viewer]'") from None
     character, clip = open_clip(source, asset, clip_name)
-    lighting = load_lighting(light, order=character.sh_order)
+    lighting = load_light_source(light, order=character.sh_order)
     config = pyglet.gl.Config(major_version=4, minor_version=3, forward_compatible=True, double_buffer=True)
     window = pyglet.window.Window(*size, caption=f"artprt: {character.name} — {clip.name}", config=config)
     ctx = moderngl.create_context()

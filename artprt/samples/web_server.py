@@ -41,7 +41,7 @@ def page_config(source, asset, light="sky", clip=None):
     """What the page loads (``config.json``) and the files it may fetch, after checking
     that ``asset`` was exported from ``source`` and holds ``clip``: ``(config, files)``
     with ``files`` mapping each URL path under ``/asset/`` to a file."""
-    from ..exporter.light_sources import load_lighting
+    from ..exporter.light_sources import load_light_source
     from ..runtime.character import open_exported
 
     source, asset = Path(source), Path(asset)
@@ -50,7 +50,7 @@ def page_config(source, asset, light="sky", clip=None):
     character = open_exported(source, asset, WebError)
     if clip is not None and clip not in character.clips:
         raise WebError(f"{asset}: no clip {clip!r} (clips: {', '.join(character.clips) or 'none'})")
-    lighting = load_lighting(light, order=character.sh_order)
+    lighting = load_light_source(light, order=character.sh_order)
     files = {source.name: source, asset.name: asset}
     files.update(_gltf_resources(source))
     config = {"title": f"{character.name} ({asset.name})", "glb": f"asset/{quote(source.name)}",
