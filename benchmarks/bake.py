@@ -23,7 +23,7 @@ from threadpoolctl import threadpool_limits
 from common import SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
 
 from artprt.exporter import load_character
-from artprt.exporter.bake import DIRECTION_SCHEMES, BakeSettings, FrameTracer, bake, posed_frames
+from artprt.exporter.bake import DIRECTION_SCHEMES, BakeSettings, SampleTracer, bake, posed_samples
 from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 
@@ -36,8 +36,8 @@ def speed(character, frame, rays, threads, repeat):
     for jobs in sorted({1, threads}):
         runs = [bake(character, [frame], settings, jobs=jobs, progress=False) for _ in range(repeat)]
         bake_rate[jobs] = max(r.rays_per_second for r in runs)
-    positions, normals = next(posed_frames(character, [frame]))
-    tracer = FrameTracer(positions, normals, character.mesh.triangles, settings)
+    positions, normals = next(posed_samples(character, [frame]))
+    tracer = SampleTracer(positions, normals, character.mesh.triangles, settings)
     rays_of_chunks = [tracer.rays(chunk) for chunk in tracer.chunks]
     count = sum(len(origins) for origins, _ in rays_of_chunks)
     bare = []

@@ -29,7 +29,7 @@ from common import ROOT, context, default_export, write_results
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
 from artprt.exporter.baselines import CAPSULE_BASELINES, LABELS, Model
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export, frame_features
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, export, sample_features
 from artprt.exporter.fit import Fits, FitSums, full_model
 from artprt.exporter.frames import dynamic_samples, fold_group, parse_clip_list
 from results import CHARACTERS, SPLITS
@@ -57,7 +57,7 @@ def residual_models(run, prior, augment):
         made = dynamic_samples(run.character, frames, len(frames), AUGMENT_SEED)
         training = np.concatenate([training, run.bake(made, run.train_settings).transfer])
         frames += made
-    features = frame_features(run.character, run.features, frames)
+    features = sample_features(run.character, run.features, frames)
     sums = FitSums(features, [fold_group(f) for f in frames], training.shape[1], run.order)
     for index, sample in enumerate(run.samples(frames)):
         sums.add(index, training[index] - prior.transfer(sample))
@@ -99,7 +99,7 @@ def measure(name, priors, dynamic, jobs, cache, augment, max_frames=None, clips_
     labels = {key: label(key) for key in methods}
     return {"name": "capsule_prior", "character": name, "training_frames": len(run.train_frames), "augment": augment,
             "asset": asset.name,
-            "training_rays": run.train_settings.rays, "frames": {s: len(run.frame_sets[s]) for s in SCORED},
+            "training_rays": run.train_settings.rays, "frames": {s: len(run.sample_sets[s]) for s in SCORED},
             "capsule_radius_scales": run.capsule_scales, "residual_lambdas": lambdas, "labels": labels,
             "errors": errors, **context()}
 

@@ -24,7 +24,7 @@ from common import SHARED, STANDARD_SPLITS, context, write_results  # noqa: E402
 
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
-from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, augmented_poses, fitted_model, frame_features,
+from artprt.exporter.export import (AUGMENT_SEED, ExportOptions, augmented_poses, fitted_model, sample_features,
                                     search_layout)
 from artprt.exporter.frames import dynamic_samples, parse_clip_list, select_samples
 from artprt.exporter.stages import StageTimes
@@ -65,7 +65,7 @@ def main():
     character = load_character(args.file)
     frames = select_samples(character, parse_clip_list(args.train))
     frames += dynamic_samples(character, frames, augmented_poses(ExportOptions(), len(frames)), AUGMENT_SEED)
-    features = frame_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
+    features = sample_features(character, PoseFeatures(character.skeleton, ExportOptions().features), frames)
     baked = bake(character, frames, BakeSettings(rays=args.rays), jobs=args.jobs, progress=False)
     run, results = context(), []
     for name, asked in MODELS.items():

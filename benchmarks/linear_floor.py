@@ -38,7 +38,7 @@ from common import ROOT, SHARED, STANDARD_SPLITS, context, write_results  # benc
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache, default_cache_folder
-from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, export, frame_features
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, export, sample_features
 from artprt.exporter.fit import RIDGE_GRID
 from artprt.exporter.frames import dynamic_samples, parse_clip_list, pose_of, select_samples
 from artprt.exporter.joint_frames import frame_entries, to_joint_frames
@@ -138,7 +138,7 @@ def measure(name, cache, jobs):
     transfer = baked(character, frames, default.rays, cache, jobs)
     held_transfer = baked(character, held_frames, default.validate_rays, cache, jobs)
     features = PoseFeatures(character.skeleton, "matrix")
-    x, x_held = frame_features(character, features, frames), frame_features(character, features, held_frames)
+    x, x_held = sample_features(character, features, frames), sample_features(character, features, held_frames)
     chained = np.hstack([x, chained_features(character, features, frames)])
     chained_held = np.hstack([x_held, chained_features(character, features, held_frames)])
     clip = np.arange(len(frames)) < len(clips)

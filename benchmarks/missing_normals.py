@@ -30,7 +30,7 @@ Results (one JSON object each, also in benchmarks/results/missing_normals.json):
 - ``missing_normals_bake``: E (EVALUATION.md) of bakes with each choice of normals at
   the training ray counts against references at ``--reference-rays`` with each choice,
   and, for the indexed copy, with the author's NORMAL. Both choices trace the very same
-  posed mesh with the same directions (``trace_frame``, what ``bake`` runs per frame).
+  posed mesh with the same directions (``trace_sample``, what ``bake`` runs per frame).
 - ``missing_normals_fit``: Fox's default export (train Survey, Walk; held out Run) with
   each choice of normals in its bake, each asset scored against truth baked with each
   choice at 1024 rays: what changing the bake gains and costs after the fit.
@@ -69,8 +69,8 @@ from common import SHARED, context, default_export, write_results  # noqa: E402 
 
 from artprt.exporter import load_character  # noqa: E402
 import artprt.exporter.bake as bake_module  # noqa: E402
-from artprt.exporter.bake import (BakeSettings, frame_angles, hemisphere_directions, posed_frames,  # noqa: E402
-                                  tangent_bases, trace_frame)
+from artprt.exporter.bake import (BakeSettings, frame_angles, hemisphere_directions, posed_samples,  # noqa: E402
+                                  tangent_bases, trace_sample)
 from artprt.exporter.bake_cache import BakeCache  # noqa: E402
 from artprt.exporter.frames import dynamic_samples, pose_of, parse_clip_list, select_samples  # noqa: E402
 from artprt.exporter.gltf_import import vertex_normals  # noqa: E402
@@ -167,8 +167,8 @@ def angle_table(name, character, author=None):
         rows = {"between": []}
         if author is not None:
             rows.update(skinned_rest_vs_author=[], posed_vs_author=[])
-        author_poses = posed_frames(author, frames) if author is not None else None
-        for positions, skinned in posed_frames(character, frames):
+        author_poses = posed_samples(author, frames) if author is not None else None
+        for positions, skinned in posed_samples(character, frames):
             posed = posed_normals(positions, triangles)
             rows["between"].append(degrees(skinned, posed))
             if author_poses is not None:
@@ -306,7 +306,7 @@ def where_table(name, character, clips):
 def trace_all(poses, triangles, settings, threads):
     """Transfer ``(frames, V, n²)`` of each (positions, normals); frame k uses seed k."""
     with ThreadPoolExecutor(threads) as pool, threadpool_limits(limits=1, user_api="blas"):
-        jobs = [pool.submit(trace_frame, p, n, triangles, settings, k) for k, (p, n) in enumerate(poses)]
+        jobs = [pool.submit(trace_sample, p, n, triangles, settings, k) for k, (p, n) in enumerate(poses)]
         return np.array([job.result() for job in jobs])
 
 
@@ -328,10 +328,10 @@ def error_row(estimate, truth):
 def bake_table(name, character, frames, rays, reference_rays, threads, author=None, split=None):
     """E of each choice at each ray count against the references (seed 1000 for references)."""
     triangles = character.mesh.triangles
-    poses = [(p, n) for p, n in posed_frames(character, frames)]
+    poses = [(p, n) for p, n in posed_samples(character, frames)]
     choices = {"skinned_rest": poses, "posed": [(p, posed_normals(p, triangles)) for p, _ in poses]}
     if author is not None:
-        choices["author"] = list(posed_frames(author, frames))
+        choices["author"] = list(posed_samples(author, frames))
     start = time.perf_counter()
     references = {c: trace_all(choices[c], triangles, BakeSettings(rays=reference_rays, seed=1000), threads)
                   for c in choices}
@@ -394,32 +394,32 @@ def below_surface(used, true, rays=256):
 @contextmanager
 def posed_normals_in_bake():
     """``bake`` (and so ``export``) with posed normals instead of skinned rest normals."""
-    original = bake_module.posed_frames
+    original = bake_module.posed_samples
 
     def posed(character, frames):
         for positions, _ in original(character, frames):
             yield positions, posed_normals(positions, character.mesh.triangles).astype(np.float32)
 
-    bake_module.posed_frames = posed
+    bake_module.posed_samples = posed
     try:
         yield
     finally:
-        bake_module.posed_frames = original
+        bake_module.posed_samples = original
 
 
 @contextmanager
 def skinned_rest_normals_in_bake():
     """``bake`` (and so ``export``) with skinned rest normals on flat triangles too."""
-    original = bake_module.posed_frames
+    original = bake_module.posed_samples
 
     def skinned_rest(character, frames):
         yield from original(without_flat_triangles(character), frames)
 
-    bake_module.posed_frames = skinned_rest
+    bake_module.posed_samples = skinned_rest
     try:
         yield
     finally:
-        bake_module.posed_frames = original
+        bake_module.posed_samples = original
 
 
 def vertex_weight_spread(mesh):
@@ -466,7 +466,7 @@ def fit_table(name, path, train, held_out, folder, truth_rays, threads, training
     joint_spanning = vertex_weight_spread(character.mesh) >= 0.5
     rows = []
     for role, role_frames in frames.items():
-        poses = list(posed_frames(character, role_frames))
+        poses = list(posed_samples(character, role_frames))
         truths = {"skinned_rest": poses, "posed": [(p, posed_normals(p, triangles)) for p, _ in poses]}
         truths = {c: trace_all(t, triangles, BakeSettings(rays=truth_rays, seed=1000), threads)
                   for c, t in truths.items()}

@@ -36,7 +36,7 @@ from artprt.exporter.baselines import Model
 from artprt.exporter.blocks import (BLOCK_ENCODINGS, JOINT_BLOCK_SIZES, BlockSpectra, block_model, block_rows,
                                     joint_block_rows)
 from artprt.exporter.evaluate import EvaluateOptions, Evaluation
-from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, frame_features
+from artprt.exporter.export import AUGMENT_SEED, ExportOptions, augmented_poses, sample_features
 from artprt.exporter.fit import ENCODING_CHOICES, Fits, FitSums, LinearTransferFit, reduce_vertices, vertex_spectrum
 from artprt.exporter.frames import dynamic_samples
 from artprt.exporter.joint_frames import in_joint_frames, to_joint_frames
@@ -100,7 +100,7 @@ def joint_frame_fits(run):
     o = run.options
     extra = bake(run.character, augmented, run.train_settings, jobs=o.jobs, cache=o.cache, progress=o.progress)
     frames = run.train_frames + augmented
-    sums = FitSums(np.vstack([run.train_features, frame_features(run.character, run.features, augmented)]),
+    sums = FitSums(np.vstack([run.train_features, sample_features(run.character, run.features, augmented)]),
                    [f.clip for f in frames], run.training.transfer.shape[1], run.order)
     for index, transfer in enumerate(in_joint_frames(run.character, frames, chain(run.training.transfer, extra.transfer))):
         sums.add(index, transfer)
@@ -125,7 +125,7 @@ def measure(name, asset, options):
     points = paper_sweep(run, truth)
     blocks = block_sweep(run, truth, run.fits, BLOCK_GRID, lambda rig, size: (block_rows(rig.mesh, size), None),
                          BLOCK_CHOICE)
-    joint_truth = to_joint_frames(run.character, run.frame_sets["held_out"], truth, np.empty_like(truth))  # E is the same there
+    joint_truth = to_joint_frames(run.character, run.sample_sets["held_out"], truth, np.empty_like(truth))  # E is the same there
     joints = block_sweep(run, joint_truth, joint_frame_fits(run), JOINT_BLOCK_GRID, joint_block_rows,
                          BLOCK_CHOICE)
 
@@ -137,7 +137,7 @@ def measure(name, asset, options):
 
     return {
         "name": "size_accuracy", "character": name, "asset": Path(asset).name,
-        "vertices": run.runtime.mesh.vertex_count, "held_out_frames": len(run.frame_sets["held_out"]),
+        "vertices": run.runtime.mesh.vertex_count, "held_out_frames": len(run.sample_sets["held_out"]),
         "ground_truth_rays": options.gt_rays, "mesh_transfer_bytes": run.runtime.mesh.vertex_count * run.order ** 2 * 4,
         "mean_transfer_error": scores.summary("mean")["error"],
         "artprt": point("artprt"), "paper": {n: point(n) for n in PAPER_POINTS},

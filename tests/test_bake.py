@@ -6,9 +6,9 @@ from scipy.spatial.transform import Rotation
 from scipy.special import eval_legendre
 
 from artprt.exporter import load_character
-from artprt.exporter.bake import (BakeSettings, FrameTracer, bake, frame_angles, hemisphere_directions,
-                                  tangent_bases, trace_frame)
-from artprt.exporter.bake_cache import BakeCache, frame_key, settings_digest
+from artprt.exporter.bake import (BakeSettings, SampleTracer, bake, frame_angles, hemisphere_directions,
+                                  tangent_bases, trace_sample)
+from artprt.exporter.bake_cache import BakeCache, sample_key, settings_digest
 from artprt.exporter.frames import ClipSpan, PoseSample, select_samples
 from artprt.exporter.metrics import transfer_error
 from artprt.runtime.sh import clamped_cosine, sh_basis, sh_rotation
@@ -66,7 +66,7 @@ def test_open_plane_is_the_clamped_cosine_lobe(directions, rays):
     normal = np.array([0.36, 0.48, 0.8])
     positions, normals, triangles = grid_plane(normal)
     settings = BakeSettings(order=6, rays=rays, directions=directions)
-    transfer = trace_frame(positions, normals, triangles, settings)
+    transfer = trace_sample(positions, normals, triangles, settings)
     # low discrepancy: an open vertex's error falls like 1/N, not 1/√N
     np.testing.assert_allclose(transfer, clamped_cosine(normals, 6), atol=8.0 / rays)
 
@@ -79,7 +79,7 @@ def test_vertices_inside_a_closed_box_see_nothing_and_its_corners_see_everything
     inner_normal = np.tile(np.ones(3) / np.sqrt(3), (3, 1))
     positions, normals, triangles = merge(
         (corners, corners / np.sqrt(3), faces), (inner, inner_normal, [[0, 1, 2]]))
-    transfer = trace_frame(positions, normals, triangles, BakeSettings(rays=256))
+    transfer = trace_sample(positions, normals, triangles, BakeSettings(rays=256))
     assert np.all(transfer[8:] == 0)
     np.testing.assert_allclose(transfer[:8], clamped_cosine(normals[:8], 4), atol=4.0 / 256)
 
@@ -95,7 +95,7 @@ def test_bottom_of_a_deep_cylinder_sees_the_analytic_cone():
                             np.stack([1 + k1, 1 + sides + k, 1 + sides + k1], 1)])
     normals = np.concatenate([[UP], -ring / radius, -ring / radius])
     settings = BakeSettings(order=6, rays=1024)
-    transfer = trace_frame(positions, normals, np.concatenate([bottom, walls]), settings)[0]
+    transfer = trace_sample(positions, normals, np.concatenate([bottom, walls]), settings)[0]
     # T_l0 = 2π K_l ∫_{cos α}^{1} z P_l(z) dz inside the cone of half-angle α; m ≠ 0 vanish
     cos_alpha = depth / np.hypot(depth, radius)
     z, w = np.polynomial.legendre.leggauss(30)
@@ -117,7 +117,7 @@ def test_vertex_under_a_half_space_occluder_matches_the_analytic_value(direction
     positions, normals, triangles = merge(centre, ground, roof)
     settings = BakeSettings(order=5, rays=1024, directions=directions)
     # the whole scene turned by R: the transfer is the upright one turned by R
-    transfer = trace_frame(positions @ turn.T, normals @ turn.T, triangles, settings)[0]
+    transfer = trace_sample(positions @ turn.T, normals @ turn.T, triangles, settings)[0]
     # the roof hides every upward direction with x > 0: the rest is the half-lobe x < 0
     d, w = hemisphere_quadrature(phi_range=(np.pi / 2, 3 * np.pi / 2))
     expected = sh_rotation(turn, 5) @ ((w * d[:, 2]) @ sh_basis(d, 5))
@@ -169,7 +169,7 @@ def test_error_falls_with_rays(sample):
 def test_same_seed_same_bytes_at_any_thread_count(sample, directions):
     frames = sample_frames(sample)
     settings = BakeSettings(rays=128, directions=directions)
-    assert len(FrameTracer(*_posed(sample, frames[0]), sample.mesh.triangles, settings).chunks) > 1
+    assert len(SampleTracer(*_posed(sample, frames[0]), sample.mesh.triangles, settings).chunks) > 1
     one = bake(sample, frames, settings, jobs=1, progress=False)
     two = bake(sample, frames, settings, jobs=2, progress=False)
     assert one.transfer.tobytes() == two.transfer.tobytes()
@@ -179,9 +179,9 @@ def test_same_seed_same_bytes_at_any_thread_count(sample, directions):
 
 
 def _posed(character, frame):
-    from artprt.exporter.bake import posed_frames
+    from artprt.exporter.bake import posed_samples
 
-    return next(posed_frames(character, [frame]))
+    return next(posed_samples(character, [frame]))
 
 
 def test_a_dask_cluster_of_two_processes_gives_the_same_bytes(sample):
@@ -283,7 +283,7 @@ def test_a_stream_holds_few_finished_frames_behind_one_still_tracing(sample, tmp
     loads, load = [], cache.load
     monkeypatch.setattr(cache, "load", lambda key, shape: loads.append(key) or load(key, shape))
     given, loaded_before_first = [], None
-    for index, _ in bake_module.BakedFrames(sample, frames, settings, jobs=1, cache=cache, progress=False):
+    for index, _ in bake_module.BakedSamples(sample, frames, settings, jobs=1, cache=cache, progress=False):
         if not given:
             loaded_before_first = len(loads) - 1  # the first frame's own look
         given.append(index)
@@ -307,16 +307,16 @@ def test_every_setting_and_every_vertex_is_in_the_cache_key(sample):
     positions, normals = _posed(sample, PoseSample("walk", 0.2))
     triangles = sample.mesh.triangles
     base = BakeSettings()
-    key = frame_key(settings_digest(base, triangles), positions, normals)
+    key = sample_key(settings_digest(base, triangles), positions, normals)
     changed = [BakeSettings(order=3), BakeSettings(rays=255), BakeSettings(seed=1),
                BakeSettings(directions="shared"), BakeSettings(offset=2e-4)]
-    keys = {frame_key(settings_digest(s, triangles), positions, normals) for s in changed}
+    keys = {sample_key(settings_digest(s, triangles), positions, normals) for s in changed}
     moved, turned = positions.copy(), normals.copy()
     moved[1234, 1] += 1e-6
     turned[3210] = turned[3210, ::-1]
-    keys |= {frame_key(settings_digest(base, triangles), moved, normals),
-             frame_key(settings_digest(base, triangles), positions, turned),
-             frame_key(settings_digest(base, triangles[::-1]), positions, normals)}
+    keys |= {sample_key(settings_digest(base, triangles), moved, normals),
+             sample_key(settings_digest(base, triangles), positions, turned),
+             sample_key(settings_digest(base, triangles[::-1]), positions, normals)}
     assert key not in keys and len(keys) == len(changed) + 3
 
 
@@ -324,7 +324,7 @@ def test_rotated_sets_turn_with_each_frame_and_shared_sets_do_not(sample):
     positions, normals = _posed(sample, PoseSample("walk", 0.2))
     for directions, differs in (("rotated", True), ("shared", False)):
         settings = BakeSettings(rays=8, directions=directions)
-        a, b, again = (FrameTracer(positions, normals, sample.mesh.triangles, settings, seed).frames
+        a, b, again = (SampleTracer(positions, normals, sample.mesh.triangles, settings, seed).frames
                        for seed in (1, 2, 1))
         assert np.array_equal(a, again) and (not np.allclose(a, b)) == differs
 

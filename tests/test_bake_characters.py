@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from artprt.exporter import load_character
-from artprt.exporter.bake import BakeSettings, bake, posed_frames
+from artprt.exporter.bake import BakeSettings, bake, posed_samples
 from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 from helpers import shared_asset
@@ -18,7 +18,7 @@ def test_transfer_agrees_with_an_independent_baker(name, clip, time):
     character = load_character(shared_asset(name))
     frame = [PoseSample(clip, time)]
     ours = bake(character, frame, BakeSettings(rays=1024), jobs=2, progress=False).transfer[0]
-    positions, normals = next(posed_frames(character, frame))
+    positions, normals = next(posed_samples(character, frame))
     vertices = np.random.default_rng(0).choice(len(positions), 600, replace=False)
     references = [monte_carlo_transfer(positions, normals, character.mesh.triangles, vertices, 4, 2048, seed=s)
                   for s in (1, 2)]

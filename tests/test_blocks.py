@@ -7,7 +7,7 @@ import pytest
 from artprt.exporter import load_character
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.blocks import BlockReduction, BlockSpectra, block_model, block_quantization_error, block_rows
-from artprt.exporter.export import frame_features
+from artprt.exporter.export import sample_features
 from artprt.exporter.fit import FitSums, LinearTransferFit, search_reduction
 from artprt.exporter.frames import parse_clip_list, select_samples
 from artprt.exporter.metrics import transfer_error, weighted_squares
@@ -23,7 +23,7 @@ SIZE = 512
 def fitted():
     source = load_character(SAMPLE_PATH)
     frames = select_samples(source, parse_clip_list("walk,wave"), fps=10.0)
-    features = frame_features(source, PoseFeatures(source.skeleton), frames)
+    features = sample_features(source, PoseFeatures(source.skeleton), frames)
     transfer = bake(source, frames, BakeSettings(rays=16), jobs=2, progress=False).transfer
     sums = FitSums(features, [f.clip for f in frames], transfer.shape[1], 4, components=6)
     for index, frame in enumerate(transfer):

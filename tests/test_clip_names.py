@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from artprt.exporter.frames import MAX_FRAMES, ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
+from artprt.exporter.frames import MAX_SAMPLES, ClipSpan, SpanError, parse_clip_list, parse_clip_span, select_samples
 from artprt.samples.playback import PlaybackError, clip_times
 
 HOSTILE_NAMES = ["Hit,Heavy", "Run@Fast", "a\\b", "ends\\", "\\@,", "x@y@1:2", "tab\there"]
@@ -50,7 +50,7 @@ def test_frames_of_a_huge_clip_are_counted_not_made():
     frames = select_samples(character, None, fps=30, max_frames=3)
     assert [f.time for f in frames] == pytest.approx([0.0, 5e6, 1e7], rel=1e-5)
     assert time.perf_counter() - start < 0.5
-    with pytest.raises(SpanError, match=f"300,000,[0-9,]+ frames at 30 fps, more than the {MAX_FRAMES:,}.*'long'"):
+    with pytest.raises(SpanError, match=f"300,000,[0-9,]+ frames at 30 fps, more than the {MAX_SAMPLES:,}.*'long'"):
         select_samples(character, None, fps=30)
     with pytest.raises(SpanError, match="too many frames to count"):
         select_samples(clips(endless=3e38), None, fps=1000, max_frames=2)

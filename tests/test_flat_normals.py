@@ -264,7 +264,7 @@ def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
     triangles' normals (benchmarks/missing_normals.py's ``posed`` choice), at a finer
     ray count and another seed: the difference is the bake's noise, where skinned rest
     normals differ by their bias (E ≈ 0.14 there)."""
-    from artprt.exporter.bake import BakeSettings, bake, posed_frames, trace_frame
+    from artprt.exporter.bake import BakeSettings, bake, posed_samples, trace_sample
     from artprt.exporter.frames import PoseSample
     from artprt.exporter.metrics import transfer_error
 
@@ -275,11 +275,11 @@ def test_fox_bake_agrees_with_a_bake_with_posed_triangle_normals():
     reference, skinned_rest = [], []
     reference_settings = BakeSettings(rays=1024, seed=1000)
     plain = replace(character, rig=type(character.rig)(character.skeleton, replace(character.mesh, flat_triangles=None)))
-    for k, ((positions, _), (_, rest_normals)) in enumerate(zip(posed_frames(character, frames),
-                                                                posed_frames(plain, frames))):
+    for k, ((positions, _), (_, rest_normals)) in enumerate(zip(posed_samples(character, frames),
+                                                                posed_samples(plain, frames))):
         posed = unit(vertex_normals(positions.astype(np.float64), triangles)).astype(np.float32)
-        reference.append(trace_frame(positions, posed, triangles, reference_settings, k))
-        skinned_rest.append(trace_frame(positions, rest_normals, triangles, BakeSettings(rays=256), k))
+        reference.append(trace_sample(positions, posed, triangles, reference_settings, k))
+        skinned_rest.append(trace_sample(positions, rest_normals, triangles, BakeSettings(rays=256), k))
     reference = np.array(reference)
     assert transfer_error(baked, reference) < 0.02  # 256-ray noise ≈ 0.0095, 1024-ray 0.0032
     assert transfer_error(np.array(skinned_rest), reference) > 0.05

@@ -15,7 +15,7 @@ import pytest
 from helpers import shared_asset
 
 from artprt.exporter import load_character
-from artprt.exporter.bake import posed_frames
+from artprt.exporter.bake import posed_samples
 from artprt.exporter.frames import PoseSample
 from artprt.exporter.gltf_import import vertex_normals
 from artprt.runtime.rig import Rig
@@ -67,7 +67,7 @@ def test_indexed_choices_agree_where_the_one_ring_moves_rigidly(tmp_path):
     for k in range(3):
         np.logical_and.at(ring_rigid, mesh.triangles[:, k], rigid)
     assert ring_rigid.sum() > 200  # enough rigid one-rings (hands, head, feet, mid-limbs) to test
-    for positions, skinned in posed_frames(character, frames_of(character)):
+    for positions, skinned in posed_samples(character, frames_of(character)):
         posed = vertex_normals(positions.astype(np.float64), mesh.triangles)
         assert np.max(degrees(skinned[ring_rigid], posed[ring_rigid])) < 0.05
 
@@ -81,7 +81,7 @@ def test_unindexed_fox_differs_only_on_triangles_spanning_joints():
     skinned_rest = replace(character, rig=Rig(character.skeleton, replace(mesh, flat_triangles=None)))
     rigid = rigid_triangles(mesh)
     largest = np.zeros(len(mesh.triangles))
-    for positions, skinned in posed_frames(skinned_rest, frames_of(character)):
+    for positions, skinned in posed_samples(skinned_rest, frames_of(character)):
         face = np.cross(*(positions[mesh.triangles[:, k]] - positions[mesh.triangles[:, 0]] for k in (1, 2)))
         angle = degrees(skinned.reshape(-1, 3, 3), face[:, None].astype(np.float64)).max(axis=1)
         largest = np.maximum(largest, angle)

@@ -7,7 +7,7 @@ import pytest
 from artprt.exporter import load_character, training
 from artprt.exporter.bake import BakeSettings, bake
 from artprt.exporter.bake_cache import BakeCache
-from artprt.exporter.export import ExportOptions, export, frame_features
+from artprt.exporter.export import ExportOptions, export, sample_features
 from artprt.exporter.fit import FitSums
 from artprt.exporter.frames import parse_clip_list, select_samples
 from artprt.exporter.joint_frames import to_joint_frames
@@ -21,7 +21,7 @@ SETTINGS = BakeSettings(rays=16)
 def sample():
     character = load_character(SAMPLE_PATH)
     frames = select_samples(character, parse_clip_list("walk,wave"), fps=8.0)
-    features = frame_features(character, PoseFeatures(character.skeleton), frames)
+    features = sample_features(character, PoseFeatures(character.skeleton), frames)
     return character, frames, features
 
 

@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 from ..format.atomic import atomic_file
 from ..preview.progress import progress_bar
 from ..runtime.sh import MAX_ORDER, rotate_sh, sh_basis
-from .bake_cache import frame_key, settings_digest
+from .bake_cache import sample_key, settings_digest
 from .frames import pose_of
 from .options import OptionError, one_of, whole
 
@@ -119,7 +119,7 @@ def _unit_normals(normals):
     return out
 
 
-class FrameTracer:
+class SampleTracer:
     """One posed frame in an Embree scene, traced in chunks of vertices.
 
     Chunks are fixed by the vertex count and the ray count alone, and any number of
@@ -181,12 +181,12 @@ class FrameTracer:
         return np.concatenate(parts)
 
 
-def trace_frame(positions, normals, triangles, settings, frame_seed=0):
+def trace_sample(positions, normals, triangles, settings, frame_seed=0):
     """Transfer ``(V, n²)`` float32 of one posed frame, its chunks one after another.
 
     A plain function of its arguments, so an executor on another machine can run it.
     """
-    tracer = FrameTracer(positions, normals, triangles, settings, frame_seed)
+    tracer = SampleTracer(positions, normals, triangles, settings, frame_seed)
     return tracer.assemble([tracer.trace(chunk) for chunk in tracer.chunks])
 
 
@@ -223,7 +223,7 @@ class BakeResult:
                      offset=np.float64(self.settings.offset))
 
 
-def posed_frames(character, frames):
+def posed_samples(character, frames):
     """Skinned positions and normals ``(V, 3)`` float32 of each frame, in its character frame."""
     rig, pose = character.rig.clone(), character.skeleton.rest_pose()
     for frame in frames:
@@ -236,7 +236,7 @@ def posed_frames(character, frames):
 
 def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, progress=True):
     """Bake ``frames`` of ``character``, reusing and filling ``cache`` (a BakeCache):
-    every frame's transfer in one array (:class:`BakedFrames` streams them instead).
+    every frame's transfer in one array (:class:`BakedSamples` streams them instead).
 
     Local threads (``jobs``) trace the chunks of a few frames at a time; an ``executor``
     (a ``concurrent.futures.Executor``, a Dask client's included) bakes whole frames
@@ -244,7 +244,7 @@ def bake(character, frames, settings, *, jobs=1, executor=None, cache=None, prog
     """
     shape = (len(frames), character.mesh.vertex_count, settings.coefficients)
     transfer = np.empty(shape, dtype=np.float32)
-    stream = BakedFrames(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
+    stream = BakedSamples(character, frames, settings, jobs=jobs, executor=executor, cache=cache, progress=progress,
                          recall=lambda index: transfer[index])
     with one_blas_thread():
         for index, frame_transfer in stream:
@@ -259,7 +259,7 @@ def one_blas_thread():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-class BakedFrames:
+class BakedSamples:
     """The frames of a bake one at a time, in their order, as ``(index, transfer (V, n²))``:
     what needs every frame once (the fit's sums) never holds them all.
 
@@ -301,8 +301,8 @@ class BakedFrames:
 
         try:
             given = 0
-            for index, (positions, normals) in enumerate(posed_frames(self.character, self.frames)):
-                key = frame_key(digest, positions, normals)
+            for index, (positions, normals) in enumerate(posed_samples(self.character, self.frames)):
+                key = sample_key(digest, positions, normals)
                 stored = None
                 if key in first_of:
                     self.repeated_frames += 1
@@ -362,7 +362,7 @@ class _ThreadedFrames:
         return bool(self.frames)
 
     def submit(self, index, key, positions, normals):
-        tracer = FrameTracer(positions, normals, self.triangles, self.settings, key_seed(key))
+        tracer = SampleTracer(positions, normals, self.triangles, self.settings, key_seed(key))
         self.frames[index] = key, tracer, [self.pool.submit(tracer.trace, c) for c in tracer.chunks]
 
     def next_done(self):
@@ -388,7 +388,7 @@ class _ExecutorFrames:
         return bool(self.futures)
 
     def submit(self, index, key, positions, normals):
-        future = self.executor.submit(trace_frame, positions, normals, self.triangles,
+        future = self.executor.submit(trace_sample, positions, normals, self.triangles,
                                       self.settings, key_seed(key))
         self.futures[future] = index, key
 

@@ -51,7 +51,7 @@ def settings_digest(settings, triangles):
     return h.digest()
 
 
-def frame_key(bake_digest, positions, normals):
+def sample_key(bake_digest, positions, normals):
     """The hex key of one posed frame."""
     h = hashlib.sha256(bake_digest)
     h.update(np.ascontiguousarray(positions, dtype=np.float32).tobytes())

@@ -100,11 +100,11 @@ class BlockSpectra:
     rows: np.ndarray
     block_size: int
     most_directions: int = max(BLOCK_POSE_GRID)  # the largest R asked for later
-    frames: np.ndarray = None  # the palette entry of each block, for a joint-frame model (stored as it is)
+    palette_entries: np.ndarray = None  # the palette entry of each block's joint frame (stored as joint_blocks/frames)
 
     @property
     def group(self):
-        return BLOCKS if self.frames is None else JOINT_BLOCKS
+        return BLOCKS if self.palette_entries is None else JOINT_BLOCKS
 
     def __post_init__(self):
         c = self.fit.shape_[1]
@@ -140,7 +140,7 @@ class BlockSpectra:
         projection[:, :r] = vt[:r].T / safe_spread[:, None]
         reduced = np.zeros((len(vertices), c, pose_directions))
         reduced[:, :, :r] = scores[:, :r].reshape(len(vertices), c, r)
-        constant = self.fit.coefficients_[vertices, :, 0] * self.root_weights * np.sqrt(self.fit.frames_)
+        constant = self.fit.coefficients_[vertices, :, 0] * self.root_weights * np.sqrt(self.fit.samples_)
         model = np.concatenate([constant[:, :, None], reduced], axis=2).reshape(len(vertices), -1)
         return model, projection, float(np.sum(squared[r:]))
 
@@ -210,7 +210,7 @@ class BlockReduction:
     def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
                  block_vertex_grid=BLOCK_VERTEX_GRID):
         self.partitions, self.pose_grid = partitions, pose_grid
-        in_joints = any(frames is not None for _, frames in partitions.values())
+        in_joints = any(entries is not None for _, entries in partitions.values())
         self.encodings = BLOCK_ENCODINGS
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size
@@ -221,8 +221,8 @@ class BlockReduction:
             self._spectra = (fit, {})
         cache = self._spectra[1]
         if block_size not in cache:
-            rows, frames = self.partitions[block_size]
-            cache[block_size] = BlockSpectra(fit, rows, block_size, max(self.block_pose_grid), frames)
+            rows, entries = self.partitions[block_size]
+            cache[block_size] = BlockSpectra(fit, rows, block_size, max(self.block_pose_grid), entries)
         return cache[block_size]
 
     def candidates(self, fits):
@@ -238,7 +238,7 @@ class BlockReduction:
                 pose_grid = [r for r in self.block_pose_grid if r <= a]
                 if not pose_grid:
                     continue
-                indices = spectra.rows.nbytes + (0 if spectra.frames is None else spectra.frames.nbytes)
+                indices = spectra.rows.nbytes + (0 if spectra.palette_entries is None else spectra.palette_entries.nbytes)
                 for r, bounds in spectra.tail_bounds(pose_grid, most).items():
                     for k in self.block_vertex_grid:
                         error = _error(fit, bounds[k])
@@ -280,7 +280,7 @@ def block_model(spectra, pose_directions, vertex_components, encodings):
     estimate the fit's CV error and the truncation (quantization not yet measured)."""
     arrays, truncation = reduce_blocks(spectra, pose_directions, vertex_components)
     layout = {"block_size": spectra.block_size, "block_count": spectra.block_count,
-              "block_pose_components": pose_directions, **({"joint_frames": True} if spectra.frames is not None else {})}
+              "block_pose_components": pose_directions, **({"joint_frames": True} if spectra.palette_entries is not None else {})}
     fit = spectra.fit
     return ReducedModel(spectra.group, arrays, dict(encodings), fit.components_, vertex_components,
                         float(np.hypot(fit.cv_error_, truncation)), truncation, fit, layout)
@@ -304,12 +304,12 @@ def reduce_blocks(spectra, pose_directions, vertex_components):
         basis[block, spectra.rows[spectra.members[block]] % s, :kept] = columns / norms
         coefficients[block, :kept] = (right[:kept] * norms[:, None]).reshape(kept, c, r + 1)
         squared += pose_tail + float(np.sum(sigma[kept:] ** 2))
-    coefficients[:, :, :, 0] /= np.sqrt(fit.frames_)
+    coefficients[:, :, :, 0] /= np.sqrt(fit.samples_)
     coefficients /= spectra.root_weights[None, None, :, None]
     arrays = {"feature_mean": fit.feature_mean_, "pose_basis": fit.pose_basis_, "projection": projection,
               "coefficients": coefficients, "basis": basis, "rows": spectra.rows}
-    if spectra.frames is not None:
-        arrays["frames"] = spectra.frames
+    if spectra.palette_entries is not None:
+        arrays["frames"] = spectra.palette_entries
     return arrays, float(np.sqrt(squared / fit.training_energy_))
 
 
@@ -322,7 +322,7 @@ def block_quantization_error(model, spectra):
     if all(model.encodings.get(n, "F32") == "F32" for n in (basis, coefficients, projection)):
         return 0.0
     decoded, arrays = model.runtime_model(), model.arrays
-    root_n = np.sqrt(spectra.fit.frames_)
+    root_n = np.sqrt(spectra.fit.samples_)
     squared = 0.0
     for block in range(spectra.block_count):
         exact = _weighted_slopes(arrays[basis][block], arrays[coefficients][block], arrays[projection][block],

@@ -24,12 +24,12 @@ from ..format.errors import ArtprtError
 from ..runtime.character import open_exported
 from ..runtime.features import PoseFeatures
 from .asset_content import check_exported_from
-from .bake import MAX_RAYS, BakeSettings, bake, posed_frames
+from .bake import MAX_RAYS, BakeSettings, bake, posed_samples
 from .baselines import (BASELINES, LABELS, PAPER_REDUCTIONS, AssetModel, Sample, fitted_baselines,
                         tune_capsule_radii)
-from .export import frame_features
+from .export import sample_features
 from .fit import FOLD_SCHEMES, Fits, FitSums
-from .frames import (MAX_FRAMES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples,
+from .frames import (MAX_SAMPLES, PoseSample, dynamic_samples, evenly_spread, pose_of, parse_clip_list, select_samples,
                      walk_samples)
 from .gltf_import import load_character
 from .metrics import coefficient_weights, transfer_error
@@ -63,13 +63,13 @@ class EvaluateOptions:
     images: bool = True
 
     def __post_init__(self):
-        self.dynamic = whole("dynamic", self.dynamic, 0, MAX_FRAMES)
+        self.dynamic = whole("dynamic", self.dynamic, 0, MAX_SAMPLES)
         self.gt_rays = whole("gt_rays", self.gt_rays, 1, MAX_RAYS)
         self.baselines = some_of("baselines", self.baselines, BASELINES)
         self.train_frames = whole("train_frames", self.train_frames, 1)
         self.max_frames = whole("max_frames", self.max_frames, 1, optional=True)
         self.seed = whole("seed", self.seed, 0)
-        self.speed_frames = whole("speed_frames", self.speed_frames, 0, MAX_FRAMES)
+        self.speed_frames = whole("speed_frames", self.speed_frames, 0, MAX_SAMPLES)
         one_of("folds", self.folds, FOLD_SCHEMES)
         self.jobs = whole("jobs", self.jobs, 1)
 
@@ -165,7 +165,7 @@ class Evaluation:
             raise EvaluationError(f"{asset}: the training clips give {len(self.train_frames)} frame(s) at "
                                   f"{self.fps:g} fps; the baselines need at least two")
         self.scored_training = evenly_spread(len(self.train_frames), options.train_frames)
-        self.frame_sets = {"training": [self.train_frames[i] for i in self.scored_training],
+        self.sample_sets = {"training": [self.train_frames[i] for i in self.scored_training],
                            "held_out": select_samples(self.character, held_spans, 30.0, max_frames=options.max_frames)
                            if held_spans else [],
                            "dynamic": dynamic_samples(self.character, self.train_frames, options.dynamic, options.seed),
@@ -187,7 +187,7 @@ class Evaluation:
         self.training = self.bake(self.train_frames, self.train_settings)
         transfer = self.training.transfer
         groups = [f.clip for f in self.train_frames]
-        self.train_features = frame_features(self.character, self.features, self.train_frames)
+        self.train_features = sample_features(self.character, self.features, self.train_frames)
         self.sums = FitSums(self.train_features, groups, transfer.shape[1], self.order)
         for index, frame_transfer in enumerate(transfer):
             self.sums.add(index, frame_transfer)
@@ -205,7 +205,7 @@ class Evaluation:
 
     def truth(self, name):
         """Ground-truth transfer ``(N, V, n²)`` of a frame set (empty when the set is)."""
-        frames = self.frame_sets[name]
+        frames = self.sample_sets[name]
         if not frames:
             return None
         return self.bake(frames, self.truth_settings).transfer
@@ -213,13 +213,13 @@ class Evaluation:
     def set_samples(self, name):
         """The samples of frame set ``name``, made once (scoring many models reuses them)."""
         if name not in self._samples:
-            self._samples[name] = list(self.samples(self.frame_sets[name]))
+            self._samples[name] = list(self.samples(self.sample_sets[name]))
         return self._samples[name]
 
     def samples(self, frames):
         """A :class:`Sample` of each frame, in order."""
         pose, rig = self.character.skeleton.rest_pose(), self.character.rig.clone()
-        for frame, (positions, normals) in zip(frames, posed_frames(self.character, frames)):
+        for frame, (positions, normals) in zip(frames, posed_samples(self.character, frames)):
             pose_of(self.character, frame, pose)
             joint_matrices = np.linalg.inv(rig.character_frame(pose)) @ rig.palette(pose)
             yield Sample(self.features.compute(pose), pose.copy(), normals, self.order, positions, joint_matrices)
@@ -227,7 +227,7 @@ class Evaluation:
     def score(self, name, truth, methods=None):
         """Scores of ``methods`` (default: all) on frame set ``name``."""
         methods = self.methods if methods is None else methods
-        frames = self.frame_sets[name]
+        frames = self.sample_sets[name]
         scores = Scores(truth.shape[1], len(frames))
         for index, kept in enumerate(self.set_samples(name)):
             sample = replace(kept)  # a copy per pass: its lobe, made once, goes when the frame is done
@@ -240,7 +240,7 @@ class Evaluation:
         """Each method's median seconds per vertex to give a frame's transfer, on up to
         ``frames`` frames of the first set scored, each on a fresh sample (nothing shared)."""
         methods = self.methods if methods is None else methods
-        name = next(n for n in ("held_out", "training") if self.frame_sets[n])
+        name = next(n for n in ("held_out", "training") if self.sample_sets[n])
         kept = self.set_samples(name)
         kept = [kept[i] for i in evenly_spread(len(kept), frames)]
         costs = {}
@@ -272,7 +272,7 @@ def evaluate(source, asset, output, options):
     if not output.parent.is_dir():
         raise EvaluationError(f"{output.parent}: no such folder")
     run = Evaluation(source, asset, options)
-    if not run.frame_sets["held_out"] and not options.dynamic:
+    if not run.sample_sets["held_out"] and not options.dynamic:
         raise EvaluationError(f"{asset}: records no held-out clips; give --clips or --dynamic")
     training = run.train()
     truths, scores = {}, {}
@@ -312,9 +312,9 @@ def summarize(run, training, truths, scores):
         "training_frames": len(run.train_frames), "training_rays": run.train_settings.rays,
         "asset_augmented_poses": run.augmented,
         "ground_truth_rays": run.truth_settings.rays, "seed": run.options.seed,
-        "frames": {name: len(frames) for name, frames in run.frame_sets.items()},
+        "frames": {name: len(frames) for name, frames in run.sample_sets.items()},
         "frame_labels": {name: [f.label or f"{f.clip} @ {f.time:g}" for f in frames]
-                         for name, frames in run.frame_sets.items()},
+                         for name, frames in run.sample_sets.items()},
         "noise": noise, "methods": methods, "capsule_radius_scales": run.capsule_scales,
         "pose_variances": run.sums.variances.tolist(),
     }

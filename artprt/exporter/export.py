@@ -10,11 +10,11 @@ from ..format import SH_CONVENTION
 from ..runtime.features import FEATURE_KINDS, PoseFeatures
 from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
-from .bake import MAX_RAYS, BakedFrames, BakeSettings, one_blas_thread
+from .bake import MAX_RAYS, BakedSamples, BakeSettings, one_blas_thread
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
 from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
                   search_reduction, sketched_error)
-from .frames import MAX_FPS, MAX_FRAMES, ClipSpan, dynamic_samples, fold_group, pose_of, select_samples
+from .frames import MAX_FPS, MAX_SAMPLES, ClipSpan, dynamic_samples, fold_group, pose_of, select_samples
 from .gltf_import import load_character
 from .joint_frames import JointFrameTurn
 from .metrics import weighted_squares
@@ -63,7 +63,7 @@ class ExportOptions:
             raise OptionError("ridge", f"must be auto or a finite number, at least 0, got {self.ridge!r}")
         one_of("features", self.features, FEATURE_KINDS)
         one_of("folds", self.folds, FOLD_SCHEMES)
-        self.augment = whole("augment", self.augment, 0, MAX_FRAMES, optional=True)
+        self.augment = whole("augment", self.augment, 0, MAX_SAMPLES, optional=True)
         one_of("layout", self.layout, LAYOUTS)
 
     @property
@@ -89,7 +89,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         frames += dynamic_samples(character, frames, augment, AUGMENT_SEED)
         held = select_samples(character, options.validate, options.fps) if options.validate else None  # fail early
         features = PoseFeatures(character.skeleton, options.features)
-        train_features = frame_features(character, features, frames)
+        train_features = sample_features(character, features, frames)
     fit_start = time.perf_counter()
     sums = FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
                    components=components_needed(options))
@@ -150,7 +150,7 @@ def model_metadata(character, options, features, settings, model, report, augmen
     }
 
 
-def frame_features(character, features, frames):
+def sample_features(character, features, frames):
     """Pose features ``(N, F)`` of each frame."""
     pose = character.skeleton.rest_pose()
     out = np.empty((len(frames), features.count))
@@ -230,12 +230,12 @@ def validation_errors(character, held, model, features, mean, options, *, jobs=1
     """E of ``model`` and of the ``mean`` transfer (character frame) on the ``held``
     frames, baked at the validation rays one frame at a time."""
     settings = BakeSettings(order=options.order, rays=options.validate_rays)
-    held_features = frame_features(character, features, held)
+    held_features = sample_features(character, features, held)
     turn = JointFrameTurn(character) if options.joint_frames else None
     model_sums, mean_sums = np.zeros(2), np.zeros(2)
     estimate = np.empty((character.mesh.vertex_count, settings.coefficients), dtype=np.float32)
     with one_blas_thread():
-        for index, truth in BakedFrames(character, held, settings, jobs=jobs, executor=executor, cache=cache,
+        for index, truth in BakedSamples(character, held, settings, jobs=jobs, executor=executor, cache=cache,
                                          progress=progress):
             mean_sums += weighted_squares(mean, truth)
             model.evaluate(held_features[index], out=estimate)

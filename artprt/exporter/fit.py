@@ -39,7 +39,7 @@ BLOCK_FOLDS = 4
 _BATCH = 32
 
 
-class FrameSums:
+class SampleSums:
     """What some training frames (``indices``, rows of the features) add to the fit's
     sums: Σ y aᵀ on the principal coordinates ``coords`` of those frames, Σ y, Σ w y²
     and each frame's CountSketch. Made by :meth:`FitSums.part` and folded wherever the
@@ -132,7 +132,7 @@ class FitSums:
     layout of the model's coefficients, column 0 free for the intercept, so the full
     model can be made in place (``LinearTransferFit.fit(sums, consume=True)``); besides
     it, a CountSketch of 2048 numbers per frame serves cross-validation. Frames may come
-    in any order (``add``), or as :class:`FrameSums` of runs of frames folded elsewhere
+    in any order (``add``), or as :class:`SampleSums` of runs of frames folded elsewhere
     (``part``, then ``merge`` in a fixed order).
     """
 
@@ -155,8 +155,8 @@ class FitSums:
         self.consumed = False
 
     def part(self, indices):
-        """Empty :class:`FrameSums` for these frames, to fold and ``merge`` back."""
-        return FrameSums(indices, self.coords[np.asarray(indices, dtype=np.int64)], self.vertex_count, self.order,
+        """Empty :class:`SampleSums` for these frames, to fold and ``merge`` back."""
+        return SampleSums(indices, self.coords[np.asarray(indices, dtype=np.int64)], self.vertex_count, self.order,
                          self.sketch_size, self.seed)
 
     components = property(lambda self: self.axes.shape[1])
@@ -181,7 +181,7 @@ class FitSums:
         return self.whole.sketch(transfer)
 
     def merge(self, other):
-        """Add ``other``'s frames (a :class:`FrameSums` of these sums, or sums of other
+        """Add ``other``'s frames (a :class:`SampleSums` of these sums, or sums of other
         rows of the same features) to these sums."""
         adopt = not isinstance(other, FitSums)  # a part's moments may be taken as they are, not the sums'
         if not adopt:
@@ -254,7 +254,7 @@ class LinearTransferFit:
         sums.consumed = in_place
         self.shape_ = (sums.vertex_count, sums.order ** 2)
         self.training_energy_ = sums.sum_yy
-        self.frames_ = sums.count
+        self.samples_ = sums.count
         self.training_features_ = sums.features  # (N, F), shared with the sums: the coordinate box
         return self
 
@@ -471,7 +471,7 @@ def vertex_spectrum(fit):
     the cut is optimal for E against the full fit's predictions.
     """
     v, c = fit.shape_
-    spread = np.sqrt(np.concatenate([[fit.frames_], fit.pose_variances_]))
+    spread = np.sqrt(np.concatenate([[fit.samples_], fit.pose_variances_]))
     column = np.sqrt(coefficient_weights(c))[:, None] * spread[None, :]
     matrix = (fit.coefficients_ * column.astype(np.float32)).reshape(v, -1)
     gram = (matrix.T @ matrix).astype(np.float64)

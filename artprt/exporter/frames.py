@@ -11,7 +11,7 @@ the frames with START ≤ t < END, where an END at the clip's end keeps t = d
 (EVALUATION.md). Comparisons allow a relative 10⁻⁶, because glTF stores times as
 float32: a 100-frame clip lasts 3.33333325 s, and its frame 100 must still count.
 Frames are counted before any is made, so a clip with a key at 10⁷ s costs nothing
-under ``max_frames``, and a selection of more than ``MAX_FRAMES`` is refused. Frames
+under ``max_frames``, and a selection of more than ``MAX_SAMPLES`` is refused. Frames
 before a clip's first key, which all repeat its pose, are dropped but the last
 (:func:`after_lead_in`).
 """
@@ -30,7 +30,7 @@ from .options import OptionError
 
 _TOLERANCE = 1e-6
 MAX_FPS = 1000.0
-MAX_FRAMES = 100_000  # frames one selection may hold: 55 minutes of clips at 30 fps
+MAX_SAMPLES = 100_000  # frames one selection may hold: 55 minutes of clips at 30 fps
 ESCAPE = re.compile(r"\\([\\@,])")  # in a clip name: \@ \, and \\ stand for @ , and \
 
 
@@ -189,7 +189,7 @@ def select_samples(character, spans, fps=30.0, stride=1, max_frames=None):
     ``stride`` keeps every stride-th frame of each span, counted from its first, so a
     clip's frames do not depend on the clips before it; ``max_frames`` then keeps that
     many, evenly spread over the list. Only the frames kept are made; more than
-    ``MAX_FRAMES`` of them is a :class:`SpanError`. An unknown clip raises the
+    ``MAX_SAMPLES`` of them is a :class:`SpanError`. An unknown clip raises the
     importer's error, which lists the clips there are.
     """
     check_frame_options(fps, stride, max_frames)
@@ -217,11 +217,11 @@ def after_lead_in(frames, clip, fps):
 
 
 def _check_frame_count(spans, counts, fps, max_frames):
-    """Refuse a selection of more than MAX_FRAMES frames before any is made."""
+    """Refuse a selection of more than MAX_SAMPLES frames before any is made."""
     total = sum(counts)
-    if min(total, max_frames or total) > MAX_FRAMES:
+    if min(total, max_frames or total) > MAX_SAMPLES:
         longest = max(range(len(counts)), key=counts.__getitem__)
-        raise SpanError(f"the clips give {total:,} frames at {fps:g} fps, more than the {MAX_FRAMES:,} one run "
+        raise SpanError(f"the clips give {total:,} frames at {fps:g} fps, more than the {MAX_SAMPLES:,} one run "
                         f"takes (clip {shown(str(spans[longest]))}: {counts[longest]:,}); choose fewer with a span "
                         "NAME@START:END, a lower fps, --stride or --max-frames")
 

@@ -156,8 +156,8 @@ def frame_images(run, truths):
     from .textures import base_color_images
 
     set_name = "held_out" if truths["held_out"] is not None else "training"
-    index = len(run.frame_sets[set_name]) // 2
-    frame = run.frame_sets[set_name][index]
+    index = len(run.sample_sets[set_name]) // 2
+    frame = run.sample_sets[set_name][index]
     truth = truths[set_name][index]
     character = run.runtime
     shaded = character.new_instances()

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..preview.progress import progress_bar
-from .bake import BakedFrames, key_seed, one_blas_thread, posed_frames, trace_frame
-from .bake_cache import frame_key, settings_digest
+from .bake import BakedSamples, key_seed, one_blas_thread, posed_samples, trace_sample
+from .bake_cache import sample_key, settings_digest
 from .joint_frames import JointFrameTurn
 from .stages import stage_clock
 
@@ -39,7 +39,7 @@ class TrainingFold:
 
 def fold_run(character, frames, part, transfers, joint_frames, times=None):
     """Fold one run's transfers (in the order of ``frames``, the run's) into ``part``
-    (``fit.FrameSums``); returns it and the run's transfer summed in the character frame."""
+    (``fit.SampleSums``); returns it and the run's transfer summed in the character frame."""
     stage = stage_clock(times)
     turn = JointFrameTurn(character) if joint_frames else None
     total = np.zeros((character.mesh.vertex_count, part.order ** 2))
@@ -61,9 +61,9 @@ def bake_and_fold_run(character, frames, part, settings, joint_frames):
     arguments, so that a cluster can run it); only the sums come back."""
     triangles = np.ascontiguousarray(character.mesh.triangles, dtype=np.int32)
     digest = settings_digest(settings, triangles)
-    transfers = (trace_frame(positions, normals, triangles, settings,
-                             key_seed(frame_key(digest, positions, normals)))
-                 for positions, normals in posed_frames(character, frames))
+    transfers = (trace_sample(positions, normals, triangles, settings,
+                             key_seed(sample_key(digest, positions, normals)))
+                 for positions, normals in posed_samples(character, frames))
     return fold_run(character, frames, part, transfers, joint_frames)
 
 
@@ -101,7 +101,7 @@ def _runs(count):
 
 def _fold_here(character, frames, runs, fold, settings, joint_frames, jobs, cache, progress, times):
     stage = stage_clock(times)
-    stream = BakedFrames(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
+    stream = BakedSamples(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
     transfers = (transfer for _, transfer in stream)
     with stage("bake"):
         for run in runs:
@@ -123,14 +123,14 @@ def _fold_on_cluster(character, frames, runs, fold, settings, joint_frames, exec
     in the cache is folded here, from the cache, when its turn comes."""
     stage = stage_clock(times)
     digest = settings_digest(settings, np.ascontiguousarray(character.mesh.triangles, dtype=np.int32))
-    keys = [frame_key(digest, p, n) for p, n in posed_frames(character, frames)] if cache is not None else None
+    keys = [sample_key(digest, p, n) for p, n in posed_samples(character, frames)] if cache is not None else None
     bar = progress_bar(len(frames), "bake and fold", "frame", enabled=progress)
     queue = deque()  # (run, its future on the cluster, or None: folded here)
 
     def merge_oldest():
         run, future = queue.popleft()
         if future is None:
-            cached = BakedFrames(character, [frames[i] for i in run], settings, cache=cache, progress=False)
+            cached = BakedSamples(character, [frames[i] for i in run], settings, cache=cache, progress=False)
             transfers = iter(cached)
             part, total = fold_run(character, [frames[i] for i in run], fold.sums.part(run),
                                    (transfer for _, transfer in transfers), joint_frames, times)

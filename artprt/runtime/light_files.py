@@ -65,7 +65,7 @@ def load_lighting(spec, order=4, suffixes=SUFFIXES):
 # pixels gains nothing, and projecting one that size takes 4 s at order 8 on a loaded
 # 2-core machine (Lighting.from_equirect: its time grows with the pixels).
 MAX_PIXELS = 2**21
-MAX_SAMPLES = 4 * MAX_PIXELS  # channel samples an EXR decodes, over all its parts
+MAX_CHANNEL_SAMPLES = 4 * MAX_PIXELS  # channel samples an EXR decodes, over all its parts
 HEADER_BYTES = 2**16  # a Radiance header (its comment lines included) fits in this
 JSON_BYTES = 2**20  # a lighting JSON of order 16 takes about 20 kB
 _RESOLUTION = re.compile(rb"[-+][XY] (\d{1,9}) [-+][XY] (\d{1,9})")
@@ -190,8 +190,8 @@ def _claim_exr(path, headers):
         width, height = (int(n) for n in high - low + 1)
         _claim_pixels(path, width, height, f"parts[{index}].dataWindow")
         samples += width * height * max(len(part.header.get("channels") or ()), 1)
-        if samples > MAX_SAMPLES:
-            raise LightSourceError(path, f"parts[{index}]", f"its parts hold more than {MAX_SAMPLES:,} channel "
+        if samples > MAX_CHANNEL_SAMPLES:
+            raise LightSourceError(path, f"parts[{index}]", f"its parts hold more than {MAX_CHANNEL_SAMPLES:,} channel "
                                                             "samples in all: more than a light image may have")
 
 

@@ -122,15 +122,15 @@ def _render(character, layout, lighting, times, camera, truth, renderer, output,
 def clip_times(duration, fps, limit=None):
     """Frame times k / fps over ``[0, duration)`` (one frame for a still clip), at most
     ``limit`` of them evenly spread. Frames are counted before any is made, so a clip
-    with a key at 10⁷ s costs nothing under a limit; more than MAX_FRAMES are refused."""
+    with a key at 10⁷ s costs nothing under a limit; more than MAX_SAMPLES are refused."""
     from math import ceil
 
-    from ..exporter.frames import MAX_FRAMES, evenly_spread
+    from ..exporter.frames import MAX_SAMPLES, evenly_spread
 
     count = max(1, ceil(duration * fps))
-    if min(count, limit or count) > MAX_FRAMES:
+    if min(count, limit or count) > MAX_SAMPLES:
         raise PlaybackError(f"the clip lasts {duration:g} s: {count:,} frames at {fps:g} fps are more than "
-                            f"{MAX_FRAMES:,}; give --max-frames or a lower --fps")
+                            f"{MAX_SAMPLES:,}; give --max-frames or a lower --fps")
     if count >= 2**53:  # frame numbers would no longer be exact
         raise PlaybackError(f"the clip lasts {duration:g} s: too many frames to count at {fps:g} fps")
     return evenly_spread(count, limit) / fps

@@ -11,7 +11,7 @@ artprt and unshadowed on that pose.
 import numpy as np
 
 from ..exporter import load_character
-from ..exporter.bake import BakeSettings, bake, posed_frames
+from ..exporter.bake import BakeSettings, bake, posed_samples
 from ..exporter.frames import PoseSample
 from ..exporter.light_sources import load_light_source
 from ..exporter.metrics import transfer_error
@@ -28,7 +28,7 @@ def still_figures(source, asset, clip, time, light, rays=256, cache=None, jobs=1
     imported = load_character(source)
     frame = PoseSample(clip, float(time))
     truth = bake(imported, [frame], BakeSettings(rays=rays), jobs=jobs, cache=cache, progress=progress).transfer[0]
-    _, normals = next(posed_frames(imported, [frame]))
+    _, normals = next(posed_samples(imported, [frame]))
     unshadowed = clamped_cosine(normals.astype(np.float64), 4).astype(np.float32)
     character = Character.load(asset)
     instance = character.new_instances()
