@@ -210,7 +210,6 @@ class BlockReduction:
     def __init__(self, partitions, pose_grid=PROJECTED_POSE_GRID, block_pose_grid=BLOCK_POSE_GRID,
                  block_vertex_grid=BLOCK_VERTEX_GRID):
         self.partitions, self.pose_grid = partitions, pose_grid
-        in_joints = any(entries is not None for _, entries in partitions.values())
         self.encodings = BLOCK_ENCODINGS
         self.block_pose_grid, self.block_vertex_grid = block_pose_grid, block_vertex_grid
         self._spectra = (None, {})  # of the latest fit, per block size

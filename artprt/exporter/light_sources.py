@@ -111,4 +111,4 @@ def _irradiance_coefficients(doc, entry, where):
         raise doc.error(f"{path}{exc.field}", exc.problem) from None
 
 
-__all__ = ["GltfError", "LightSourceError", "load_lighting"]
+__all__ = ["GltfError", "LightSourceError", "load_light_source"]
