@@ -237,7 +237,8 @@ def _parser():
     evaluate.add_argument("--gt-rays", type=int, default=1024, help="rays of the ground truth (default 1024)")
     evaluate.add_argument("--baselines", default="all",
                           help="all (default), none, or some of unshadowed,static_ao,dynamic_ao,mean,linear,"
-                               "pca_8_22,pca_15_500")
+                               "pca_8_22,pca_15_500,capsule_ao,static_ao_capsule_ao,mean_capsule_ao,"
+                               "capsule_traced,static_ao_capsule_traced,mean_capsule_traced")
     evaluate.add_argument("--train-frames", type=int, default=64,
                           help="training frames scored against ground truth, evenly spread (default 64)")
     evaluate.add_argument("--max-frames", type=int, help="score at most N held-out frames, evenly spread")
