@@ -43,3 +43,8 @@ def monte_carlo_transfer(positions, normals, triangles, vertices, order, rays, s
         open_ = scene.run(origins, d.astype(np.float32), query="OCCLUDED") == -1
         out[row] = np.pi / rays * (open_ @ scipy_real_sh(d, order))
     return out
+
+
+def energies(transfer, order):
+    """Rotation-invariant energy per band."""
+    return np.stack([np.sum(transfer[..., l * l:(l + 1) ** 2] ** 2, -1) for l in range(order)], -1)

@@ -142,11 +142,6 @@ def test_direction_sets_are_cosine_distributed_and_frames_orthonormal():
         np.testing.assert_allclose(np.linalg.det(f), 1, atol=1e-12)
 
 
-def energies(transfer, order):
-    """Rotation-invariant energy per band."""
-    return np.stack([np.sum(transfer[..., l * l:(l + 1) ** 2] ** 2, -1) for l in range(order)], -1)
-
-
 @pytest.fixture(scope="module")
 def sample():
     return load_character(SAMPLE_PATH)

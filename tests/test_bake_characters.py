@@ -9,7 +9,7 @@ from artprt.exporter.frames import PoseSample
 from artprt.exporter.metrics import transfer_error
 from helpers import shared_asset
 from sh_reference import monte_carlo_transfer
-from test_bake import energies
+from sh_reference import energies
 
 
 @pytest.mark.parametrize("name, clip, time", [

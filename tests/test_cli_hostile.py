@@ -11,21 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import HANG_GUARD_S, artprt, assert_one_line, rewritten
 from rigs import two_bone_rig, write
 
-from artprt.format import asset_bytes, read_asset
+from artprt.format import read_asset
 from artprt.samples.sample_character import SAMPLE_PATH
-from helpers import HANG_GUARD_S, artprt
-
-
-def assert_one_line(result, *fragments, code=2):
-    """The error contract: exit ``code`` and one line holding every fragment, on stderr
-    (validate lists its problems on stdout, one a line)."""
-    lines = (result.stdout if code == 1 else result.stderr).strip().splitlines()
-    assert result.returncode == code and len(lines) == 1, (result.returncode, result.stderr)
-    assert "Traceback" not in result.stderr
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def rig(tmp_path, name="bend", times=(0.0, 1.0), file="rig.glb"):
@@ -33,19 +23,6 @@ def rig(tmp_path, name="bend", times=(0.0, 1.0), file="rig.glb"):
     builder = two_bone_rig(times=times, angles_deg=np.linspace(0, 90, len(times)))
     builder.gltf.animations[0].name = name
     return write(tmp_path, builder, file)
-
-
-def rewritten(asset, path, change=None, drop_hash=False):
-    """A copy of ``asset`` with ``change(tensors)`` applied and a valid checksum."""
-    original = read_asset(asset)
-    tensors = {name: np.array(a) for name, a in original.tensors.items()}
-    if change:
-        change(tensors)
-    doc = dict(original.metadata)
-    if drop_hash:
-        doc["source"] = {"file": doc["source"]["file"]}
-    path.write_bytes(asset_bytes(tensors, doc))
-    return path
 
 
 @pytest.mark.parametrize("args, code, fragments", [

@@ -18,7 +18,7 @@ import pytest
 from PIL import Image
 
 from artprt.samples.sample_character import SAMPLE_PATH
-from test_cli_hostile import assert_one_line
+from helpers import assert_one_line
 
 ADDRESS_SPACE = 2**31  # the 2 GB bound of any input under 1 MB
 

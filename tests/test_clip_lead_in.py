@@ -8,7 +8,7 @@ import pytest
 from artprt.exporter import load_character
 from artprt.exporter.frames import ClipSpan, select_samples
 from rigs import two_bone_rig, write
-from test_cli import artprt
+from helpers import artprt
 
 FIRST_KEY = 20_000.0  # 600,000 frames of one pose at 30 fps before it, more than one run takes
 

@@ -20,8 +20,8 @@ from artprt.format.container import container_bytes
 from artprt.format.metadata import CHECKSUM_KEY, DOCUMENT_KEY, dumps
 from artprt.format.schema import match
 from artprt.samples.sample_character import SAMPLE_PATH
-from test_cli import artprt
-from test_cli_hostile import assert_one_line, rewritten
+from helpers import artprt
+from helpers import assert_one_line, rewritten
 
 MODELS = {"model": (tiny_tensors, "model/vertex_basis"), "blocks": (block_tensors, "blocks/basis"),
           "joint_blocks": (joint_block_tensors, "joint_blocks/basis")}

@@ -12,9 +12,9 @@ from artprt.exporter import GltfError, load_character
 from artprt.exporter.gltf_document import MESSAGE_LENGTH, Document
 from artprt.exporter.textures import base_color_images
 from rigs import two_bone_rig
-from test_cli import artprt
-from test_gltf_hostile import save, triangle_gltf
-from test_textures import png_bytes
+from helpers import artprt
+from gltf_files import save, triangle_gltf
+from gltf_files import png_bytes
 
 
 def textured(gltf, extension, fallback):

@@ -12,8 +12,8 @@ from artprt.exporter import GltfError, load_character
 from artprt.exporter.gltf_import import REACH
 from artprt.samples.gltf_builder import GltfBuilder
 from rigs import two_bone_rig, write
-from test_cli import artprt
-from test_gltf_hostile import save, triangle_gltf
+from helpers import artprt
+from gltf_files import save, triangle_gltf
 
 
 def refused(path, pattern):

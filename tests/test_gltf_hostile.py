@@ -13,38 +13,14 @@ import zlib
 
 import numpy as np
 import pytest
+from gltf_files import TRIANGLE, embedded, save, triangle_gltf
 
 from artprt.exporter import GltfError, load_character
 from artprt.exporter.gltf_document import IMAGE_PIXELS, MEMORY_FLOOR, MEMORY_PER_STORED_BYTE, Document
 
-TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=np.float32)
-
-
 def allocation_bound(path):
     """What reading a file may allocate: a few times the data its size lets it claim."""
     return 4 * (MEMORY_FLOOR + MEMORY_PER_STORED_BYTE * path.stat().st_size)
-
-
-def embedded(blob):
-    return "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
-
-
-def triangle_gltf(blob=TRIANGLE.tobytes()):
-    """One triangle mesh node; POSITION is accessor 0 over buffer view 0."""
-    return {
-        "asset": {"version": "2.0"},
-        "buffers": [{"byteLength": len(blob), "uri": embedded(blob)}],
-        "bufferViews": [{"buffer": 0, "byteLength": len(blob)}],
-        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
-        "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0,
-    }
-
-
-def save(tmp_path, gltf, name="case.gltf"):
-    path = tmp_path / name
-    path.write_text(gltf if isinstance(gltf, str) else json.dumps(gltf))
-    return path
 
 
 def refused(path, pattern):

@@ -10,8 +10,8 @@ on triangles whose corners are weighted differently, and are equal everywhere el
 from dataclasses import replace
 
 import numpy as np
-import pygltflib
 import pytest
+from gltf_files import without_normals
 from helpers import shared_asset
 
 from artprt.exporter import load_character
@@ -20,16 +20,6 @@ from artprt.exporter.frames import PoseSample
 from artprt.exporter.gltf_import import vertex_normals
 from artprt.runtime.rig import Rig
 from artprt.samples.sample_character import SAMPLE_PATH
-
-
-def without_normals(source, folder):
-    gltf = pygltflib.GLTF2().load(str(source))
-    for mesh in gltf.meshes:
-        for primitive in mesh.primitives:
-            primitive.attributes.NORMAL = None
-    out = folder / "no_normal.glb"
-    gltf.save_binary(str(out))
-    return out
 
 
 def unit(v):

@@ -9,7 +9,7 @@ import pygltflib
 
 from artprt.exporter import load_character
 from artprt.samples.gltf_builder import GltfBuilder
-from test_gltf_hostile import TRIANGLE, save, triangle_gltf
+from gltf_files import TRIANGLE, save, triangle_gltf
 
 
 def test_every_instance_of_a_rigid_primitive_moves_with_its_own_node(tmp_path):

@@ -13,7 +13,7 @@ from artprt.exporter.frames import select_samples
 from artprt.format import validate_asset
 from artprt.runtime.character import Character
 from artprt.samples.gltf_builder import GltfBuilder
-from test_cli import artprt
+from helpers import artprt
 
 RAYS = 16
 

@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from artprt.exporter.textures import base_color_images
-from test_textures import textured_file
+from gltf_files import textured_file
 
 # A 4 × 6 picture in eight colours, with a white and a black pixel in every row.
 COLOURS = np.array([[255, 255, 255], [0, 0, 0], [200, 30, 30], [30, 200, 30], [30, 30, 200],

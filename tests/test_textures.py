@@ -1,36 +1,14 @@
 """Base colour textures for renderers: each material's decoded image, and one error line
 for an image that cannot be read, naming it once."""
 
-import base64
-import io
-import json
-
 import numpy as np
 import pytest
+from gltf_files import png_bytes, textured_file
 
 from artprt.exporter import GltfError
 from artprt.exporter.textures import base_color_images
 
 PIXELS = np.arange(4 * 8 * 3, dtype=np.uint8).reshape(4, 8, 3)
-
-
-def png_bytes(pixels):
-    from PIL import Image
-
-    out = io.BytesIO()
-    Image.fromarray(pixels).save(out, "PNG")
-    return out.getvalue()
-
-
-def textured_file(tmp_path, image, materials=1):
-    """A .gltf whose ``materials`` all sample one texture of ``image`` (encoded bytes)."""
-    gltf = {"asset": {"version": "2.0"},
-            "images": [{"uri": "data:image/png;base64," + base64.b64encode(image).decode()}],
-            "textures": [{"source": 0}],
-            "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}] * materials}
-    path = tmp_path / "textured.gltf"
-    path.write_text(json.dumps(gltf))
-    return path
 
 
 def corrupted_pixels(data):

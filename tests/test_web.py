@@ -106,7 +106,7 @@ def flat_asset(tmp_path_factory):
     importer gives vertices of their own, and an unindexed strip), exported quickly: the
     page must un-index the quad as the importer did to find the asset's vertices."""
     from artprt.exporter.export import ExportOptions, export
-    from test_flat_normals import bend_rig
+    from rigs import bend_rig
 
     folder = tmp_path_factory.mktemp("flat_web")
     source = bend_rig(folder)

@@ -575,7 +575,7 @@ def _chunk_starts_at(raw, offset, length):
 def _parse_json(file, raw):
     try:
         gltf = json.loads(raw.decode("utf-8").rstrip(" \x00"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except ValueError as exc:  # bad UTF-8, bad JSON, an integer past Python's digit limit
         raise GltfError(file, "", f"not valid glTF JSON: {exc}") from None
     except RecursionError:
         raise GltfError(file, "", "not valid glTF JSON: nested too deeply") from None
