@@ -129,9 +129,16 @@ def _printable(text, limit=200):
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
 
 
+_LOG_LOCK = threading.Lock()
+
+
 def _log(line):
+    """One whole line on stderr: handler threads log at once, and ``print`` writes the
+    text and its newline apart, so two lines could run into one."""
     try:
-        print(f"artprt web: {line}", file=sys.stderr, flush=True)
+        with _LOG_LOCK:
+            sys.stderr.write(f"artprt web: {line}\n")
+            sys.stderr.flush()
     except (OSError, ValueError):  # stderr closed or gone: the server goes on
         pass
 
