@@ -21,10 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import ROOT, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
-
-sys.path.insert(0, str(ROOT / "tests"))
-
+from common import context, write_results  # benchmarks/ is on sys.path
 from prt_assets import model_arrays, tiny_metadata, tiny_tensors  # noqa: E402
 from prt_mutations import (CLASSES, HUGE, flip, header_span, inflate_number, probe,  # noqa: E402
                            set_header_length, splice, truncate)

@@ -18,17 +18,13 @@ JSON object and writes it to benchmarks/results/format_load.json.
 import argparse
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from common import ROOT, SHARED, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
-
-sys.path.insert(0, str(ROOT / "tests"))
-
+from common import SHARED, context, write_results  # benchmarks/ is on sys.path
 from prt_assets import model_arrays  # noqa: E402
 
 from artprt.exporter import load_character  # noqa: E402

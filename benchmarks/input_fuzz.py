@@ -25,10 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import ROOT, context, write_results  # noqa: E402  (benchmarks/ is on sys.path)
-
-sys.path.insert(0, str(ROOT / "tests"))
-
+from common import context, write_results  # benchmarks/ is on sys.path
 from prt_assets import block_tensors, tiny_metadata, tiny_tensors  # noqa: E402
 
 from artprt.exporter.bake_cache import BakeCache  # noqa: E402
