@@ -32,6 +32,13 @@ def unshadowed_radiance(character, instances, index=0):
     return character.albedo_over_pi * (lobes @ instances.world_lights[index])
 
 
+def unshadowed_transfer(character, instances, index=0):
+    """The clamped-cosine lobe of an evaluated instance's skinned normals, as transfer in
+    the character frame (the frame its transfer and ground truth are in)."""
+    rotation = instances.character_frames[index][:3, :3].astype(np.float64)  # character → scene
+    return clamped_cosine(instances.normals[index].astype(np.float64) @ rotation, character.sh_order)
+
+
 def error_colours(relative):
     """Per-vertex linear RGB of a 0 … ERROR_RANGE error on matplotlib's ``inferno``."""
     from matplotlib import colormaps

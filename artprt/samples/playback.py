@@ -14,11 +14,13 @@ import numpy as np
 
 from ..exporter.bake import MAX_RAYS
 from ..exporter.light_sources import load_light_source
+from ..exporter.metrics import transfer_error
 from ..exporter.options import OptionError, is_whole, positive, whole
 from ..exporter.textures import base_color_images
 from ..preview import PreviewError
 from ..preview.camera import MAX_CROWD, Camera, CrowdLayout, crowd_layout
-from ..preview.pictures import ERROR_SCALE_LABEL, Panels, colour_bar, exposure_for, label_grid, unshadowed_radiance
+from ..preview.pictures import (ERROR_SCALE_LABEL, Panels, colour_bar, exposure_for, label_grid, unshadowed_radiance,
+                                unshadowed_transfer)
 from ..preview.progress import progress_bar
 from ..preview.video import MAX_FPS, FrameWriter, check_output
 from ..runtime.character import open_exported
@@ -179,8 +181,9 @@ class Shading:
 
     def compare(self, instance, truth, view):
         """Top row: ground truth, artprt, unshadowed; bottom row: their error maps, for
-        one evaluated instance. Returns the image and artprt's relative RMS radiance
-        error on this frame."""
+        one evaluated instance, each labelled with its E against the truth (EVALUATION.md:
+        the same figure as the demo's caption and ``artprt evaluate``). Returns the image
+        and artprt's relative RMS radiance error on this frame, under this light."""
         radiance = instance.radiance[0]
         truth_radiance = self.character.albedo_over_pi * (truth @ instance.character_lights[0])
         unshadowed = unshadowed_radiance(self.character, instance)
@@ -190,8 +193,11 @@ class Shading:
         top = [panels.shaded(shown) for shown in (truth_radiance, radiance, unshadowed)]
         bottom = [colour_bar(top[0].shape), panels.error_map(radiance), panels.error_map(unshadowed)]
         error = np.sqrt(np.sum((radiance - truth_radiance) ** 2) / np.sum(truth_radiance ** 2))
+        artprt_e = transfer_error(self.character.transfer(instance.poses[0]), truth)
+        unshadowed_e = transfer_error(unshadowed_transfer(self.character, instance), truth)
         return label_grid([top, bottom], [["ground truth", "artprt", "unshadowed"],
-                                          [ERROR_SCALE_LABEL, f"artprt error {error:.3f}", "unshadowed error"]]), error
+                                          [ERROR_SCALE_LABEL, f"artprt E {artprt_e:.3f}",
+                                           f"unshadowed E {unshadowed_e:.3f}"]]), error
 
     def _expose(self, radiance):
         """Fix the exposure on the first frame (bright parts just below white), then hold it."""
