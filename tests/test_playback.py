@@ -89,7 +89,8 @@ def test_play_compare_puts_truth_artprt_and_unshadowed_over_their_error_maps(sam
     assert image.shape == (120, 240, 3)
     scale, artprt_map, unshadowed_map = (image[60:, c:c + 80].astype(float) for c in (0, 80, 160))
     assert scale[30, 68, 0] > 200 > scale[30, 12, 0]  # the colour bar runs from dark to bright
-    assert unshadowed_map.mean() > artprt_map.mean()  # artprt is closer to truth
+    below_labels = slice(22, None)  # a 12-pixel label from row 6: at 80 px wide it can spill into the next panel
+    assert unshadowed_map[below_labels].mean() > artprt_map[below_labels].mean()  # artprt is closer to truth
 
 
 def test_play_writes_an_mp4(sample_asset, tmp_path):
