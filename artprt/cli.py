@@ -71,7 +71,6 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 def _run(args):
     """The sub-command's exit code; whatever goes wrong with the input ends in one line."""
-    from .format.errors import ArtprtError
     from .format.files import inputs_guarded
 
     try:

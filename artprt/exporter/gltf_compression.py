@@ -17,7 +17,7 @@ import numpy as np
 DRACO = "KHR_draco_mesh_compression"
 MESHOPT = "EXT_meshopt_compression"
 DECODERS = {  # extension -> (module that decodes it, the install that brings it)
-    DRACO: ("DracoPy", "pip install DracoPy"),
+    DRACO: ("DracoPy", "pip install 'artprt[export]'"),
     MESHOPT: ("meshoptimizer", "pip install 'artprt[meshopt]'"),
 }
 MESHOPT_MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
