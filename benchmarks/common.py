@@ -67,6 +67,28 @@ def write_results(name, results):
     out.write_text(json.dumps(results, indent=2) + "\n")
 
 
+def fuzz_main(name, run, cases, description):
+    """A fuzz benchmark's command line: ``--cases`` (default ``cases``) and ``--seed``
+    cases of ``run(cases, seed, folder)`` in a scratch folder (in memory where there is
+    one), printed and written as ``name``'s results; exit 1 on any failure."""
+    import argparse
+    import tempfile
+    import time
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--cases", type=int, default=cases)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    shm = Path("/dev/shm")
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else None) as folder:
+        result = {"name": name, **run(args.cases, args.seed, folder)}
+    result.update(seconds=round(time.perf_counter() - start, 1), **context())
+    print(json.dumps(result))
+    write_results(name, result)
+    return 1 if result["failures"] else 0
+
+
 def _machine():
     return (f"{platform.machine()} {platform.processor() or platform.platform()}, "
             f"{os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}")

@@ -9,11 +9,8 @@ passes, or a case slower than a second. Prints one JSON object (cases by class a
 benchmarks/results/format_fuzz.json.
 """
 
-import argparse
-import json
 import random
 import sys
-import tempfile
 import time
 import traceback
 from collections import Counter
@@ -21,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import context, write_results  # benchmarks/ is on sys.path
+from common import fuzz_main  # benchmarks/ is on sys.path
 from prt_assets import model_arrays, tiny_metadata, tiny_tensors  # noqa: E402
 from prt_mutations import (CLASSES, HUGE, flip, header_span, inflate_number, probe,  # noqa: E402
                            set_header_length, splice, truncate)
@@ -92,20 +89,5 @@ def run(cases, seed, folder):
             "failures": len(failures), "first_failures": failures[:10]}
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=100000)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    shm = Path("/dev/shm")
-    start = time.perf_counter()
-    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else None) as folder:
-        result = {"name": "format_fuzz", **run(args.cases, args.seed, folder)}
-    result.update(seconds=round(time.perf_counter() - start, 1), **context())
-    print(json.dumps(result))
-    write_results("format_fuzz", result)
-    return 1 if result["failures"] else 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(fuzz_main("format_fuzz", run, 100000, __doc__.splitlines()[0]))

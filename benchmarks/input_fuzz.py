@@ -11,11 +11,8 @@ JSON object (cases by kind and outcome, the largest peak and time, failures) and
 it to benchmarks/results/input_fuzz.json.
 """
 
-import argparse
-import json
 import random
 import sys
-import tempfile
 import time
 import traceback
 import tracemalloc
@@ -25,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common import context, write_results  # benchmarks/ is on sys.path
+from common import fuzz_main  # benchmarks/ is on sys.path
 from prt_assets import block_tensors, tiny_metadata, tiny_tensors  # noqa: E402
 
 from artprt.exporter.bake_cache import BakeCache  # noqa: E402
@@ -172,20 +169,5 @@ def run(cases, seed, folder):
             "failures": len(failures), "first_failures": failures[:10]}
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=3000)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    shm = Path("/dev/shm")
-    start = time.perf_counter()
-    with tempfile.TemporaryDirectory(dir=shm if shm.is_dir() else None) as folder:
-        result = {"name": "input_fuzz", **run(args.cases, args.seed, folder)}
-    result.update(seconds=round(time.perf_counter() - start, 1), **context())
-    print(json.dumps(result))
-    write_results("input_fuzz", result)
-    return 1 if result["failures"] else 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(fuzz_main("input_fuzz", run, 3000, __doc__.splitlines()[0]))

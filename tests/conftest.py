@@ -40,3 +40,19 @@ def sample_blocks_asset(sample_asset):
     options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, budget_mb=0.4, augment=0)
     export(SAMPLE_PATH, path, options, jobs=2, cache=BakeCache(sample_asset[1]), progress=False)
     return path
+
+
+@pytest.fixture(scope="module")
+def character(sample_asset):
+    """The sample asset (global basis) loaded by the runtime."""
+    from artprt.runtime import Character
+
+    return Character.load(sample_asset[0])
+
+
+@pytest.fixture(scope="module")
+def blocks_character(sample_blocks_asset):
+    """The sample asset with joint blocks, loaded by the runtime."""
+    from artprt.runtime import Character
+
+    return Character.load(sample_blocks_asset)

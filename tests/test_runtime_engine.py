@@ -17,16 +17,6 @@ from artprt.runtime.threads import blas_threads, runtime_threads, set_blas_threa
 from artprt.runtime.transfer_model import BlockTransferModel
 
 
-@pytest.fixture(scope="module")
-def character(sample_asset):
-    return Character.load(sample_asset[0])
-
-
-@pytest.fixture(scope="module")
-def blocks_character(sample_blocks_asset):
-    return Character.load(sample_blocks_asset)
-
-
 def reachable(value, path="character", seen=None):
     """Every (path, part) of a character's data, depth first."""
     seen = set() if seen is None else seen

@@ -10,7 +10,6 @@ import pytest
 from scipy.ndimage import binary_dilation
 from scipy.spatial.transform import Rotation
 
-from artprt.runtime import Character
 from artprt.runtime.rig import Rig
 from artprt.runtime.character import blend_poses
 from artprt.runtime.lighting import Lighting
@@ -18,16 +17,6 @@ from artprt.runtime.render import Renderer
 from artprt.runtime.sh import rotate_sh
 from artprt.preview.camera import Camera
 from artprt.preview.pictures import unshadowed_radiance
-
-
-@pytest.fixture(scope="module")
-def character(sample_asset):
-    return Character.load(sample_asset[0])
-
-
-@pytest.fixture(scope="module")
-def blocks_character(sample_blocks_asset):
-    return Character.load(sample_blocks_asset)
 
 
 def evaluated(character, pose, light):

@@ -17,7 +17,6 @@ only when they are regular files, and external buffers only as far as ``byteLeng
 import base64
 import io
 import json
-import os
 import reprlib
 import struct
 from pathlib import Path
@@ -25,8 +24,8 @@ from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
-from ..format.container import open_regular
 from ..format.errors import ArtprtError
+from ..format.files import read_regular
 from . import gltf_compression
 from .gltf_compression import MESHOPT
 
@@ -95,7 +94,7 @@ class Document:
     def load(cls, file):
         file = Path(file)
         try:
-            raw = _read_regular_file(file)
+            raw = read_regular(file)
         except OSError as exc:
             raise GltfError(file, "", f"cannot read file: {exc.strerror or exc}") from None
         if raw[:4] == GLB_MAGIC:
@@ -246,7 +245,7 @@ class Document:
         if not target.is_relative_to(base):
             raise self.error(path, f"{shown(relative)} climbs out of the file's folder")
         try:
-            data = _read_regular_file(target, limit)
+            data = read_regular(target, limit)
         except OSError as exc:
             raise self.error(path, f"cannot read {shown(relative)} next to the file: {exc.strerror or exc}") from None
         self.stored_bytes += len(data)
@@ -505,16 +504,6 @@ def _as_float(number):
 
 def _megabytes(nbytes):
     return f"{nbytes / 2**20:.1f} MiB" if nbytes < 2**100 else f"{shown(nbytes)} bytes"
-
-
-def _read_regular_file(path, limit=None):
-    """Up to ``limit`` bytes (all by default) of a regular file (``open_regular``: anything
-    else is refused before a byte is read). No more than the file holds is asked for,
-    since a read allocates what it is asked for: a JSON's claim cannot cost memory."""
-    fd = open_regular(path)
-    with os.fdopen(fd, "rb") as stream:
-        size = os.fstat(fd).st_size
-        return stream.read(size if limit is None else min(limit, size))
 
 
 def _element_layout(dtype, shape):

@@ -22,6 +22,7 @@ from pathlib import Path
 from urllib.parse import quote, unquote, urlsplit
 
 from ..format.errors import ArtprtError
+from ..format.files import read_regular
 from .three_js import ThreeError, package_root, three_root
 
 WEB_ROOT = Path(__file__).resolve().parent / "web"
@@ -64,7 +65,7 @@ def _gltf_resources(source):
     if source.suffix.lower() != ".gltf":
         return {}
     try:
-        document = json.loads(source.read_text(encoding="utf-8"))
+        document = json.loads(read_regular(source).decode("utf-8"))
     except (OSError, ValueError) as exc:
         raise WebError(f"{source}: cannot read the glTF's JSON ({exc})") from None
     folder, files = source.parent.resolve(), {}
@@ -165,7 +166,7 @@ class _Handler(BaseHTTPRequestHandler):
             found = self.routes.find(path) if path is not None else None
             if found is not None:
                 content, kind = found
-                body = content if isinstance(content, bytes) else content.read_bytes()
+                body = content if isinstance(content, bytes) else read_regular(content, guarded=False)  # never a FIFO
         except (OSError, ValueError):  # a name the file system refuses, a file gone
             found = None
         if found is None:
