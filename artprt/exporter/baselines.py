@@ -13,13 +13,15 @@ from math import pi, sqrt
 
 import numpy as np
 
-from ..runtime.capsules import cosine_visibility, hidden_directions, hidden_transfer, sphere_directions
+from ..runtime.capsules import (cosine_visibility, hidden_directions, hidden_transfer, occluded_sh,
+                                sphere_directions)
 from ..runtime.sh import clamped_cosine, sh_basis
 from .capsules import fit_capsules
 from .fit import FitSums, LinearTransferFit, full_model, reduce_vertices
 from .metrics import transfer_error
 
 CAPSULE_BASELINES = ("capsule_ao", "static_ao_capsule_ao", "mean_capsule_ao",
+                     "capsule_sh", "static_ao_capsule_sh", "mean_capsule_sh",
                      "capsule_traced", "static_ao_capsule_traced", "mean_capsule_traced")
 BASELINES = ("unshadowed", "static_ao", "dynamic_ao", "mean", "linear", "pca_8_22", "pca_15_500") + CAPSULE_BASELINES
 TRACED_DIRECTIONS = 512  # over the whole sphere: about 256 above each vertex's horizon
@@ -29,6 +31,8 @@ LABELS = {"unshadowed": "unshadowed", "static_ao": "static AO", "dynamic_ao": "d
           "mean": "mean transfer", "linear": "linear (paper, full)", "pca_8_22": "paper PCA (8, 22)",
           "pca_15_500": "paper PCA (15, 500)", "capsule_ao": "capsule AO",
           "static_ao_capsule_ao": "static AO × capsule AO", "mean_capsule_ao": "mean transfer × capsule AO",
+          "capsule_sh": "capsule SH visibility", "static_ao_capsule_sh": "static AO × capsule SH visibility",
+          "mean_capsule_sh": "mean transfer × capsule SH visibility",
           "capsule_traced": "capsule visibility, traced",
           "static_ao_capsule_traced": "static AO × capsule visibility, traced",
           "mean_capsule_traced": "mean transfer × capsule visibility, traced", "artprt": "artprt (the asset)"}
@@ -140,6 +144,26 @@ class CapsuleAO:
         return sample.shared[key][:, None] * self.base.transfer(sample)
 
 
+class CapsuleSH:
+    """The capsules' SH visibility in closed form (``runtime.capsules.occluded_sh``):
+    what they hide of the unshadowed lobe, times ``base``'s own AO, taken off ``base``."""
+
+    components = None
+
+    def __init__(self, capsules, base, order):
+        self.capsules, self.base, self.order = capsules, base, order
+        self.model_bytes = capsules.stored_bytes + base.model_bytes
+
+    def transfer(self, sample):
+        key = ("capsule_sh", id(self.capsules))
+        if key not in sample.shared:
+            ends, radii = self.capsules.posed(sample.joint_matrices)
+            sample.shared[key] = occluded_sh(sample.positions, sample.normals, ends, radii, self.capsules.ignored,
+                                             self.order).astype(np.float32)
+        base = self.base.transfer(sample)
+        return base - ambient_occlusion(base)[..., None] * sample.shared[key]
+
+
 class CapsuleTraced:
     """The capsules' visibility traced exactly over ``directions`` spread on the sphere,
     what they hide taken off ``base`` direction by direction: the product of the two
@@ -215,6 +239,7 @@ def fitted_baselines(names, fit, features, groups, transfer, rest_transfer, mesh
         elif name in CAPSULE_BASELINES:
             base, kind = name.rsplit("_", 1)
             methods[name] = (CapsuleAO(capsules, bases[base]) if kind == "ao"
+                             else CapsuleSH(capsules, bases[base], order) if kind == "sh"
                              else CapsuleTraced(capsules, bases[base], order))
         else:
             raise ValueError(f"unknown baseline {name!r} (known: {', '.join(BASELINES)})")

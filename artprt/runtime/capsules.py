@@ -29,7 +29,7 @@ from math import pi
 
 import numpy as np
 
-from .sh import fibonacci_sphere
+from .sh import fibonacci_sphere, sh_basis
 
 _TINY = 1e-12
 
@@ -176,3 +176,49 @@ def hidden_transfer(hidden, radiance, basis):
     transfer's value in each direction: the clamped cosine for the unshadowed lobe)
     where hidden, projected with ``basis (D, n²)`` (the directions' SH, 4π / D each)."""
     return (np.where(hidden, radiance, 0.0) @ basis) * (4.0 * pi / len(basis))
+
+
+def cap_bands(cos_half_angle, order):
+    """``(..., order)``: g_l of a uniform cap of half-angle α, its band-l SH over its
+    band-0 one, so that ∫_cap Y_lm = Ω g_l Y_lm(axis) (Funk–Hecke):
+    g_l = (P_{l−1}(cos α) − P_{l+1}(cos α)) / ((2l + 1)(1 − cos α)), g_0 = 1; a small
+    cap → 1 in every band, a wide one smooths the high bands away."""
+    c = np.asarray(cos_half_angle, dtype=np.float64)
+    legendre = [np.ones_like(c), c]  # P_0, P_1, … P_order
+    for l in range(1, order):
+        legendre.append(((2 * l + 1) * c * legendre[l] - l * legendre[l - 1]) / (l + 1))
+    spread = np.maximum(1.0 - c, _TINY)
+    bands = [np.ones_like(c)] + [(legendre[l - 1] - legendre[l + 1]) / ((2 * l + 1) * spread)
+                                 for l in range(1, order)]
+    return np.stack(bands, axis=-1)
+
+
+def occluded_sh(positions, normals, ends, radii, ignored, order):
+    """SH ``(V, order²)`` of the cosine-weighted light the capsules a vertex sees take
+    from its unshadowed lobe, in closed form (no directions traced): each capsule as the
+    sphere at its point nearest the vertex, whose cosine-weighted share F is exact
+    (:func:`sphere_form_factor`) and whose shape is its cap's zonal harmonic about the
+    direction to it (:func:`cap_bands`); overlaps as capsule AO treats them, every
+    capsule's share scaled so they sum to 1 − Π(1 − F). The l = 0 row is capsule AO's
+    occlusion times the lobe's: the SH counterpart of :func:`cosine_visibility`, and the
+    one-pass form of what SH exponentiation (Ren et al. 2006) accumulates in log space."""
+    positions, normals = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
+    to_segment = nearest_on_segments(positions, ends)
+    distance = np.linalg.norm(to_segment, axis=-1)
+    ratio = distance / np.maximum(np.broadcast_to(radii, distance.shape), _TINY)
+    seen = (ratio > 1.0) & ~ignored
+    rows, columns = np.nonzero(seen)
+    direction = to_segment[rows, columns] / distance[rows, columns, None]
+    factor = sphere_form_factor(np.einsum("mk,mk->m", normals[rows], direction), ratio[rows, columns])
+    hidden = np.zeros((len(positions), order * order))
+    if not len(rows):
+        return hidden
+    sums = np.bincount(rows, weights=factor, minlength=len(positions))
+    logs = np.bincount(rows, weights=np.log1p(-np.minimum(factor, 1.0 - 1e-9)), minlength=len(positions))
+    share = np.divide(-np.expm1(logs), sums, out=np.zeros_like(sums), where=sums > 0.0)
+    cos_half = np.sqrt(np.maximum(1.0 - 1.0 / ratio[rows, columns] ** 2, 0.0))
+    band = cap_bands(cos_half, order)[:, np.repeat(np.arange(order), 2 * np.arange(order) + 1)]
+    amount = (pi * factor * share[rows])[:, None] * band * sh_basis(direction, order)
+    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    hidden[rows[starts]] = np.add.reduceat(amount, starts, axis=0)
+    return hidden
