@@ -200,6 +200,10 @@ def _parser():
                              "RobotExpressive measured the most accurate of the three within 1 MB and within one "
                              "mesh's raw transfer, on held-out clips and on poses no clip holds), vertex blocks in "
                              "the character frame, or one vertex basis for the whole mesh, as the paper")
+    export.add_argument("--prior", choices=["capsules", "none"], default="capsules",
+                        help="capsules (default): the model learns what a capsule prior of the skeleton misses, "
+                             "so that past the training poses shadows follow the bones (docs/USAGE.md); none: the "
+                             "model alone, as before")
     export.add_argument("--lambda", dest="ridge", default="auto",
                         help="ridge λ in units of the mean feature variance, or auto (default)")
     export.add_argument("--features", choices=["matrix", "quaternion", "euler"], default="matrix",
@@ -570,7 +574,7 @@ def run_export(args):
         order=args.order, rays=args.rays, validate_rays=args.validate_rays, fps=args.fps,
         pca=_pca(args.pca), budget_mb=args.budget_mb, target_error=args.target_error, ridge=_ridge(args.ridge),
         features=args.features, folds=args.folds, store_clips=not args.no_clips, augment=args.augment,
-        layout=args.layout)
+        layout=args.layout, prior=args.prior)
     cache = _cache(args)
     try:
         with _executor(args.scheduler) as executor:

@@ -84,7 +84,7 @@ def test_official_safetensors_reads_our_files(tiny):
         np.testing.assert_array_equal(loaded[name], values, err_msg=name)
     with safe_open(str(tiny), framework="numpy") as handle:
         metadata = handle.metadata()
-    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": "1.4"}  # this writer's
+    assert json.loads(metadata[DOCUMENT_KEY]) == {**tiny_metadata(), "schema_version": SCHEMA_VERSION}  # this writer's
 
 
 def test_two_writes_give_identical_bytes(tmp_path):

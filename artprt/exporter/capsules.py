@@ -18,6 +18,7 @@
 import numpy as np
 
 from ..runtime.capsules import Capsules
+from ..runtime.prior import skinned_to
 
 MIN_VERTICES = 16
 
@@ -36,11 +37,7 @@ def fit_capsules(mesh, min_vertices=MIN_VERTICES):
             ends.append(segment)
             radii.append(radius)
     joints = np.asarray(joints, dtype=np.int64)
-    skinned = mesh.weights > 0
-    ignored = np.zeros((mesh.vertex_count, len(joints)), dtype=bool)
-    for c, joint in enumerate(joints):
-        ignored[:, c] = np.any((mesh.joints == joint) & skinned, axis=1)
-    return Capsules(joints, np.reshape(ends, (-1, 2, 3)), np.asarray(radii), ignored)
+    return Capsules(joints, np.reshape(ends, (-1, 2, 3)), np.asarray(radii), skinned_to(mesh, joints))
 
 
 def _capsule_of(points):

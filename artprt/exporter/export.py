@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..format import SH_CONVENTION
+from ..format.codec import prior_tensors
 from ..runtime.features import FEATURE_KINDS, PoseFeatures
 from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
@@ -19,6 +20,7 @@ from .gltf_import import load_character
 from .joint_frames import JointFrameTurn
 from .metrics import weighted_squares
 from .options import OptionError, one_of, positive, whole
+from .prior import PriorTransfers, export_prior
 from .stages import StageTimes, stage_clock
 from .training import fold_training, fold_transfer
 
@@ -46,6 +48,7 @@ class ExportOptions:
     store_clips: bool = True
     augment: int = None  # dynamic poses made from the training frames and trained on too; None: one per frame
     layout: str = "joint-blocks"  # of the searched model: see LAYOUTS
+    prior: str = "capsules"  # the model learns what a capsule prior misses (runtime/prior.py), or "none"
 
     def __post_init__(self):
         self.order = whole("order", self.order, 1, MAX_ORDER)
@@ -65,6 +68,7 @@ class ExportOptions:
         one_of("folds", self.folds, FOLD_SCHEMES)
         self.augment = whole("augment", self.augment, 0, MAX_SAMPLES, optional=True)
         one_of("layout", self.layout, LAYOUTS)
+        one_of("prior", self.prior, PRIORS)
 
     @property
     def joint_frames(self):
@@ -75,6 +79,7 @@ class ExportOptions:
 # the searched model's layout (FORMAT.md): vertex blocks in the frames of their joints (§3.6),
 # vertex blocks in the character frame (§3.5), one vertex basis as the paper (§3.4)
 LAYOUTS = ("joint-blocks", "blocks", "global")
+PRIORS = ("capsules", "none")
 
 
 def export(source, output, options, *, jobs=1, executor=None, cache=None, progress=True):
@@ -95,8 +100,13 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
                    components=components_needed(options))
     static = static_reason(features, sums)
     options = static_options(options, static)
+    prior = None
+    if options.prior == "capsules":
+        with stage("prior"):
+            prior = export_prior(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
+    prior_transfers = None if prior is None else PriorTransfers(character, prior, options.order)
     fold = fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
-                         executor=executor, cache=cache, progress=progress, times=stage)
+                         executor=executor, cache=cache, progress=progress, times=stage, prior=prior_transfers)
     model = choose_model(sums, options, layout, stage)
     bake_seconds = stage.seconds["bake"]  # its own time: the folding between its frames is the fit's
     fit_seconds = time.perf_counter() - fit_start - bake_seconds
@@ -117,11 +127,16 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     if held is not None:
         with stage("validation"):
             validation = validation_errors(character, held, runtime_model, features, fold.mean_transfer, options,
-                                           jobs=jobs, executor=executor, cache=cache, progress=progress)
+                                           jobs=jobs, executor=executor, cache=cache, progress=progress,
+                                           prior=prior_transfers)
         report.update(validation_frames=len(held), validation_rays=options.validate_rays, **validation)
     with stage("write"):
-        metadata = model_metadata(character, options, features, settings, model, report, augment)
-        write_character_asset(character, output, model.stored(), metadata, clips=options.store_clips)
+        metadata = model_metadata(character, options, features, settings, model, report, augment, prior)
+        tensors = model.stored()
+        if prior is not None:
+            c = prior.capsules
+            tensors.update(prior_tensors(c.joints, c.ends, c.radii, prior.occlusion, character.mesh.palette_size))
+        write_character_asset(character, output, tensors, metadata, clips=options.store_clips)
     report["total_bytes"] = Path(output).stat().st_size
     report["seconds"] = round(time.perf_counter() - start, 2)
     report["stage_seconds"] = stage.rounded()
@@ -134,9 +149,10 @@ def augmented_poses(options, training_frames):
     return training_frames if options.augment is None else options.augment
 
 
-def model_metadata(character, options, features, settings, model, report, augment):
+def model_metadata(character, options, features, settings, model, report, augment, prior=None):
     """The metadata of the model: how it was made and what it measured."""
     return {
+        **({"prior": {"kind": "capsules", "capsules": prior.capsule_count}} if prior is not None else {}),
         "sh": {"order": options.order, "convention": SH_CONVENTION},
         "pose_features": {"kind": features.kind, "count": features.count},
         "fit": {"ridge": model.fit.ridge_, "pose_components": model.pose_components,
@@ -226,9 +242,10 @@ def search_layout(name, rig):
 
 
 def validation_errors(character, held, model, features, mean, options, *, jobs=1, executor=None, cache=None,
-                      progress=True):
-    """E of ``model`` and of the ``mean`` transfer (character frame) on the ``held``
-    frames, baked at the validation rays one frame at a time."""
+                      progress=True, prior=None):
+    """E of ``model`` (plus ``prior``'s transfer, ``prior.PriorTransfers``, when given)
+    and of the ``mean`` transfer (character frame) on the ``held`` frames, baked at the
+    validation rays one frame at a time."""
     settings = BakeSettings(order=options.order, rays=options.validate_rays)
     held_features = sample_features(character, features, held)
     turn = JointFrameTurn(character) if options.joint_frames else None
@@ -239,6 +256,8 @@ def validation_errors(character, held, model, features, mean, options, *, jobs=1
                                          progress=progress):
             mean_sums += weighted_squares(mean, truth)
             model.evaluate(held_features[index], out=estimate)
-            model_sums += weighted_squares(estimate, truth if turn is None else turn(held[index], truth))
+            learned = truth if prior is None else truth - prior(held[index])  # what the model is to give
+            squared, _ = weighted_squares(estimate, learned if turn is None else turn(held[index], learned))
+            model_sums += (squared, weighted_squares(truth, truth)[1])
     return {"validation_error": float(np.sqrt(model_sums[0] / max(model_sums[1], 1e-300))),
             "mean_transfer_validation_error": float(np.sqrt(mean_sums[0] / max(mean_sums[1], 1e-300)))}

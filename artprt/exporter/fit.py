@@ -54,14 +54,17 @@ class SampleSums:
         self.size = vertex_count * order * order
         self.moments = None  # (V, n², 1 + components) float32, made by the first frame
         self.sum_y = np.zeros(self.size)
-        self.sum_yy = 0.0  # Σ w y²
+        self.sum_yy = 0.0  # Σ w y² (of each frame's reference: see add)
         self.sketches = np.zeros((len(self.indices), sketch_size))
+        self.energies = np.zeros(len(self.indices))  # each frame's reference, sketched: Σ sketch²
         self.added = np.zeros(len(self.indices), dtype=bool)
         self._row = {int(index): row for row, index in enumerate(self.indices)}
         self._pending = []
 
-    def add(self, index, transfer):
-        """Frame ``index`` has this transfer ``(V, n²)``."""
+    def add(self, index, transfer, reference=None):
+        """Frame ``index`` has this transfer ``(V, n²)``. ``reference``: the whole transfer
+        when ``transfer`` is only the part a model learns (what a prior misses), so that
+        errors stay relative to the whole (E as EVALUATION.md defines it)."""
         y = np.asarray(transfer, dtype=np.float32).reshape(-1)
         if y.shape != self.sum_y.shape:
             raise ValueError(f"a frame's transfer must be {self.vertex_count} × {self.order ** 2} values")
@@ -71,10 +74,12 @@ class SampleSums:
         if self.added[row]:
             raise ValueError(f"frame {index} was added already")
         weights, _, _ = self.hashing()
+        whole = y if reference is None else np.asarray(reference, dtype=np.float32).reshape(-1)
         self.added[row] = True
         self.sum_y += y
-        self.sum_yy += float(np.dot(weights, y.astype(np.float64) ** 2))
+        self.sum_yy += float(np.dot(weights, whole.astype(np.float64) ** 2))
         self.sketches[row] = self.sketch(y)
+        self.energies[row] = float(np.sum((self.sketches[row] if reference is None else self.sketch(whole)) ** 2))
         if not self._pending:
             self._batch = np.empty((_BATCH, self.size), dtype=np.float32)  # frames waiting for one product
         self._batch[len(self._pending)] = y
@@ -165,6 +170,7 @@ class FitSums:
     sketches = property(lambda self: self.whole.sketches)
     sum_y = property(lambda self: self.whole.sum_y)
     sum_yy = property(lambda self: self.whole.sum_yy)
+    energies = property(lambda self: self.whole.energies)
 
     @property
     def moments(self):
@@ -173,9 +179,10 @@ class FitSums:
             whole.moments = np.zeros((self.vertex_count, self.order ** 2, self.components + 1), dtype=np.float32)
         return whole.moments
 
-    def add(self, index, transfer):
-        """Frame ``index`` (a row of the features) has this transfer ``(V, n²)``."""
-        self.whole.add(index, transfer)
+    def add(self, index, transfer, reference=None):
+        """Frame ``index`` (a row of the features) has this transfer ``(V, n²)`` (and
+        ``reference``: :meth:`SampleSums.add`)."""
+        self.whole.add(index, transfer, reference)
 
     def sketch(self, transfer):
         return self.whole.sketch(transfer)
@@ -202,6 +209,7 @@ class FitSums:
         whole.sum_y += part.sum_y
         whole.sum_yy += part.sum_yy
         whole.sketches[rows] = part.sketches[part.added]
+        whole.energies[rows] = part.energies[part.added]
         whole.added[rows] = True
         return self
 
@@ -242,7 +250,8 @@ class LinearTransferFit:
         self.pose_variances_ = sums.variances[:keep]
         self.pose_basis_ = sums.axes[:, :keep]
         grid = self.ridge_grid if self.ridge == "auto" else np.array([float(self.ridge)])
-        self.cv_ = cross_validate(sums.features, sums.sketches, held_out_sets(sums.groups, self.folds), keep, grid)
+        self.cv_ = cross_validate(sums.features, sums.sketches, held_out_sets(sums.groups, self.folds), keep, grid,
+                                  sums.energies)
         best = int(np.argmin(self.cv_["errors"]))
         self.ridge_ = float(grid[best])
         self.cv_error_ = float(np.sqrt(self.cv_["errors"][best]))
@@ -296,7 +305,7 @@ def sketched_error(model, sums, batch=32, most=TRAINING_ERROR_FRAMES):
         for row, estimate in zip(chosen, model.evaluate_batch(sums.features[chosen])):
             truth = sums.sketches[row]
             squared += float(np.sum((sums.sketch(estimate) - truth) ** 2))
-            energy += float(np.sum(truth ** 2))
+            energy += float(sums.energies[row])
     return float(np.sqrt(squared / max(energy, 1e-300)))
 
 
@@ -335,9 +344,10 @@ def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):
     return [block == b for b in range(blocks) if np.any(block == b)]
 
 
-def cross_validate(features, sketches, held_out, components, grid):
+def cross_validate(features, sketches, held_out, components, grid, energies=None):
     """Held-out relative squared error (E²) for every λ of ``grid`` at once, and the
-    mean transfer's E.
+    mean transfer's E, relative to the held-out frames' ``energies`` (their sketches'
+    own when None).
 
     Per fold the features' principal axes make the ridge diagonal, so the residual
     ‖E₀ − L D Z‖² = ‖E₀‖² − 2 dᵀu + dᵀ(G ∘ ZZᵀ)d is O(A²) per λ after one set of products.
@@ -365,7 +375,7 @@ def cross_validate(features, sketches, held_out, components, grid):
             d = 1.0 / np.maximum(variances + ridge * scale, 1e-300)
             errors[i] += base - 2.0 * d @ u + d @ (gram * zz) @ d
         mean_only += base
-        total += float(np.sum(sketches[held] ** 2))
+        total += float(np.sum(sketches[held] ** 2)) if energies is None else float(np.sum(energies[held]))
     total = max(total, 1e-300)
     return {"grid": np.asarray(grid), "errors": np.clip(errors / total, 0.0, None),
             "mean_transfer_error": float(np.sqrt(mean_only / total))}

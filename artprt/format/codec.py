@@ -23,6 +23,7 @@ CLIP_FIELDS = ("nodes", "interpolation", "key_offsets", "times", "values", "in_t
 BLOCK_MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "projection", "basis", "rows", "frames",
                       *RANGE_FIELDS)
 MODEL_FIELDS = ("coefficients", "feature_mean", "pose_basis", "vertex_basis", *RANGE_FIELDS)
+PRIOR_FIELDS = ("capsule_joints", "capsule_ends", "capsule_radii", "occlusion")
 
 
 def field_of(name):
@@ -166,6 +167,27 @@ def model_bytes(group, shapes, encodings):
 
 
 # -- reading ----------------------------------------------------------------------------
+
+
+def prior_tensors(joints, ends, radii, occlusion, palette_size):
+    """The ``prior/`` tensors of a capsule prior: capsule joints (palette entries),
+    segment ends ``(Q, 2, 3)`` and radii in bind space, each vertex's static occlusion
+    (float16: it only scales a term the learned model corrects)."""
+    return {"prior/capsule_joints": stored("prior/capsule_joints", joints, palette_size),
+            "prior/capsule_ends": np.asarray(ends, dtype=np.float32).reshape(-1, 2, 3),
+            "prior/capsule_radii": np.asarray(radii, dtype=np.float32),
+            "prior/occlusion": np.asarray(occlusion, dtype=np.float16)}
+
+
+def prior_arrays(tensors):
+    """The capsule prior's arrays by field (float32, int64 joints), or None when the
+    asset has none."""
+    if "prior/occlusion" not in tensors:
+        return None
+    arrays = {field: tensors[f"prior/{field}"] for field in PRIOR_FIELDS}
+    arrays["capsule_joints"] = arrays["capsule_joints"].astype(np.int64)
+    arrays["occlusion"] = arrays["occlusion"].astype(np.float32)
+    return arrays
 
 
 def mesh_arrays(tensors):

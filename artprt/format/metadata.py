@@ -9,7 +9,7 @@ import math
 import re
 from importlib.metadata import PackageNotFoundError, version
 
-SCHEMA_VERSION = "1.4"
+SCHEMA_VERSION = "1.5"
 MAJOR = 1
 DOCUMENT_KEY = "artprt"
 CHECKSUM_KEY = "artprt_sha256"

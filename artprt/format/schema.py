@@ -15,7 +15,7 @@ import numpy as np
 
 from .container import DTYPE_NAMES
 
-GROUPS = ("mesh", "skin", "skeleton", "model", "blocks", "joint_blocks", "clips")
+GROUPS = ("mesh", "skin", "skeleton", "model", "blocks", "joint_blocks", "prior", "clips")
 MODEL_GROUPS = ("model", "blocks", "joint_blocks")  # an asset holds at most one transfer model
 BLOCK_GROUPS = ("blocks", "joint_blocks")  # the same tensors; joint_blocks adds each block's frame
 REQUIRED_GROUPS = ("mesh", "skin", "skeleton")
@@ -94,6 +94,10 @@ FIELDS = [
     *(field for group in BLOCK_GROUPS for field in _block_fields(group)),
     Field("joint_blocks/frames", ("U16", "U32"), ("B",), True, "palette entry in whose frame each block's "
           "transfer lives"),
+    Field("prior/capsule_joints", ("U16", "U32"), ("Q",), True, "palette entry that carries each capsule"),
+    Field("prior/capsule_ends", ("F32",), ("Q", 2, 3), True, "each capsule's segment ends, bind space"),
+    Field("prior/capsule_radii", ("F32",), ("Q",), True, "each capsule's radius, > 0"),
+    Field("prior/occlusion", ("F32", "F16"), ("V",), True, "each vertex's static ambient occlusion, in [0, 1]"),
     Field("clips/{clip}/{path}/nodes", ("U16", "U32"), ("G",), True, "animated node of each channel"),
     Field("clips/{clip}/{path}/interpolation", ("U8",), ("G",), True, "0 STEP, 1 LINEAR, 2 CUBICSPLINE"),
     Field("clips/{clip}/{path}/key_offsets", ("U32",), ("G+1",), True, "channel c's keys are "
@@ -269,6 +273,9 @@ def check_indices(tensors, dims):
         yield from _blocks_not_empty(group, tensors, dims)
         yield from _below(f"{group}/rows", tensors, 0, None if b is None or w is None else b * w, "block slots")
     yield from _below("joint_blocks/frames", tensors, 0, p, "palette entries")
+    yield from _below("prior/capsule_joints", tensors, 0, p, "palette entries")
+    if "prior/occlusion" in tensors and not any(f"{g}/coefficients" in tensors for g in MODEL_GROUPS):
+        yield "prior/occlusion", "a capsule prior is the part of a transfer model, and there is none"
     yield from _parents(tensors.get("skeleton/parents"))
     for scope in clip_scopes(tensors):
         yield from _below(f"{scope}/nodes", tensors, 0, n, "skeleton nodes")
@@ -344,8 +351,21 @@ def check_values(tensors, dims):
         rows = tensors.get(f"{group}/rows")
         if rows is not None and len(np.unique(rows)) != len(rows):
             yield f"{group}/rows", "two vertices share a block slot"
+    yield from _values_breaking("prior/capsule_radii", tensors, lambda r: r <= 0.0, "radii must be above 0")
+    yield from _values_breaking("prior/occlusion", tensors, lambda o: (o < 0.0) | (o > 1.0),
+                                "occlusion must be within [0, 1]")
     for scope in clip_scopes(tensors):
         yield from _clip_values(scope, tensors)
+
+
+def _values_breaking(name, tensors, broken, rule):
+    """The first value of a float tensor for which ``broken`` holds, against ``rule``."""
+    a = tensors.get(name)
+    if a is None or a.size == 0 or not _finite(a):
+        return
+    wrong = np.flatnonzero(broken(a.astype(np.float64).reshape(-1)))
+    if len(wrong):
+        yield name, f"{rule}: entry {int(wrong[0])} is {float(a.reshape(-1)[wrong[0]]):.6g}"
 
 
 def _decoded_range(name, scale, offset):

@@ -29,13 +29,14 @@ from math import pi
 
 import numpy as np
 
+from .frozen import Frozen
 from .sh import fibonacci_sphere, sh_basis
 
 _TINY = 1e-12
 
 
 @dataclass
-class Capsules:
+class Capsules(Frozen):
     """Capsules in bind space and who ignores them.
 
     ``joints (C,)``: the palette index of the joint that carries each capsule;

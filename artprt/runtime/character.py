@@ -10,13 +10,14 @@ import numpy as np
 
 from ..format import read_asset
 from ..format.container import file_sha256
-from ..format.codec import mesh_arrays, renderer_arrays
+from ..format.codec import mesh_arrays, prior_arrays, renderer_arrays
 from ..format.schema import UNIT_QUATERNION
 from .clips import WRAP_MODES, Clip, ClipSet, clips_from_tensors, wrap_times
 from .features import PoseFeatures
 from .frozen import Frozen, freeze, frozen_document
 from .instances import Instances
 from .joint_frames import JointLighting, character_to_joint
+from .prior import CapsulePrior
 from .skeleton import Pose, skeleton_from_tensors
 from .sh import rotate_sh
 from .skinning import SkinnedMesh
@@ -53,8 +54,9 @@ class Character(Frozen):
     """
 
     def __init__(self, skeleton, mesh, clips, features, model, metadata, albedo=None, texcoords=None,
-                 material_index=None):
+                 material_index=None, prior=None):
         self.skeleton, self.mesh, self.clips, self.features, self.model = skeleton, mesh, dict(clips), features, model
+        self.prior = prior  # a CapsulePrior under the model, or None
         self.metadata, self.texcoords, self.material_index = frozen_document(metadata), texcoords, material_index
         self.albedo = (np.ones((mesh.vertex_count, 3), np.float32) if albedo is None
                        else np.array(albedo, dtype=np.float32))
@@ -72,8 +74,9 @@ class Character(Frozen):
         clips = {clip.name: clip for clip in clips_from_tensors(asset.tensors, doc, skeleton.rest)}
         model = model_from_tensors(asset.tensors)
         features = None if model is None else PoseFeatures(skeleton, doc["pose_features"]["kind"])
-        return cls(skeleton, SkinnedMesh(**mesh_arrays(asset.tensors)), clips, features, model, doc,
-                   **renderer_arrays(asset.tensors))
+        mesh = SkinnedMesh(**mesh_arrays(asset.tensors))
+        return cls(skeleton, mesh, clips, features, model, doc, **renderer_arrays(asset.tensors),
+                   prior=CapsulePrior.from_arrays(prior_arrays(asset.tensors), mesh))
 
     @property
     def sh_order(self):
@@ -404,6 +407,9 @@ class Character(Frozen):
         buffers = instances.vertex_buffers
         rows = buffers.radiance.transpose(1, 0, 2)  # (V, I, 3), contiguous
         self.model.radiance(instances.weights, rows, instances.model_work)
+        if self.prior is not None:  # the skeleton's part, from the skinned vertices under the world light
+            self.prior.add_radiance(buffers.positions, buffers.normals, instances.palette, instances.world_lights,
+                                    rows)
         flat = rows.reshape(len(rows), -1)
         np.multiply(flat, buffers.albedo_rows, out=flat)
         return buffers.radiance
@@ -458,11 +464,21 @@ class Character(Frozen):
         self.check_pose(pose)
         with runtime_threads():
             transfer = self.model.evaluate(self.features.compute(pose), out=out)
-            if self.model.frames is None:
-                return transfer
-            to_character = character_to_joint(self.skeleton, self.mesh, pose).transpose(0, 2, 1)
-            transfer[...] = rotate_sh(transfer, to_character[self.model.vertex_frames()], self.sh_order)
+            if self.model.frames is not None:
+                to_character = character_to_joint(self.skeleton, self.mesh, pose).transpose(0, 2, 1)
+                transfer[...] = rotate_sh(transfer, to_character[self.model.vertex_frames()], self.sh_order)
+            if self.prior is not None:
+                transfer += self.prior.transfer(*self.posed_in_character_frame(pose), self.sh_order)
         return transfer
+
+    def posed_in_character_frame(self, pose):
+        """Skinned positions and normals ``(V, 3)`` and joint matrices ``(P, 4, 4)`` of
+        ``pose`` in the character frame (an analysis call: it allocates)."""
+        matrices = self.skeleton.global_matrices(pose)
+        joints = np.linalg.inv(self.skeleton.character_frame(matrices)) @ self.mesh.palette_matrices(matrices)
+        positions, normals = (np.empty((1, self.mesh.vertex_count, 3), np.float32) for _ in range(2))
+        self.mesh.skin(joints[None], positions, normals)
+        return positions[0], normals[0], joints
 
 
 def _of(instance):
