@@ -718,6 +718,10 @@ def _print_export(report):
     rows += [("quantization", ", ".join(f"{k.split('/')[1]} {v}" for k, v in report["encodings"].items()) or "float32"),
              ("E training", f"{report['training_error']:.4f}"),
              ("E cross-validated", f"{report['cross_validation_error']:.4f}")]
+    if "held_out_clip_cv_error" in report:
+        forms = report.get("form_held_out_clip_cv_errors")
+        beside = f"  (capsule prior {forms['capsule prior']:.4f}, no prior {forms['no prior']:.4f})" if forms else ""
+        rows.append(("E cross-validated, a clip left out", f"{report['held_out_clip_cv_error']:.4f}{beside}"))
     if "validation_error" in report:
         rows.append((f"E held-out ({report['validation_frames']} frames, {report['validation_rays']} rays)",
                      f"{report['validation_error']:.4f}  (mean transfer: "

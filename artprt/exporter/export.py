@@ -13,8 +13,8 @@ from ..runtime.sh import MAX_ORDER
 from .asset_content import write_character_asset
 from .bake import MAX_RAYS, BakedSamples, BakeSettings, one_blas_thread
 from .blocks import BLOCK_SIZES, JOINT_BLOCK_SIZES, PROJECTED_POSE_GRID, BlockReduction, block_rows, joint_block_rows
-from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model, reduce_vertices,
-                  search_reduction, sketched_error)
+from .fit import (FOLD_SCHEMES, POSE_GRID, FitSums, GlobalReduction, LinearTransferFit, full_model,
+                  held_out_clip_errors, reduce_vertices, search_reduction, sketched_error)
 from .frames import MAX_FPS, MAX_SAMPLES, ClipSpan, dynamic_samples, fold_group, pose_of, select_samples
 from .gltf_import import load_character
 from .joint_frames import JointFrameTurn
@@ -96,17 +96,30 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         features = PoseFeatures(character.skeleton, options.features)
         train_features = sample_features(character, features, frames)
     fit_start = time.perf_counter()
-    sums = FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
-                   components=components_needed(options))
+
+    def new_sums():
+        return FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
+                       components=components_needed(options))
+
+    def fold_into(sums, prior):
+        transfers = None if prior is None else PriorTransfers(character, prior, options.order)
+        return fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
+                             executor=executor, cache=cache, progress=progress, times=stage, prior=transfers)
+
+    sums = new_sums()
     static = static_reason(features, sums)
     options = static_options(options, static)
     prior = None
-    if options.prior == "capsules":
+    if options.prior == "capsules" and not static:
         with stage("prior"):
             prior = export_prior(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
+    fold = fold_into(sums, prior)
+    with stage("form"):
+        forms = held_out_clip_errors(sums, options.folds)
+    if prior is not None and forms.get("whole", np.inf) < forms.get("learned", np.inf):
+        prior, sums = None, new_sums()  # held-out clips fare better without it: the model alone, refolded
+        fold = fold_into(sums, prior)
     prior_transfers = None if prior is None else PriorTransfers(character, prior, options.order)
-    fold = fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
-                         executor=executor, cache=cache, progress=progress, times=stage, prior=prior_transfers)
     model = choose_model(sums, options, layout, stage)
     bake_seconds = stage.seconds["bake"]  # its own time: the folding between its frames is the fit's
     fit_seconds = time.perf_counter() - fit_start - bake_seconds
@@ -121,6 +134,7 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         **model.describe(), "ridge": model.fit.ridge_,
         "cross_validation_error": model.fit.cv_error_, "mean_transfer_cv_error": model.fit.cv_["mean_transfer_error"],
         **({"static_transfer": static} if static else {}),
+        **held_out_clip_report(forms, prior is not None),
     }
     with stage("training error"):
         report["training_error"] = sketched_error(runtime_model, sums)
@@ -143,6 +157,16 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
     return report
 
 
+def held_out_clip_report(forms, with_prior):
+    """The held-out-clip estimates of the form chosen and of the other (``fit.held_out_clip_errors``)."""
+    if not forms:
+        return {}
+    if "whole" not in forms:
+        return {"held_out_clip_cv_error": forms["learned"]}
+    return {"held_out_clip_cv_error": forms["learned" if with_prior else "whole"], "form_held_out_clip_cv_errors":
+            {"capsule prior": forms["learned"], "no prior": forms["whole"]}}
+
+
 def augmented_poses(options, training_frames):
     """How many dynamic poses the training adds: one per clip frame unless told (the
     measurements that chose it: docs/NOTEBOOK.md, "Augmentation")."""
@@ -161,8 +185,8 @@ def model_metadata(character, options, features, settings, model, report, augmen
         "bake": {**settings.as_dict(), "fps": options.fps, "augment": augment, "augment_seed": AUGMENT_SEED},
         "training_clips": [str(s) for s in options.train or [ClipSpan(name) for name in character.clips]],
         "validation_clips": [str(s) for s in options.validate or []],
-        "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "estimated_error",
-                                          "validation_error") if k in report},
+        "errors": {k: report[k] for k in ("training_error", "cross_validation_error", "held_out_clip_cv_error",
+                                          "estimated_error", "validation_error") if k in report},
     }
 
 

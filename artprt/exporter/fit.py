@@ -57,6 +57,7 @@ class SampleSums:
         self.sum_yy = 0.0  # Σ w y² (of each frame's reference: see add)
         self.sketches = np.zeros((len(self.indices), sketch_size))
         self.energies = np.zeros(len(self.indices))  # each frame's reference, sketched: Σ sketch²
+        self.whole_sketches = None  # each frame's reference's sketch, once one differs from its transfer
         self.added = np.zeros(len(self.indices), dtype=bool)
         self._row = {int(index): row for row, index in enumerate(self.indices)}
         self._pending = []
@@ -79,7 +80,12 @@ class SampleSums:
         self.sum_y += y
         self.sum_yy += float(np.dot(weights, whole.astype(np.float64) ** 2))
         self.sketches[row] = self.sketch(y)
-        self.energies[row] = float(np.sum((self.sketches[row] if reference is None else self.sketch(whole)) ** 2))
+        whole_sketch = self.sketches[row] if reference is None else self.sketch(whole)
+        self.energies[row] = float(np.sum(whole_sketch ** 2))
+        if reference is not None:
+            if self.whole_sketches is None:
+                self.whole_sketches = np.zeros_like(self.sketches)
+            self.whole_sketches[row] = whole_sketch
         if not self._pending:
             self._batch = np.empty((_BATCH, self.size), dtype=np.float32)  # frames waiting for one product
         self._batch[len(self._pending)] = y
@@ -171,6 +177,7 @@ class FitSums:
     sum_y = property(lambda self: self.whole.sum_y)
     sum_yy = property(lambda self: self.whole.sum_yy)
     energies = property(lambda self: self.whole.energies)
+    whole_sketches = property(lambda self: self.whole.whole_sketches)
 
     @property
     def moments(self):
@@ -210,6 +217,10 @@ class FitSums:
         whole.sum_yy += part.sum_yy
         whole.sketches[rows] = part.sketches[part.added]
         whole.energies[rows] = part.energies[part.added]
+        if part.whole_sketches is not None:
+            if whole.whole_sketches is None:
+                whole.whole_sketches = np.zeros_like(whole.sketches)
+            whole.whole_sketches[rows] = part.whole_sketches[part.added]
         whole.added[rows] = True
         return self
 
@@ -315,6 +326,29 @@ def _principal_axes(centred):
     variances, axes = np.linalg.eigh(centred.T @ centred)
     order = np.argsort(variances)[::-1]
     return np.clip(variances[order], 0.0, None), axes[:, order]
+
+
+def held_out_clip_errors(sums, folds="blocks"):
+    """The held-out-clip E (one whole clip left out at a time; two clips are enough, as
+    this estimates extrapolation to an unseen clip, not λ) of the full linear model on
+    every pose axis of ``sums``, at the λ its ``folds`` choose: ``{"learned": E}`` of
+    the transfer the sums hold and, where that is what a prior misses (the sums keep the
+    whole transfer's sketches), ``{"whole": E}`` of the same model fitted to the whole
+    transfer without the prior. Empty with fewer than two clips."""
+    groups = np.asarray(sums.groups, dtype=object)
+    names = [name for name in dict.fromkeys(groups.tolist()) if name is not None]
+    if len(names) < 2:
+        return {}
+    clips = [groups == name for name in names]
+    targets = {"learned": sums.sketches, **({"whole": sums.whole_sketches} if sums.whole_sketches is not None else {})}
+    errors = {}
+    for key, sketches in targets.items():
+        tuning = cross_validate(sums.features, sketches, held_out_sets(sums.groups, folds), sums.components,
+                                RIDGE_GRID, sums.energies)
+        ridge = RIDGE_GRID[int(np.argmin(tuning["errors"]))]
+        clip = cross_validate(sums.features, sketches, clips, sums.components, np.array([ridge]), sums.energies)
+        errors[key] = float(np.sqrt(clip["errors"][0]))
+    return errors
 
 
 def held_out_sets(groups, scheme="blocks", blocks=BLOCK_FOLDS):

@@ -116,6 +116,7 @@ KEYS = {
     "pose_features.count": (False, _is_count, "a non-negative integer"),
     "fit": (False, _is_object, "an object"),
     "bake": (False, _is_object, "an object"),
+    "prior": (False, _is_object, "an object"),
     "bake.order": (False, lambda v: type(v) is int and 1 <= v <= 16, "an integer 1 .. 16"),
     "bake.rays": (False, lambda v: type(v) is int and 1 <= v <= 2**16, "an integer 1 .. 65536"),
     "bake.seed": (False, _is_count, "a non-negative integer"),
