@@ -409,7 +409,7 @@ class Character(Frozen):
         self.model.radiance(instances.weights, rows, instances.model_work)
         if self.prior is not None:  # the skeleton's part, from the skinned vertices under the world light
             self.prior.add_radiance(buffers.positions, buffers.normals, instances.palette, instances.world_lights,
-                                    rows)
+                                    rows, buffers.prior)
         flat = rows.reshape(len(rows), -1)
         np.multiply(flat, buffers.albedo_rows, out=flat)
         return buffers.radiance

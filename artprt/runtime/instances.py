@@ -173,6 +173,7 @@ class VertexBuffers:
         self.radiance = np.zeros((v, count, 3), np.float32).transpose(1, 0, 2)  # vertex-major, see Instances
         self.albedo_rows = np.tile(character.albedo_over_pi, (1, count))  # (V, I·3): radiance's layout
         self.skinning = SkinningWork(character.mesh, count)
+        self.prior = None if character.prior is None else character.prior.new_work(character.sh_order)
 
 
 ARRAYS = ("placements", "world_lights", "global_matrices", "palette", "character_frames",
