@@ -32,7 +32,8 @@ NO_ROTATION = 1e-6  # a quaternion shorter than this has no direction to normali
 class Character(Frozen):
     """A character's immutable data, loaded once and shared by threads and instances:
     ``skeleton``, ``mesh``, ``clips`` (name → :class:`Clip`, a read-only mapping), the
-    pose ``features``, the transfer ``model`` and the asset's ``metadata``; ``albedo``
+    pose ``features``, the transfer ``model``, its capsule ``prior`` (``prior.py``; None
+    when the asset has none) and the asset's ``metadata``; ``albedo``
     ``(V, 3)``, and ``texcoords`` ``(V, 2)`` and ``material_index`` ``(V,)`` for renderers
     (None when the asset has none). Every array is read-only, no attribute can be
     rebound (``frozen.py``): threads may evaluate instances of one character at once.
@@ -45,7 +46,8 @@ class Character(Frozen):
     ``sample`` (poses; ``blend`` towards a second clip or pose) → ``joint_matrices``
     (global matrices, palette, character frames) → ``pose_features`` → ``light`` (each
     block's light in its frame) → ``block_weights`` → on the CPU only: ``skin``
-    (positions, normals) and ``shade`` (radiance), which need nothing of each other.
+    (positions, normals) and ``shade`` (radiance; after ``skin`` when there is a prior,
+    which is evaluated from the skinned vertices).
     Each stage checks what it reads, and those that multiply matrices run under the
     runtime's BLAS thread policy (``threads.py``; sampling and blending use no BLAS). :meth:`evaluate` runs every stage but ``sample`` after one check
     of their inputs; :meth:`evaluate_weights` stops at the block weights, which with
@@ -398,9 +400,12 @@ class Character(Frozen):
 
     @staged
     def shade(self, instances):
-        """Stage 7 (CPU path): ``weights`` → ``radiance`` = albedo/π · Σ_k B[v, k] W[b_v, k]."""
+        """Stage 7 (CPU path): ``weights`` → ``radiance`` = albedo/π · Σ_k B[v, k] W[b_v, k];
+        with a capsule ``prior``, plus albedo/π · its transfer · ``world_lights``, from the
+        ``positions`` and ``normals`` that ``skin`` wrote and the ``palette``."""
         self._require_model()
-        self._owned(instances, ("weights", "radiance"))
+        self._owned(instances, ("weights", "radiance") + (() if self.prior is None else
+                                                          ("positions", "normals", "palette", "world_lights")))
         return self._shade(instances)
 
     def _shade(self, instances):
