@@ -25,6 +25,7 @@ scores and a future model could build on (a frame path would keep its buffers, a
 """
 
 from dataclasses import dataclass
+from functools import lru_cache
 from math import pi
 
 import numpy as np
@@ -193,32 +194,127 @@ def cap_bands(cos_half_angle, order):
     return np.stack(bands, axis=-1)
 
 
+SUB_SPHERE_SPACING = 1.5  # radii along the axis between a capsule's nearest sphere and each neighbour
+
+
 def occluded_sh(positions, normals, ends, radii, ignored, order):
     """SH ``(V, order²)`` of the cosine-weighted light the capsules a vertex sees take
-    from its unshadowed lobe, in closed form (no directions traced): each capsule as the
-    sphere at its point nearest the vertex, whose cosine-weighted share F is exact
-    (:func:`sphere_form_factor`) and whose shape is its cap's zonal harmonic about the
-    direction to it (:func:`cap_bands`); overlaps as capsule AO treats them, every
-    capsule's share scaled so they sum to 1 − Π(1 − F). The l = 0 row is capsule AO's
-    occlusion times the lobe's: the SH counterpart of :func:`cosine_visibility`, and the
-    one-pass form of what SH exponentiation (Ren et al. 2006) accumulates in log space."""
+    from its unshadowed lobe, in closed form (no directions traced).
+
+    - **A capsule as three spheres** of its radius: at the segment's point nearest the
+      vertex and 1.5 radii either way along it (clamped to the segment). A neighbour
+      counts for the share of its disc outside the nearest one's as the vertex sees them
+      side by side (the axis foreshortened), so an end-on capsule is one sphere and a
+      long one beside the vertex covers more than its nearest sphere does.
+    - **Each sphere's share** F of the cosine-weighted hemisphere is exact
+      (:func:`sphere_form_factor`); its shape is the exact SH of the clamped cosine over
+      its cap (:func:`_cosine_cap_sh`), a cap straddling the horizon replaced by the cap
+      spanning its part above it, scaled to carry πF.
+    - **Overlaps**: a capsule's share is the sum of its spheres' (≤ 1); the capsules'
+      union is taken halfway between the product rule, 1 − Π(1 − F) (independent
+      occluders, capsule AO's), and the largest share (nested ones): neighbouring bones
+      hide the same sky more often than independent occluders would. Every capsule's
+      SH is scaled so the shares sum to that union: the l = 0 row is the union times the
+      lobe's, and for one sphere it is capsule AO's occlusion times the lobe's.
+
+    Against exact tracing (``benchmarks/capsule_sh.py``) this halves the error of the
+    form with one sphere per capsule and a uniform cap about the direction to it; the
+    product rule alone, sub-spheres of fixed weights, a p-norm union and a cap not
+    clipped at the horizon each did worse. One pass over the capsules, a few
+    harmonics each, then one fixed (order², (order + 1)²) product per vertex.
+    """
     positions, normals = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
-    to_segment = nearest_on_segments(positions, ends)
-    distance = np.linalg.norm(to_segment, axis=-1)
-    ratio = distance / np.maximum(np.broadcast_to(radii, distance.shape), _TINY)
-    seen = (ratio > 1.0) & ~ignored
-    rows, columns = np.nonzero(seen)
-    direction = to_segment[rows, columns] / distance[rows, columns, None]
-    factor = sphere_form_factor(np.einsum("mk,mk->m", normals[rows], direction), ratio[rows, columns])
     hidden = np.zeros((len(positions), order * order))
-    if not len(rows):
+    to_segment = nearest_on_segments(positions, ends)
+    pairs = (np.einsum("vck,vck->vc", to_segment, to_segment) > radii ** 2) & ~ignored
+    pair_rows, pair_columns = np.nonzero(pairs)  # each vertex with each capsule it sees, outside it
+    centres, weights = _sub_spheres(positions[pair_rows] - ends[pair_columns, 0],
+                                    ends[pair_columns, 1] - ends[pair_columns, 0], radii[pair_columns])
+    distance = np.linalg.norm(centres, axis=-1)  # (M, 3)
+    ratio = distance / radii[pair_columns, None]
+    pair, sphere = np.nonzero((weights > 0.0) & (ratio > 1.0))
+    direction = centres[pair, sphere] / distance[pair, sphere, None]
+    cosine = np.einsum("mk,mk->m", normals[pair_rows[pair]], direction)
+    factor = sphere_form_factor(cosine, ratio[pair, sphere]) * weights[pair, sphere]
+    lit = factor > 0.0  # spheres below the horizon take nothing
+    pair, sphere, direction, cosine, factor = pair[lit], sphere[lit], direction[lit], cosine[lit], factor[lit]
+    if not len(pair):
         return hidden
-    sums = np.bincount(rows, weights=factor, minlength=len(positions))
-    logs = np.bincount(rows, weights=np.log1p(-np.minimum(factor, 1.0 - 1e-9)), minlength=len(positions))
-    share = np.divide(-np.expm1(logs), sums, out=np.zeros_like(sums), where=sums > 0.0)
-    cos_half = np.sqrt(np.maximum(1.0 - 1.0 / ratio[rows, columns] ** 2, 0.0))
-    band = cap_bands(cos_half, order)[:, np.repeat(np.arange(order), 2 * np.arange(order) + 1)]
-    amount = (pi * factor * share[rows])[:, None] * band * sh_basis(direction, order)
+    spheres_sum = np.bincount(pair, weights=factor, minlength=len(pair_rows))
+    covered = np.minimum(spheres_sum, 1.0 - 1e-9)  # each capsule's share
+    total = np.bincount(pair_rows, weights=covered, minlength=len(positions))
+    largest = np.zeros(len(positions))
+    np.maximum.at(largest, pair_rows, covered)
+    union = 0.5 * (-np.expm1(np.bincount(pair_rows, weights=np.log1p(-covered), minlength=len(positions))) + largest)
+    scale = np.divide(union, total, out=np.zeros_like(total), where=total > 0.0)[pair_rows] * covered \
+        / np.maximum(spheres_sum, _TINY)
+    rows = pair_rows[pair]
+    caps = _cosine_cap_sh(normals[rows], direction, cosine, ratio[pair, sphere], order)
+    amount = (pi * factor * scale[pair])[:, None] * caps
     starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
-    hidden[rows[starts]] = np.add.reduceat(amount, starts, axis=0)
+    sums = np.add.reduceat(amount, starts, axis=0)  # (·, (order + 1)²): the caps' SH, one band beyond
+    hidden[rows[starts]] = np.einsum("vi,ikl,vl->vk", normals[rows[starts]], _times_direction(order), sums)
     return hidden
+
+
+def _sub_spheres(offset, axis, radii):
+    """Centres ``(M, 3, 3)`` of a capsule's three spheres relative to a vertex (the
+    nearest point first), from ``offset (M, 3)`` = the vertex − its segment's start,
+    the segment's ``axis (M, 3)`` (end − start) and ``radii (M,)``; and their weights
+    ``(M, 3)``: 1 for the nearest; for a neighbour the share of its disc outside the
+    nearest one's, both of the radius, at their spacing across the line of sight, or 0
+    where the segment runs on less than half the spacing that way (the nearest sphere is
+    then its end, and what lies beyond is the next bone's)."""
+    length = np.sqrt(np.maximum(np.einsum("mk,mk->m", axis, axis), _TINY))
+    unit = axis / length[:, None]
+    nearest = np.clip(np.einsum("mk,mk->m", offset, unit), 0.0, length)
+    steps = nearest[:, None] + np.array([0.0, -1.0, 1.0]) * SUB_SPHERE_SPACING * radii[:, None]
+    steps = np.clip(steps, 0.0, length[:, None])
+    centres = steps[..., None] * unit[:, None, :] - offset[:, None, :]
+    sight = centres[:, 0] / np.maximum(np.linalg.norm(centres[:, 0], axis=-1, keepdims=True), _TINY)
+    across = np.sqrt(np.maximum(1.0 - np.einsum("mk,mk->m", sight, unit) ** 2, 0.0))
+    gap = np.abs(steps - nearest[:, None])
+    half_gap = np.minimum(gap * across[:, None] / (2.0 * radii[:, None]), 1.0)
+    lens = (2.0 * np.arccos(half_gap) - 2.0 * half_gap * np.sqrt(1.0 - half_gap ** 2)) / pi  # of a disc's area
+    weights = np.where(gap > 0.5 * SUB_SPHERE_SPACING * radii[:, None], 1.0 - lens, 0.0)
+    weights[:, 0] = 1.0
+    return centres, weights
+
+
+def _cosine_cap_sh(normals, directions, cosine, distance_ratio, order):
+    """``(M, (order + 1)²)``: the SH of a sphere's cap, to bands ``order``, scaled so that
+    :func:`_times_direction` with the normal turns it into the SH (to ``order`` − 1) of
+    max(0, n·ω) over the cap per unit of its cosine-weighted integral. Exact for a cap
+    above the horizon (there the clamped cosine is n·ω, a band-1 function); a cap across
+    it is first replaced by the cap spanning its part above (same azimuth)."""
+    sin_half = np.minimum(1.0 / distance_ratio, 1.0)
+    cos_half, lifted = np.sqrt(1.0 - sin_half ** 2), cosine.copy()  # lifted: n·axis of the cap used
+    across = np.flatnonzero(cosine < sin_half)
+    if len(across):
+        half, elevation = np.arcsin(sin_half[across]), np.arcsin(np.clip(cosine[across], -1.0, 1.0))
+        low, high = np.maximum(elevation - half, 0.0), elevation + half
+        tangent = directions[across] - cosine[across, None] * normals[across]
+        tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), _TINY)
+        middle = (low + high) / 2
+        lifted[across] = np.sin(middle)
+        directions = directions.copy()
+        directions[across] = np.cos(middle)[:, None] * tangent + lifted[across, None] * normals[across]
+        cos_half[across] = np.cos((high - low) / 2)
+    per_cosine = 1.0 / np.maximum(lifted * (1.0 + cos_half) / 2.0, _TINY)  # over the cap's mean of n·ω
+    bands = np.repeat(cap_bands(cos_half, order + 1) * per_cosine[:, None], 2 * np.arange(order + 1) + 1, axis=1)
+    return bands * sh_basis(directions, order + 1)
+
+
+@lru_cache(maxsize=None)
+def _times_direction(order):
+    """``(3, order², (order + 1)²)``: ∫ ω_i Y_k Y_K dω, so that the SH (to ``order`` − 1) of
+    (n·ω)·f is Σ_i n_i [i] @ f's SH (to ``order``). Gauss–Legendre in z by even steps in
+    φ: exact for these polynomials."""
+    nodes, node_weights = np.polynomial.legendre.leggauss(order + 3)
+    steps = 4 * order + 4
+    phi = 2 * pi * np.arange(steps) / steps
+    z, phi = np.repeat(nodes, steps), np.tile(phi, len(nodes))
+    rim = np.sqrt(1.0 - z * z)
+    points = np.stack([rim * np.cos(phi), rim * np.sin(phi), z], axis=-1)
+    weights = np.repeat(node_weights, steps) * 2 * pi / steps
+    return np.einsum("q,qi,qk,ql->ikl", weights, points, sh_basis(points, order), sh_basis(points, order + 1))
