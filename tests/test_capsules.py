@@ -1,5 +1,6 @@
 """Capsule occluders: the form factor against ray counting, the exact trace against
-Embree on a tessellated capsule, the fit against a known cylinder, posing."""
+Embree on a tessellated capsule, the closed form against the exact trace, the fit
+against a known cylinder, posing."""
 
 from math import pi
 
@@ -10,8 +11,8 @@ from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from artprt.exporter.capsules import fit_capsules
-from artprt.runtime.capsules import (Capsules, cosine_visibility, hidden_directions, hidden_transfer,
-                                     sphere_directions, sphere_form_factor)
+from artprt.runtime.capsules import (Capsules, cap_bands, cosine_visibility, hidden_directions, hidden_transfer,
+                                     occluded_sh, sphere_directions, sphere_form_factor)
 from artprt.runtime.sh import clamped_cosine, sh_basis
 from artprt.runtime.skinning import SkinnedMesh
 
@@ -102,6 +103,65 @@ def test_traced_sphere_projects_to_the_form_factor_and_an_open_vertex_to_the_lob
         assert taken[0, 0] / lobe[0, 0] == pytest.approx(cover[0], abs=4e-3)
     far = one_capsule((0, 0, -3), (0, 0, -2), 0.5)  # below the horizon
     assert not hidden_directions(np.zeros((1, 3)), normal, *far, directions).any()
+
+
+def traced_sh(normal, ends, radii, ignored, count=65536):
+    """What the capsules hide of a vertex at the origin's lobe, traced over ``count`` directions."""
+    directions = sphere_directions(count)
+    hidden = hidden_directions(np.zeros((1, 3)), normal, ends, radii, ignored, directions)
+    return hidden_transfer(hidden, np.maximum(normal @ directions.T, 0), sh_basis(directions, 4))[0]
+
+
+def uniform_cap_sh(normal, centre, radius):
+    """The first closed form's one sphere: its exact share, a uniform cap about its direction."""
+    distance = np.linalg.norm(centre)
+    factor = sphere_form_factor(np.array([normal[0] @ centre / distance]), np.array([distance / radius]))
+    bands = cap_bands(np.sqrt(1 - (radius / distance) ** 2), 4)[np.repeat(np.arange(4), 2 * np.arange(4) + 1)]
+    return pi * factor[0] * bands * sh_basis(centre / distance, 4)
+
+
+@pytest.mark.parametrize("angle, distance", [(0, 1.1), (20, 1.5), (50, 3.0), (70, 1.3), (85, 3.0), (100, 2.0)])
+def test_closed_form_of_one_sphere_is_exact_above_the_horizon_and_capsule_ao_in_band_0(angle, distance):
+    """Above the horizon the clamped cosine is n·ω, so the cap's SH is exact; a cap across
+    it is clipped, closer to the trace than a uniform cap about the sphere's direction."""
+    theta, normal = np.radians(angle), np.array([[0.0, 0.0, 1.0]])
+    centre = distance * np.array([np.sin(theta), 0.0, np.cos(theta)])
+    ends, radii, ignored = one_capsule(centre, centre, 1.0)
+    ours = occluded_sh(np.zeros((1, 3)), normal, ends, radii, ignored, 4)[0]
+    traced = traced_sh(normal, ends, radii, ignored)
+    occlusion = 1 - cosine_visibility(np.zeros((1, 3)), normal, ends, radii, ignored)[0]
+    assert ours[0] == pytest.approx(occlusion * clamped_cosine(normal, 4)[0, 0], rel=1e-9)
+    miss = np.linalg.norm(ours - traced) / np.linalg.norm(traced)
+    if np.cos(theta) >= 1 / distance:  # wholly above the horizon
+        assert miss < 3e-3
+    else:
+        assert miss < 0.2
+        assert miss < np.linalg.norm(uniform_cap_sh(normal, centre, 1.0) - traced) / np.linalg.norm(traced)
+
+
+@pytest.mark.parametrize("tilt", [0, 60])
+def test_closed_form_covers_a_long_capsule_beside_a_vertex_more_nearly_than_its_nearest_sphere(tilt):
+    normal = np.array([[np.sin(np.radians(tilt)), 0.0, np.cos(np.radians(tilt))]])
+    ends, radii, ignored = one_capsule((-3, 0, 1.0), (3, 0, 1.0), 0.5)
+    ours = occluded_sh(np.zeros((1, 3)), normal, ends, radii, ignored, 4)[0]
+    traced = traced_sh(normal, ends, radii, ignored)
+    nearest = uniform_cap_sh(normal, np.array([0.0, 0.0, 1.0]), 0.5)
+    assert nearest[0] < 0.55 * traced[0] < 0.8 * ours[0] <= 0.8 * traced[0]  # the nearest sphere covers half
+    assert np.linalg.norm(ours - traced) < 0.5 * np.linalg.norm(nearest - traced)
+
+
+def test_closed_form_ignores_what_capsule_ao_ignores_and_takes_overlaps_between_nested_and_independent():
+    normal, position = np.array([[0.0, 0.0, 1.0]]), np.zeros((1, 3))
+    ends, radii, ignored = one_capsule((0.5, 0, 1.2), (0.5, 0, 1.2), 0.6)
+    assert not occluded_sh(position, normal, ends, radii, ~ignored, 4).any()  # its own bone's
+    assert not occluded_sh(np.array([[0.5, 0, 1.0]]), normal, ends, radii, ignored, 4).any()  # inside it
+    assert not occluded_sh(position, normal, ends[:0], radii[:0], ignored[:, :0], 4).any()  # none
+    share = 1 - cosine_visibility(position, normal, ends, radii, ignored)[0]
+    twice = occluded_sh(position, normal, np.concatenate([ends, ends]), np.r_[radii, radii],
+                        np.zeros((1, 2), bool), 4)[0]
+    once = occluded_sh(position, normal, ends, radii, ignored, 4)[0]
+    union = (1 - (1 - share) ** 2 + share) / 2  # halfway between the product rule and the larger
+    assert twice == pytest.approx(once * union / share, rel=1e-9)
 
 
 def cylinder_mesh(radius=0.5, half_length=2.0, count=4000, seed=0):

@@ -194,40 +194,44 @@ def cap_bands(cos_half_angle, order):
     return np.stack(bands, axis=-1)
 
 
-SUB_SPHERE_SPACING = 1.5  # radii along the axis between a capsule's nearest sphere and each neighbour
+_NEIGHBOUR_SPACING = 1.5  # radii along the axis between a capsule's nearest sphere and each neighbour
 
 
 def occluded_sh(positions, normals, ends, radii, ignored, order):
     """SH ``(V, order²)`` of the cosine-weighted light the capsules a vertex sees take
     from its unshadowed lobe, in closed form (no directions traced).
 
-    - **A capsule as three spheres** of its radius: at the segment's point nearest the
-      vertex and 1.5 radii either way along it (clamped to the segment). A neighbour
-      counts for the share of its disc outside the nearest one's as the vertex sees them
-      side by side (the axis foreshortened), so an end-on capsule is one sphere and a
-      long one beside the vertex covers more than its nearest sphere does.
+    - **A capsule as up to three spheres** of its radius: at the segment's point nearest
+      the vertex, and 1.5 radii either way along it (clamped to the segment). A
+      neighbour counts for the share of its disc outside the nearest one's, as the
+      vertex sees the two at their spacing across its line of sight (an end-on capsule
+      is one sphere), and not at all where the segment runs on less than half the
+      spacing that way (the nearest sphere is then its end; beyond lies the next bone).
     - **Each sphere's share** F of the cosine-weighted hemisphere is exact
       (:func:`sphere_form_factor`); its shape is the exact SH of the clamped cosine over
-      its cap (:func:`_cosine_cap_sh`), a cap straddling the horizon replaced by the cap
-      spanning its part above it, scaled to carry πF.
-    - **Overlaps**: a capsule's share is the sum of its spheres' (≤ 1); the capsules'
-      union is taken halfway between the product rule, 1 − Π(1 − F) (independent
-      occluders, capsule AO's), and the largest share (nested ones): neighbouring bones
-      hide the same sky more often than independent occluders would. Every capsule's
-      SH is scaled so the shares sum to that union: the l = 0 row is the union times the
-      lobe's, and for one sphere it is capsule AO's occlusion times the lobe's.
+      its cap (above the horizon n·ω times the cap: :func:`_cosine_cap_sh`), a cap
+      across the horizon first replaced by the cap spanning its part above it.
+    - **Overlaps**: a capsule's share is the sum of its spheres' (at most 1); the
+      capsules' union is taken halfway between the product rule, 1 − Π(1 − F)
+      (independent occluders, capsule AO's), and the largest share (nested ones), as
+      neighbouring bones hide the same sky more often than independent occluders do.
+      Every capsule's SH is scaled so their shares sum to that union: the l = 0 row is
+      the union times the lobe's, and for one sphere capsule AO's occlusion times it.
 
-    Against exact tracing (``benchmarks/capsule_sh.py``) this halves the error of the
-    form with one sphere per capsule and a uniform cap about the direction to it; the
-    product rule alone, sub-spheres of fixed weights, a p-norm union and a cap not
-    clipped at the horizon each did worse. One pass over the capsules, a few
-    harmonics each, then one fixed (order², (order + 1)²) product per vertex.
+    Against exact tracing (``benchmarks/capsule_sh.py``, which also lists what was
+    tried and did worse) its error is about 0.63 of the first closed form's (the nearest
+    sphere, a uniform cap about the direction to it, the product rule), for about 2–2.5×
+    its numpy cost. Per vertex: one pass over the capsules, three form factors and
+    (order + 1)² harmonics each, then one fixed (order², (order + 1)²) product per
+    component of the normal.
     """
     positions, normals = np.asarray(positions, np.float64), np.asarray(normals, np.float64)
     hidden = np.zeros((len(positions), order * order))
     to_segment = nearest_on_segments(positions, ends)
-    pairs = (np.einsum("vck,vck->vc", to_segment, to_segment) > radii ** 2) & ~ignored
-    pair_rows, pair_columns = np.nonzero(pairs)  # each vertex with each capsule it sees, outside it
+    reach = np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1) / 2 + radii  # of each capsule's bounding sphere
+    rises = normals @ ends.mean(axis=1).T - np.einsum("vk,vk->v", normals, positions)[:, None] > -reach
+    pairs = (np.einsum("vck,vck->vc", to_segment, to_segment) > radii ** 2) & ~ignored & rises
+    pair_rows, pair_columns = np.nonzero(pairs)  # each vertex with each capsule it sees, outside it, not all below
     centres, weights = _sub_spheres(positions[pair_rows] - ends[pair_columns, 0],
                                     ends[pair_columns, 1] - ends[pair_columns, 0], radii[pair_columns])
     distance = np.linalg.norm(centres, axis=-1)  # (M, 3)
@@ -243,8 +247,8 @@ def occluded_sh(positions, normals, ends, radii, ignored, order):
     spheres_sum = np.bincount(pair, weights=factor, minlength=len(pair_rows))
     covered = np.minimum(spheres_sum, 1.0 - 1e-9)  # each capsule's share
     total = np.bincount(pair_rows, weights=covered, minlength=len(positions))
-    largest = np.zeros(len(positions))
-    np.maximum.at(largest, pair_rows, covered)
+    largest, firsts = np.zeros(len(positions)), np.flatnonzero(np.r_[True, pair_rows[1:] != pair_rows[:-1]])
+    largest[pair_rows[firsts]] = np.maximum.reduceat(covered, firsts)
     union = 0.5 * (-np.expm1(np.bincount(pair_rows, weights=np.log1p(-covered), minlength=len(positions))) + largest)
     scale = np.divide(union, total, out=np.zeros_like(total), where=total > 0.0)[pair_rows] * covered \
         / np.maximum(spheres_sum, _TINY)
@@ -268,7 +272,7 @@ def _sub_spheres(offset, axis, radii):
     length = np.sqrt(np.maximum(np.einsum("mk,mk->m", axis, axis), _TINY))
     unit = axis / length[:, None]
     nearest = np.clip(np.einsum("mk,mk->m", offset, unit), 0.0, length)
-    steps = nearest[:, None] + np.array([0.0, -1.0, 1.0]) * SUB_SPHERE_SPACING * radii[:, None]
+    steps = nearest[:, None] + np.array([0.0, -1.0, 1.0]) * _NEIGHBOUR_SPACING * radii[:, None]
     steps = np.clip(steps, 0.0, length[:, None])
     centres = steps[..., None] * unit[:, None, :] - offset[:, None, :]
     sight = centres[:, 0] / np.maximum(np.linalg.norm(centres[:, 0], axis=-1, keepdims=True), _TINY)
@@ -276,7 +280,7 @@ def _sub_spheres(offset, axis, radii):
     gap = np.abs(steps - nearest[:, None])
     half_gap = np.minimum(gap * across[:, None] / (2.0 * radii[:, None]), 1.0)
     lens = (2.0 * np.arccos(half_gap) - 2.0 * half_gap * np.sqrt(1.0 - half_gap ** 2)) / pi  # of a disc's area
-    weights = np.where(gap > 0.5 * SUB_SPHERE_SPACING * radii[:, None], 1.0 - lens, 0.0)
+    weights = np.where(gap > 0.5 * _NEIGHBOUR_SPACING * radii[:, None], 1.0 - lens, 0.0)
     weights[:, 0] = 1.0
     return centres, weights
 
