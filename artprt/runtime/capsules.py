@@ -220,8 +220,8 @@ def occluded_sh(positions, normals, ends, radii, ignored, order):
 
     Against exact tracing (``benchmarks/capsule_sh.py``, which also lists what was
     tried and did worse) its error is about 0.63 of the first closed form's (the nearest
-    sphere, a uniform cap about the direction to it, the product rule), for about 2–2.5×
-    its numpy cost. Per vertex: one pass over the capsules, three form factors and
+    sphere, a uniform cap about the direction to it, the product rule), for 2.3–3× its
+    numpy cost. Per vertex: one pass over the capsules, three form factors and
     (order + 1)² harmonics each, then one fixed (order², (order + 1)²) product per
     component of the normal.
     """
