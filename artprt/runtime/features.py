@@ -26,7 +26,6 @@ from .transforms import quat_multiply, quat_to_matrix
 
 _WIDTH = {"quaternion": 3, "matrix": 9, "euler": 3}
 _FIRST, _SECOND = np.triu_indices(4)  # the ten distinct products q_a q_b of a quaternion's components
-_FACTORS = np.concatenate([_FIRST, _SECOND])
 
 
 class PoseFeatures(Frozen):
@@ -67,8 +66,7 @@ class PoseFeatures(Frozen):
         if self.kind != "matrix":
             return None
         joints = len(self.joints)
-        return FeatureWork(np.empty((joints, count, 4)), np.empty((joints, count, 2 * len(_FIRST))),
-                           np.empty((joints, count, len(_FIRST))))
+        return FeatureWork(np.empty((count, joints, 4)), np.empty((count, joints, len(_FIRST))))
 
     def compute(self, pose, out=None, work=None):
         """The features ``(…, count)`` of a pose or stacked poses; with ``work`` from
@@ -78,13 +76,13 @@ class PoseFeatures(Frozen):
         if self.kind == "matrix":
             poses, joints = int(np.prod(stack, dtype=int)), len(self.joints)
             work = self.new_work(poses) if work is None else work
-            by_node = pose.rotation.reshape(poses, -1, 4).transpose(1, 0, 2)
-            np.take(by_node, self.joints, axis=0, out=work.quaternions)  # joint-major (J, I, 4)
-            np.take(work.quaternions, _FACTORS, axis=2, out=work.factors)
-            half = len(_FIRST)  # the ten products q_a q_b, a ≤ b
-            np.multiply(work.factors[..., :half], work.factors[..., half:], out=work.products)
+            np.take(pose.rotation.reshape(poses, -1, 4), self.joints, axis=1, out=work.quaternions, mode="clip")
+            q, products, start = work.quaternions, work.products, 0
+            for a in range(4):  # the ten products q_a q_b, a ≤ b, as _FIRST and _SECOND order them
+                np.multiply(q[..., a:a + 1], q[..., a:], out=products[..., start:start + 4 - a])
+                start += 4 - a
             # one (I, 10)·(10, 9) product per joint, written straight into the features
-            np.matmul(work.products, self._forms, out=out.reshape(poses, joints, 9).transpose(1, 0, 2))
+            np.matmul(products.transpose(1, 0, 2), self._forms, out=out.reshape(poses, joints, 9).transpose(1, 0, 2))
             return out
         q = self.relative_rotations(pose)
         if self.kind == "quaternion":
@@ -96,11 +94,10 @@ class PoseFeatures(Frozen):
 
 @dataclass
 class FeatureWork:
-    """The matrix kind's buffers, joint-major: each joint's quaternion, the factors of
-    the ten products of its components, and the products."""
+    """The matrix kind's buffers ``(I, J, ·)``: each joint's quaternion and the ten
+    products of its components."""
 
     quaternions: np.ndarray
-    factors: np.ndarray
     products: np.ndarray
 
 

@@ -17,7 +17,7 @@ joint scaled to nothing (glTF's way to hide a part) has no frame; it gets the sc
 import numpy as np
 
 from .frozen import Frozen
-from .sh import light_rotations
+from .sh import channel_rows, light_rotations
 
 DEGENERATE = 1e-12  # a column shorter than this has no direction
 
@@ -89,8 +89,8 @@ class JointLighting(Frozen):
     :class:`LightingWork`. :meth:`update` takes the first two columns of each
     entry's joint matrix, makes its frame (:class:`JointAxes`), turns each
     instance's world light into its frames and its character frame (which the
-    instances report too) in one batched rotation, then gathers it per block: all on
-    rotations as columns.
+    instances report too) in batched rotations, a chunk of instances at a time, then
+    gathers whole rotations per block: all on rotations as columns.
     """
 
     def __init__(self, frames, order, palette_size):
@@ -117,35 +117,55 @@ class JointLighting(Frozen):
         ``(I, 4, 4)`` and world lights ``(I, n², 3)``; ``out_character`` ``(I, n², 3)``
         receives the lights in the character frames."""
         turns = len(self.entries)
-        entries = work.rotation.entries.reshape(3, 3, work.count, turns + 1)
+        entries = work.entries.reshape(3, 3, work.count, turns + 1)
         if turns:
             np.take(joint_matrices.reshape(-1), work.columns_index, out=work.columns, mode="clip")
             work.axes.compute(work.columns[:3], work.columns[3:], entries.reshape(9, work.count, -1)[:, :, :turns])
         entries[:, :, :, turns] = character_frames[:, :3, :3].transpose(2, 1, 0)  # Rᵀ: scene → character
-        turned = work.rotation.turn(world_lights).reshape(-1)
-        np.take(turned, work.character_index, out=out_character, mode="clip")
-        np.take(turned, work.block_index, out=out_blocks, mode="clip")
+        for chunk, rotation in work.chunks:
+            np.copyto(rotation.entries.reshape(9, -1, turns + 1), work.entries[:, chunk])
+            rotation.turn(world_lights[chunk], out=work.band_rows[chunk])
+        channel_rows(work.band_rows, out=work.turned)
+        np.copyto(out_character, work.turned[turns].transpose(0, 2, 1))
+        np.take(work.turned, self._block_turn, axis=0, out=out_blocks, mode="clip")
         return out_blocks
 
 
 class LightingWork:
-    """One crowd's buffers for :meth:`JointLighting.update`: the batched rotation (in
-    float32 up to order 4, as blocks fold with it), where each joint frame's first two
-    columns lie in the joint matrices, the frames' axes, and the gathers of the turned
-    lights."""
+    """One crowd's buffers for :meth:`JointLighting.update`: where each joint frame's
+    first two columns lie in the joint matrices, the frames' axes (the rotations'
+    entries, ``(9, I, U)`` for U = turns + 1), and every instance's light turned by each
+    rotation, as the rotation writes it (band rows ``(I, 3n², U)``) and rotation-major
+    ``(U, I, 3, n²)``, from which each block's light is a gather of whole rotations,
+    float32. The rotation's own scratch (in float32 up to order 4, as blocks fold with
+    it) is many times larger than its result, so it turns a chunk of instances at a
+    time in buffers of at most ``ROTATION_CHUNK_BYTES``."""
 
     def __init__(self, lighting, count):
         turns, size = len(lighting.entries), lighting.order ** 2
         self.count = count
-        self.rotation = light_rotations(lighting.order, turns + 1, count, np.float32)
         # flat positions in the (I, P, 4, 4) joint matrices of c₀, c₁: rows (column, component)
         column, component = np.divmod(np.arange(6), 3)
         instance = np.arange(count)[:, None] * (lighting.palette_size * 16)
         self.columns_index = (instance + lighting.entries * 16)[None] + (component * 4 + column)[:, None, None]
         self.columns = np.empty((6, count, turns))
         self.axes = JointAxes((count, turns))
-        coefficient, channel = np.arange(size), np.arange(3)[:, None]
-        instances = np.arange(count)[:, None, None]
-        self.block_index = self.rotation.flat_index(coefficient, channel, lighting._block_turn[:, None, None, None],
-                                                    instances)
-        self.character_index = self.rotation.flat_index(coefficient[:, None], np.arange(3), turns, instances)
+        self.entries = np.empty((9, count, turns + 1), np.float32)
+        self.band_rows = np.empty((count, 3 * size, turns + 1), np.float32)
+        self.turned = np.empty((turns + 1, count, 3, size), np.float32)
+        self.chunks = rotation_chunks(lighting.order, turns + 1, count)
+
+
+ROTATION_CHUNK_BYTES = 2 ** 18  # a light rotation's scratch at most (unless one instance needs more)
+
+
+def rotation_chunks(order, rotations, count):
+    """``[(instances, rotation)]``: slices of ``count`` instances and the float32 light
+    rotation, shared by all, that turns a slice's lights by ``rotations`` each. Every
+    slice is as wide as the rotation, so the last one ends at the crowd's end,
+    overlapping the one before (a few lights turned twice, to the same values)."""
+    per_light = light_rotations(order, rotations, 1, np.float32).nbytes
+    size = max(1, min(count, ROTATION_CHUNK_BYTES // per_light))
+    rotation = light_rotations(order, rotations, size, np.float32)
+    return [(slice(start, start + size), rotation) for start in
+            sorted({min(start, count - size) for start in range(0, count, size)})]

@@ -10,7 +10,7 @@ lights by many rotations in its own buffers, as a runtime does every frame.
 """
 
 from functools import lru_cache
-from math import factorial, pi, sqrt
+from math import factorial, isqrt, pi, sqrt
 
 import numpy as np
 
@@ -241,8 +241,11 @@ class _ZyzRotations:
 
     Both take rotations as columns too: write R's entries into ``entries`` ``(9,
     lights·count)`` (row 3a + i holds R[a, i]; light p's turns are columns p·count …
-    p·count + count − 1), call :meth:`turn`, and read the result at :meth:`flat_index`:
-    the layout a runtime fills and gathers without transposing.
+    p·count + count − 1) and call :meth:`turn` with an ``out`` ``(lights, 3·order²,
+    count)`` of band rows (band l's are rows 3l² … 3(l+1)² − 1, row 3l² + c·(2l+1) + i
+    for channel c, coefficient i of the band): each light's contiguous, so that a
+    runtime turns a chunk of lights at a time into its slice. :func:`channel_rows`
+    lays them out rotation-major with channel rows, to gather whole rotations.
     """
 
     def __init__(self, order, count, lights=1):
@@ -271,24 +274,28 @@ class _ZyzRotations:
         np.matmul(self._right, self._quarter, out=self._left)
         return np.matmul(self._left, gamma, out=self._matrices)
 
-    def turn(self, coefficients):
-        """Each light ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
-        turned by each of its rotations in :attr:`entries`, laid out as
-        :meth:`flat_index` says (the buffer)."""
+    def turn(self, coefficients, out):
+        """Each light of ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
+        turned by each of its rotations in :attr:`entries`, into ``out``'s band rows."""
         self._rotations.reshape(-1, 9)[...] = self.entries.T
         matrices = self.matrices(self._rotations).reshape(self._turned.shape[:2] + self._matrices.shape[1:])
         lights = np.asarray(coefficients).reshape(-1, 1, *self._turned.shape[2:])
-        return np.matmul(matrices, lights, out=self._turned)
+        turned = np.matmul(matrices, lights, out=self._turned)  # (lights, count, order², 3)
+        for l, band in enumerate(band_slices(self.order)):
+            np.copyto(out[:, 3 * l * l:3 * (l + 1) ** 2].reshape(self.lights, 3, 2 * l + 1, -1),
+                      turned[:, :, band].transpose(0, 3, 2, 1))
+        return out
 
-    def flat_index(self, coefficient, channel, rotation, light=0):
-        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of light p
-        turned by its rotation u lies (arrays broadcast)."""
-        return ((np.asarray(light) * self.count + rotation) * self.order ** 2 + coefficient) * 3 + channel
+    @property
+    def nbytes(self):
+        """The bytes of its buffers."""
+        return sum(buffer.nbytes for buffer in (self._entries, self._turns, self._left, self._right, self._matrices,
+                                                self.entries, self._rotations, self._turned))
 
     def rotate(self, coefficients, rotations, out):
         """``out[u] = D(rotations[u]) · coefficients`` for one light ``(order², 3)`` and
         ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates), where a frame
-        fills :attr:`entries` and gathers :meth:`turn` itself."""
+        fills :attr:`entries` and calls :meth:`turn` into its own buffer."""
         return _rotate_by_turning(self, coefficients, rotations, out)
 
 
@@ -316,54 +323,63 @@ class _PolynomialRotations:
         self._polynomials = _folding_polynomials(self.order, np.dtype(dtype).str)
         self._products = _monomial_indices()[:max(self.order - 2, 0)]  # degrees 2 and 3, as needed
         self._monomials = [None, self.entries] + [np.empty((len(first), total), dtype) for first, _ in self._products]
-        gathered = np.empty((max((len(first) for first, _ in self._products), default=0), total), dtype)
-        self._gathered = [gathered[:len(first)] for first, _ in self._products]  # one buffer: used in turn
-        self._folded = [None] + [np.empty((lights, 3 * (2 * l + 1), p.shape[1] // (2 * l + 1)), dtype)
-                                 for l, p in enumerate(self._polynomials[1:], start=1)]
-        self._turned = np.empty((lights, 3 * self.order ** 2, count), dtype)  # band l: rows 3l² + c·(2l+1) + i
+        # one buffer, used in turn: the monomials' gathered factors, then each band's folded lights
+        self._scratch = np.empty(max([len(first) * total for first, _ in self._products]
+                                     + [lights * 3 * (2 * l + 1) * MONOMIALS[l] for l in range(self.order)]), dtype)
         self._lights = np.empty((lights, self.order ** 2, 3), dtype)
 
-    def turn(self, coefficients):
-        """Each light ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
-        turned by each of its rotations in :attr:`entries`, laid out as
-        :meth:`flat_index` says (the buffer)."""
-        monomials = self._monomials
+    def turn(self, coefficients, out):
+        """Each light of ``coefficients`` ``(lights, order², 3)`` (or one ``(order², 3)``)
+        turned by each of its rotations in :attr:`entries`, into ``out``'s band rows
+        ``(lights, 3·order², count)`` (:class:`_ZyzRotations` says how they lie)."""
+        monomials, total = self._monomials, self.entries.shape[1]
         for degree, (lower, entry) in enumerate(self._products, start=2):
+            gathered = self._scratch[:len(entry) * total].reshape(-1, total)
             np.take(monomials[degree - 1], lower, axis=0, out=monomials[degree], mode="clip")
-            np.take(self.entries, entry, axis=0, out=self._gathered[degree - 2], mode="clip")
-            monomials[degree] *= self._gathered[degree - 2]
+            np.take(self.entries, entry, axis=0, out=gathered, mode="clip")
+            monomials[degree] *= gathered
         lights = self._lights
         np.copyto(lights, np.asarray(coefficients).reshape(lights.shape))  # in the rotation's dtype
-        self._turned[:, :3] = lights[:, 0, :, None]
+        out[:, :3] = lights[:, 0, :, None]  # band 0 does not turn
         for l in range(1, self.order):
-            rows = slice(3 * l * l, 3 * (l + 1) ** 2)
-            folded = self._folded[l]
+            width = 2 * l + 1
+            folded = self._scratch[:self.lights * 3 * width * MONOMIALS[l]].reshape(self.lights, 3 * width, -1)
             np.matmul(lights[:, l * l:(l + 1) ** 2].transpose(0, 2, 1), self._polynomials[l],
                       out=folded.reshape(self.lights, 3, -1))
             per_light = monomials[l].reshape(len(monomials[l]), self.lights, self.count).transpose(1, 0, 2)
-            np.matmul(folded, per_light, out=self._turned[:, rows])
-        return self._turned
+            np.matmul(folded, per_light, out=out[:, 3 * l * l:3 * (l + 1) ** 2])
+        return out
 
-    def flat_index(self, coefficient, channel, rotation, light=0):
-        """Where in :meth:`turn`'s result (raveled) coefficient k, channel c of light p
-        turned by its rotation u lies (arrays broadcast)."""
-        coefficient = np.asarray(coefficient)
-        band = np.floor(np.sqrt(coefficient)).astype(np.intp)
-        row = 3 * band * band + channel * (2 * band + 1) + coefficient - band * band
-        return (np.asarray(light) * 3 * self.order ** 2 + row) * self.count + np.asarray(rotation)
+    @property
+    def nbytes(self):
+        """The bytes of its buffers (the polynomials are shared)."""
+        return sum(buffer.nbytes for buffer in (*self._monomials[1:], self._scratch, self._lights))
 
     def rotate(self, coefficients, rotations, out):
         """``out[u] = D(rotations[u]) · coefficients`` for one light ``(order², 3)`` and
         ``count`` rotations ``(count, 3, 3)``: a convenience (it allocates), where a frame
-        fills :attr:`entries` and gathers :meth:`turn` itself."""
+        fills :attr:`entries` and calls :meth:`turn` into its own buffer."""
         return _rotate_by_turning(self, coefficients, rotations, out)
+
+
+MONOMIALS = (1, 9, 45, 165)  # monomials of degree 0 … 3 in R's nine entries
+
+
+def channel_rows(band_rows, out):
+    """``out`` ``(count, lights, 3, order²)``: :meth:`turn`'s band rows ``(lights,
+    3·order², count)`` laid out rotation-major with channel rows, one copy per band."""
+    for l in range(isqrt(out.shape[-1])):
+        width = 2 * l + 1
+        np.copyto(out[..., l * l:(l + 1) ** 2].transpose(1, 2, 3, 0),
+                  band_rows[:, 3 * l * l:3 * (l + 1) ** 2].reshape(len(band_rows), 3, width, -1))
+    return out
 
 
 def _rotate_by_turning(rotation, coefficients, rotations, out):
     rotation.entries[:, :len(rotations)] = rotations.reshape(len(rotations), 9).T
-    index = rotation.flat_index(np.arange(rotation.order ** 2)[:, None], np.arange(3),
-                                np.arange(len(rotations))[:, None, None])
-    out[...] = rotation.turn(coefficients).reshape(-1)[index]
+    size = rotation.order ** 2
+    turned = rotation.turn(coefficients, np.empty((1, 3 * size, rotation.count)))
+    out[...] = channel_rows(turned, np.empty((rotation.count, 1, 3, size)))[:len(rotations), 0].transpose(0, 2, 1)
     return out
 
 
