@@ -186,6 +186,35 @@ def test_joint_lighting_above_order_four_turns_the_light_exactly(sample):
     np.testing.assert_allclose(in_character, rotate_sh(world.T, frame_matrix[:3, :3].T, 5).T, atol=1e-4)
 
 
+def test_a_crowd_turns_its_lights_in_chunks_as_each_instance_alone(sample, monkeypatch):
+    """The crowd's rotation turns a few instances at a time in one scratch, the last
+    chunk overlapping the one before; every instance's block and character lights are
+    those it gets alone (and the scratch is the chunk's, not the crowd's)."""
+    rig, count = sample.rig, 7
+    lighting = JointLighting(frame_entries(rig), 4, rig.mesh.palette_size)
+    joints, frames = [], []
+    for t in np.linspace(0.0, 1.2, count):
+        pose = sample.clip("wave").sample(t)
+        rig.skin(pose)
+        joints.append(rig.joint_matrices.copy())
+        frames.append(rig.character_frame(pose))
+    joints, frames = np.array(joints), np.array(frames)
+    worlds = np.array([Lighting.preset("sky", order=4).rotated_about_y(0.9 * i).coefficients for i in range(count)])
+    one = lighting.new_work(1).chunks[0][1].nbytes
+    monkeypatch.setattr("artprt.runtime.joint_frames.ROTATION_CHUNK_BYTES", 3 * one)
+    work = lighting.new_work(count)
+    assert [(chunk.start, chunk.stop) for chunk, _ in work.chunks] == [(0, 3), (3, 6), (4, 7)]
+    assert work.chunks[0][1].nbytes == 3 * one
+    blocks, _, size = lighting.block_lights_shape
+    out_blocks, out_character = np.empty((blocks, count, 3, size), np.float32), np.empty((count, size, 3), np.float32)
+    lighting.update(joints, frames, worlds, out_blocks, out_character, work)
+    for i in range(count):
+        alone_blocks, alone_character = turned_lights(lighting, joints[i], frames[i], worlds[i])
+        np.testing.assert_allclose(out_blocks[:, i], alone_blocks, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(out_character[i], alone_character, rtol=0, atol=1e-6)
+    assert np.abs(out_blocks[:, 0] - out_blocks[:, 6]).max() > 0.1  # the instances differ
+
+
 @pytest.mark.parametrize("other", ["model", "blocks"])
 def test_joint_blocks_are_the_one_model_of_an_asset(tmp_path, other):
     others = tiny_tensors() if other == "model" else block_tensors()
