@@ -202,6 +202,7 @@ def test_a_crowd_turns_its_lights_in_chunks_as_each_instance_alone(sample, monke
     worlds = np.array([Lighting.preset("sky", order=4).rotated_about_y(0.9 * i).coefficients for i in range(count)])
     one = lighting.new_work(1).chunks[0][1].nbytes
     monkeypatch.setattr("artprt.runtime.joint_frames.ROTATION_CHUNK_BYTES", 3 * one)
+    monkeypatch.setattr("artprt.runtime.joint_frames.ROTATION_CHUNK_LIGHTS", 1)
     work = lighting.new_work(count)
     assert [(chunk.start, chunk.stop) for chunk, _ in work.chunks] == [(0, 3), (3, 6), (4, 7)]
     assert work.chunks[0][1].nbytes == 3 * one

@@ -139,7 +139,7 @@ class LightingWork:
     ``(U, I, 3, n²)``, from which each block's light is a gather of whole rotations,
     float32. The rotation's own scratch (in float32 up to order 4, as blocks fold with
     it) is many times larger than its result, so it turns a chunk of instances at a
-    time in buffers of at most ``ROTATION_CHUNK_BYTES``."""
+    time in buffers of about ``ROTATION_CHUNK_BYTES``."""
 
     def __init__(self, lighting, count):
         turns, size = len(lighting.entries), lighting.order ** 2
@@ -156,7 +156,8 @@ class LightingWork:
         self.chunks = rotation_chunks(lighting.order, turns + 1, count)
 
 
-ROTATION_CHUNK_BYTES = 2 ** 18  # a light rotation's scratch at most (unless one instance needs more)
+ROTATION_CHUNK_BYTES = 2 ** 18  # a light rotation's scratch at most, unless …
+ROTATION_CHUNK_LIGHTS = 8  # … fewer lights than this would fit (an exact rotation above order 4 takes 0.5 MB a light)
 
 
 def rotation_chunks(order, rotations, count):
@@ -165,7 +166,7 @@ def rotation_chunks(order, rotations, count):
     slice is as wide as the rotation, so the last one ends at the crowd's end,
     overlapping the one before (a few lights turned twice, to the same values)."""
     per_light = light_rotations(order, rotations, 1, np.float32).nbytes
-    size = max(1, min(count, ROTATION_CHUNK_BYTES // per_light))
+    size = min(count, max(ROTATION_CHUNK_LIGHTS, ROTATION_CHUNK_BYTES // per_light))
     rotation = light_rotations(order, rotations, size, np.float32)
     return [(slice(start, start + size), rotation) for start in
             sorted({min(start, count - size) for start in range(0, count, size)})]
