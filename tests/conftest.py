@@ -42,6 +42,30 @@ def sample_blocks_asset(sample_asset):
     return path
 
 
+@pytest.fixture(scope="session")
+def sample_plain_asset(sample_asset):
+    """The sample asset's export without the capsule prior (``--prior none``: the model
+    alone), from the same cached bakes."""
+    from artprt.exporter.bake_cache import BakeCache
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.exporter.frames import parse_clip_list
+    from artprt.samples.sample_character import SAMPLE_PATH
+
+    path = sample_asset[0].with_name("sample_plain.prt")
+    options = ExportOptions(train=parse_clip_list("walk,wave,crouch@0%:50%"), rays=32, pca=(8, 32), augment=0,
+                            prior="none")
+    export(SAMPLE_PATH, path, options, jobs=2, cache=BakeCache(sample_asset[1]), progress=False)
+    return path
+
+
+@pytest.fixture(scope="module")
+def plain_character(sample_plain_asset):
+    """The sample asset without a capsule prior, loaded by the runtime."""
+    from artprt.runtime import Character
+
+    return Character.load(sample_plain_asset)
+
+
 @pytest.fixture(scope="module")
 def character(sample_asset):
     """The sample asset (global basis) loaded by the runtime."""

@@ -208,11 +208,23 @@ def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(characte
         character.new_instances(0)
 
 
-@pytest.mark.parametrize("model", ["global basis", "joint blocks"])
+FIXTURES = {"global basis": "character", "joint blocks": "blocks_character", "no prior": "plain_character"}
+
+
+def prior_radiance(character, crowd):
+    """``(I, V, 3)``: what the capsule prior adds to each instance's radiance (CPU)."""
+    part = np.zeros((character.mesh.vertex_count, crowd.count, 3), np.float32)
+    character.prior.add_radiance(crowd.positions, crowd.normals, crowd.palette, crowd.world_lights, part)
+    return part.transpose(1, 0, 2) * character.albedo_over_pi
+
+
+@pytest.mark.parametrize("model", FIXTURES)
 def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model):
     """One instanced draw: per-vertex results read back (transform feedback) equal the
-    CPU's for every instance, PRT and unshadowed shading alike."""
-    character = request.getfixturevalue("character" if model == "global basis" else "blocks_character")
+    CPU's for every instance, PRT (the capsule prior included, or an asset without one)
+    and unshadowed shading alike."""
+    character = request.getfixturevalue(FIXTURES[model])
+    assert (character.prior is None) == (model == "no prior")
     crowd = character.new_instances(3)
     crowd.placements[:, :3, 3] = [(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.0, -2.0)]
     character.sample(crowd, ["wave", "crouch", "walk"], [0.7, 1.2, 0.4])
@@ -224,7 +236,12 @@ def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model)
         positions, normals, radiance = renderer.capture()
         np.testing.assert_allclose(positions, crowd.positions, atol=1e-5)
         np.testing.assert_allclose(normals, crowd.normals, atol=1e-4)
-        assert (np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-3)).max() <= 1e-3
+        # relative, but not below 1e-2: where the model cancels the prior, float32 rounding
+        # of either (a few 1e-6 of their size) is all that is left
+        error = np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-2)
+        assert error.max() <= 1e-3
+        if character.prior is not None:  # a shader that left the prior out would be this far off
+            assert np.abs(prior_radiance(character, crowd)).max() > 100 * np.abs(radiance - crowd.radiance).max()
         renderer.set_unshadowed(crowd.world_lights)
         unshadowed = np.stack([unshadowed_radiance(character, crowd, i) for i in range(3)])
         assert (np.abs(renderer.capture()[2] - unshadowed) / np.maximum(np.abs(unshadowed), 1e-3)).max() <= 1e-3

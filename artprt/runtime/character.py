@@ -417,11 +417,14 @@ class Character(Frozen):
     @staged
     def evaluate_weights(self, instances, lighting):
         """Check the inputs, then stages 2–5: the palette and the block weights of every
-        instance, what the GPU path uploads (no vertex work on the CPU)."""
+        instance (and with a capsule prior its posed capsules, ``posed_capsules``), what
+        the GPU path uploads (no vertex work on the CPU)."""
         self._require_model()
         self._owned(instances)
         instances.check(self)
         self._joint_matrices(instances)
+        if self.prior is not None:  # the capsules a vertex shader shades the prior with
+            self.prior.pose(instances.palette, instances.posed_capsules)
         self._pose_features(instances)
         self._light(instances, lighting)
         return self._block_weights(instances)

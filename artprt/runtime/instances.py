@@ -64,6 +64,8 @@ class Instances:
         self.features = self.block_lights = self.weights = None
         if model is not None:
             self._model_buffers(character, model, count)
+        # the GPU path's posed capsules (Character.evaluate_weights), with a capsule prior only
+        self.posed_capsules = None if character.prior is None else character.prior.new_posed(count)
         self._vertex = None  # the CPU path's buffers, made when first asked for
         self._shapes = {name: getattr(self, name).shape for name in ARRAYS if getattr(self, name) is not None}
         v = mesh.vertex_count

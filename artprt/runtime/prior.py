@@ -14,7 +14,9 @@ pose no clip held still shadow each other.
 
 Every frame's prior is computed from the posed capsules and the skinned vertices, in
 whatever frame those are in (the character frame for analysis, the scene on the CPU
-path); lights are in the same frame.
+path); lights are in the same frame. On the GPU path the CPU only poses the capsules
+(:meth:`CapsulePrior.pose`, every instance in one call, into a crowd's
+:class:`PosedCapsules`) and the vertex shader does the rest (``render.py``).
 """
 
 import numpy as np
@@ -35,6 +37,8 @@ class CapsulePrior(Frozen):
     def __init__(self, joints, ends, radii, occlusion, mesh):
         self.capsules = Capsules(joints, ends, radii, skinned_to(mesh, joints))
         self.occlusion = np.asarray(occlusion, dtype=np.float32)
+        ends = self.capsules.ends
+        self.homogeneous_ends = np.concatenate([ends, np.ones(ends.shape[:2] + (1,))], axis=2)  # (Q, 2, 4), w = 1
         freeze(self)
 
     @classmethod
@@ -58,6 +62,25 @@ class CapsulePrior(Frozen):
         transfer *= self.occlusion[:, None]
         return transfer
 
+    def new_posed(self, count):
+        """The buffers :meth:`pose` fills for ``count`` instances (allocate once)."""
+        return PosedCapsules(count, self.capsule_count)
+
+    def pose(self, palette, out):
+        """Every instance's capsules under its joint matrices ``palette`` ``(I, P, 4, 4)``
+        into ``out.packed`` (a :class:`PosedCapsules`), as ``Capsules.posed`` poses one:
+        ends M·a and M·b, radius r·|det M₃ₓ₃|^(1/3), in the palette's frame (the scene)."""
+        m, ends, scale = out.matrices, out.ends, out.scale
+        np.take(palette, self.capsules.joints, axis=1, out=m)
+        np.matmul(self.homogeneous_ends, m.swapaxes(-1, -2), out=ends)  # (I, Q, 2, 4): M·a, M·b with w = 1
+        _determinants(m, scale, out.work)
+        np.abs(scale, out=scale)
+        np.cbrt(scale, out=scale)
+        np.multiply(scale, self.capsules.radii, out=ends[..., 0, 3])
+        ends[..., 1, 3] = self.capsules.joints
+        np.copyto(out.packed, ends.reshape(out.packed.shape), casting="same_kind")
+        return out.packed
+
     def add_radiance(self, positions, normals, palette, lights, out):
         """Add each instance's prior under its light to ``out`` ``(V, I, 3)``: transfer ·
         light, before the albedo (``Character.shade``); ``positions``, ``normals``
@@ -67,6 +90,34 @@ class CapsulePrior(Frozen):
             transfer = self.transfer(positions[instance], normals[instance], palette[instance], order)
             out[:, instance] += transfer @ lights[instance]
         return out
+
+
+class PosedCapsules:
+    """A crowd's posed capsules, laid out for a vertex shader: ``packed`` ``(I, Q, 8)``
+    float32, per capsule end a and radius, then end b and its palette entry (what the
+    shader compares a vertex's skin joints with); the rest is :meth:`CapsulePrior.pose`'s
+    scratch."""
+
+    def __init__(self, count, capsule_count):
+        self.packed = np.zeros((count, capsule_count, 8), np.float32)
+        self.matrices = np.zeros((count, capsule_count, 4, 4))
+        self.ends = np.zeros((count, capsule_count, 2, 4))
+        self.scale = np.zeros((count, capsule_count))
+        self.work = np.zeros((2, count, capsule_count))
+
+
+def _determinants(m, out, work):
+    """``out`` = det of the 3×3 blocks of ``m`` ``(..., 4, 4)``, as r₀ · (r₁ × r₂) term by
+    term into caller-owned buffers (``np.linalg.det`` copies, and costs twice as much)."""
+    a, b = work
+    for n, (i, j, k) in enumerate(((0, 1, 2), (1, 2, 0), (2, 0, 1))):
+        np.multiply(m[..., 1, j], m[..., 2, k], out=a)
+        np.multiply(m[..., 1, k], m[..., 2, j], out=b)
+        np.subtract(a, b, out=a)
+        np.multiply(a, m[..., 0, i], out=out if n == 0 else a)
+        if n:
+            np.add(out, a, out=out)
+    return out
 
 
 def skinned_to(mesh, joints):

@@ -12,6 +12,13 @@ the base colour texture. A corner of a flat triangle (``mesh.flat_triangles``: a
 NORMAL-less primitive whose vertices are each one triangle's) skins its triangle's
 other corners too and takes the posed face's normal, as the CPU's skinning does.
 
+With a capsule prior (``Character.prior``, FORMAT.md §3.8) the CPU also uploads each
+instance's posed capsules (``Instances.posed_capsules``, Q × 32 bytes) and its world
+light, and the vertex shader adds the prior, occlusion · (A(n) − H(v)) · L, to the
+model's radiance before the albedo, from the skinned position and normal, the vertex's
+skin joints (it does not see its own bones' capsules) and each vertex's static
+occlusion (uploaded once): the formula ``runtime/prior.py`` computes on the CPU.
+
 The same program can shade the skinned normal under each instance's world light without
 shadows (``"unshadowed"``, the draw PRT is measured against), or draw an uploaded
 per-vertex radiance (``"vertex"``): ground truth, an error map for comparisons, and the
@@ -23,7 +30,7 @@ headless through EGL.
 
 import numpy as np
 
-from .sh import clamped_cosine_factors
+from .sh import basis_factors, clamped_cosine_factors
 
 PRT, UNSHADOWED, VERTEX = "prt", "unshadowed", "vertex"
 SOURCES = (PRT, VERTEX, UNSHADOWED)
@@ -46,6 +53,10 @@ layout(std430, binding = 10) readonly buffer Bind { vec4 bind_positions[]; };
 #endif
 layout(std430, binding = 5) readonly buffer Blocks { uint blocks[]; };
 layout(std430, binding = 6) readonly buffer Sky { float sky[]; };  // world lights (I, n², 3)
+#if PRIOR
+layout(std430, binding = 11) readonly buffer Capsules { vec4 capsules[]; };  // (I, Q, 2): end a, radius; end b, joint
+layout(std430, binding = 12) readonly buffer Occlusion { float occlusion[]; };  // each vertex's static occlusion
+#endif
 uniform int source;  // 0: basis x block weights (PRT), 1: light holds per-vertex values, 2: unshadowed
 uniform bool times_albedo;  // per-vertex values are irradiance / pi (the full model), not radiance
 uniform mat4 view_projection;
@@ -55,6 +66,8 @@ out vec3 v_radiance;
 out vec2 v_texcoord;
 
 const float LOBE[ORDER * ORDER] = float[](LOBE_VALUES);  // [l * ORDER + m]: K_l^m (sqrt 2 for m > 0) A_l
+const float BASIS[ORDER * ORDER] = float[](BASIS_VALUES);  // [l * ORDER + m]: K_l^m (sqrt 2 for m > 0)
+const float PI = 3.141592653589793;
 
 vec3 sky_light(int k) {
     int at = (gl_InstanceID * ORDER * ORDER + k) * 3;
@@ -88,6 +101,91 @@ vec3 unshadowed(vec3 n) {  // sum_k A_l Y_k(n) L_k by sh.py's recurrence: polyno
     }
     return sum;
 }
+
+// One capsule's part of H(v), the SH of what the capsules hide of a vertex at p with unit
+// normal n (FORMAT.md 3.8), added to hidden: F g_l(alpha) Y_lm(u) for the sphere of radius
+// r at q, the point of segment ab nearest p; d = |q - p|, u = (q - p) / d, h = d / r,
+// k = n.u. F, the sphere's cosine-weighted share of the hemisphere, is max(k, 0) / h^2
+// when h^2 k^2 >= 1, else the horizon case; its cap has cos alpha = sqrt(1 - 1/h^2) and
+// g_l = (P_{l-1} - P_{l+1})(cos alpha) / ((2l + 1)(1 - cos alpha)), g_0 = 1. Returns F:
+// 0 for a capsule p is inside (unseen); FADE > 0 fades F in from h = 1 to 1 + FADE.
+float capsule_sh(vec3 p, vec3 n, vec3 a, vec3 b, float r, inout float hidden[ORDER * ORDER]) {
+    vec3 axis = b - a;
+    float along = clamp(dot(p - a, axis) / max(dot(axis, axis), 1e-12), 0.0, 1.0);
+    vec3 to = a + along * axis - p;
+    float d = length(to), h = d / r;
+    if (!(h > 1.0)) return 0.0;
+    vec3 u = to / d;
+    float k = dot(n, u), h2 = h * h, k2 = 1.0 - h2 * k * k;
+    float f = max(k, 0.0) / h2;
+    if (k2 > 0.0) {  // the sphere straddles the horizon
+        float root = sqrt(max(h2 - 1.0, 1e-12));
+        float across = k * acos(clamp(-k * root / sqrt(max(1.0 - k * k, 1e-12)), -1.0, 1.0));
+        f = ((across - sqrt(k2) * root) / h2 + atan(sqrt(k2) / root)) / PI;
+    }
+    if (FADE > 0.0) f *= clamp((h - 1.0) / FADE, 0.0, 1.0);
+    float c = sqrt(max(1.0 - 1.0 / h2, 0.0)), spread = max(1.0 - c, 1e-12);
+    float legendre[ORDER + 1];  // P_0 ... P_ORDER at cos alpha
+    legendre[0] = 1.0;
+    legendre[1] = c;
+    for (int l = 1; l < ORDER; ++l) legendre[l + 1] = (float(2 * l + 1) * c * legendre[l] - float(l) * legendre[l - 1]) / float(l + 1);
+    float cos_m = 1.0, sin_m = 0.0, diagonal = 1.0;  // Y_lm(u) by unshadowed()'s recurrence
+    for (int m = 0; m < ORDER; ++m) {
+        if (m > 0) {
+            float t = u.x * cos_m - u.y * sin_m;
+            sin_m = u.x * sin_m + u.y * cos_m;
+            cos_m = t;
+            diagonal *= float(2 * m - 1);
+        }
+        float previous = 0.0, q = diagonal;
+        for (int l = m; l < ORDER; ++l) {
+            if (l == m + 1) {
+                previous = q;
+                q = float(2 * m + 1) * u.z * q;
+            } else if (l > m + 1) {
+                float next = (float(2 * l - 1) * u.z * q - float(l + m - 1) * previous) / float(l - m);
+                previous = q;
+                q = next;
+            }
+            float g = l == 0 ? 1.0 : (legendre[l - 1] - legendre[l + 1]) / (float(2 * l + 1) * spread);
+            float w = f * g * BASIS[l * ORDER + m] * q;
+            int at = l * l + l;
+            if (m == 0) hidden[at] += w;
+            else {
+                hidden[at + m] += w * cos_m;
+                hidden[at - m] += w * sin_m;
+            }
+        }
+    }
+    return f;
+}
+#if PRIOR
+bool skinned_to(int vertex, uint joint) {  // weight > 0: a bone's capsule runs through its own flesh
+    for (int i = 0; i < INFLUENCES; ++i) {
+        int k = vertex * INFLUENCES + i;
+        if (joints[k] == joint && weights[k] > 0.0) return true;
+    }
+    return false;
+}
+
+vec3 prior_light(vec3 p, vec3 n) {  // occlusion (A(n) - H(v)) . L, H's overlaps scaled by s = (1 - prod(1 - F)) / sum F
+    float hidden[ORDER * ORDER];
+    for (int k = 0; k < ORDER * ORDER; ++k) hidden[k] = 0.0;
+    float covered = 0.0, open = 1.0;
+    for (int c = 0; c < CAPSULES; ++c) {
+        int at = (gl_InstanceID * CAPSULES + c) * 2;
+        vec4 a = capsules[at], b = capsules[at + 1];
+        if (skinned_to(gl_VertexID, uint(b.w + 0.5))) continue;
+        float f = capsule_sh(p, n, a.xyz, b.xyz, a.w, hidden);
+        covered += f;
+        open *= 1.0 - f;
+    }
+    float scale = covered > 0.0 ? PI * (1.0 - open) / covered : 0.0;
+    vec3 light = unshadowed(n);
+    for (int k = 0; k < ORDER * ORDER; ++k) light -= scale * hidden[k] * sky_light(k);
+    return occlusion[gl_VertexID] * light;
+}
+#endif
 
 mat4 blend(int vertex) {  // the vertex's skin matrix, for this instance
     mat4 m = mat4(0.0);
@@ -142,6 +240,9 @@ void main() {
     } else {
         v_radiance = in_albedo * unshadowed(v_normal);
     }
+#if PRIOR
+    if (source == 0 || (source == 1 && times_albedo)) v_radiance += in_albedo * prior_light(position.xyz, v_normal);  // the model's part
+#endif
     v_position = position.xyz;
     v_texcoord = in_texcoord;
     gl_Position = view_projection * position;
@@ -188,16 +289,21 @@ class Renderer:
     transfer model on the GPU, one instanced draw per material.
 
     ``textures`` maps a material index to its base colour image ``(H, W, 3|4)`` uint8
-    (sRGB, glTF orientation: first row at the top). Each frame: :meth:`show` the
-    instances (or :meth:`set_palette` and one of :meth:`set_weights`,
+    (sRGB, glTF orientation: first row at the top); ``fade`` (0: none) fades each
+    capsule's share of the prior in over h = distance / radius from 1 to 1 + fade. Each
+    frame: :meth:`show` the instances (or :meth:`set_palette` and one of
+    :meth:`set_weights`, with :meth:`set_prior` for a capsule prior,
     :meth:`set_unshadowed`, :meth:`set_vertex_radiance`), then :meth:`render`,
     :meth:`draw` or :meth:`capture`.
     """
 
-    def __init__(self, character, size=(640, 480), ctx=None, textures=None, samples=4, instances=1):
+    def __init__(self, character, size=(640, 480), ctx=None, textures=None, samples=4, instances=1, fade=0.0):
         import moderngl
 
         self.character, self.size, self.instances = character, tuple(size), int(instances)
+        self.fade = float(fade)  # the prior's fade-in of a capsule's share over h = 1 … 1 + fade (0: none)
+        prior = character.prior
+        self.capsule_count = 0 if prior is None else prior.capsule_count
         self._own_context = ctx is None
         self.ctx = create_context() if ctx is None else ctx
         mesh, model = character.mesh, character.model
@@ -215,7 +321,8 @@ class Renderer:
         self._values = np.zeros((self.instances, 3, self.vertex_count), np.float32)
         self._palette = np.empty((self.instances, mesh.palette_size, 4, 4), np.float32)
         self._sky = np.zeros((self.instances, self.order ** 2, 3), np.float32)
-        self._storage = self._storage_buffers(mesh, rows)
+        self._capsules = None if prior is None else np.zeros((self.instances, self.capsule_count, 8), np.float32)
+        self._storage = self._storage_buffers(mesh, rows, prior)
         self._vertices = self._vertex_buffer(character)
         self._draws = self._material_draws(character, textures or {})
         self.source, self._times_albedo = PRT, False
@@ -227,13 +334,15 @@ class Renderer:
         self._moderngl = moderngl
 
     def _defines(self, mesh):
-        lobe = ", ".join(f"{value:.9e}" for value in clamped_cosine_factors(self.order).ravel())
+        lobe, basis = (", ".join(f"{value:.9e}" for value in factors(self.order).ravel())
+                       for factors in (clamped_cosine_factors, basis_factors))
         return "".join(f"#define {name} {value}\n" for name, value in (
             ("INFLUENCES", self.influences), ("GROUPS", max(self.groups, 1)), ("ORDER", self.order),
             ("PALETTE", mesh.palette_size), ("INSTANCES", self.instances), ("VERTICES", self.vertex_count),
-            ("FLAT", int(len(mesh.flat_triangles) > 0)), ("LOBE_VALUES", lobe)))
+            ("FLAT", int(len(mesh.flat_triangles) > 0)), ("LOBE_VALUES", lobe), ("BASIS_VALUES", basis),
+            ("PRIOR", int(self.character.prior is not None)), ("CAPSULES", self.capsule_count), ("FADE", f"{self.fade:.9e}")))
 
-    def _storage_buffers(self, mesh, rows):
+    def _storage_buffers(self, mesh, rows, prior):
         basis, blocks = ((np.zeros((1, 4), np.float32), np.zeros(1, np.uint32)) if rows is None else rows)
         padded = np.zeros((len(basis), 4 * max(self.groups, 1)), np.float32)
         padded[:, :basis.shape[1]] = basis
@@ -248,6 +357,9 @@ class Renderer:
             8: self.ctx.buffer(reserve=self._values.nbytes),
             9: self.ctx.buffer(flat_corners(mesh).tobytes()),
             10: self.ctx.buffer(np.c_[mesh.positions, np.ones(mesh.vertex_count)].astype(np.float32).tobytes()),
+            **({} if prior is None else {
+                11: self.ctx.buffer(reserve=max(self._capsules.nbytes, 32)),
+                12: self.ctx.buffer(np.ascontiguousarray(prior.occlusion, dtype=np.float32).tobytes())}),
         }
 
     def _vertex_buffer(self, character):
@@ -306,9 +418,24 @@ class Renderer:
 
     def show(self, instances):
         """Upload the palette and block weights of :class:`Instances` (after
-        ``Character.evaluate_weights``): PRT shading of every instance."""
+        ``Character.evaluate_weights``), and with a capsule prior the posed capsules and
+        world lights: PRT shading of every instance."""
         self.set_palette(instances.palette)
         self.set_weights(instances.weights)
+        if instances.posed_capsules is not None:
+            self.set_prior(instances.posed_capsules.packed, instances.world_lights)
+
+    def set_prior(self, capsules, world_lights):
+        """The capsule prior's per-frame inputs: every instance's posed capsules ``(I, Q, 8)``
+        (``instances.posed_capsules.packed``) and world light ``(I, n², 3)``, which PRT
+        shading adds the prior under (with :meth:`set_weights`)."""
+        if self._capsules is None:
+            raise ValueError(f"{self.character.name} has no capsule prior: set_prior has nothing to shade")
+        if np.shape(capsules) != self._capsules.shape:
+            raise ValueError(f"the renderer takes posed capsules of shape {self._capsules.shape}, got {np.shape(capsules)}")
+        np.copyto(self._capsules, capsules)
+        self._storage[11].write(self._capsules)
+        self._write_sky(world_lights)
 
     def set_palette(self, palette):
         """Upload the joint matrices ``(I, P, 4, 4)`` of every instance (``instances.palette``)."""
@@ -338,12 +465,15 @@ class Renderer:
     def set_unshadowed(self, world_lights):
         """Shade each instance's skinned normal under its world light ``(I, n², 3)``
         (``instances.world_lights``), unshadowed: the draw that PRT replaces."""
+        self._write_sky(world_lights)
+        self.source = UNSHADOWED
+
+    def _write_sky(self, world_lights):
         self._check_instances(len(world_lights), "world lights")
         count = min(world_lights.shape[1], self._sky.shape[1])
         self._sky[:, :count] = world_lights[:, :count]
         self._sky[:, count:] = 0.0
         self._storage[6].write(self._sky)
-        self.source = UNSHADOWED
 
     def set_vertex_radiance(self, radiance):
         """Draw this per-vertex radiance ``(V, 3)`` (every instance) or ``(I, V, 3)``

@@ -96,15 +96,20 @@ def clamped_cosine_bands(order):
     return bands
 
 
+def basis_factors(order):
+    """``(order, order)``: [l, m] = K_l^m (·√2 for m > 0), 0 above the diagonal: the
+    factors of the basis polynomials in a direction (what the GPU's capsule prior sums)."""
+    factors = np.zeros((order, order))
+    for (l, m), value in _normalization(order).items():
+        factors[l, m] = value
+    return factors
+
+
 def clamped_cosine_factors(order):
     """``(order, order)``: [l, m] = A_l · K_l^m (·√2 for m > 0), 0 above the diagonal: the
     factors of the basis polynomials in a normal that give its unshadowed transfer
     (what the GPU's unshadowed shading sums)."""
-    norm, bands = _normalization(order), clamped_cosine_bands(order)
-    factors = np.zeros((order, order))
-    for (l, m), value in norm.items():
-        factors[l, m] = value * bands[l]
-    return factors
+    return basis_factors(order) * clamped_cosine_bands(order)[:, None]
 
 
 def clamped_cosine(normals, order):
