@@ -23,7 +23,8 @@ preset, placed on a grid (``preview.camera.crowd_layout``):
   variables that set threads and the BLAS numpy loaded;
 - memory: bytes per instance that a crowd holds after a frame (tracemalloc, every
   Python allocation, numpy's included) on each path, against the bytes per instance
-  the GPU path uploads each frame (float32 palettes and padded block weights) and the
+  the GPU path uploads each frame (float32 palettes and padded block weights, and with a
+  capsule prior the posed capsules and the world light) and the
   pose's own bytes;
 - draw: the same instanced draw with PRT shading against unshadowed SH shading of the
   skinned normal (the shader without transfer), each ended by ``glFinish``, in
@@ -162,6 +163,8 @@ def gpu_path(crowd, frames, draw_frames, ctx):
 
     def draw_prt(k):
         renderer.set_weights(instances.weights)
+        if instances.posed_capsules is not None:  # and the capsule prior's inputs
+            renderer.set_prior(instances.posed_capsules.packed, instances.world_lights)
         renderer.draw(view)
         ctx.finish()
 
@@ -209,6 +212,8 @@ def memory(crowd):
         del instances, warm
     model = character.model
     uploaded = 64 * character.mesh.palette_size + model.block_count * 3 * 16 * -(-model.vertex_components // 4)
+    if character.prior is not None:  # posed capsules and the world light
+        uploaded += 32 * character.prior.capsule_count + 12 * character.sh_order ** 2
     pose = 10 * 8 * character.skeleton.node_count
     return {"bytes_per_instance_gpu": held["gpu"], "bytes_per_instance_cpu": held["cpu"],
             "uploaded_bytes_per_instance": uploaded, "pose_bytes_per_instance": pose,

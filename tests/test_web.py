@@ -142,9 +142,10 @@ def page_for(browser, source, asset):
             page.close()
 
 
-CASES = {  # name: (the fixture giving the files, clip, time)
+CASES = {  # name: (the fixture giving the files, clip, time); every asset but one carries a capsule prior
     "sample joint blocks": ("sample_blocks_asset", "wave", 0.4),
     "sample global basis": ("sample_asset", "crouch", 1.0),  # the crouch's bottom: beyond its training box
+    "sample without a prior": ("sample_plain_asset", "wave", 0.4),
     "RobotExpressive": ("robot_asset", "Wave", 0.8),
     "indexed without NORMAL": ("flat_asset", "bend", 0.7),
 }
@@ -174,6 +175,14 @@ def python_frame(character, state):
     return instances
 
 
+def prior_radiance(character, instances):
+    """``(V, 3)``: what the capsule prior adds to instance 0's radiance (the Python runtime's)."""
+    part = np.zeros((character.mesh.vertex_count, 1, 3), np.float32)
+    character.prior.add_radiance(instances.positions, instances.normals, instances.palette, instances.world_lights,
+                                 part)
+    return part[:, 0] * character.albedo_over_pi
+
+
 @pytest.mark.parametrize("name", CASES)
 def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, request, name):
     source, asset, clip, time = case_files(request, name)
@@ -195,6 +204,9 @@ def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, req
     radiance = instances.radiance[0]
     np.testing.assert_allclose(np.reshape(state["radiance"], radiance.shape), radiance, rtol=RELATIVE,
                                atol=RELATIVE * np.abs(radiance).mean())
+    assert (character.prior is None) == (name == "sample without a prior")
+    if character.prior is not None:  # the prior is a part the page could not leave out and still agree
+        assert np.abs(prior_radiance(character, instances)).max() > 100 * RELATIVE * np.abs(radiance).mean()
     # static AO's occlusion: the rest pose's transfer, l = 0 over the open lobe's
     occlusion = np.clip(ambient_occlusion(character.transfer(character.rest_pose())), 0.0, 1.0)
     np.testing.assert_allclose(state["occlusion"], occlusion, rtol=RELATIVE, atol=RELATIVE)
@@ -218,7 +230,9 @@ def moderngl_image(character, source, clip, time, mode):
     try:
         renderer.set_palette(instances.palette)
         if mode == "artprt":
-            renderer.set_weights(instances.weights)
+            renderer.show(instances)  # the block weights, and a prior's capsules and light
+        elif mode == "model alone":  # artprt without its capsule prior: what a shader that left it out would draw
+            renderer.set_vertex_radiance(instances.radiance[0] - prior_radiance(character, instances))
         elif mode == "unshadowed":
             renderer.set_unshadowed(instances.world_lights)
         else:  # static AO: the rest pose's occlusion times unshadowed light, as artprt view draws it
@@ -252,7 +266,7 @@ def image_difference(a, b):
     return both.sum() / either.sum(), float(np.abs(luminance[0] - luminance[1])[both].mean())
 
 
-@pytest.mark.parametrize("name", ["sample joint blocks", "RobotExpressive"])
+@pytest.mark.parametrize("name", ["sample joint blocks", "RobotExpressive", "sample without a prior"])
 def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp_path):
     source, asset, clip, time = case_files(request, name)
     character = Character.load(asset)
@@ -267,6 +281,9 @@ def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp
     # the metric tells shadows apart: artprt's page against unshadowed moderngl is far off
     _, shadows = image_difference(results["artprt"][1], results["unshadowed"][0])
     assert shadows > 2 * MEAN_LUMINANCE_DIFFERENCE, shadows
+    if character.prior is not None:  # and a page that left the capsule prior out would be too
+        _, prior = image_difference(results["artprt"][1], moderngl_image(character, source, clip, time, "model alone")[0])
+        assert prior > 2 * MEAN_LUMINANCE_DIFFERENCE, prior
 
 
 # -- artprt-three's reader against the Python reader -------------------------------------
@@ -331,7 +348,7 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
             assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
             assert python_read(tmp_path / "bad.prt", bad)["field"] == field
             if field == "metadata.schema_version":
-                assert "file has schema version 2.0; this reader reads version 1.4" in verdict["message"]
+                assert "file has schema version 2.0; this reader reads version 1.5" in verdict["message"]
         for bad in fuzzed:
             verdict, expected = js_read(page, bad), python_read(tmp_path / "fuzzed.prt", bad)
             assert verdict["ok"] == expected["ok"] and verdict.get("field") == expected.get("field"), (verdict, expected)

@@ -3,8 +3,10 @@
 // and the block weights W_b = L_bᵀ · Z_b (pose and light folded), the same arithmetic as
 // runtime/features.py, runtime/joint_frames.py and runtime/transfer_model.py. The vertex
 // shader then sums each vertex's row of the vertex basis against its block's weights;
-// radiance() does that sum on the CPU, for the exposure and for tests.
+// radiance() does that sum on the CPU, for the exposure and for tests. With a capsule prior
+// (prior.js) the frame also poses the capsules the shader adds the prior with.
 
+import { PRTPrior } from './prior.js';
 import { LightTurner } from './sh.js';
 
 const DEGENERATE = 1e-12;  // a joint column shorter than this has no direction (a joint scaled to nothing)
@@ -34,6 +36,9 @@ export class PRTFrame {
     this._reduced = new Float64Array(model.K * model.C);
     this._x = new Float64Array((model.R ?? model.A) + 1);
     this.albedoOverPi = vertexAlbedo(asset).map((a) => a / Math.PI);
+    this.prior = asset.prior ? new PRTPrior(asset) : null;
+    this.capsules = this.prior ? new Float32Array(8 * this.prior.count) : null;  // posed: (Q, 8), as the shader reads them
+    this.world = null;  // the last update's world matrices
   }
 
   // The block weights of a pose under a world light. rotations: every skeleton node's
@@ -46,6 +51,8 @@ export class PRTFrame {
     this.poseFeatures(rotations);
     this.lights(world);
     this.fold();
+    this.world = world;
+    if (this.prior) this.prior.pose(world, this.capsules);
     return this.weights;
   }
 
@@ -153,14 +160,15 @@ export class PRTFrame {
     return { block, basis };
   }
 
-  // albedo/π · Σ_k B[v, k] W[b_v, k] of every vertex (V × 3), as Character.shade
+  // albedo/π · (Σ_k B[v, k] W[b_v, k] + the prior's T·L) of every vertex (V × 3), as Character.shade
   radiance(out = new Float32Array(this.rig.vertexCount * 3)) {
     const rows = this._rows ??= this.vertexRows();
     const K = this.model.K, w = this.weights, albedo = this.albedoOverPi;
+    const prior = this.prior ? this.prior.addIrradiance(this.world, this.worldLight, new Float64Array(out.length)) : null;
     for (let v = 0; v < this.rig.vertexCount; v++) {
       for (let c = 0; c < 3; c++) {
-        let s = 0;
-        if (rows === null) s = w[c * K + v];
+        let s = prior ? prior[3 * v + c] : 0;
+        if (rows === null) s += w[c * K + v];
         else {
           const at = (rows.block[v] * 3 + c) * K;
           for (let k = 0; k < K; k++) s += rows.basis[v * K + k] * w[at + k];
@@ -172,8 +180,9 @@ export class PRTFrame {
   }
 
   // cosine-weighted ambient occlusion of the rest pose (V), 1 = open: the transfer's l = 0
-  // coefficient over the unshadowed lobe's, √π / 2 (rotations leave band 0 alone, so any
-  // frame gives it); what static AO, the baseline games ship, multiplies unshadowed light by
+  // coefficient (the prior's included) over the unshadowed lobe's, √π / 2 (rotations leave
+  // band 0 alone, so any frame gives it); what static AO, the baseline games ship, multiplies
+  // unshadowed light by
   restOcclusion() {
     const saved = new Float64Array(this.worldLight);
     this.features.fill(0);  // the rest pose: every joint at its rest rotation
@@ -184,9 +193,10 @@ export class PRTFrame {
     this.fold();
     const rows = this.vertexRows(), K = this.model.K, V = this.rig.vertexCount;
     const occlusion = new Float32Array(V);
+    const prior = this.prior ? this.prior.addIrradiance(this.prior.restWorld(), this.worldLight, new Float64Array(3 * V)) : null;
     for (let v = 0; v < V; v++) {
-      let s = 0;
-      if (rows === null) s = this.weights[v];
+      let s = prior ? prior[3 * v] : 0;
+      if (rows === null) s += this.weights[v];
       else for (let k = 0; k < K; k++) s += rows.basis[v * K + k] * this.weights[rows.block[v] * 3 * K + k];
       occlusion[v] = Math.min(1, Math.max(0, s / (Math.sqrt(Math.PI) / 2)));
     }

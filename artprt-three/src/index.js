@@ -8,7 +8,8 @@
 
 export { loadPRT, readPRT, PRTError, PRTAsset, SCHEMA_VERSION } from './prt.js';
 export { PRTFrame, vertexAlbedo } from './frame.js';
-export { LightTurner, shBasis, clampedCosineFactors } from './sh.js';
+export { PRTPrior } from './prior.js';
+export { LightTurner, shBasis, shNormalization, clampedCosineFactors } from './sh.js';
 export { attachPRT, PRTCrowd, PRTInstance, MODES, tagGLTFNodes } from './shading.js';
 export { registerPRT, PRTLoaderPlugin, besideGLTF } from './loader.js';
-export { UNSHADOWED_GLSL, patchMaterial } from './shader.js';
+export { UNSHADOWED_GLSL, CAPSULE_GLSL, patchMaterial } from './shader.js';

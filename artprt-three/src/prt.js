@@ -8,12 +8,13 @@
 //   asset.metadata, asset.tensor(name), asset.float32(name)
 //   asset.rig     // skeleton order, parents, rest rotations, joints, palette, root joint
 //   asset.model   // the transfer model, decoded: {layout, ...}
+//   asset.prior   // the capsule prior under it, or null: {joints, ends, radii, occlusion}
 //   asset.clips   // [{name, duration, channels: [{node, path, interpolation, times, values, ...}]}]
 //
 // A bad file raises PRTError, whose message is one line "FILE: FIELD: problem".
 
 export const SCHEMA_MAJOR = 1;
-export const SCHEMA_VERSION = '1.4';
+export const SCHEMA_VERSION = '1.5';
 export const SH_CONVENTION = 'real orthonormal, no Condon-Shortley phase, k = l*l + l + m';
 const HEADER_LIMIT = 100 * 2 ** 20;
 const MAX_DIMS = 8;
@@ -29,7 +30,7 @@ const DTYPES = {
 };
 const MODEL = ['F32', 'F16', 'I8'];
 const INDEX = ['U16', 'U32'];
-const GROUPS = ['mesh', 'skin', 'skeleton', 'model', 'blocks', 'joint_blocks', 'clips'];
+const GROUPS = ['mesh', 'skin', 'skeleton', 'model', 'blocks', 'joint_blocks', 'prior', 'clips'];
 const REQUIRED_GROUPS = ['mesh', 'skin', 'skeleton'];
 const MODEL_GROUPS = ['model', 'blocks', 'joint_blocks'];
 const BLOCK_GROUPS = ['blocks', 'joint_blocks'];
@@ -98,6 +99,10 @@ const FIELDS = [
   ...blockFields('blocks'),
   ...blockFields('joint_blocks'),
   field('joint_blocks/frames', INDEX, ['B'], true),
+  field('prior/capsule_joints', INDEX, ['Q'], true),
+  field('prior/capsule_ends', ['F32'], ['Q', 2, 3], true),
+  field('prior/capsule_radii', ['F32'], ['Q'], true),
+  field('prior/occlusion', ['F32', 'F16'], ['V'], true),
   field('clips/{clip}/{path}/nodes', INDEX, ['G'], true),
   field('clips/{clip}/{path}/interpolation', ['U8'], ['G'], true),
   field('clips/{clip}/{path}/key_offsets', ['U32'], ['G+1'], true),
@@ -402,6 +407,10 @@ function* indexProblems(tensors, dims) {
     yield* below(`${group}/rows`, 0, b === undefined || w === undefined ? undefined : b * w, 'block slots');
   }
   yield* below('joint_blocks/frames', 0, dims.get('P'), 'palette entries');
+  yield* below('prior/capsule_joints', 0, dims.get('P'), 'palette entries');
+  if (tensors.has('prior/occlusion') && !MODEL_GROUPS.some((g) => tensors.has(`${g}/coefficients`))) {
+    yield ['prior/occlusion', 'a capsule prior is the part of a transfer model, and there is none'];
+  }
   const parents = tensors.get('skeleton/parents');
   if (parents) {
     for (let i = 0; i < parents.data.length; i++) {
@@ -482,6 +491,16 @@ function* valueProblems(tensors) {
       if (j >= 0) yield [`${group}/${what}_range`, `${what} ${j}'s low ${box.data[j].toPrecision(6)} is above its high ${box.data[n + j].toPrecision(6)}`];
     }
   }
+  const breaking = function* (name, broken, rule) {  // the first value against the rule
+    const t = tensors.get(name);
+    if (!t) return;
+    const values = t.dtype === 'F16' ? Float32Array.from(t.data, halfToFloat) : t.data;
+    if (!values.every(Number.isFinite)) return;
+    const at = values.findIndex(broken);
+    if (at >= 0) yield [name, `${rule}: entry ${at} is ${values[at].toPrecision(6)}`];
+  };
+  yield* breaking('prior/capsule_radii', (r) => r <= 0, 'radii must be above 0');
+  yield* breaking('prior/occlusion', (o) => o < 0 || o > 1, 'occlusion must be within [0, 1]');
   for (const scope of clipScopes(tensors.keys())) {
     const interpolation = tensors.get(`${scope}/interpolation`), offsets = tensors.get(`${scope}/key_offsets`);
     const times = tensors.get(`${scope}/times`);
@@ -670,6 +689,7 @@ export class PRTAsset {
     this.size = size;
     this.rig = this._rig();
     this.model = this._model();
+    this.prior = this._prior();
     this.clips = this._clips();
   }
 
@@ -738,6 +758,16 @@ export class PRTAsset {
       coefficients: this.float32('model/coefficients'),  // (K, C, A+1)
       vertexBasis: optional('model/vertex_basis'),  // (V, K); null: identity, K = V
       ...this._ranges('model'),
+    };
+  }
+
+  // the capsule prior under the model (§3.8), or null: each capsule's palette entry, bind-space
+  // ends (Q × 2 × 3) and radius, each vertex's static occlusion
+  _prior() {
+    if (!this.has('prior/occlusion')) return null;
+    return {
+      joints: this.tensor('prior/capsule_joints').data, ends: this.tensor('prior/capsule_ends').data,
+      radii: this.tensor('prior/capsule_radii').data, occlusion: this.float32('prior/occlusion'),
     };
   }
 

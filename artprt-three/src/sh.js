@@ -4,8 +4,8 @@
 
 function factorial(n) { let f = 1; for (let i = 2; i <= n; i++) f *= i; return f; }
 
-// K_l^m (·√2 for m ≠ 0), indexed [l * order + m]
-function normalization(order) {
+// K_l^m (·√2 for m ≠ 0), indexed [l * order + m]: the factors of the basis polynomials
+export function shNormalization(order) {
   const k = new Float64Array(order * order);
   for (let l = 0; l < order; l++) {
     for (let m = 0; m <= l; m++) {
@@ -17,7 +17,7 @@ function normalization(order) {
 
 // Y_k of the unit direction (x, y, z) into out[at … at + order²): the associated-Legendre
 // recurrence in z with sinᵐθ folded into Re/Im (x + iy)ᵐ, as runtime/sh.py does
-export function shBasis(x, y, z, order, out, at = 0, norm = normalization(order)) {
+export function shBasis(x, y, z, order, out, at = 0, norm = shNormalization(order)) {
   let cosM = 1, sinM = 0, diagonal = 1;
   for (let m = 0; m < order; m++) {
     if (m) {
@@ -51,7 +51,7 @@ export function clampedCosineBands(order) {
 
 // [l * order + m] = A_l K_l^m (√2 for m > 0): what the unshadowed shader sums
 export function clampedCosineFactors(order) {
-  const norm = normalization(order);
+  const norm = shNormalization(order);
   const bands = clampedCosineBands(order);
   return Array.from(norm, (k, i) => k * bands[Math.floor(i / order)]);
 }
@@ -86,7 +86,7 @@ export class LightTurner {
   constructor(order) {
     this.order = order;
     const size = order * order;
-    this.norm = normalization(order);
+    this.norm = shNormalization(order);
     this.count = size;
     this.probes = new Float64Array(3 * size);
     for (let p = 0; p < size; p++) {

@@ -1,11 +1,11 @@
 // artprt shading on three.js objects: a crowd of instances of one character (one .prt),
 // each its own three.js object with its own skeleton, animation and light, sharing one
-// shader program, one basis texture and one weights texture, uploaded once per frame.
-// attachPRT is a crowd of one.
+// shader program, one basis texture and one weights texture (and with a capsule prior one
+// texture of posed capsules), uploaded once per frame. attachPRT is a crowd of one.
 
 import * as THREE from 'three';
 import { PRTFrame } from './frame.js';
-import { clampedCosineFactors } from './sh.js';
+import { clampedCosineFactors, shNormalization } from './sh.js';
 import { patchMaterial } from './shader.js';
 
 export const MODES = ['artprt', 'unshadowed', 'static AO'];
@@ -99,7 +99,9 @@ function meshesInAssetOrder(root, asset, gltf) {
 // One character's instances: attach(object) adds one, update() does every instance's
 // per-frame work (pose features, joint lights, block weights) into the shared texture.
 export class PRTCrowd {
-  constructor(asset, { capacity = 1 } = {}) {
+  // options: capacity, the most instances; fade (0: none), the prior's fade-in of a
+  // capsule's share over h = distance / radius from 1 to 1 + fade
+  constructor(asset, { capacity = 1, fade = 0 } = {}) {
     this.asset = asset;
     const template = new PRTFrame(asset);
     this.model = template.model;
@@ -124,10 +126,26 @@ export class PRTCrowd {
       prtBasis: { value: this.basisTexture }, prtWeights: { value: this.weightsTexture },
       prtMode: { value: 0 }, prtExposure: { value: 1 },
     };
+    const prior = template.prior, exponential = (values) => Array.from(values, (v) => v.toExponential(9)).join(', ');
+    this.capsuleCount = prior ? prior.count : 0;
+    const skinTexels = prior ? Math.ceil(prior.influences / 4) : 0;
+    if (prior) {  // each instance's posed capsules, per frame; each vertex's skin joints, once
+      this.capsuleTexture = dataTexture(capacity * this.capsuleCount * 2);
+      this.skinTexture = dataTexture(V * skinTexels);
+      const data = this.skinTexture.image.data.fill(-1);
+      for (let v = 0; v < V; v++) {
+        for (let i = 0, n = 0; i < prior.influences; i++) {
+          if (prior.weights[v * prior.influences + i] > 0) data[4 * v * skinTexels + n++] = prior.joints[v * prior.influences + i];
+        }
+      }
+      Object.assign(this.shared, { prtCapsules: { value: this.capsuleTexture }, prtSkin: { value: this.skinTexture } });
+    }
     this.defines = {
       PRT_ORDER: model.order, PRT_GROUPS: this.groups, PRT_PER_VERTEX: this.perVertex ? 1 : 0,
       PRT_BLOCKS: model.B, PRT_VERTICES: V,
-      PRT_LOBE_VALUES: clampedCosineFactors(model.order).map((v) => v.toExponential(9)).join(', '),
+      PRT_LOBE_VALUES: exponential(clampedCosineFactors(model.order)),
+      PRT_PRIOR: prior ? 1 : 0, PRT_CAPSULES: this.capsuleCount, PRT_SKIN_TEXELS: skinTexels,
+      PRT_BASIS_VALUES: exponential(shNormalization(model.order)), PRT_FADE: Number(fade).toExponential(9),
     };
     this.prepared = new WeakSet();  // geometries that hold artprt's attributes already
   }
@@ -169,6 +187,8 @@ export class PRTCrowd {
     }
     geometry.setAttribute('prtVertex', new THREE.BufferAttribute(vertex, 2));
     geometry.setAttribute('prtOcclusion', new THREE.BufferAttribute(ao, 1));
+    const prior = this.asset.prior;
+    if (prior) geometry.setAttribute('prtPriorOcclusion', new THREE.BufferAttribute(prior.occlusion.slice(first, first + count), 1));
   }
 }
 
@@ -234,10 +254,8 @@ export class PRTInstance {
       this.light.set(flat.length > this.light.length ? flat.slice(0, this.light.length) : flat);
     }
     const crowd = this.crowd;
-    if (crowd.shared.prtMode.value !== 0) {
-      this.uniforms.prtSky.value.forEach((v, k) => v.fromArray(this.light, 3 * k));
-      return this.frame.weights;
-    }
+    this.uniforms.prtSky.value.forEach((v, k) => v.fromArray(this.light, 3 * k));  // unshadowed modes and the prior
+    if (crowd.shared.prtMode.value !== 0) return this.frame.weights;
     this.readPose();
     const weights = this.frame.update(this.rotations, this.world, this.light);
     const data = crowd.weightsTexture.image.data, K = crowd.model.K, at = this.index * crowd.instanceTexels * 4;
@@ -248,6 +266,10 @@ export class PRTInstance {
       for (let row = 0; row < crowd.model.B * 3; row++) data.set(weights.subarray(row * K, row * K + K), at + row * g4);
     }
     crowd.weightsTexture.needsUpdate = true;
+    if (this.frame.capsules) {  // (Q, 8) floats: two texels a capsule
+      crowd.capsuleTexture.image.data.set(this.frame.capsules, this.index * crowd.capsuleCount * 8);
+      crowd.capsuleTexture.needsUpdate = true;
+    }
     return weights;
   }
 
@@ -283,8 +305,8 @@ export class PRTInstance {
 
 // Shade one object with an asset: a crowd of one. Per frame, after the animation:
 // shading.update(lightSH), then render.
-export function attachPRT(object, asset, options = {}) {
-  const crowd = new PRTCrowd(asset, { capacity: 1 });
+export function attachPRT(object, asset, { fade = 0, ...options } = {}) {
+  const crowd = new PRTCrowd(asset, { capacity: 1, fade });
   const instance = crowd.attach(object, options);
   for (const key of ['mode', 'exposure']) {
     Object.defineProperty(instance, key, { get: () => crowd[key], set: (value) => { crowd[key] = value; } });

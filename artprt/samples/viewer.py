@@ -75,7 +75,7 @@ def view(source, asset, clip_name, light="sky", size=(960, 720)):
         character.evaluate_weights(instance, lighting.rotated_about_y(state["light"]))
         renderer.set_palette(instance.palette)
         if state["mode"] == 0:
-            renderer.set_weights(instance.weights)
+            renderer.show(instance)  # the block weights, and a capsule prior's capsules and light
         elif state["mode"] == 1:
             renderer.set_unshadowed(instance.world_lights)
         else:
