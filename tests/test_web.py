@@ -600,6 +600,89 @@ void main() {{
 
 
 
+
+@pytest.mark.parametrize("fade", [0.0, 0.5])
+def test_the_capsule_snippets_of_both_renderers_give_one_output(fade):
+    """runtime/render.py's capsule_sh() and artprt-three's prtCapsuleSH() (the prior's
+    per-capsule term), side by side in one compute shader, on the same points, normals
+    and capsules, against numpy's closed form (capsules.occluded_sh for one capsule, whose
+    overlap scale is 1), the fade F · clamp((h − 1) / FADE, 0, 1) included."""
+    import re
+
+    from artprt.runtime import render
+    from artprt.runtime.capsules import nearest_on_segments, occluded_sh
+    from artprt.runtime.sh import basis_factors
+
+    order = 4
+    python_glsl = re.search(r"float capsule_sh\(.*?\n\}\n", render._VERTEX_SHADER, re.S).group(0)
+    js = (three_js.package_root() / "src" / "shader.js").read_text()
+    js_glsl = re.search(r"export const CAPSULE_GLSL = /\* glsl \*/ `(.*?)`;", js, re.S).group(1)
+    basis = ", ".join(f"{v:.9e}" for v in basis_factors(order).ravel())
+    source = f"""#version 430
+#define ORDER {order}
+#define PRT_ORDER {order}
+#define FADE {fade:.9e}
+#define PRT_FADE {fade:.9e}
+layout(local_size_x = 1) in;
+layout(std430, binding = 0) readonly buffer Inputs {{ vec4 inputs[]; }};  // p, n, (a, r), b per case
+layout(std430, binding = 1) writeonly buffer Values {{ float values[]; }};  // (python, js) × (F, hidden)
+const float PI = 3.141592653589793;
+const float PRT_PI = 3.141592653589793;
+const float BASIS[ORDER * ORDER] = float[]({basis});
+const float PRT_BASIS[ORDER * ORDER] = float[]({basis});
+{python_glsl}
+{js_glsl}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    vec3 p = inputs[4 * i].xyz, n = inputs[4 * i + 1].xyz, a = inputs[4 * i + 2].xyz, b = inputs[4 * i + 3].xyz;
+    float r = inputs[4 * i + 2].w;
+    float python[ORDER * ORDER], js[ORDER * ORDER];
+    for (int k = 0; k < ORDER * ORDER; ++k) python[k] = js[k] = 0.0;
+    values[2 * 17 * i] = capsule_sh(p, n, a, b, r, python);
+    values[(2 * i + 1) * 17] = prtCapsuleSH(p, n, a, b, r, js);
+    for (int k = 0; k < ORDER * ORDER; ++k) {{
+        values[2 * 17 * i + 1 + k] = python[k];
+        values[(2 * i + 1) * 17 + 1 + k] = js[k];
+    }}
+}}
+"""
+    rng = np.random.default_rng(29)
+    count = 400
+    points = rng.normal(size=(count, 3)) * 0.5
+    normals = rng.normal(size=(count, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    ends = rng.normal(size=(count, 2, 3)) * 0.6
+    ends[:40, 1] = ends[:40, 0]  # spheres
+    radii = rng.uniform(0.05, 0.8, count)
+    inputs = np.zeros((count, 4, 4), np.float32)
+    inputs[:, 0, :3], inputs[:, 1, :3], inputs[:, 2, :3], inputs[:, 3, :3] = points, normals, ends[:, 0], ends[:, 1]
+    inputs[:, 2, 3] = radii
+    context = render.create_context()
+    try:
+        shader = context.compute_shader(source)
+        context.buffer(inputs.tobytes()).bind_to_storage_buffer(0)
+        output = context.buffer(reserve=count * 2 * 17 * 4)
+        output.bind_to_storage_buffer(1)
+        shader.run(count)
+        values = np.frombuffer(output.read(), dtype="f4").reshape(count, 2, 17)
+    finally:
+        context.release()
+    np.testing.assert_array_equal(values[:, 0], values[:, 1])  # the same arithmetic, bit for bit
+    p64, n64, e64, r64 = (inputs[:, 0, :3].astype(float), inputs[:, 1, :3].astype(float),
+                          inputs[:, 2:, :3].astype(float), inputs[:, 2, 3].astype(float))
+    h = np.array([np.linalg.norm(nearest_on_segments(p64[i:i + 1], e64[i:i + 1])) for i in range(count)]) / r64
+    fading = np.clip((h - 1.0) / fade, 0.0, 1.0) if fade else np.ones(count)
+    expected = np.concatenate([occluded_sh(p64[i:i + 1], n64[i:i + 1], e64[i:i + 1], r64[i:i + 1],
+                                           np.zeros((1, 1), bool), order) for i in range(count)]) / np.pi * fading[:, None]
+    seen = h > 1.0
+    assert 0.2 < seen.mean() < 0.95 and (expected[:, 0] > 1e-3).sum() > 50  # inside, outside, near and far
+    assert (values[~seen, 0] == 0).all()
+    # float32 against float64: the horizon case's F is a difference of terms near 1, good to
+    # a few 1e-5 (and g_l's near h = 1)
+    np.testing.assert_allclose(values[:, 0, 1:], expected, atol=1e-4 * np.abs(expected).max(), rtol=1e-3)
+    # F itself: hidden's l = 0 is F g_0 Y_00
+    np.testing.assert_allclose(values[:, 0, 0], expected[:, 0] * 2 * np.sqrt(np.pi), atol=5e-5, rtol=1e-3)
+
 # -- artprt-three in an app of its own, installed with npm -------------------------------
 
 APP = """<!doctype html>
