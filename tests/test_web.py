@@ -325,6 +325,8 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
     asset = read_asset(sample_blocks_asset)
     rows = asset["joint_blocks/rows"].copy()
     rows[3] = 2 ** 16 - 1
+    joints, radii = asset["prior/capsule_joints"].copy(), asset["prior/capsule_radii"].copy()
+    joints[1], radii[2] = len(asset["skin/palette_nodes"]), 0.0
     named = {  # bytes: the field both readers must name
         truncate(data, 5): "header",
         set_header_length(data, 2 ** 40): "header",
@@ -334,6 +336,13 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
         rebuilt(asset, {"joint_blocks/rows": rows}): "joint_blocks/rows",
         rebuilt(asset, {"joint_blocks/basis.scale": None}): "joint_blocks/basis.scale",
         rebuilt(asset, {"skin/palette_nodes": asset["skin/palette_nodes"].astype(np.float32)}): "skin/palette_nodes",
+        # the capsule prior (FORMAT.md 3.8): a palette entry beyond P, a radius of 0, an
+        # occlusion above 1, a prior without the model it is part of, a tensor missing
+        rebuilt(asset, {"prior/capsule_joints": joints}): "prior/capsule_joints",
+        rebuilt(asset, {"prior/capsule_radii": radii}): "prior/capsule_radii",
+        rebuilt(asset, {"prior/occlusion": np.full_like(asset["prior/occlusion"], 1.5)}): "prior/occlusion",
+        rebuilt(asset, {name: None for name in asset.tensors if name.startswith("joint_blocks/")}): "prior/occlusion",
+        rebuilt(asset, {"prior/capsule_ends": None}): "prior/capsule_ends",
     }
     rng = np.random.default_rng(20)
     fuzzed = [flip(data, rng.integers(0, 8 * len(data), 3)) for _ in range(8)]
