@@ -251,6 +251,27 @@ def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model)
         renderer.release()
 
 
+def test_evaluate_weights_poses_every_instances_capsules_as_the_prior_poses_one(character, plain_character):
+    """The GPU path's posed capsules (one batched call for the crowd) are each instance's
+    ``Capsules.posed``, a placement's scale scaling the radii; an asset without a prior
+    has none."""
+    crowd = character.new_instances(4)
+    crowd.placements[:, :3, :3] *= np.array([1.0, 2.0, 0.5, 1.0])[:, None, None]
+    crowd.placements[:, :3, 3] = np.arange(4)[:, None] * (1.0, 0.0, -0.5)
+    character.sample(crowd, ["wave", "wave", "crouch", "walk"], [0.5, 0.5, 0.9, 1.3])
+    character.evaluate_weights(crowd, Lighting.preset("sky", order=4))
+    packed = crowd.posed_capsules.packed
+    assert packed.shape == (4, character.prior.capsule_count, 8) and packed.dtype == np.float32
+    for i in range(4):
+        ends, radii = character.prior.capsules.posed(crowd.palette[i])
+        np.testing.assert_allclose(packed[i, :, :3], ends[:, 0], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(packed[i, :, 4:7], ends[:, 1], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(packed[i, :, 3], radii, rtol=1e-6)
+        np.testing.assert_array_equal(packed[i, :, 7], character.prior.capsules.joints)
+    np.testing.assert_allclose(packed[1, :, 3], 2.0 * packed[0, :, 3], rtol=1e-6)  # the same pose, scaled by 2
+    assert plain_character.new_instances(2).posed_capsules is None
+
+
 def test_an_instance_at_a_known_offset_renders_where_the_cpu_puts_it(character):
     """Two instances a known distance apart, drawn in one flat colour: the pixels drawn
     are those the CPU's positions project to (within a pixel), for each instance."""

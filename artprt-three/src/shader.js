@@ -61,6 +61,7 @@ float prtCapsuleSH(vec3 p, vec3 n, vec3 a, vec3 b, float r, inout float hidden[P
     f = ((across - sqrt(k2) * root) / h2 + atan(sqrt(k2) / root)) / PRT_PI;
   }
   if (PRT_FADE > 0.0) f *= clamp((h - 1.0) / PRT_FADE, 0.0, 1.0);
+  if (f == 0.0) return 0.0;  // wholly below the horizon: it hides nothing
   float c = sqrt(max(1.0 - 1.0 / h2, 0.0)), spread = max(1.0 - c, 1e-12);
   float legendre[PRT_ORDER + 1];  // P_0 ... P_ORDER at cos alpha
   legendre[0] = 1.0;
@@ -108,22 +109,19 @@ attribute float prtPriorOcclusion;    // the vertex's static occlusion
 const float PRT_PI = 3.141592653589793;
 const float PRT_BASIS[PRT_ORDER * PRT_ORDER] = float[](PRT_BASIS_VALUES);  // [l * ORDER + m]: K_l^m
 ${CAPSULE_GLSL}
-bool prtSkinnedTo(int v, float joint) {  // a bone's capsule runs through its own flesh
-  for (int t = 0; t < PRT_SKIN_TEXELS; ++t) {
-    if (any(equal(prtTexel(prtSkin, v * PRT_SKIN_TEXELS + t), vec4(joint)))) return true;
-  }
-  return false;
-}
-
 vec3 prtPrior(vec3 p, vec3 n) {
   float hidden[PRT_ORDER * PRT_ORDER];
   for (int k = 0; k < PRT_ORDER * PRT_ORDER; ++k) hidden[k] = 0.0;
   int v = int(prtVertex.x + 0.5);
+  vec4 own[PRT_SKIN_TEXELS];  // the joints the vertex is skinned to: their capsules run through its flesh
+  for (int t = 0; t < PRT_SKIN_TEXELS; ++t) own[t] = prtTexel(prtSkin, v * PRT_SKIN_TEXELS + t);
   float covered = 0.0, open = 1.0;
   for (int c = 0; c < PRT_CAPSULES; ++c) {
     int at = (prtInstance * PRT_CAPSULES + c) * 2;
     vec4 a = prtTexel(prtCapsules, at), b = prtTexel(prtCapsules, at + 1);
-    if (prtSkinnedTo(v, b.w)) continue;
+    bool skinned = false;
+    for (int t = 0; t < PRT_SKIN_TEXELS; ++t) skinned = skinned || any(equal(own[t], vec4(b.w)));
+    if (skinned) continue;
     float f = prtCapsuleSH(p, n, a.xyz, b.xyz, a.w, hidden);
     covered += f;
     open *= 1.0 - f;

@@ -124,6 +124,7 @@ float capsule_sh(vec3 p, vec3 n, vec3 a, vec3 b, float r, inout float hidden[ORD
         f = ((across - sqrt(k2) * root) / h2 + atan(sqrt(k2) / root)) / PI;
     }
     if (FADE > 0.0) f *= clamp((h - 1.0) / FADE, 0.0, 1.0);
+    if (f == 0.0) return 0.0;  // wholly below the horizon: it hides nothing
     float c = sqrt(max(1.0 - 1.0 / h2, 0.0)), spread = max(1.0 - c, 1e-12);
     float legendre[ORDER + 1];  // P_0 ... P_ORDER at cos alpha
     legendre[0] = 1.0;
@@ -160,22 +161,21 @@ float capsule_sh(vec3 p, vec3 n, vec3 a, vec3 b, float r, inout float hidden[ORD
     return f;
 }
 #if PRIOR
-bool skinned_to(int vertex, uint joint) {  // weight > 0: a bone's capsule runs through its own flesh
-    for (int i = 0; i < INFLUENCES; ++i) {
-        int k = vertex * INFLUENCES + i;
-        if (joints[k] == joint && weights[k] > 0.0) return true;
-    }
-    return false;
-}
-
 vec3 prior_light(vec3 p, vec3 n) {  // occlusion (A(n) - H(v)) . L, H's overlaps scaled by s = (1 - prod(1 - F)) / sum F
     float hidden[ORDER * ORDER];
     for (int k = 0; k < ORDER * ORDER; ++k) hidden[k] = 0.0;
+    float own[INFLUENCES];  // the joints the vertex is skinned to (weight > 0): their capsules run through its flesh
+    for (int i = 0; i < INFLUENCES; ++i) {
+        int k = gl_VertexID * INFLUENCES + i;
+        own[i] = weights[k] > 0.0 ? float(joints[k]) : -1.0;
+    }
     float covered = 0.0, open = 1.0;
     for (int c = 0; c < CAPSULES; ++c) {
         int at = (gl_InstanceID * CAPSULES + c) * 2;
         vec4 a = capsules[at], b = capsules[at + 1];
-        if (skinned_to(gl_VertexID, uint(b.w + 0.5))) continue;
+        bool skinned = false;
+        for (int i = 0; i < INFLUENCES; ++i) skinned = skinned || own[i] == b.w;
+        if (skinned) continue;
         float f = capsule_sh(p, n, a.xyz, b.xyz, a.w, hidden);
         covered += f;
         open *= 1.0 - f;
