@@ -160,6 +160,7 @@ float capsule_sh(vec3 p, vec3 n, vec3 a, vec3 b, float r, inout float hidden[ORD
     }
     return f;
 }
+
 #if PRIOR
 vec3 prior_light(vec3 p, vec3 n) {  // occlusion (A(n) - H(v)) . L, H's overlaps scaled by s = (1 - prod(1 - F)) / sum F
     float hidden[ORDER * ORDER];
