@@ -251,6 +251,34 @@ def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model)
         renderer.release()
 
 
+def test_the_gpu_adds_the_prior_to_the_full_models_per_vertex_shading(tmp_path):
+    """The full linear model (no vertex basis: per-vertex weights drawn as they are) with a
+    capsule prior, on a rig of flat triangles: transform feedback reads back the CPU's
+    radiance, the prior included."""
+    from rigs import bend_rig
+
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.runtime import Character
+
+    export(bend_rig(tmp_path), tmp_path / "bend.prt", ExportOptions(rays=16, fps=10, augment=0, pca="none"),
+           progress=False)
+    character = Character.load(tmp_path / "bend.prt")
+    assert character.prior is not None and character.model.vertex_components == character.mesh.vertex_count
+    crowd = character.new_instances(2)
+    crowd.placements[1, :3, 3] = (1.0, 0.0, 0.0)
+    character.sample(crowd, "bend", [0.3, 0.7])
+    character.evaluate(crowd, [Lighting.preset("sky", order=4), Lighting.preset("studio", order=4)])
+    renderer = Renderer(character, size=(32, 32), instances=2)
+    try:
+        renderer.show(crowd)
+        radiance = renderer.capture()[2]
+    finally:
+        renderer.release()
+    error = np.abs(radiance - crowd.radiance)
+    assert (error / np.maximum(np.abs(crowd.radiance), 1e-2)).max() <= 1e-3
+    assert np.abs(prior_radiance(character, crowd)).max() > 100 * error.max()
+
+
 def test_evaluate_weights_poses_every_instances_capsules_as_the_prior_poses_one(character, plain_character):
     """The GPU path's posed capsules (one batched call for the crowd) are each instance's
     ``Capsules.posed``, a placement's scale scaling the radii; an asset without a prior
