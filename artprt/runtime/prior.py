@@ -64,21 +64,26 @@ class CapsulePrior(Frozen):
 
     def new_posed(self, count):
         """The buffers :meth:`pose` fills for ``count`` instances (allocate once)."""
-        return PosedCapsules(count, self.capsule_count)
+        return PosedCapsules(count, self.capsules.joints)
 
     def pose(self, palette, out):
         """Every instance's capsules under its joint matrices ``palette`` ``(I, P, 4, 4)``
         into ``out.packed`` (a :class:`PosedCapsules`), as ``Capsules.posed`` poses one:
-        ends M·a and M·b, radius r·|det M₃ₓ₃|^(1/3), in the palette's frame (the scene)."""
-        m, ends, scale = out.matrices, out.ends, out.scale
-        np.take(palette, self.capsules.joints, axis=1, out=m)
-        np.matmul(self.homogeneous_ends, m.swapaxes(-1, -2), out=ends)  # (I, Q, 2, 4): M·a, M·b with w = 1
-        _determinants(m, scale, out.work)
+        ends M·a and M·b, radius r·|det M₃ₓ₃|^(1/3), in the palette's frame (the scene).
+        One matrix product per capsule for the whole crowd (numpy's per-matrix cost on
+        I·Q 4×4 products would be most of the frame's)."""
+        gathered, columns, ends, scale = out.gathered, out.columns, out.ends, out.scale
+        np.take(palette, self.capsules.joints, axis=1, out=gathered, mode="clip")  # "raise" would buffer out
+        np.copyto(columns, gathered.transpose(1, 3, 0, 2))  # (Q, 4, I, 4): [q, k, i, r] = M[r, k]
+        q = self.capsule_count
+        np.matmul(self.homogeneous_ends, columns.reshape(q, 4, -1), out=ends.reshape(q, 2, -1))  # M·a, M·b
+        packed = out.packed.reshape(len(gathered), q, 2, 4)
+        np.copyto(packed, ends.transpose(2, 0, 1, 3), casting="same_kind")
+        _determinants(gathered, scale, out.work)
         np.abs(scale, out=scale)
         np.cbrt(scale, out=scale)
-        np.multiply(scale, self.capsules.radii, out=ends[..., 0, 3])
-        ends[..., 1, 3] = self.capsules.joints
-        np.copyto(out.packed, ends.reshape(out.packed.shape), casting="same_kind")
+        np.multiply(scale, self.capsules.radii, out=packed[..., 0, 3], casting="same_kind")
+        np.copyto(packed[..., 1, 3], out.joints)  # w's place: the palette entry
         return out.packed
 
     def add_radiance(self, positions, normals, palette, lights, out):
@@ -98,12 +103,15 @@ class PosedCapsules:
     shader compares a vertex's skin joints with); the rest is :meth:`CapsulePrior.pose`'s
     scratch."""
 
-    def __init__(self, count, capsule_count):
-        self.packed = np.zeros((count, capsule_count, 8), np.float32)
-        self.matrices = np.zeros((count, capsule_count, 4, 4))
-        self.ends = np.zeros((count, capsule_count, 2, 4))
-        self.scale = np.zeros((count, capsule_count))
-        self.work = np.zeros((2, count, capsule_count))
+    def __init__(self, count, joints):
+        q = len(joints)
+        self.packed = np.zeros((count, q, 8), np.float32)
+        self.gathered = np.zeros((count, q, 4, 4))  # each capsule's joint matrix
+        self.columns = np.zeros((q, 4, count, 4))  # the same, capsule-major: one product per capsule
+        self.ends = np.zeros((q, 2, count, 4))
+        self.scale = np.zeros((count, q))
+        self.work = np.zeros((2, count, q))
+        self.joints = np.asarray(joints, dtype=np.float32)
 
 
 def _determinants(m, out, work):
