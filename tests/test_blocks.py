@@ -164,7 +164,9 @@ def test_default_export_holds_joint_blocks_and_the_gpu_shades_them_as_the_cpu(sa
     for i in range(2):
         np.testing.assert_allclose(crowd.radiance[i], character.transfer(crowd.poses[i]) @ crowd.character_lights[i]
                                    * character.albedo_over_pi, rtol=1e-3, atol=1e-5)
-    relative = np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-3)
+    # relative, but not below 1e-2: where the model cancels the capsule prior, float32
+    # rounding of either (a few 1e-6 of their size) is all that is left
+    relative = np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-2)
     assert relative.max() <= 1e-3
 
 
