@@ -24,8 +24,7 @@ preset, placed on a grid (``preview.camera.crowd_layout``):
 - memory: bytes per instance that a crowd holds after a frame (tracemalloc, every
   Python allocation, numpy's included) on each path, against the bytes per instance
   the GPU path uploads each frame (float32 palettes and padded block weights, and with a
-  capsule prior the posed capsules and the world light) and the
-  pose's own bytes;
+  capsule prior the posed capsules and the world light) and the pose's own bytes;
 - draw: the same instanced draw with PRT shading against unshadowed SH shading of the
   skinned normal (the shader without transfer), each ended by ``glFinish``, in
   alternating rounds, and their ratio. Each draw uploads what it shades with first, so
