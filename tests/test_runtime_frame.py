@@ -208,11 +208,23 @@ def test_bad_lighting_instances_clips_and_joint_names_say_what_is_wrong(characte
         character.new_instances(0)
 
 
-@pytest.mark.parametrize("model", ["global basis", "joint blocks"])
+FIXTURES = {"global basis": "character", "joint blocks": "blocks_character", "no prior": "plain_character"}
+
+
+def prior_radiance(character, crowd):
+    """``(I, V, 3)``: what the capsule prior adds to each instance's radiance (CPU)."""
+    part = np.zeros((character.mesh.vertex_count, crowd.count, 3), np.float32)
+    character.prior.add_radiance(crowd.positions, crowd.normals, crowd.palette, crowd.world_lights, part)
+    return part.transpose(1, 0, 2) * character.albedo_over_pi
+
+
+@pytest.mark.parametrize("model", FIXTURES)
 def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model):
     """One instanced draw: per-vertex results read back (transform feedback) equal the
-    CPU's for every instance, PRT and unshadowed shading alike."""
-    character = request.getfixturevalue("character" if model == "global basis" else "blocks_character")
+    CPU's for every instance, PRT (the capsule prior included, or an asset without one)
+    and unshadowed shading alike."""
+    character = request.getfixturevalue(FIXTURES[model])
+    assert (character.prior is None) == (model == "no prior")
     crowd = character.new_instances(3)
     crowd.placements[:, :3, 3] = [(0.0, 0.0, 0.0), (2.0, 0.0, 0.0), (0.0, 1.0, -2.0)]
     character.sample(crowd, ["wave", "crouch", "walk"], [0.7, 1.2, 0.4])
@@ -224,7 +236,12 @@ def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model)
         positions, normals, radiance = renderer.capture()
         np.testing.assert_allclose(positions, crowd.positions, atol=1e-5)
         np.testing.assert_allclose(normals, crowd.normals, atol=1e-4)
-        assert (np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-3)).max() <= 1e-3
+        # relative, but not below 1e-2: where the model cancels the prior, float32 rounding
+        # of either (a few 1e-6 of their size) is all that is left
+        error = np.abs(radiance - crowd.radiance) / np.maximum(np.abs(crowd.radiance), 1e-2)
+        assert error.max() <= 1e-3
+        if character.prior is not None:  # a shader that left the prior out would be this far off
+            assert np.abs(prior_radiance(character, crowd)).max() > 100 * np.abs(radiance - crowd.radiance).max()
         renderer.set_unshadowed(crowd.world_lights)
         unshadowed = np.stack([unshadowed_radiance(character, crowd, i) for i in range(3)])
         assert (np.abs(renderer.capture()[2] - unshadowed) / np.maximum(np.abs(unshadowed), 1e-3)).max() <= 1e-3
@@ -232,6 +249,55 @@ def test_the_gpu_skins_and_shades_every_instance_as_the_cpu_does(request, model)
         assert image.shape == (48, 64, 3) and image.dtype == np.uint8
     finally:
         renderer.release()
+
+
+def test_the_gpu_adds_the_prior_to_the_full_models_per_vertex_shading(tmp_path):
+    """The full linear model (no vertex basis: per-vertex weights drawn as they are) with a
+    capsule prior, on a rig of flat triangles: transform feedback reads back the CPU's
+    radiance, the prior included."""
+    from rigs import bend_rig
+
+    from artprt.exporter.export import ExportOptions, export
+    from artprt.runtime import Character
+
+    export(bend_rig(tmp_path), tmp_path / "bend.prt", ExportOptions(rays=16, fps=10, augment=0, pca="none"),
+           progress=False)
+    character = Character.load(tmp_path / "bend.prt")
+    assert character.prior is not None and character.model.vertex_components == character.mesh.vertex_count
+    crowd = character.new_instances(2)
+    crowd.placements[1, :3, 3] = (1.0, 0.0, 0.0)
+    character.sample(crowd, "bend", [0.3, 0.7])
+    character.evaluate(crowd, [Lighting.preset("sky", order=4), Lighting.preset("studio", order=4)])
+    renderer = Renderer(character, size=(32, 32), instances=2)
+    try:
+        renderer.show(crowd)
+        radiance = renderer.capture()[2]
+    finally:
+        renderer.release()
+    error = np.abs(radiance - crowd.radiance)
+    assert (error / np.maximum(np.abs(crowd.radiance), 1e-2)).max() <= 1e-3
+    assert np.abs(prior_radiance(character, crowd)).max() > 100 * error.max()
+
+
+def test_evaluate_weights_poses_every_instances_capsules_as_the_prior_poses_one(character, plain_character):
+    """The GPU path's posed capsules (one batched call for the crowd) are each instance's
+    ``Capsules.posed``, a placement's scale scaling the radii; an asset without a prior
+    has none."""
+    crowd = character.new_instances(4)
+    crowd.placements[:, :3, :3] *= np.array([1.0, 2.0, 0.5, 1.0])[:, None, None]
+    crowd.placements[:, :3, 3] = np.arange(4)[:, None] * (1.0, 0.0, -0.5)
+    character.sample(crowd, ["wave", "wave", "crouch", "walk"], [0.5, 0.5, 0.9, 1.3])
+    character.evaluate_weights(crowd, Lighting.preset("sky", order=4))
+    packed = crowd.posed_capsules.packed
+    assert packed.shape == (4, character.prior.capsule_count, 8) and packed.dtype == np.float32
+    for i in range(4):
+        ends, radii = character.prior.capsules.posed(crowd.palette[i])
+        np.testing.assert_allclose(packed[i, :, :3], ends[:, 0], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(packed[i, :, 4:7], ends[:, 1], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(packed[i, :, 3], radii, rtol=1e-6)
+        np.testing.assert_array_equal(packed[i, :, 7], character.prior.capsules.joints)
+    np.testing.assert_allclose(packed[1, :, 3], 2.0 * packed[0, :, 3], rtol=1e-6)  # the same pose, scaled by 2
+    assert plain_character.new_instances(2).posed_capsules is None
 
 
 def test_an_instance_at_a_known_offset_renders_where_the_cpu_puts_it(character):

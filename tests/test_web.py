@@ -142,9 +142,10 @@ def page_for(browser, source, asset):
             page.close()
 
 
-CASES = {  # name: (the fixture giving the files, clip, time)
+CASES = {  # name: (the fixture giving the files, clip, time); every asset but one carries a capsule prior
     "sample joint blocks": ("sample_blocks_asset", "wave", 0.4),
     "sample global basis": ("sample_asset", "crouch", 1.0),  # the crouch's bottom: beyond its training box
+    "sample without a prior": ("sample_plain_asset", "wave", 0.4),
     "RobotExpressive": ("robot_asset", "Wave", 0.8),
     "indexed without NORMAL": ("flat_asset", "bend", 0.7),
 }
@@ -174,6 +175,14 @@ def python_frame(character, state):
     return instances
 
 
+def prior_radiance(character, instances):
+    """``(V, 3)``: what the capsule prior adds to instance 0's radiance (the Python runtime's)."""
+    part = np.zeros((character.mesh.vertex_count, 1, 3), np.float32)
+    character.prior.add_radiance(instances.positions, instances.normals, instances.palette, instances.world_lights,
+                                 part)
+    return part[:, 0] * character.albedo_over_pi
+
+
 @pytest.mark.parametrize("name", CASES)
 def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, request, name):
     source, asset, clip, time = case_files(request, name)
@@ -195,6 +204,9 @@ def test_the_page_computes_the_python_runtimes_weights_and_radiance(browser, req
     radiance = instances.radiance[0]
     np.testing.assert_allclose(np.reshape(state["radiance"], radiance.shape), radiance, rtol=RELATIVE,
                                atol=RELATIVE * np.abs(radiance).mean())
+    assert (character.prior is None) == (name == "sample without a prior")
+    if character.prior is not None:  # the prior is a part the page could not leave out and still agree
+        assert np.abs(prior_radiance(character, instances)).max() > 100 * RELATIVE * np.abs(radiance).mean()
     # static AO's occlusion: the rest pose's transfer, l = 0 over the open lobe's
     occlusion = np.clip(ambient_occlusion(character.transfer(character.rest_pose())), 0.0, 1.0)
     np.testing.assert_allclose(state["occlusion"], occlusion, rtol=RELATIVE, atol=RELATIVE)
@@ -218,7 +230,9 @@ def moderngl_image(character, source, clip, time, mode):
     try:
         renderer.set_palette(instances.palette)
         if mode == "artprt":
-            renderer.set_weights(instances.weights)
+            renderer.show(instances)  # the block weights, and a prior's capsules and light
+        elif mode == "model alone":  # artprt without its capsule prior: what a shader that left it out would draw
+            renderer.set_vertex_radiance(instances.radiance[0] - prior_radiance(character, instances))
         elif mode == "unshadowed":
             renderer.set_unshadowed(instances.world_lights)
         else:  # static AO: the rest pose's occlusion times unshadowed light, as artprt view draws it
@@ -252,7 +266,7 @@ def image_difference(a, b):
     return both.sum() / either.sum(), float(np.abs(luminance[0] - luminance[1])[both].mean())
 
 
-@pytest.mark.parametrize("name", ["sample joint blocks", "RobotExpressive"])
+@pytest.mark.parametrize("name", ["sample joint blocks", "RobotExpressive", "sample without a prior"])
 def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp_path):
     source, asset, clip, time = case_files(request, name)
     character = Character.load(asset)
@@ -267,6 +281,9 @@ def test_the_pages_picture_is_the_moderngl_renderers(browser, request, name, tmp
     # the metric tells shadows apart: artprt's page against unshadowed moderngl is far off
     _, shadows = image_difference(results["artprt"][1], results["unshadowed"][0])
     assert shadows > 2 * MEAN_LUMINANCE_DIFFERENCE, shadows
+    if character.prior is not None:  # and a page that left the capsule prior out would be too
+        _, prior = image_difference(results["artprt"][1], moderngl_image(character, source, clip, time, "model alone")[0])
+        assert prior > 2 * MEAN_LUMINANCE_DIFFERENCE, prior
 
 
 # -- artprt-three's reader against the Python reader -------------------------------------
@@ -308,6 +325,8 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
     asset = read_asset(sample_blocks_asset)
     rows = asset["joint_blocks/rows"].copy()
     rows[3] = 2 ** 16 - 1
+    joints, radii = asset["prior/capsule_joints"].copy(), asset["prior/capsule_radii"].copy()
+    joints[1], radii[2] = len(asset["skin/palette_nodes"]), 0.0
     named = {  # bytes: the field both readers must name
         truncate(data, 5): "header",
         set_header_length(data, 2 ** 40): "header",
@@ -317,6 +336,13 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
         rebuilt(asset, {"joint_blocks/rows": rows}): "joint_blocks/rows",
         rebuilt(asset, {"joint_blocks/basis.scale": None}): "joint_blocks/basis.scale",
         rebuilt(asset, {"skin/palette_nodes": asset["skin/palette_nodes"].astype(np.float32)}): "skin/palette_nodes",
+        # the capsule prior (FORMAT.md 3.8): a palette entry beyond P, a radius of 0, an
+        # occlusion above 1, a prior without the model it is part of, a tensor missing
+        rebuilt(asset, {"prior/capsule_joints": joints}): "prior/capsule_joints",
+        rebuilt(asset, {"prior/capsule_radii": radii}): "prior/capsule_radii",
+        rebuilt(asset, {"prior/occlusion": np.full_like(asset["prior/occlusion"], 1.5)}): "prior/occlusion",
+        rebuilt(asset, {name: None for name in asset.tensors if name.startswith("joint_blocks/")}): "prior/occlusion",
+        rebuilt(asset, {"prior/capsule_ends": None}): "prior/capsule_ends",
     }
     rng = np.random.default_rng(20)
     fuzzed = [flip(data, rng.integers(0, 8 * len(data), 3)) for _ in range(8)]
@@ -331,7 +357,7 @@ def test_prt_js_refuses_what_the_python_reader_refuses(browser, sample_blocks_as
             assert verdict["message"].startswith(f"bad.prt: {field}: ") and "\n" not in verdict["message"]
             assert python_read(tmp_path / "bad.prt", bad)["field"] == field
             if field == "metadata.schema_version":
-                assert "file has schema version 2.0; this reader reads version 1.4" in verdict["message"]
+                assert "file has schema version 2.0; this reader reads version 1.5" in verdict["message"]
         for bad in fuzzed:
             verdict, expected = js_read(page, bad), python_read(tmp_path / "fuzzed.prt", bad)
             assert verdict["ok"] == expected["ok"] and verdict.get("field") == expected.get("field"), (verdict, expected)
@@ -582,6 +608,93 @@ void main() {{
     np.testing.assert_allclose(values[:, 1], expected, atol=1e-5 * np.abs(expected).max())
 
 
+
+
+def test_the_capsule_snippets_of_both_renderers_give_one_output():
+    """runtime/render.py's capsule_sh() and artprt-three's prtCapsuleSH() (the prior's
+    per-capsule term), side by side in one compute shader, on the same points, normals
+    and capsules, against the CPU's vertex pass (runtime/prior.py) with one capsule, whose
+    overlap scale is 1, its fade included."""
+    import re
+    from types import SimpleNamespace
+
+    from artprt.runtime import render
+    from artprt.runtime.capsules import nearest_on_segments
+    from artprt.runtime.prior import FADE, CapsulePrior
+    from artprt.runtime.sh import basis_factors, clamped_cosine
+
+    fade = FADE
+    order = 4
+    python_glsl = re.search(r"float capsule_sh\(.*?\n\}\n", render._VERTEX_SHADER, re.S).group(0)
+    js = (three_js.package_root() / "src" / "shader.js").read_text()
+    js_glsl = re.search(r"export const CAPSULE_GLSL = /\* glsl \*/ `(.*?)`;", js, re.S).group(1)
+    basis = ", ".join(f"{v:.9e}" for v in basis_factors(order).ravel())
+    source = f"""#version 430
+#define ORDER {order}
+#define PRT_ORDER {order}
+#define FADE {fade:.9e}
+#define PRT_FADE {fade:.9e}
+layout(local_size_x = 1) in;
+layout(std430, binding = 0) readonly buffer Inputs {{ vec4 inputs[]; }};  // p, n, (a, r), b per case
+layout(std430, binding = 1) writeonly buffer Values {{ float values[]; }};  // (python, js) × (F, hidden)
+const float PI = 3.141592653589793;
+const float PRT_PI = 3.141592653589793;
+const float BASIS[ORDER * ORDER] = float[]({basis});
+const float PRT_BASIS[ORDER * ORDER] = float[]({basis});
+{python_glsl}
+{js_glsl}
+void main() {{
+    uint i = gl_GlobalInvocationID.x;
+    vec3 p = inputs[4 * i].xyz, n = inputs[4 * i + 1].xyz, a = inputs[4 * i + 2].xyz, b = inputs[4 * i + 3].xyz;
+    float r = inputs[4 * i + 2].w;
+    float python[ORDER * ORDER], js[ORDER * ORDER];
+    for (int k = 0; k < ORDER * ORDER; ++k) python[k] = js[k] = 0.0;
+    values[2 * 17 * i] = capsule_sh(p, n, a, b, r, python);
+    values[(2 * i + 1) * 17] = prtCapsuleSH(p, n, a, b, r, js);
+    for (int k = 0; k < ORDER * ORDER; ++k) {{
+        values[2 * 17 * i + 1 + k] = python[k];
+        values[(2 * i + 1) * 17 + 1 + k] = js[k];
+    }}
+}}
+"""
+    rng = np.random.default_rng(29)
+    count = 400
+    points = rng.normal(size=(count, 3)) * 0.5
+    normals = rng.normal(size=(count, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    ends = rng.normal(size=(count, 2, 3)) * 0.6
+    ends[:40, 1] = ends[:40, 0]  # spheres
+    radii = rng.uniform(0.05, 0.8, count)
+    inputs = np.zeros((count, 4, 4), np.float32)
+    inputs[:, 0, :3], inputs[:, 1, :3], inputs[:, 2, :3], inputs[:, 3, :3] = points, normals, ends[:, 0], ends[:, 1]
+    inputs[:, 2, 3] = radii
+    context = render.create_context()
+    try:
+        shader = context.compute_shader(source)
+        context.buffer(inputs.tobytes()).bind_to_storage_buffer(0)
+        output = context.buffer(reserve=count * 2 * 17 * 4)
+        output.bind_to_storage_buffer(1)
+        shader.run(count)
+        values = np.frombuffer(output.read(), dtype="f4").reshape(count, 2, 17)
+    finally:
+        context.release()
+    np.testing.assert_array_equal(values[:, 0], values[:, 1])  # the same arithmetic, bit for bit
+    p64, n64, e64, r64 = (inputs[:, 0, :3].astype(float), inputs[:, 1, :3].astype(float),
+                          inputs[:, 2:, :3].astype(float), inputs[:, 2, 3].astype(float))
+    h = np.array([np.linalg.norm(nearest_on_segments(p64[i:i + 1], e64[i:i + 1])) for i in range(count)]) / r64
+    one_vertex = SimpleNamespace(joints=np.zeros((1, 1), int), weights=np.ones((1, 1)), vertex_count=1)
+    identity = np.eye(4)[None].repeat(2, axis=0)
+    expected = np.concatenate([
+        clamped_cosine(n64[i:i + 1], order) - CapsulePrior([1], e64[i:i + 1], r64[i:i + 1], [1.0], one_vertex).transfer(
+            inputs[i:i + 1, 0, :3], inputs[i:i + 1, 1, :3], identity, order) for i in range(count)]) / np.pi
+    seen = h > 1.0
+    assert 0.2 < seen.mean() < 0.95 and (expected[:, 0] > 1e-3).sum() > 50  # inside, outside, near and far
+    assert (values[~seen, 0] == 0).all()
+    # float32 against float64: the horizon case's F is a difference of terms near 1, good to
+    # a few 1e-5 (and g_l's near h = 1)
+    np.testing.assert_allclose(values[:, 0, 1:], expected, atol=1e-4 * np.abs(expected).max(), rtol=1e-3)
+    # F itself: hidden's l = 0 is F g_0 Y_00
+    np.testing.assert_allclose(values[:, 0, 0], expected[:, 0] * 2 * np.sqrt(np.pi), atol=5e-5, rtol=1e-3)
 
 # -- artprt-three in an app of its own, installed with npm -------------------------------
 

@@ -12,6 +12,10 @@ form (FORMAT.md §3.8). Where the training poses end the model is clamped to the
 but the prior follows the skeleton: two limbs that meet in a pose no clip held still
 shadow each other.
 
+On the GPU path the CPU only poses the capsules (:meth:`CapsulePrior.pose`, every
+instance in one call, into a crowd's :class:`PosedCapsules`) and the vertex shader does
+the rest (``render.py``), with the same formula and FADE.
+
 The vertex pass runs over chunks of CHUNK vertices against every capsule, in float32
 buffers made once per crowd (:class:`PriorWork`), so a frame allocates nothing; the
 same pass gives the analysis call (:meth:`CapsulePrior.transfer`), the CPU path
@@ -43,6 +47,8 @@ class CapsulePrior(Frozen):
     def __init__(self, joints, ends, radii, occlusion, mesh):
         self.capsules = Capsules(joints, ends, radii, skinned_to(mesh, joints))
         self.occlusion = np.asarray(occlusion, dtype=np.float32)
+        ends = self.capsules.ends
+        self.homogeneous_ends = np.concatenate([ends, np.ones(ends.shape[:2] + (1,))], axis=2)  # (Q, 2, 4), w = 1
         freeze(self)
 
     @classmethod
@@ -60,6 +66,30 @@ class CapsulePrior(Frozen):
     @property
     def vertex_count(self):
         return len(self.occlusion)
+
+    def new_posed(self, count):
+        """The buffers :meth:`pose` fills for ``count`` instances (allocate once)."""
+        return PosedCapsules(count, self.capsules.joints)
+
+    def pose(self, palette, out):
+        """Every instance's capsules under its joint matrices ``palette`` ``(I, P, 4, 4)``
+        into ``out.packed`` (a :class:`PosedCapsules`), as ``Capsules.posed`` poses one:
+        ends M·a and M·b, radius r·|det M₃ₓ₃|^(1/3), in the palette's frame (the scene).
+        One matrix product per capsule for the whole crowd (numpy's per-matrix cost on
+        I·Q 4×4 products would be most of the frame's)."""
+        gathered, columns, ends, scale = out.gathered, out.columns, out.ends, out.scale
+        np.take(palette, self.capsules.joints, axis=1, out=gathered, mode="clip")  # "raise" would buffer out
+        np.copyto(columns, gathered.transpose(1, 3, 0, 2))  # (Q, 4, I, 4): [q, k, i, r] = M[r, k]
+        q = self.capsule_count
+        np.matmul(self.homogeneous_ends, columns.reshape(q, 4, -1), out=ends.reshape(q, 2, -1))  # M·a, M·b
+        packed = out.packed.reshape(len(gathered), q, 2, 4)
+        np.copyto(packed, ends.transpose(2, 0, 1, 3), casting="same_kind")
+        _determinants(gathered, scale, out.work)
+        np.abs(scale, out=scale)
+        np.cbrt(scale, out=scale)
+        np.multiply(scale, self.capsules.radii, out=packed[..., 0, 3], casting="same_kind")
+        np.copyto(packed[..., 1, 3], out.joints)  # w's place: the palette entry
+        return out.packed
 
     def new_work(self, order):
         return PriorWork(self, order)
@@ -99,6 +129,37 @@ class CapsulePrior(Frozen):
             rows *= self.occlusion[lo:hi, None]
 
 
+class PosedCapsules:
+    """A crowd's posed capsules, laid out for a vertex shader: ``packed`` ``(I, Q, 8)``
+    float32, per capsule end a and radius, then end b and its palette entry (what the
+    shader compares a vertex's skin joints with); the rest is :meth:`CapsulePrior.pose`'s
+    scratch."""
+
+    def __init__(self, count, joints):
+        q = len(joints)
+        self.packed = np.zeros((count, q, 8), np.float32)
+        self.gathered = np.zeros((count, q, 4, 4))  # each capsule's joint matrix
+        self.columns = np.zeros((q, 4, count, 4))  # the same, capsule-major: one product per capsule
+        self.ends = np.zeros((q, 2, count, 4))
+        self.scale = np.zeros((count, q))
+        self.work = np.zeros((2, count, q))
+        self.joints = np.asarray(joints, dtype=np.float32)
+
+
+def _determinants(m, out, work):
+    """``out`` = det of the 3×3 blocks of ``m`` ``(..., 4, 4)``, as r₀ · (r₁ × r₂) term by
+    term into caller-owned buffers (``np.linalg.det`` copies, and costs twice as much)."""
+    a, b = work
+    for n, (i, j, k) in enumerate(((0, 1, 2), (1, 2, 0), (2, 0, 1))):
+        np.multiply(m[..., 1, j], m[..., 2, k], out=a)
+        np.multiply(m[..., 1, k], m[..., 2, j], out=b)
+        np.subtract(a, b, out=a)
+        np.multiply(a, m[..., 0, i], out=out if n == 0 else a)
+        if n:
+            np.add(out, a, out=out)
+    return out
+
+
 class PriorWork:
     """What the vertex pass of one prior writes, made once: the posed capsules, the
     transfer ``(V, n²)`` float32, one chunk's scratch (and a shorter one for the last
@@ -107,7 +168,7 @@ class PriorWork:
     def __init__(self, prior, order):
         q, v = prior.capsule_count, prior.vertex_count
         self.order = order
-        self.posed = PosedCapsules(q)
+        self.posed = _PosedForPass(q)
         self.transfer = np.empty((v, order * order), np.float32)
         self.light = np.empty((order * order, 3), np.float32)
         self.radiance = np.empty((v, 3), np.float32)
@@ -118,7 +179,7 @@ class PriorWork:
         return self._chunks[size]
 
 
-class PosedCapsules:
+class _PosedForPass:
     """One pose's capsules: start ``a`` and axis ``b − a`` ``(3, Q)`` float32 (a row per
     coordinate), radii ``(Q,)`` and 1 / |axis|²."""
 
