@@ -77,12 +77,12 @@ class CapsulePrior(Frozen):
         ends M·a and M·b, radius r·|det M₃ₓ₃|^(1/3), in the palette's frame (the scene).
         One matrix product per capsule for the whole crowd (numpy's per-matrix cost on
         I·Q 4×4 products would be most of the frame's)."""
-        gathered, columns, ends, scale = out.gathered, out.columns, out.ends, out.scale
+        columns, ends, scale = out.columns, out.ends, out.scale
+        gathered = columns.transpose(2, 0, 3, 1)  # (I, Q, 4, 4): each capsule's joint matrix, as a view
         np.take(palette, self.capsules.joints, axis=1, out=gathered, mode="clip")  # "raise" would buffer out
-        np.copyto(columns, gathered.transpose(1, 3, 0, 2))  # (Q, 4, I, 4): [q, k, i, r] = M[r, k]
         q = self.capsule_count
         np.matmul(self.homogeneous_ends, columns.reshape(q, 4, -1), out=ends.reshape(q, 2, -1))  # M·a, M·b
-        packed = out.packed.reshape(len(gathered), q, 2, 4)
+        packed = out.packed.reshape(len(palette), q, 2, 4)
         np.copyto(packed, ends.transpose(2, 0, 1, 3), casting="same_kind")
         _determinants(gathered, scale, out.work)
         np.abs(scale, out=scale)
@@ -138,8 +138,7 @@ class PosedCapsules:
     def __init__(self, count, joints):
         q = len(joints)
         self.packed = np.zeros((count, q, 8), np.float32)
-        self.gathered = np.zeros((count, q, 4, 4))  # each capsule's joint matrix
-        self.columns = np.zeros((q, 4, count, 4))  # the same, capsule-major: one product per capsule
+        self.columns = np.zeros((q, 4, count, 4))  # each capsule's joint matrix, capsule-major: one product each
         self.ends = np.zeros((q, 2, count, 4))
         self.scale = np.zeros((count, q))
         self.work = np.zeros((2, count, q))
