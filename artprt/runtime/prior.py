@@ -102,11 +102,13 @@ class CapsulePrior(Frozen):
         self._pass(positions, normals, joint_matrices, work)
         return work.transfer.copy()
 
-    def add_radiance(self, positions, normals, palette, lights, out, work):
+    def add_radiance(self, positions, normals, palette, lights, out, work=None):
         """Add each instance's prior under its light to ``out`` ``(V, I, 3)``: transfer ·
         light, before the albedo (``Character.shade``); ``positions``, ``normals``
         ``(I, V, 3)``, ``palette`` ``(I, P, 4, 4)`` and ``lights`` ``(I, n², 3)`` in one
-        frame; ``work`` a :class:`PriorWork` of the lights' order."""
+        frame; ``work`` a :class:`PriorWork` of the lights' order (the crowd's, on the CPU
+        path; made here when not given)."""
+        work = PriorWork(self, int(round(np.sqrt(lights.shape[1])))) if work is None else work
         for instance in range(len(palette)):
             self._pass(positions[instance], normals[instance], palette[instance], work)
             np.copyto(work.light, lights[instance])
