@@ -1,5 +1,5 @@
-"""docs/RUNTIME.md's engine loops run as written: each path's code block is taken from
-the page's text and executed, in a folder holding the demo's files."""
+"""docs/RUNTIME.md's engine loops, and README's, run as written: each path's code block is
+taken from the page's text and executed, in a folder holding the demo's files."""
 
 import os
 import re
@@ -13,13 +13,14 @@ from artprt.runtime.threads import blas_threads
 from artprt.samples.sample_character import SAMPLE_PATH
 
 GUIDE = Path(__file__).resolve().parent.parent / "docs" / "RUNTIME.md"
+README = GUIDE.parent.parent / "README.md"
 
 
-def section_code(title):
-    """The Python code blocks of the section headed ``title``, joined."""
-    text = GUIDE.read_text(encoding="utf-8")
+def section_code(title, page=GUIDE):
+    """The Python code blocks of the section of ``page`` headed ``title``, joined."""
+    text = page.read_text(encoding="utf-8")
     section = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", text, re.S | re.M)
-    assert section, f"docs/RUNTIME.md has no section {title!r}"
+    assert section, f"{page.name} has no section {title!r}"
     blocks = re.findall(r"```python\n(.*?)```", section.group(1), re.S)
     assert blocks, f"section {title!r} has no python block"
     return "\n".join(blocks)
@@ -46,6 +47,17 @@ def test_the_cpu_loop_runs_as_written_and_its_crowd_loops(demo_folder):
     np.testing.assert_allclose(crowd.poses[0].rotation, expected.rotation, atol=1e-9)  # weight 0: walk alone
     assert np.isfinite(crowd.vertex_radiance).all() and crowd.vertex_radiance.flags.c_contiguous
     assert np.ptp(crowd.positions[:, :, 0].mean(axis=1)) > 8  # the instances stand apart
+
+
+def test_the_readmes_loop_runs_as_written_and_loops_its_clip(demo_folder):
+    namespace = {}
+    exec(compile(section_code("The runtime", README), "README.md: The runtime", "exec"), namespace)
+    character, crowd, phases, t = (namespace[name] for name in ("character", "crowd", "phases", "t"))
+    walk = character.clips["walk"]
+    assert (t + phases).max() > walk.duration  # past the clip's end, it loops
+    np.testing.assert_allclose(crowd.poses[0].rotation, walk.sample((t + phases[0]) % walk.duration).rotation,
+                               atol=1e-9)  # instance 0 blends with weight 0: the walk alone
+    assert np.isfinite(crowd.radiance).all() and np.ptp(crowd.positions[:, :, 0].mean(axis=1)) > 8
 
 
 def test_the_headless_gpu_loop_runs_as_written_and_draws_the_crowd(demo_folder):
