@@ -101,25 +101,25 @@ def export(source, output, options, *, jobs=1, executor=None, cache=None, progre
         return FitSums(train_features, [fold_group(f) for f in frames], character.mesh.vertex_count, options.order,
                        components=components_needed(options))
 
-    def fold_into(sums, prior):
-        transfers = None if prior is None else PriorTransfers(character, prior, options.order)
+    def fold_into(sums, prior_transfers):
         return fold_training(character, frames, sums, settings, joint_frames=options.joint_frames, jobs=jobs,
-                             executor=executor, cache=cache, progress=progress, times=stage, prior=transfers)
+                             executor=executor, cache=cache, progress=progress, times=stage, prior=prior_transfers)
 
     sums = new_sums()
     static = static_reason(features, sums)
     options = static_options(options, static)
-    prior = None
+    prior = prior_transfers = None
     if options.prior == "capsules" and not static:
         with stage("prior"):
             prior = export_prior(character, frames, settings, jobs=jobs, cache=cache, progress=progress)
-    fold = fold_into(sums, prior)
+        prior_transfers = PriorTransfers(character, prior, options.order)
+    fold = fold_into(sums, prior_transfers)
     with stage("form"):
         forms = held_out_clip_errors(sums, options.folds)
     if prior is not None and forms.get("whole", np.inf) < forms.get("learned", np.inf):
-        prior, sums = None, new_sums()  # held-out clips fare better without it: the model alone, refolded
-        fold = fold_into(sums, prior)
-    prior_transfers = None if prior is None else PriorTransfers(character, prior, options.order)
+        prior = prior_transfers = None  # held-out clips fare better without it: the model alone, refolded
+        sums = new_sums()
+        fold = fold_into(sums, None)
     model = choose_model(sums, options, layout, stage)
     bake_seconds = stage.seconds["bake"]  # its own time: the folding between its frames is the fit's
     fit_seconds = time.perf_counter() - fit_start - bake_seconds

@@ -15,13 +15,13 @@ import numpy as np
 
 from ..runtime.prior import CapsulePrior
 from .bake import bake, posed_samples
+from .baselines import ambient_occlusion
 from .capsules import fit_capsules
 from .frames import PoseSample, evenly_spread, fold_group, pose_of
 from .metrics import transfer_error
 
 RADIUS_SCALES = (0.7, 1.0, 1.3, 1.6, 2.0)  # of the fitted radii
 TUNING_SAMPLES = 16
-_LOBE_DC = np.sqrt(np.pi) / 2  # the clamped-cosine lobe's l = 0 coefficient
 
 
 def export_prior(character, frames, settings, *, jobs=1, cache=None, progress=True):
@@ -30,7 +30,7 @@ def export_prior(character, frames, settings, *, jobs=1, cache=None, progress=Tr
     clip_frames = [f for f in frames if fold_group(f) is not None] or frames
     tuning = [clip_frames[i] for i in evenly_spread(len(clip_frames), TUNING_SAMPLES)]
     baked = bake(character, [rest] + tuning, settings, jobs=jobs, cache=cache, progress=progress).transfer
-    occlusion = np.clip(baked[0][:, 0] / _LOBE_DC, 0.0, 1.0)
+    occlusion = np.clip(ambient_occlusion(baked[0]), 0.0, 1.0)
     capsules = fit_capsules(character.mesh)
     order = settings.order
 

@@ -19,9 +19,9 @@ A vertex sees neither the capsules of the joints it is skinned to (a bone's caps
 runs through the flesh that bone carries) nor a capsule it lies inside: what shadows a
 vertex from within its own bones is beyond any capsule (``ignored``).
 
-Pure numpy, one pose at a time, allocating as it goes: the reference ``artprt evaluate``
-scores and a future model could build on (a frame path would keep its buffers, as
-``Instances`` does). The exporter fits the capsules (``exporter/capsules.py``).
+Pure numpy, one pose at a time, allocating as it goes: the baselines ``artprt evaluate``
+scores. The prior the runtimes shade with (``prior.py``) poses these capsules and keeps
+its buffers per crowd. The exporter fits the capsules (``exporter/capsules.py``).
 """
 
 from dataclasses import dataclass
